@@ -1,0 +1,27 @@
+"""Robots and dynamics changes as data (no torch)."""
+
+from rap.envs.dynamics import (
+    DomainRandomization,
+    DynamicsSampler,
+    DynamicsSetting,
+    FixedDynamics,
+    apply_dynamics,
+    grid_values,
+    holdout_settings,
+    validation_grid,
+)
+from rap.envs.robots import ROBOTS, RobotSpec, get_robot
+
+__all__ = [
+    "ROBOTS",
+    "DomainRandomization",
+    "DynamicsSampler",
+    "DynamicsSetting",
+    "FixedDynamics",
+    "RobotSpec",
+    "apply_dynamics",
+    "get_robot",
+    "grid_values",
+    "holdout_settings",
+    "validation_grid",
+]

@@ -1,0 +1,238 @@
+"""The robots as data: one frozen description per robot, no per-robot environment code.
+
+Every number here is a fact from REFERENCE.md: section 4 (Gymnasium v5 constants), section 1 (adversary
+strength per robot) and section 3 (validation ranges and holdout tables, by geom index).  The simulator
+(`rap.sim`) reads these descriptions; nothing else in the project spells a robot constant again.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from dataclasses import dataclass
+
+import mujoco
+
+__all__ = [
+    "HOLDOUT_NAMES",
+    "ROBOTS",
+    "AntHealth",
+    "HopperHealth",
+    "ResetNoise",
+    "RobotSpec",
+    "get_robot",
+    "gymnasium_asset_path",
+]
+
+HOLDOUT_NAMES = ("A", "B", "C", "D", "E", "F", "G", "H")
+
+
+@dataclass(frozen=True)
+class ResetNoise:
+    """Gymnasium v5 reset noise: qpos += U(-scale, scale); qvel += U(-scale, scale) or scale * N(0, 1)."""
+
+    scale: float
+    qvel_distribution: str  # "uniform" (Hopper) or "normal" (HalfCheetah, Ant)
+
+
+@dataclass(frozen=True)
+class HopperHealth:
+    """Hopper-v5 health: every state entry after the first two in `state_range` (open interval),
+    z = qpos[1] in `z_range`, angle = qpos[2] in `angle_range`, all strict inequalities."""
+
+    z_range: tuple[float, float] = (0.7, float("inf"))
+    angle_range: tuple[float, float] = (-0.2, 0.2)
+    state_range: tuple[float, float] = (-100.0, 100.0)
+
+
+@dataclass(frozen=True)
+class AntHealth:
+    """Ant-v5 health: the state is finite and torso z = qpos[2] in `z_range` (closed interval)."""
+
+    z_range: tuple[float, float] = (0.2, 1.0)
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """One robot: its model, the Gymnasium v5 reward/observation/termination constants and the RAP facts.
+
+    Attributes:
+        name: the short name used on the command line (`hopper`).
+        gymnasium_id: the Gymnasium environment this robot reproduces step for step (`Hopper-v5`).
+        xml_file: model file from Gymnasium's assets folder.
+        frame_skip: physics steps per agent step (REFERENCE 4).
+        qpos_skip: leading qpos entries left out of the observation (x, or x and y for Ant).
+        qvel_clip: Hopper clips qvel to +-10 in its observation; None for no clipping.
+        forward_reward_weight, ctrl_cost_weight, healthy_reward, contact_cost_weight: reward constants.
+        contact_force_range: Ant-v5 clips cfrc_ext to this range inside the contact cost.
+        forward_body: None to measure forward progress on qpos[0] (Hopper, HalfCheetah); a body name to
+            measure it on that body's xpos (Ant-v5's `main_body`), which after mj_step lags one substep.
+        health: the termination rule, or None for a robot that never terminates (HalfCheetah).
+        reset_noise: the reset distribution.
+        adversary_strength: eps, the bound on each adversary action entry (REFERENCE 1: the values used for
+            the published runs, not the paper text's 0.25 for all).
+        mass_range: torso-mass scale range of the validation grid (REFERENCE 3).
+        friction_range: all-geom friction scale range of the validation grid and holdouts.
+        friction_ranges: named alternative friction ranges (HalfCheetah's "bad" as released, and "good").
+        holdouts: test name -> geom indices that get the range's maximum friction (REFERENCE 3).
+        torso_body: the body whose mass the grid scales.
+    """
+
+    name: str
+    gymnasium_id: str
+    xml_file: str
+    frame_skip: int
+    qpos_skip: int
+    qvel_clip: float | None
+    forward_reward_weight: float
+    ctrl_cost_weight: float
+    healthy_reward: float
+    contact_cost_weight: float
+    contact_force_range: tuple[float, float]
+    forward_body: str | None
+    health: HopperHealth | AntHealth | None
+    reset_noise: ResetNoise
+    adversary_strength: float
+    mass_range: tuple[float, float]
+    friction_range: tuple[float, float]
+    friction_ranges: tuple[tuple[str, tuple[float, float]], ...]
+    holdouts: tuple[tuple[str, tuple[int, ...]], ...]
+    torso_body: str = "torso"
+    max_episode_steps: int = 1000
+
+    @property
+    def xml_path(self) -> str:
+        return gymnasium_asset_path(self.xml_file)
+
+    @property
+    def uses_contact_forces(self) -> bool:
+        """Whether the reward reads cfrc_ext, which only mj_rnePostConstraint after the step computes."""
+        return self.contact_cost_weight != 0.0
+
+    def holdout_geoms(self, test: str) -> tuple[int, ...]:
+        table = dict(self.holdouts)
+        if test not in table:
+            raise ValueError(f"unknown holdout test {test!r} for {self.name}; choose one of {', '.join(table)}")
+        return table[test]
+
+    def named_friction_range(self, range_name: str | None) -> tuple[float, float]:
+        """The friction range called `range_name` ("good"/"bad" for HalfCheetah), or the default one."""
+        if range_name is None:
+            return self.friction_range
+        table = dict(self.friction_ranges)
+        if range_name not in table:
+            choices = ", ".join(table) or "none (this robot has a single friction range)"
+            raise ValueError(f"unknown friction range {range_name!r} for {self.name}; choose one of {choices}")
+        return table[range_name]
+
+    def load_model(self) -> mujoco.MjModel:
+        """The nominal model, compiled fresh from Gymnasium's asset (the caller may change it)."""
+        return mujoco.MjModel.from_xml_path(self.xml_path)
+
+
+def gymnasium_asset_path(xml_file: str) -> str:
+    """Path of a model file shipped in Gymnasium's MuJoCo assets folder."""
+    import gymnasium.envs.mujoco as gym_mujoco  # a data lookup only; the package ships the robot models
+
+    return os.path.join(os.path.dirname(gym_mujoco.__file__), "assets", xml_file)
+
+
+HOPPER = RobotSpec(
+    name="hopper",
+    gymnasium_id="Hopper-v5",
+    xml_file="hopper.xml",
+    frame_skip=4,
+    qpos_skip=1,
+    qvel_clip=10.0,
+    forward_reward_weight=1.0,
+    ctrl_cost_weight=1e-3,
+    healthy_reward=1.0,
+    contact_cost_weight=0.0,
+    contact_force_range=(-1.0, 1.0),
+    forward_body=None,
+    health=HopperHealth(),
+    reset_noise=ResetNoise(scale=5e-3, qvel_distribution="uniform"),
+    adversary_strength=0.25,
+    mass_range=(0.7, 1.3),
+    friction_range=(0.7, 1.3),
+    friction_ranges=(),
+    # geom order: 0 floor, 1 torso, 2 thigh, 3 leg, 4 foot
+    holdouts=(
+        ("A", (1, 3)), ("B", (0, 2)), ("C", (3, 4)), ("D", (0, 1, 2)),
+        ("E", (1, 4)), ("F", (0, 3, 2)), ("G", (4, 0)), ("H", (2, 3)),
+    ),
+)
+
+HALFCHEETAH = RobotSpec(
+    name="halfcheetah",
+    gymnasium_id="HalfCheetah-v5",
+    xml_file="half_cheetah.xml",
+    frame_skip=5,
+    qpos_skip=1,
+    qvel_clip=None,
+    forward_reward_weight=1.0,
+    ctrl_cost_weight=0.1,
+    healthy_reward=0.0,
+    contact_cost_weight=0.0,
+    contact_force_range=(-1.0, 1.0),
+    forward_body=None,
+    health=None,
+    reset_noise=ResetNoise(scale=0.1, qvel_distribution="normal"),
+    adversary_strength=0.10,
+    mass_range=(0.5, 1.5),
+    # the released ("bad") range is the default: it is what produced the published numbers
+    friction_range=(0.1, 0.9),
+    friction_ranges=(("bad", (0.1, 0.9)), ("good", (0.5, 1.5))),
+    # geom order: floor, torso, head, bthigh, bshin, bfoot, fthigh, fshin, ffoot
+    holdouts=(
+        ("A", (1, 2, 6)), ("B", (0, 2, 7)), ("C", (3, 4, 5)), ("D", (0, 1, 2)),
+        ("E", (1, 4, 8)), ("F", (3, 5, 8)), ("G", (3, 6, 7)), ("H", (2, 7, 8)),
+    ),
+)
+
+ANT = RobotSpec(
+    name="ant",
+    gymnasium_id="Ant-v5",
+    xml_file="ant.xml",
+    frame_skip=5,
+    qpos_skip=2,
+    qvel_clip=None,
+    forward_reward_weight=1.0,
+    ctrl_cost_weight=0.5,
+    healthy_reward=1.0,
+    # kept from v5 although the contact forces are left out of the 27-d observation (issue 2)
+    contact_cost_weight=5e-4,
+    contact_force_range=(-1.0, 1.0),
+    forward_body="torso",
+    health=AntHealth(),
+    reset_noise=ResetNoise(scale=0.1, qvel_distribution="normal"),
+    adversary_strength=0.15,
+    mass_range=(0.5, 1.5),
+    friction_range=(0.1, 0.9),
+    friction_ranges=(),
+    # geom order: 0 floor, 1 torso, 2 aux_1, 3 left_leg, 4 left_ankle, 5 aux_2, 6 right_leg,
+    # 7 right_ankle, 8 aux_3, 9 back_leg, 10-13 rest; the released names index bodies, not geoms
+    holdouts=(
+        ("A", (2, 3, 7)), ("B", (1, 3, 8)), ("C", (4, 5, 6)), ("D", (1, 2, 3)),
+        ("E", (2, 5, 9)), ("F", (4, 6, 9)), ("G", (4, 7, 8)), ("H", (3, 8, 9)),
+    ),
+)
+
+ROBOTS: dict[str, RobotSpec] = {robot.name: robot for robot in (HOPPER, HALFCHEETAH, ANT)}
+
+
+def get_robot(name: str | RobotSpec) -> RobotSpec:
+    """The robot called `name` (case-insensitive; Gymnasium ids such as `Hopper-v5` are accepted too)."""
+    if isinstance(name, RobotSpec):
+        return name
+    key = str(name).lower()
+    for robot in ROBOTS.values():
+        if key in (robot.name, robot.gymnasium_id.lower(), f"rap/{robot.gymnasium_id.lower()}"):
+            return robot
+    raise ValueError(f"unknown robot {name!r}; choose one of {', '.join(ROBOTS)}")
+
+
+@functools.lru_cache(maxsize=None)
+def nominal_model(robot_name: str) -> mujoco.MjModel:
+    """A cached nominal model per robot, read-only by convention: dynamics are applied to copies."""
+    return get_robot(robot_name).load_model()

@@ -1,0 +1,282 @@
+"""The batched simulator: N envs of one robot, stepped together, with adversary actions and dynamics changes.
+
+One step (REFERENCE 1, 4):
+
+1. the agent's action `[N, A]` is clipped to [-1, 1] and the adversary's `[N, A]` to [-eps, eps]; the physics
+   receives their **sum**, unclipped (MuJoCo clamps ctrl to the actuators' ctrlrange itself);
+2. every env advances `frame_skip` substeps in C (`rap.sim.physics`);
+3. observation, reward (control cost on the unclipped sum) and termination are computed in numpy over the batch,
+   exactly as Gymnasium's v5 environments compute them for one env;
+4. envs whose episode ended (terminated, or truncated at the time limit, kept apart) are reset in the same step;
+   their final observation is returned beside the first observation of the next episode, and each reset draws
+   the env's next dynamics setting.
+
+The agent's observation is Gymnasium's followed by the previous perturbed action (zeros after a reset).
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from rap.envs.dynamics import DynamicsSampler, DynamicsSetting, FixedDynamics, per_env_samplers
+from rap.envs.robots import AntHealth, HopperHealth, RobotSpec, get_robot, nominal_model
+from rap.sim.physics import make_physics
+
+__all__ = ["BatchStep", "RobotBatch"]
+
+
+@dataclass
+class BatchStep:
+    """What one batched step returns; every array has the env axis first.
+
+    Attributes:
+        obs: `[N, obs_dim]` observation after the step (the next episode's first one where `done`).
+        reward: `[N]` the agent's reward for this step.
+        terminated: `[N]` bool, the episode reached a terminal state (no bootstrap).
+        truncated: `[N]` bool, the episode hit the time limit (bootstrap from `final_obs`).
+        final_obs: `[N, obs_dim]` the last observation of the finished episode where `done`, else equal to `obs`.
+        episode_return, episode_length: `[N]` totals of the finished episode where `done`, else 0.
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    final_obs: np.ndarray
+    episode_return: np.ndarray
+    episode_length: np.ndarray
+
+    @property
+    def done(self) -> np.ndarray:
+        return self.terminated | self.truncated
+
+
+def default_num_threads() -> int:
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
+class RobotBatch:
+    """N envs of one robot stepped together.
+
+    Args:
+        robot: a robot name (`hopper`, `halfcheetah`, `ant`) or a `RobotSpec`.
+        num_envs: N.
+        dynamics: one `DynamicsSetting` or sampler for all envs, or a sequence of N (one per env). A sampler is
+            drawn from at every reset of an env; a fixed setting is applied once.
+        adversary_strength: eps; defaults to the robot's (REFERENCE 1).
+        observe_previous_action: append the previous perturbed action `[A]` to the observation.
+        max_episode_steps: the time limit (1000 in v5).
+        num_threads: physics threads (default: the machine's cores, at most 8).
+        seed: seeds every random draw (reset noise and dynamics samples) of this batch.
+        autoreset: reset finished envs inside `step` (the batch's normal mode); False leaves them to `reset`.
+        backend: "auto", "batch" or "threads" (see `rap.sim.physics`).
+    """
+
+    def __init__(self, robot: str | RobotSpec, num_envs: int, *,
+                 dynamics: DynamicsSetting | DynamicsSampler | Sequence | None = None,
+                 adversary_strength: float | None = None, observe_previous_action: bool = True,
+                 max_episode_steps: int | None = None, num_threads: int | None = None, seed: int | None = None,
+                 autoreset: bool = True, backend: str = "auto"):
+        self.robot = get_robot(robot)
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.num_envs = int(num_envs)
+        strength = self.robot.adversary_strength if adversary_strength is None else float(adversary_strength)
+        if not np.isfinite(strength) or strength < 0:
+            raise ValueError(f"adversary_strength must be >= 0, got {adversary_strength!r}")
+        self.adversary_strength = strength
+        self.max_episode_steps = self.robot.max_episode_steps if max_episode_steps is None else max_episode_steps
+        if self.max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
+        self.observe_previous_action = bool(observe_previous_action)
+        self.autoreset = autoreset
+
+        self.nominal = nominal_model(self.robot.name)
+        model = copy.copy(self.nominal)
+        self.nq, self.nv, self.action_dim = model.nq, model.nv, model.nu
+        self.dt = model.opt.timestep * self.robot.frame_skip
+        self._forward_body = (None if self.robot.forward_body is None
+                              else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.robot.forward_body))
+        self.physics = make_physics(model, self.num_envs, num_threads or default_num_threads(), backend=backend,
+                                    needs_contact_forces=self.robot.uses_contact_forces,
+                                    track_body=self._forward_body)
+        self.gym_obs_dim = self.nq - self.robot.qpos_skip + self.nv
+        self.obs_dim = self.gym_obs_dim + (self.action_dim if self.observe_previous_action else 0)
+
+        self._resolved: dict[DynamicsSetting, tuple[np.ndarray, np.ndarray]] = {}
+        self._samplers = per_env_samplers(dynamics, self.num_envs)
+        for sampler in self._samplers:  # fail now, not at the first reset, on unknown geoms or bodies
+            if isinstance(sampler, FixedDynamics):
+                self._resolve(sampler.setting)
+        self.settings: list[DynamicsSetting] = [FixedDynamics().setting] * self.num_envs
+        self._rng = np.random.default_rng(seed)
+        self._prev_action = np.zeros((self.num_envs, self.action_dim))
+        self._forward_position = np.zeros(self.num_envs)
+        self._episode_return = np.zeros(self.num_envs)
+        self._episode_length = np.zeros(self.num_envs, dtype=np.int64)
+        self._needs_reset = True
+
+    # ----------------------------------------------------------------------------------------------- dynamics
+    def _resolve(self, setting: DynamicsSetting) -> tuple[np.ndarray, np.ndarray]:
+        """Absolute geom_friction `[ngeom, 3]` and body_mass `[nbody]` of a setting (cached)."""
+        if setting not in self._resolved:
+            friction_scale, mass_scale = setting.resolve(self.robot)
+            self._resolved[setting] = (self.nominal.geom_friction * friction_scale[:, None],
+                                       self.nominal.body_mass * mass_scale)
+        return self._resolved[setting]
+
+    def _draw_dynamics(self, ids: np.ndarray, first: bool) -> None:
+        """Give the envs `ids` their next setting; fixed settings are applied only on the first reset."""
+        chosen: dict[int, DynamicsSetting] = {}
+        by_sampler: dict[int, list[int]] = {}
+        for i in ids:
+            sampler = self._samplers[i]
+            if isinstance(sampler, FixedDynamics) and not first:
+                continue
+            by_sampler.setdefault(id(sampler), []).append(int(i))
+        for envs in by_sampler.values():
+            for i, setting in zip(envs, self._samplers[envs[0]].sample(self._rng, len(envs))):
+                chosen[i] = setting
+        if not chosen:
+            return
+        env_ids = np.fromiter(chosen, dtype=np.int64)
+        resolved = [self._resolve(chosen[i]) for i in env_ids]
+        self.physics.set_dynamics(env_ids, np.stack([r[0] for r in resolved]), np.stack([r[1] for r in resolved]))
+        for i in env_ids:
+            self.settings[i] = chosen[i]
+
+    # -------------------------------------------------------------------------------------------------- reset
+    def _reset_envs(self, ids: np.ndarray, first: bool = False) -> None:
+        self._draw_dynamics(ids, first)
+        n = len(ids)
+        noise = self.robot.reset_noise
+        qpos = self.nominal.qpos0 + self._rng.uniform(-noise.scale, noise.scale, size=(n, self.nq))
+        if noise.qvel_distribution == "uniform":
+            qvel = self._rng.uniform(-noise.scale, noise.scale, size=(n, self.nv))
+        else:
+            qvel = noise.scale * self._rng.standard_normal(size=(n, self.nv))
+        self.physics.reset(ids, qpos, qvel)
+        self._prev_action[ids] = 0.0
+        self._episode_return[ids] = 0.0
+        self._episode_length[ids] = 0
+        self._forward_position[ids] = self._read_forward_position()[ids]
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Reset every env (drawing new dynamics); returns the observation `[N, obs_dim]`."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self._reset_envs(np.arange(self.num_envs), first=True)
+        self._needs_reset = False
+        return self.observe()
+
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Set every env's `qpos` `[N, nq]` and `qvel` `[N, nv]`, like Gymnasium's `MujocoEnv.set_state`."""
+        qpos, qvel = np.asarray(qpos, dtype=np.float64), np.asarray(qvel, dtype=np.float64)
+        if qpos.shape != (self.num_envs, self.nq) or qvel.shape != (self.num_envs, self.nv):
+            raise ValueError(f"set_state needs qpos [{self.num_envs}, {self.nq}] and qvel "
+                             f"[{self.num_envs}, {self.nv}], got {qpos.shape} and {qvel.shape}")
+        self.physics.set_state(np.arange(self.num_envs), qpos, qvel)
+        self._forward_position[:] = self._read_forward_position()
+
+    # --------------------------------------------------------------------------------------------- observing
+    def _read_forward_position(self) -> np.ndarray:
+        """`[N]` the coordinate whose change is forward progress: qpos[0], or the forward body's xpos x."""
+        if self._forward_body is None:
+            return self.physics.qpos[:, 0].copy()
+        return self.physics.body_xpos()[:, 0].copy()
+
+    def observe(self) -> np.ndarray:
+        """`[N, obs_dim]`: qpos without the skipped entries, qvel (clipped for Hopper), previous action."""
+        qvel = self.physics.qvel
+        if self.robot.qvel_clip is not None:
+            qvel = np.clip(qvel, -self.robot.qvel_clip, self.robot.qvel_clip)
+        parts = [self.physics.qpos[:, self.robot.qpos_skip:], qvel]
+        if self.observe_previous_action:
+            parts.append(self._prev_action)
+        return np.concatenate(parts, axis=1)
+
+    def _healthy(self) -> np.ndarray:
+        """`[N]` bool, Gymnasium v5's `is_healthy` evaluated over the batch."""
+        qpos, qvel = self.physics.qpos, self.physics.qvel
+        health = self.robot.health
+        if isinstance(health, HopperHealth):
+            lo, hi = health.state_range
+            state_ok = (np.all((lo < qpos[:, 2:]) & (qpos[:, 2:] < hi), axis=1)
+                        & np.all((lo < qvel) & (qvel < hi), axis=1))
+            z, angle = qpos[:, 1], qpos[:, 2]
+            return (state_ok & (health.z_range[0] < z) & (z < health.z_range[1])
+                    & (health.angle_range[0] < angle) & (angle < health.angle_range[1]))
+        if isinstance(health, AntHealth):
+            finite = np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
+            z = qpos[:, 2]
+            return finite & (health.z_range[0] <= z) & (z <= health.z_range[1])
+        return np.ones(self.num_envs, dtype=bool)
+
+    # --------------------------------------------------------------------------------------------------- step
+    def compose_action(self, agent_action: np.ndarray, adversary_action: np.ndarray | None) -> np.ndarray:
+        """REFERENCE 1: clip(agent, -1, 1) + clip(adversary, -eps, eps), not clipped again: `[N, A]`."""
+        agent_action = np.asarray(agent_action, dtype=np.float64)
+        if agent_action.shape != (self.num_envs, self.action_dim):
+            raise ValueError(f"agent actions must be [{self.num_envs}, {self.action_dim}], got {agent_action.shape}")
+        action = np.clip(agent_action, -1.0, 1.0)
+        if adversary_action is not None:
+            adversary_action = np.asarray(adversary_action, dtype=np.float64)
+            if adversary_action.shape != action.shape:
+                raise ValueError(f"adversary actions must be [{self.num_envs}, {self.action_dim}], "
+                                 f"got {adversary_action.shape}")
+            eps = self.adversary_strength
+            action = action + np.clip(adversary_action, -eps, eps)
+        return action
+
+    def step(self, agent_action: np.ndarray, adversary_action: np.ndarray | None = None) -> BatchStep:
+        """Advance every env by one agent step; see the module docstring for the order of things."""
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
+        action = self.compose_action(agent_action, adversary_action)
+        robot = self.robot
+
+        self.physics.step(action, robot.frame_skip)
+
+        forward_position = self._read_forward_position()
+        forward_velocity = (forward_position - self._forward_position) / self.dt
+        self._forward_position = forward_position
+        # the control cost is on the perturbed, unclipped sum (REFERENCE 1)
+        reward = robot.forward_reward_weight * forward_velocity - robot.ctrl_cost_weight * np.sum(action**2, axis=1)
+        if robot.health is not None:
+            healthy = self._healthy()
+            reward = reward + robot.healthy_reward * healthy
+            terminated = ~healthy
+        else:
+            terminated = np.zeros(self.num_envs, dtype=bool)
+        if robot.uses_contact_forces:
+            lo, hi = robot.contact_force_range
+            contact = np.clip(self.physics.cfrc_ext(), lo, hi)
+            reward = reward - robot.contact_cost_weight * np.sum(contact**2, axis=(1, 2))
+
+        self._prev_action = action
+        self._episode_return += reward
+        self._episode_length += 1
+        truncated = self._episode_length >= self.max_episode_steps
+        obs = self.observe()
+        done = terminated | truncated
+        episode_return = np.where(done, self._episode_return, 0.0)
+        episode_length = np.where(done, self._episode_length, 0)
+        final_obs = obs
+        if done.any():
+            final_obs = obs.copy()
+            if self.autoreset:
+                ids = np.flatnonzero(done)
+                self._reset_envs(ids)
+                obs[ids] = self.observe()[ids]
+            else:
+                self._needs_reset = True
+        return BatchStep(obs, reward, terminated, truncated, final_obs, episode_return, episode_length)
+
+    def close(self) -> None:
+        self.physics.close()

@@ -1,0 +1,182 @@
+"""Physics backends: N copies of one MuJoCo model, stepped together in C.
+
+Two backends share one small interface, because no single MuJoCo entry point is both exact and complete here:
+
+- `BatchPhysics` uses MuJoCo's own batch stepper, `mujoco.batch.Batch`. Its state rows carry the constraint
+  solver's warm start (`qacc_warmstart`), so it is bit-identical to one `MjData` per env stepped with `mj_step`
+  (REFERENCE 7: `mujoco.rollout` zeroes the warm start, and HalfCheetah and Ant then drift from Gymnasium), and
+  per-env dynamics are per-simulation model fields (`Batch.expand`). It is the default and the fastest.
+- `ThreadedPhysics` keeps one `MjModel`/`MjData` per env and steps them from a thread pool with
+  `mujoco.mj_step` (which releases the GIL), followed by `mj_rnePostConstraint`. Gymnasium's Ant-v5 reward reads
+  `cfrc_ext` computed by that call after the step, which `mujoco.batch` does not compute; so robots whose reward
+  uses contact forces (Ant) run here. It is also the reference the batch backend is tested against.
+
+Arrays named `qpos`, `qvel` are `[N, nq]`, `[N, nv]` float64 and always describe the current state.
+"""
+
+from __future__ import annotations
+
+import copy
+from concurrent.futures import ThreadPoolExecutor
+
+import mujoco
+import numpy as np
+from mujoco.batch import Batch
+
+__all__ = ["BatchPhysics", "ThreadedPhysics", "make_physics"]
+
+
+class BatchPhysics:
+    """N simulations on `mujoco.batch.Batch` with per-simulation geom friction and body mass."""
+
+    needs_post_constraint = False
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, num_threads: int, track_body: int | None = None):
+        self.model = model
+        self.num_envs = num_envs
+        self._batch = Batch(model, nsim=num_envs, nthread=num_threads)
+        self.qpos = self._batch.bind("qpos")
+        self.qvel = self._batch.bind("qvel")
+        self._ctrl = self._batch.bind("ctrl")
+        self._xpos = self._batch.bind("xpos") if track_body is not None else None
+        self._track_body = track_body
+        # per-simulation copies of the two fields dynamics settings change (DESIGN decision 4)
+        self._geom_friction = self._batch.expand("geom_friction")
+        self._body_mass = self._batch.expand("body_mass")
+        self._batch.reset()
+
+    def step(self, ctrl: np.ndarray, nstep: int) -> None:
+        """Apply `ctrl` `[N, nu]` (MuJoCo clamps it to ctrlrange) and advance every env by `nstep` substeps."""
+        self._ctrl[:] = ctrl
+        self._batch.step(nstep=nstep)
+
+    def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """`mj_resetData`, then set `qpos` `[n, nq]`, `qvel` `[n, nv]` and run `mj_forward` (Gymnasium's reset)."""
+        self._batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
+        self.set_state(ids, qpos, qvel)
+
+    def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Gymnasium's `MujocoEnv.set_state` for the envs `ids`: write qpos/qvel, then `mj_forward`."""
+        self.qpos[ids] = qpos
+        self.qvel[ids] = qvel
+        self._batch.forward(ids)
+
+    def set_dynamics(self, ids: np.ndarray, geom_friction: np.ndarray, body_mass: np.ndarray) -> None:
+        """Per-env `geom_friction` `[n, ngeom, 3]` and `body_mass` `[n, nbody]` (absolute values)."""
+        self._geom_friction[ids] = geom_friction
+        self._body_mass[ids] = body_mass
+
+    def body_xpos(self) -> np.ndarray:
+        """`[N, 3]` xpos of the tracked body, as left by the last call (one substep behind after a step)."""
+        return self._xpos[:, self._track_body]
+
+    def cfrc_ext(self) -> np.ndarray:
+        raise NotImplementedError("BatchPhysics does not compute cfrc_ext; use ThreadedPhysics")
+
+    def close(self) -> None:
+        self._batch = None
+
+
+class ThreadedPhysics:
+    """N `MjModel`/`MjData` pairs stepped by `mj_step` + `mj_rnePostConstraint` on a thread pool."""
+
+    needs_post_constraint = True
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, num_threads: int, track_body: int | None = None,
+                 post_constraint: bool = True):
+        self.model = model
+        self.num_envs = num_envs
+        self._models = [copy.copy(model) for _ in range(num_envs)]
+        self._datas = [mujoco.MjData(m) for m in self._models]
+        self._post_constraint = post_constraint
+        self._track_body = 0 if track_body is None else track_body
+        self.qpos = np.zeros((num_envs, model.nq))
+        self.qvel = np.zeros((num_envs, model.nv))
+        self._xpos = np.zeros((num_envs, 3))
+        self._cfrc_ext = np.zeros((num_envs, model.nbody, 6))
+        # contiguous chunks, one per thread; the calling thread runs the first
+        num_threads = max(1, min(num_threads, num_envs))
+        bounds = np.linspace(0, num_envs, num_threads + 1).astype(int)
+        self._chunks = [range(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        self._pool = ThreadPoolExecutor(num_threads - 1) if num_threads > 1 else None
+        for i in range(num_envs):
+            mujoco.mj_forward(self._models[i], self._datas[i])
+            self._read(i)
+
+    def _read(self, i: int) -> None:
+        d = self._datas[i]
+        self.qpos[i] = d.qpos
+        self.qvel[i] = d.qvel
+        self._xpos[i] = d.xpos[self._track_body]
+        if self._post_constraint:
+            self._cfrc_ext[i] = d.cfrc_ext
+
+    def _step_chunk(self, envs: range, ctrl: np.ndarray, nstep: int) -> None:
+        for i in envs:
+            m, d = self._models[i], self._datas[i]
+            d.ctrl[:] = ctrl[i]
+            mujoco.mj_step(m, d, nstep)
+            if self._post_constraint:
+                # Gymnasium v5 computes cfrc_ext (Ant's contact cost) with this call after every step
+                mujoco.mj_rnePostConstraint(m, d)
+            self._read(i)
+
+    def step(self, ctrl: np.ndarray, nstep: int) -> None:
+        """Apply `ctrl` `[N, nu]` and advance every env by `nstep` substeps."""
+        if self._pool is None:
+            self._step_chunk(self._chunks[0], ctrl, nstep)
+            return
+        futures = [self._pool.submit(self._step_chunk, c, ctrl, nstep) for c in self._chunks[1:]]
+        self._step_chunk(self._chunks[0], ctrl, nstep)
+        for f in futures:
+            f.result()
+
+    def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        for k, i in enumerate(ids):
+            mujoco.mj_resetData(self._models[i], self._datas[i])
+        self.set_state(ids, qpos, qvel)
+
+    def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        for k, i in enumerate(ids):
+            m, d = self._models[i], self._datas[i]
+            d.qpos[:] = qpos[k]
+            d.qvel[:] = qvel[k]
+            mujoco.mj_forward(m, d)
+            if self._post_constraint:
+                mujoco.mj_rnePostConstraint(m, d)
+            self._read(i)
+
+    def set_dynamics(self, ids: np.ndarray, geom_friction: np.ndarray, body_mass: np.ndarray) -> None:
+        for k, i in enumerate(ids):
+            self._models[i].geom_friction[:] = geom_friction[k]
+            self._models[i].body_mass[:] = body_mass[k]
+
+    def body_xpos(self) -> np.ndarray:
+        return self._xpos
+
+    def cfrc_ext(self) -> np.ndarray:
+        """`[N, nbody, 6]` external contact forces after the last step (as Gymnasium v5 computes them)."""
+        return self._cfrc_ext
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+
+BACKENDS = ("auto", "batch", "threads")
+
+
+def make_physics(model: mujoco.MjModel, num_envs: int, num_threads: int, *, backend: str,
+                 needs_contact_forces: bool, track_body: int | None):
+    """The backend called `backend`; "auto" takes the batch stepper unless the reward needs contact forces."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown physics backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if backend == "auto":
+        backend = "threads" if needs_contact_forces else "batch"
+    if backend == "batch":
+        if needs_contact_forces:
+            raise ValueError("this robot's reward reads contact forces (cfrc_ext) after the step, which "
+                             "mujoco.batch does not compute; use backend='threads' or 'auto'")
+        return BatchPhysics(model, num_envs, num_threads, track_body)
+    return ThreadedPhysics(model, num_envs, num_threads, track_body, post_constraint=needs_contact_forces)
