@@ -82,19 +82,22 @@ class DynamicsSetting:
         """The torso mass scale for tables: the first listed body's scale, 1.0 when none is listed."""
         return float(self.body_mass_scales[0][1]) if self.body_mass_scales else 1.0
 
-    def resolve(self, robot: RobotSpec | str) -> tuple[np.ndarray, np.ndarray]:
-        """Per-geom friction scale `[ngeom]` and per-body mass scale `[nbody]` for `robot`'s model.
+    def resolve(self, robot: RobotSpec | str | mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+        """Per-geom friction scale `[ngeom]` and per-body mass scale `[nbody]` for a robot's (or any) model.
 
         Raises ValueError naming the valid geoms or bodies when a name or index is unknown.
         """
-        robot = get_robot(robot)
-        model = nominal_model(robot.name)
+        if isinstance(robot, mujoco.MjModel):
+            model, label = robot, "this model"
+        else:
+            robot = get_robot(robot)
+            model, label = nominal_model(robot.name), robot.name
         friction = np.full(model.ngeom, self.friction_scale)
         for key, scale in self.geom_friction_scales:
-            friction[_object_id(model, mujoco.mjtObj.mjOBJ_GEOM, key, robot.name)] = scale
+            friction[_object_id(model, mujoco.mjtObj.mjOBJ_GEOM, key, label)] = scale
         mass = np.ones(model.nbody)
         for key, scale in self.body_mass_scales:
-            mass[_object_id(model, mujoco.mjtObj.mjOBJ_BODY, key, robot.name)] = scale
+            mass[_object_id(model, mujoco.mjtObj.mjOBJ_BODY, key, label)] = scale
         return friction, mass
 
     def renamed(self, name: str) -> DynamicsSetting:

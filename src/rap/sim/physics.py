@@ -66,6 +66,10 @@ class BatchPhysics:
         self._geom_friction[ids] = geom_friction
         self._body_mass[ids] = body_mass
 
+    def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of every env's geom_friction `[N, ngeom, 3]` and body_mass `[N, nbody]`."""
+        return self._geom_friction.copy(), self._body_mass.copy()
+
     def body_xpos(self) -> np.ndarray:
         """`[N, 3]` xpos of the tracked body, as left by the last call (one substep behind after a step)."""
         return self._xpos[:, self._track_body]
@@ -132,7 +136,7 @@ class ThreadedPhysics:
             f.result()
 
     def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        for k, i in enumerate(ids):
+        for i in ids:
             mujoco.mj_resetData(self._models[i], self._datas[i])
         self.set_state(ids, qpos, qvel)
 
@@ -150,6 +154,11 @@ class ThreadedPhysics:
         for k, i in enumerate(ids):
             self._models[i].geom_friction[:] = geom_friction[k]
             self._models[i].body_mass[:] = body_mass[k]
+
+    def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of every env's geom_friction `[N, ngeom, 3]` and body_mass `[N, nbody]`."""
+        return (np.stack([m.geom_friction for m in self._models]),
+                np.stack([m.body_mass for m in self._models]))
 
     def body_xpos(self) -> np.ndarray:
         return self._xpos

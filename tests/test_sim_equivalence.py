@@ -1,0 +1,72 @@
+"""The batched simulator against Gymnasium's own v5 environments, step for step (issue 2, DESIGN decision 1).
+
+From identical states and identical action sequences, observation (without the previous action), reward and
+the terminated/truncated flags must agree to 1e-6 for every step, across resets, nominal and with a changed
+dynamics setting applied to the Gymnasium env's model the same way.
+"""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from rap.envs import DynamicsSetting, apply_dynamics, get_robot
+from rap.envs.robots import nominal_model
+from rap.sim import RobotBatch
+
+SETTINGS = {
+    "nominal": DynamicsSetting(),
+    "changed": DynamicsSetting.scaled(friction=0.75, torso_mass=1.25),
+    "holdout": DynamicsSetting(name="A", friction_scale=0.6, geom_friction_scales=((1, 1.4), (3, 1.4))),
+}
+
+
+def gymnasium_env(robot, setting):
+    kwargs = {"include_cfrc_ext_in_observation": False} if robot.name == "ant" else {}
+    env = gym.make(robot.gymnasium_id, **kwargs)
+    friction, mass = setting.resolve(robot)
+    apply_dynamics(env.unwrapped.model, nominal_model(robot.name), friction, mass)
+    return env
+
+
+def copy_state(sim, i, env):
+    env.unwrapped.set_state(sim.physics.qpos[i].copy(), sim.physics.qvel[i].copy())
+
+
+@pytest.mark.parametrize("robot_name,backend", [("hopper", "auto"), ("halfcheetah", "auto"), ("ant", "auto"),
+                                                ("hopper", "threads")])
+@pytest.mark.parametrize("setting_name", list(SETTINGS))
+def test_matches_gymnasium_step_for_step(robot_name, backend, setting_name):
+    robot = get_robot(robot_name)
+    setting = SETTINGS[setting_name]
+    num_envs, num_steps = 2, 600
+    # a short time limit for HalfCheetah, which never terminates, so that resets are crossed too
+    limit = 250 if robot_name == "halfcheetah" else None
+    sim = RobotBatch(robot, num_envs, dynamics=setting, seed=3, backend=backend, observe_previous_action=False,
+                     max_episode_steps=limit)
+    sim.reset()
+    envs = [gymnasium_env(robot, setting) for _ in range(num_envs)]
+    for i, env in enumerate(envs):
+        env.reset(seed=i)
+        copy_state(sim, i, env)
+    rng = np.random.default_rng(7)
+    resets = 0
+    steps_since_reset = np.zeros(num_envs, dtype=int)
+    for t in range(num_steps):
+        # actions outside [-1, 1] check that both sides clip identically
+        actions = rng.uniform(-1.2, 1.2, size=(num_envs, sim.action_dim))
+        result = sim.step(actions)
+        for i, env in enumerate(envs):
+            obs, reward, terminated, truncated, _ = env.step(np.clip(actions[i], -1, 1))
+            steps_since_reset[i] += 1
+            if limit is not None:
+                truncated = steps_since_reset[i] >= limit
+            np.testing.assert_allclose(result.final_obs[i], obs, atol=1e-6, rtol=0, err_msg=f"step {t} env {i}")
+            assert abs(result.reward[i] - reward) < 1e-6, (t, i, result.reward[i], reward)
+            assert result.terminated[i] == terminated, (t, i)
+            assert result.truncated[i] == truncated, (t, i)
+            if terminated or truncated:
+                resets += 1
+                steps_since_reset[i] = 0
+                env.reset()
+                copy_state(sim, i, env)
+    assert resets >= 2, "the comparison must cross resets"
