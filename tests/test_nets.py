@@ -107,7 +107,8 @@ def test_running_mean_std_matches_numpy_per_member():
     # Uneven updates: member 2 is absent from the first batch, member 0 has a single row in the second.
     for member_index in ([0, 1, 1, 0, 1], [1, 2, 2, 0, 2, 2, 1], [2] * 9 + [0, 1]):
         member_index = np.array(member_index)
-        x = rng.normal(loc=member_index[:, None] * 3.0, scale=1.0 + member_index[:, None], size=(len(member_index), dim))
+        spread = member_index[:, None]
+        x = rng.normal(loc=3.0 * spread, scale=1.0 + spread, size=(len(member_index), dim))
         filters.update(torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(member_index))
         for row, member in zip(x.astype(np.float32), member_index):
             seen[member].append(row)

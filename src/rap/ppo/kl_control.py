@@ -13,6 +13,8 @@ def update_kl_coef(kl_coef: torch.Tensor, kl: torch.Tensor, kl_target: float) ->
     (a member that had no samples) fails both tests and so leaves that member's coefficient unchanged.
     """
     if kl_coef.shape != kl.shape:
-        raise ValueError(f"kl_coef and kl must have the same shape [P], got {tuple(kl_coef.shape)} and {tuple(kl.shape)}")
+        raise ValueError(
+            f"kl_coef and kl must have the same shape [P], got {tuple(kl_coef.shape)} and {tuple(kl.shape)}"
+        )
     grown = torch.where(kl > 2.0 * kl_target, kl_coef * 1.5, kl_coef)
     return torch.where(kl < 0.5 * kl_target, kl_coef * 0.5, grown)

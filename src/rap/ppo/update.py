@@ -19,18 +19,22 @@ BATCH_KEYS = ("obs", "actions", "log_probs", "advantages", "returns", "values", 
 _ADVANTAGE_STD_FLOOR = 1e-4
 
 
-def _check_batch(batch: dict[str, torch.Tensor], num_members: int) -> int:
+def _check_batch(batch: dict[str, torch.Tensor], num_members: int) -> None:
     missing = [key for key in BATCH_KEYS if key not in batch]
     if missing:
         raise ValueError(f"batch is missing {missing}; ppo_update needs {list(BATCH_KEYS)}")
     num_samples = batch["obs"].shape[0]
+    if num_samples == 0:
+        raise ValueError("batch has no samples")
     wrong = [f"{key} {tuple(batch[key].shape)}" for key in BATCH_KEYS if batch[key].shape[0] != num_samples]
     if wrong:
         raise ValueError(f"every batch entry must have N={num_samples} rows (as obs); got {wrong}")
     member_index = batch["member_index"]
     if member_index.dtype != torch.long or member_index.min() < 0 or member_index.max() >= num_members:
-        raise ValueError(f"member_index must be long in [0, {num_members}); got {member_index.dtype}")
-    return num_samples
+        raise ValueError(
+            f"member_index must be long in [0, {num_members}); got {member_index.dtype} in "
+            f"[{int(member_index.min())}, {int(member_index.max())}]"
+        )
 
 
 def _normalize_advantages(advantages: torch.Tensor, member_index: torch.Tensor, num_members: int) -> torch.Tensor:

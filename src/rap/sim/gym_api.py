@@ -29,7 +29,6 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from rap.envs.robots import ROBOTS
 from rap.sim.batched import BatchStep, RobotBatch
 
 __all__ = ["RapEnv", "RapVectorEnv", "register_envs"]
@@ -48,7 +47,10 @@ class RapVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
-    def __init__(self, robot: str, num_envs: int, *, adversary: Adversary | None = None, **batch_options):
+    def __init__(self, robot: str, num_envs: int, *, adversary: Adversary | None = None,
+                 render_mode: str | None = None, **batch_options):
+        if render_mode is not None:
+            raise ValueError("rap's batched envs do not render; use Gymnasium's own env with RobustnessWrapper")
         self.sim = RobotBatch(robot, num_envs, **batch_options)
         self.adversary = adversary
         self.num_envs = self.sim.num_envs
@@ -93,7 +95,10 @@ class RapEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, robot: str, *, adversary: Adversary | None = None, **batch_options):
+    def __init__(self, robot: str, *, adversary: Adversary | None = None, render_mode: str | None = None,
+                 **batch_options):
+        if render_mode is not None:
+            raise ValueError("rap's envs do not render; use Gymnasium's own env with RobustnessWrapper")
         batch_options.setdefault("num_threads", 1)
         self.sim = RobotBatch(robot, 1, autoreset=False, **batch_options)
         self.adversary = adversary
@@ -123,26 +128,8 @@ class RapEnv(gym.Env):
         self.sim.close()
 
 
-def _make_env(robot: str):
-    def make(**kwargs) -> RapEnv:
-        kwargs.pop("render_mode", None)
-        return RapEnv(robot, **kwargs)
-    return make
-
-
-def _make_vector_env(robot: str):
-    def make(num_envs: int = 1, **kwargs) -> RapVectorEnv:
-        kwargs.pop("render_mode", None)
-        return RapVectorEnv(robot, num_envs, **kwargs)
-    return make
-
-
 def register_envs() -> None:
-    """Register `rap/Hopper-v5`, `rap/HalfCheetah-v5` and `rap/Ant-v5` (idempotent)."""
-    for robot in ROBOTS.values():
-        env_id = f"rap/{robot.gymnasium_id}"
-        if env_id in gym.registry:
-            continue
-        # the time limit lives in the simulator (truncated is its own flag), so Gymnasium adds no TimeLimit
-        gym.register(id=env_id, entry_point=_make_env(robot.name), vector_entry_point=_make_vector_env(robot.name),
-                     disable_env_checker=True, order_enforce=False)
+    """Register `rap/Hopper-v5`, `rap/HalfCheetah-v5` and `rap/Ant-v5` (idempotent; `import rap` does it)."""
+    import rap
+
+    rap.register_envs()

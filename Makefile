@@ -1,0 +1,31 @@
+# Everything runs in a project virtual environment, .venv, that `make setup` creates.
+# torch is installed first and pinned to its CPU build, so that the project's own requirement (torch>=2.4) is
+# already satisfied and never pulls a multi-GB CUDA build.
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+TORCH  ?= torch==2.13.0
+
+.PHONY: setup demo test bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet $(TORCH)
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+# the main job at a small default scale
+demo: setup
+	$(VENV)/bin/rap simulate --env hopper --num-envs 64 --steps 500
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(PY) benchmarks/sim_throughput.py
+
+clean:
+	rm -rf $(VENV) build src/*.egg-info

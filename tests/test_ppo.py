@@ -1,0 +1,267 @@
+"""PPO pure functions: GAE by hand, time-limit bootstrapping, the clipped loss, per-member clipping and update."""
+
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from rap.nets import PopulationGaussianPolicy, PopulationMLP, PopulationValue
+from rap.ppo import (
+    BATCH_KEYS,
+    clip_grad_norm_per_member,
+    compute_gae,
+    ppo_losses,
+    ppo_update,
+    update_kl_coef,
+)
+
+torch.set_num_threads(1)
+
+# Two envs, four steps, gamma 0.5.
+# env 0: truncated at t=1 (final observation's value 10, not the next episode's first value 6), terminated at t=3.
+# env 1: terminated at t=0; the rollout ends mid-episode at t=3 and bootstraps from next_values[3] = 2.
+GAMMA = 0.5
+REWARDS = torch.tensor([[1.0, 1.0], [2.0, 1.0], [3.0, 1.0], [4.0, 1.0]])
+VALUES = torch.tensor([[2.0, 1.0], [4.0, 1.0], [6.0, 1.0], [8.0, 1.0]])
+NEXT_VALUES = torch.tensor([[4.0, 50.0], [10.0, 1.0], [8.0, 1.0], [100.0, 2.0]])
+TERMINATED = torch.tensor([[False, True], [False, False], [False, False], [True, False]])
+TRUNCATED = torch.tensor([[False, False], [True, False], [False, False], [False, False]])
+# deltas, r + 0.5 * (1 - term) * next_value - value:
+#   env 0: 1 + 2 - 2 = 1,  2 + 5 - 4 = 3,  3 + 4 - 6 = 1,  4 + 0 - 8 = -4
+#   env 1: 1 + 0 - 1 = 0,  1 + .5 - 1 = .5,  .5,  1 + 1 - 1 = 1
+# A_t = delta_t + 0.5 * lambda * (1 - done_t) * A_{t+1}, cut after t=1 and t=3 (env 0) and t=0 (env 1).
+EXPECTED_ADVANTAGES = {
+    0.0: [[1.0, 0.0], [3.0, 0.5], [1.0, 0.5], [-4.0, 1.0]],
+    # factor 0.25: env 0 A2 = 1 + .25 * -4 = 0, A0 = 1 + .25 * 3; env 1 A2 = .5 + .25, A1 = .5 + .25 * .75
+    0.5: [[1.75, 0.0], [3.0, 0.6875], [0.0, 0.75], [-4.0, 1.0]],
+    # factor 0.5: env 0 A2 = 1 - 2, A0 = 1 + 1.5; env 1 A2 = .5 + .5, A1 = .5 + .5
+    1.0: [[2.5, 0.0], [3.0, 1.0], [-1.0, 1.0], [-4.0, 1.0]],
+}
+
+
+@pytest.mark.parametrize("gae_lambda", [0.0, 0.5, 1.0])
+def test_gae_by_hand(gae_lambda):
+    advantages, returns = compute_gae(REWARDS, VALUES, NEXT_VALUES, TERMINATED, TRUNCATED, GAMMA, gae_lambda)
+    expected = torch.tensor(EXPECTED_ADVANTAGES[gae_lambda])
+    torch.testing.assert_close(advantages, expected)
+    torch.testing.assert_close(returns, expected + VALUES)
+
+
+def test_gae_lambda_one_is_the_bootstrapped_discounted_return():
+    _, returns = compute_gae(REWARDS, VALUES, NEXT_VALUES, TERMINATED, TRUNCATED, GAMMA, 1.0)
+    assert returns[0, 0] == 1.0 + 0.5 * 2.0 + 0.25 * 10.0  # truncated at t=1: bootstrap the final value
+    assert returns[1, 1] == 1.0 + 0.5 * 1.0 + 0.25 * 1.0 + 0.125 * 2.0  # rollout end: bootstrap next_values
+
+
+def test_gae_truncation_as_termination_drops_the_bootstrap():
+    # The released code's behaviour (REFERENCE 2): pass terminated | truncated as terminated.
+    advantages, _ = compute_gae(REWARDS, VALUES, NEXT_VALUES, TERMINATED | TRUNCATED, TRUNCATED, GAMMA, 0.0)
+    assert advantages[1, 0] == 2.0 - 4.0
+
+
+def fitted_value_under_time_limit(truncation_bootstraps: bool) -> float:
+    """Fit V of a single-state, reward-1 problem cut by a 50-step time limit, by iterating GAE returns."""
+    gamma, gae_lambda, time_limit, rollout_len, num_envs = 0.9, 0.95, 50, 64, 4
+    episode_step = torch.tensor([0, 13, 26, 39])  # envs out of phase; episodes straddle rollouts
+    value = 0.0
+    for _ in range(200):
+        truncated = torch.zeros(rollout_len, num_envs, dtype=torch.bool)
+        for t in range(rollout_len):
+            episode_step = episode_step + 1
+            truncated[t] = episode_step == time_limit
+            episode_step = torch.where(truncated[t], 0, episode_step)
+        # The single state never terminates; the final observation is that state again, with value V.
+        values = torch.full((rollout_len, num_envs), value)
+        terminated = truncated if not truncation_bootstraps else torch.zeros_like(truncated)
+        _, returns = compute_gae(
+            torch.ones(rollout_len, num_envs), values, values, terminated, truncated, gamma, gae_lambda
+        )
+        value = returns.mean().item()
+    return value
+
+
+def test_time_limit_bootstrap_reaches_the_infinite_horizon_value():
+    assert fitted_value_under_time_limit(truncation_bootstraps=True) == pytest.approx(1.0 / (1.0 - 0.9), rel=0.02)
+
+
+def test_time_limit_as_termination_stays_at_the_truncated_returns():
+    # Average over the 50 steps of an episode of the discounted sum left to the limit: 10 * (1 - 0.9^k).
+    truncated_average = sum(10.0 * (1.0 - 0.9**k) for k in range(1, 51)) / 50  # 8.21
+    value = fitted_value_under_time_limit(truncation_bootstraps=False)
+    assert value < 9.0
+    assert value == pytest.approx(truncated_average, rel=0.03)
+
+
+def test_clipped_surrogate_and_value_clipping_by_hand():
+    # Samples 0, 1 belong to member 0; 2, 3 to member 1. clip_coef 0.2.
+    ratios = torch.tensor([1.5, 0.5, 1.1, 0.5])
+    advantages = torch.tensor([1.0, -1.0, 2.0, 1.0])
+    # min(ratio * A, clip(ratio) * A): 1.2 (clipped), -0.8 (clipped), 2.2, 0.5 (unclipped is smaller)
+    new_values = torch.tensor([3.0, 0.5, 1.0, 1.0])
+    old_values = torch.tensor([0.0, 0.0, 1.0, 1.0])
+    returns = torch.tensor([4.0, 0.0, 2.0, 1.0])
+    # vf_clip 1: sample 0 clipped prediction 1 -> max((3-4)^2, (1-4)^2) = 9; sample 1 max(.25, .25) = .25;
+    # samples 2, 3 unchanged: 1, 0.
+    entropy = torch.tensor([1.0, 3.0, 0.5, 0.5])
+    kl = torch.tensor([0.2, 0.4, 0.0, 0.1])
+    old_log_prob = torch.tensor([-1.0, -2.0, -0.5, 0.3])
+    member_index = torch.tensor([0, 0, 1, 1])
+    common = dict(
+        member_index=member_index, num_members=2, clip_coef=0.2, vf_coef=0.5, entropy=entropy, ent_coef=0.01, kl=kl
+    )
+    losses, diagnostics = ppo_losses(
+        old_log_prob + ratios.log(), old_log_prob, advantages, new_values, old_values, returns,
+        vf_clip=1.0, kl_coef=torch.tensor([2.0, 0.0]), **common,
+    )
+    torch.testing.assert_close(diagnostics["policy_loss"], torch.tensor([-(1.2 - 0.8) / 2, -(2.2 + 0.5) / 2]))
+    torch.testing.assert_close(diagnostics["value_loss"], torch.tensor([(9.0 + 0.25) / 2, 0.5]))
+    torch.testing.assert_close(diagnostics["clip_fraction"], torch.tensor([1.0, 0.5]))
+    torch.testing.assert_close(diagnostics["kl"], torch.tensor([0.3, 0.05]))
+    expected = torch.tensor([
+        -0.2 + 0.5 * 4.625 - 0.01 * 2.0 + 2.0 * 0.3,
+        -1.35 + 0.5 * 0.5 - 0.01 * 0.5 + 0.0 * 0.05,
+    ])
+    torch.testing.assert_close(losses, expected)
+
+    _, unclipped = ppo_losses(
+        old_log_prob + ratios.log(), old_log_prob, advantages, new_values, old_values, returns,
+        vf_clip=None, kl_coef=None, **common,
+    )
+    torch.testing.assert_close(unclipped["value_loss"], torch.tensor([(1.0 + 0.25) / 2, 0.5]))
+
+
+def test_member_without_samples_gets_zero_loss_and_nan_diagnostics():
+    ones = torch.ones(3)
+    losses, diagnostics = ppo_losses(
+        ones, ones, ones, ones, ones, ones, member_index=torch.tensor([0, 0, 2]), num_members=3,
+        clip_coef=0.2, vf_clip=None, vf_coef=1.0, entropy=ones, ent_coef=0.0,
+    )
+    assert losses[1] == 0.0
+    assert math.isnan(diagnostics["policy_loss"][1]) and diagnostics["num_samples"].tolist() == [2, 0, 1]
+
+
+def test_kl_coefficient_rule_per_member():
+    kl_coef = torch.tensor([0.2, 0.2, 0.2, 0.2])
+    kl = torch.tensor([0.03, 0.004, 0.01, float("nan")])  # target 0.01: grow, halve, keep, keep (no samples)
+    torch.testing.assert_close(update_kl_coef(kl_coef, kl, 0.01), torch.tensor([0.3, 0.1, 0.2, 0.2]))
+
+
+def test_per_member_clipping_matches_clip_grad_norm_on_separate_copies():
+    torch.manual_seed(0)
+    num_members, max_norm = 3, 0.5
+    population = PopulationMLP(num_members, 4, 2, (5,))
+    scales = torch.tensor([10.0, 0.01, 1.0])  # member 1 stays below max_norm and must be left as it is
+    (population(torch.randn(num_members, 6, 4)).pow(2).sum((1, 2)) * scales).sum().backward()
+    copies = []
+    for member in range(num_members):
+        member_params = [nn.Parameter(param[member].detach().clone()) for param in population.parameters()]
+        for copy, param in zip(member_params, population.parameters()):
+            copy.grad = param.grad[member].clone()
+        copies.append((member_params, nn.utils.clip_grad_norm_(member_params, max_norm)))
+    norms = clip_grad_norm_per_member(population.parameters(), max_norm, num_members)
+    for member, (member_params, expected_norm) in enumerate(copies):
+        torch.testing.assert_close(norms[member], expected_norm)
+        for copy, param in zip(member_params, population.parameters()):
+            torch.testing.assert_close(param.grad[member], copy.grad)
+    assert norms[1] < max_norm < norms[0]
+
+
+OBS_DIM, ACT_DIM, NUM_MEMBERS = 3, 2, 3
+
+
+def make_member_data(
+    policy: PopulationGaussianPolicy, member: int, num_samples: int, seed: int, zero_advantages: bool = False
+) -> dict:
+    """One member's rollout samples, acted by ``policy`` itself so the stored behaviour distribution is its own."""
+    generator = torch.Generator().manual_seed(seed)
+    obs = torch.randn(num_samples, OBS_DIM, generator=generator)
+    member_index = torch.full((num_samples,), member, dtype=torch.long)
+    with torch.no_grad():
+        draw = policy.sample(obs, member_index, generator=generator)
+    advantages = torch.randn(num_samples, generator=generator)
+    return {
+        "obs": obs,
+        "actions": draw.actions,
+        "log_probs": draw.log_prob,
+        "advantages": torch.zeros(num_samples) if zero_advantages else advantages,
+        "returns": torch.randn(num_samples, generator=generator),
+        "values": torch.zeros(num_samples),
+        "member_index": member_index,
+        "mean": draw.mean,
+        "log_std": draw.log_std,
+    }
+
+
+def run_update(member_0_samples: int, member_0_seed: int) -> tuple[PopulationGaussianPolicy, PopulationValue, dict]:
+    torch.manual_seed(0)
+    policy = PopulationGaussianPolicy(NUM_MEMBERS, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
+    value_fn = PopulationValue(NUM_MEMBERS, OBS_DIM, (8, 8))
+    optimizer = torch.optim.Adam([*policy.parameters(), *value_fn.parameters()], lr=1e-2)
+    # Member 2 has no advantage signal.
+    parts = [
+        make_member_data(policy, 0, member_0_samples, member_0_seed),
+        make_member_data(policy, 1, 20, seed=100),
+        make_member_data(policy, 2, 17, seed=200, zero_advantages=True),
+    ]
+    batch = {key: torch.cat([part[key] for part in parts]) for key in BATCH_KEYS}
+    # Interleave the members, as a rollout stores them, keeping each member's own samples in time order.
+    member_index = batch["member_index"]
+    interleaving = torch.randperm(len(member_index), generator=torch.Generator().manual_seed(member_0_seed))
+    slot_members = member_index[interleaving]
+    order = torch.empty_like(member_index)
+    for member in range(NUM_MEMBERS):
+        order[slot_members == member] = torch.nonzero(member_index == member).squeeze(1)
+    batch = {key: value[order] for key, value in batch.items()}
+    diagnostics = ppo_update(
+        policy, value_fn, optimizer, batch, num_members=NUM_MEMBERS, epochs=3, num_minibatches=4,
+        clip_coef=0.2, vf_clip=100.0, vf_coef=0.5, ent_coef=0.0, kl_coef=torch.full((NUM_MEMBERS,), 0.2),
+        max_grad_norm=0.5, generator=torch.Generator().manual_seed(7),
+    )
+    return policy, value_fn, diagnostics
+
+
+def test_ppo_update_keeps_members_independent():
+    initial_policy, initial_value_fn, _ = run_update(member_0_samples=30, member_0_seed=1)
+    torch.manual_seed(0)
+    untrained_policy = PopulationGaussianPolicy(NUM_MEMBERS, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
+    untrained_value_fn = PopulationValue(NUM_MEMBERS, OBS_DIM, (8, 8))
+    other_policy, other_value_fn, diagnostics = run_update(member_0_samples=30, member_0_seed=2)
+
+    param_triples = [
+        (initial_policy.parameters(), other_policy.parameters(), untrained_policy.parameters()),
+        (initial_value_fn.parameters(), other_value_fn.parameters(), untrained_value_fn.parameters()),
+    ]
+    for first_params, second_params, untrained_params in param_triples:
+        for first, second, untrained in zip(first_params, second_params, untrained_params):
+            assert not torch.equal(first[0], second[0])  # member 0 saw different data
+            assert torch.equal(first[1], second[1])  # member 1 saw the same data: bit-identical weights
+            assert not torch.equal(first[1], untrained[1])
+    # Member 2 had zero advantages (and no entropy bonus): its policy never moves, its value function trains.
+    for trained, untrained in zip(initial_policy.parameters(), untrained_policy.parameters()):
+        assert torch.equal(trained[2], untrained[2])
+    assert not torch.equal(initial_value_fn.net.weights[0][2], untrained_value_fn.net.weights[0][2])
+    assert set(diagnostics) >= {"approx_kl", "kl", "clip_fraction", "value_loss", "entropy", "grad_norm"}
+    assert all(value.shape == (NUM_MEMBERS,) and torch.isfinite(value).all() for value in diagnostics.values())
+    assert diagnostics["kl"][2] == 0.0 and diagnostics["kl"][0] > 0.0
+
+
+def test_ppo_update_member_is_unaffected_by_another_members_sample_count():
+    first_policy, _, _ = run_update(member_0_samples=30, member_0_seed=1)
+    second_policy, _, _ = run_update(member_0_samples=45, member_0_seed=2)
+    # Member 0's count changes the padded minibatch width, so kernels may differ in rounding: compare closely.
+    for first, second in zip(first_policy.parameters(), second_policy.parameters()):
+        torch.testing.assert_close(first[1], second[1], atol=1e-6, rtol=0)
+
+
+def test_ppo_update_rejects_an_incomplete_batch():
+    policy = PopulationGaussianPolicy(1, OBS_DIM, ACT_DIM)
+    value_fn = PopulationValue(1, OBS_DIM)
+    batch = make_member_data(policy, 0, 8, seed=0)
+    del batch["mean"]
+    with pytest.raises(ValueError, match="missing \\['mean'\\]"):
+        ppo_update(
+            policy, value_fn, torch.optim.Adam(policy.parameters()), batch, num_members=1, epochs=1,
+            num_minibatches=2, clip_coef=0.2, vf_clip=None, vf_coef=1.0, ent_coef=0.0, kl_coef=None,
+            max_grad_norm=None, generator=torch.Generator(),
+        )

@@ -1,0 +1,284 @@
+"""The batched simulator's own rules: action composition, previous action, dynamics, seeding, bad input."""
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import rap  # noqa: F401  (registers rap/*-v5)
+from rap.envs import DomainRandomization, DynamicsSetting, get_robot, holdout_settings, validation_grid
+from rap.envs.dynamics import apply_dynamics
+from rap.envs.robots import nominal_model
+from rap.envs.wrappers import RobustnessWrapper
+from rap.sim import RobotBatch
+
+
+def test_action_composition_clips_each_part_and_sums():
+    sim = RobotBatch("hopper", 2, seed=0, adversary_strength=0.25)
+    agent = np.array([[2.0, -3.0, 0.5], [0.1, 0.2, -0.3]])
+    adversary = np.array([[1.0, 1.0, -0.1], [-5.0, 0.0, 0.2]])
+    composed = sim.compose_action(agent, adversary)
+    np.testing.assert_allclose(composed, [[1.25, -0.75, 0.4], [-0.15, 0.2, -0.1]])
+    # the sum is not clipped again: 1 + 0.25 reaches the physics (MuJoCo clamps ctrl itself)
+    assert composed.max() == pytest.approx(1.25)
+    np.testing.assert_allclose(sim.compose_action(agent, None), np.clip(agent, -1, 1))
+
+
+def test_control_cost_is_on_the_unclipped_sum():
+    """HalfCheetah's reward is forward velocity - 0.1 |a|^2; with identical physics (ctrl clamps to 1 either
+    way) the adversary's extra 0.1 beyond the bound shows up only in the control cost."""
+    rewards = {}
+    for strength in (0.0, 0.1):
+        sim = RobotBatch("halfcheetah", 1, seed=0, adversary_strength=strength)
+        sim.reset()
+        result = sim.step(np.ones((1, 6)), np.ones((1, 6)))
+        rewards[strength] = result.reward[0]
+    expected_extra_cost = 0.1 * 6 * (1.1**2 - 1.0**2)
+    assert rewards[0.0] - rewards[0.1] == pytest.approx(expected_extra_cost, abs=1e-9)
+
+
+def test_previous_perturbed_action_is_observed_and_zero_after_reset():
+    sim = RobotBatch("hopper", 3, seed=0, adversary_strength=0.25)
+    obs = sim.reset()
+    assert obs.shape == (3, 11 + 3)
+    np.testing.assert_array_equal(obs[:, -3:], 0.0)
+    agent, adversary = np.full((3, 3), 0.5), np.full((3, 3), -1.0)
+    result = sim.step(agent, adversary)
+    alive = ~result.done
+    np.testing.assert_allclose(result.obs[alive, -3:], 0.25)
+    np.testing.assert_allclose(result.final_obs[:, -3:], 0.25)
+    no_prev = RobotBatch("hopper", 3, seed=0, observe_previous_action=False)
+    assert no_prev.reset().shape == (3, 11)
+
+
+def test_adversary_off_equals_zero_adversary():
+    a = RobotBatch("hopper", 4, seed=1)
+    b = RobotBatch("hopper", 4, seed=1)
+    a.reset(), b.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        act = rng.uniform(-1, 1, size=(4, 3))
+        ra, rb = a.step(act), b.step(act, np.zeros((4, 3)))
+        np.testing.assert_array_equal(ra.obs, rb.obs)
+        np.testing.assert_array_equal(ra.reward, rb.reward)
+
+
+def test_adversary_changes_the_trajectory():
+    a, b = RobotBatch("hopper", 2, seed=1), RobotBatch("hopper", 2, seed=1)
+    a.reset(), b.reset()
+    ra = a.step(np.zeros((2, 3)))
+    rb = b.step(np.zeros((2, 3)), np.ones((2, 3)))
+    assert np.abs(ra.obs - rb.obs).max() > 1e-3
+
+
+def test_same_step_autoreset_returns_final_observation():
+    sim = RobotBatch("hopper", 2, seed=0, max_episode_steps=5)
+    sim.reset()
+    for t in range(5):
+        result = sim.step(np.zeros((2, 3)))
+    assert result.truncated.all() and not result.terminated.any()
+    assert (result.episode_length == 5).all()
+    # the final observation carries the last action; the new episode starts with a zero previous action
+    assert not np.allclose(result.final_obs[:, :11], result.obs[:, :11])
+    np.testing.assert_array_equal(result.obs[:, -3:], 0.0)
+
+
+def test_terminated_and_truncated_stay_separate():
+    sim = RobotBatch("hopper", 8, seed=0)
+    sim.reset()
+    seen_terminated = False
+    for _ in range(200):
+        result = sim.step(np.ones((8, 3)))  # full torque topples the hopper quickly
+        assert not result.truncated.any()
+        seen_terminated |= result.terminated.any()
+    assert seen_terminated
+
+
+def test_seeding_is_repeatable_and_seed_dependent():
+    def trajectory(seed):
+        sim = RobotBatch("hopper", 3, seed=seed, dynamics=DomainRandomization.for_robot("hopper"))
+        obs = [sim.reset()]
+        settings = [list(sim.settings)]
+        for _ in range(120):
+            obs.append(sim.step(np.full((3, 3), 0.7)).obs)
+            settings.append(list(sim.settings))
+        return np.stack(obs), settings
+
+    (obs_a, set_a), (obs_b, set_b), (obs_c, _) = trajectory(5), trajectory(5), trajectory(6)
+    np.testing.assert_array_equal(obs_a, obs_b)
+    assert set_a == set_b
+    assert not np.allclose(obs_a, obs_c)
+
+
+@pytest.mark.parametrize("backend", ["batch", "threads"])
+def test_dynamics_never_compound_across_resets(backend):
+    robot = get_robot("hopper")
+    nominal = nominal_model("hopper")
+    setting = DynamicsSetting.scaled(friction=0.7, torso_mass=1.3)
+    sim = RobotBatch(robot, 2, dynamics=setting, seed=0, max_episode_steps=2, backend=backend)
+    sim.reset()
+    for _ in range(7):  # three automatic resets
+        sim.step(np.zeros((2, 3)))
+    friction, mass = sim.physics.dynamics()
+    np.testing.assert_allclose(friction, np.broadcast_to(nominal.geom_friction * 0.7, friction.shape))
+    expected_mass = nominal.body_mass.copy()
+    expected_mass[1] *= 1.3
+    np.testing.assert_allclose(mass, np.broadcast_to(expected_mass, mass.shape))
+
+
+def test_domain_randomization_draws_a_new_setting_per_episode():
+    dr = DomainRandomization.for_robot("hopper")
+    sim = RobotBatch("hopper", 4, dynamics=dr, seed=0, max_episode_steps=1)
+    sim.reset()
+    seen = set()
+    for _ in range(30):
+        sim.step(np.zeros((4, 3)))
+        seen.update(sim.settings)
+        friction, mass = sim.physics.dynamics()
+        for i, setting in enumerate(sim.settings):
+            f, m = setting.resolve("hopper")
+            np.testing.assert_allclose(friction[i, :, 0], nominal_model("hopper").geom_friction[:, 0] * f)
+    assert len(seen) > 30  # 121 possible cells, 120 episodes
+    assert {round(s.friction_scale, 2) for s in seen} <= set(np.round(np.linspace(0.7, 1.3, 11), 2))
+
+
+def test_per_env_fixed_settings():
+    grid = validation_grid("hopper")[:3]
+    sim = RobotBatch("hopper", 3, dynamics=grid, seed=0)
+    sim.reset()
+    friction, _ = sim.physics.dynamics()
+    np.testing.assert_allclose(friction[:, 0, 0], [s.friction_scale * 1.0 for s in grid])
+
+
+def test_validation_grid_and_holdouts_match_reference_tables():
+    grid = validation_grid("hopper")
+    assert len(grid) == 121
+    assert {s.friction_scale for s in grid} == set(np.linspace(0.7, 1.3, 11))
+    assert {s.mass_scale for s in grid} == set(np.linspace(0.7, 1.3, 11))
+    good = validation_grid("halfcheetah", "good")
+    assert min(s.friction_scale for s in good) == 0.5 and max(s.friction_scale for s in good) == 1.5
+    bad = validation_grid("halfcheetah")
+    assert min(s.friction_scale for s in bad) == 0.1 and max(s.friction_scale for s in bad) == pytest.approx(0.9)
+    tests = {s.name: s for s in holdout_settings("ant")}
+    friction, mass = tests["E"].resolve("ant")
+    np.testing.assert_allclose(friction, [0.1, 0.1, 0.9, 0.1, 0.1, 0.9, 0.1, 0.1, 0.1, 0.9, 0.1, 0.1, 0.1, 0.1])
+    np.testing.assert_array_equal(mass, 1.0)
+    cheetah_e, _ = {s.name: s for s in holdout_settings("halfcheetah")}["E"].resolve("halfcheetah")
+    assert list(np.flatnonzero(cheetah_e == 0.9)) == [1, 4, 8]
+
+
+def test_holdout_friction_combines_by_elementwise_max():
+    """REFERENCE 3: MuJoCo combines the two geoms' friction by elementwise max, so in test G (foot and floor
+    high) the foot-floor contact runs at max(1.0, 2.0) * 1.3, and in test A (torso, leg high) at
+    max(1.0, 2.0) * 0.7 (hopper.xml gives the foot a nominal sliding friction of 2.0, the floor 1.0)."""
+    for test, expected_sliding in (("G", 2.6), ("A", 1.4)):
+        setting = {s.name: s for s in holdout_settings("hopper")}[test]
+        model = nominal_model("hopper").__copy__()
+        apply_dynamics(model, nominal_model("hopper"), *setting.resolve("hopper"))
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        for _ in range(300):  # let the hopper fall onto its foot
+            mujoco.mj_step(model, data)
+            if data.ncon:
+                break
+        assert data.ncon > 0
+        contact = data.contact[0]
+        pair = {int(contact.geom1), int(contact.geom2)}
+        assert pair == {0, 4}
+        expected = np.maximum(model.geom_friction[0], model.geom_friction[4])
+        np.testing.assert_allclose(contact.friction[:3], [expected[0], expected[0], expected[1]])
+        assert contact.friction[0] == pytest.approx(expected_sliding)
+
+
+@pytest.mark.parametrize("bad,message", [
+    (dict(robot="walker"), "unknown robot"),
+    (dict(num_envs=0), "num_envs must be a positive integer"),
+    (dict(num_envs=-3), "num_envs must be a positive integer"),
+    (dict(adversary_strength=-0.1), "adversary_strength must be >= 0"),
+    (dict(dynamics=DynamicsSetting(geom_friction_scales=(("tail", 2.0),))), "unknown geom 'tail'"),
+    (dict(dynamics=DynamicsSetting(body_mass_scales=((99, 2.0),))), "unknown body 99"),
+    (dict(robot="ant", backend="batch"), "reads contact forces"),
+    (dict(backend="gpu"), "unknown physics backend"),
+])
+def test_bad_input_gives_clear_errors(bad, message):
+    kwargs = dict(robot="hopper", num_envs=2)
+    kwargs.update(bad)
+    with pytest.raises(ValueError, match=message):
+        RobotBatch(kwargs.pop("robot"), kwargs.pop("num_envs"), **kwargs)
+
+
+def test_unknown_geom_error_names_valid_choices():
+    with pytest.raises(ValueError, match="0=floor, 1=torso_geom"):
+        DynamicsSetting(geom_friction_scales=(("tail", 2.0),)).resolve("hopper")
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    (dict(friction_scale=0.0), "positive"),
+    (dict(friction_scale=-1.0), "positive"),
+    (dict(body_mass_scales=(("torso", float("nan")),)), "positive"),
+])
+def test_bad_scales(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        DynamicsSetting(**kwargs)
+
+
+def test_impossible_ranges():
+    from rap.envs.dynamics import grid_values
+    with pytest.raises(ValueError, match="impossible"):
+        grid_values((1.3, 0.7))
+    with pytest.raises(ValueError, match="impossible"):
+        grid_values((-0.1, 0.7))
+    with pytest.raises(ValueError, match="at least one friction value"):
+        DomainRandomization(friction_values=(), mass_values=(1.0,))
+    with pytest.raises(ValueError, match="unknown friction range 'ugly'"):
+        validation_grid("halfcheetah", "ugly")
+
+
+def test_set_state_matches_gymnasium_set_state():
+    sim = RobotBatch("halfcheetah", 2, seed=0, observe_previous_action=False)
+    sim.reset()
+    env = gym.make("HalfCheetah-v5")
+    env.reset(seed=0)
+    qpos = env.unwrapped.init_qpos + 0.05
+    qvel = env.unwrapped.init_qvel - 0.3
+    env.unwrapped.set_state(qpos, qvel)
+    sim.set_state(np.stack([qpos, qpos]), np.stack([qvel, qvel]))
+    np.testing.assert_allclose(sim.observe()[0], env.unwrapped._get_obs())
+    with pytest.raises(ValueError, match="set_state needs qpos"):
+        sim.set_state(qpos, qvel)
+
+
+def test_gymnasium_registration_and_vector_env():
+    env = gym.make("rap/HalfCheetah-v5", observe_previous_action=False)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (17,)
+    envs = gym.make_vec("rap/Hopper-v5", num_envs=3, vectorization_mode="vector_entry_point",
+                        adversary=lambda obs: np.ones((len(obs), 3)), adversary_strength=0.1,
+                        max_episode_steps=4)
+    assert isinstance(envs, gym.vector.VectorEnv)
+    assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    obs, _ = envs.reset(seed=0)
+    for _ in range(4):
+        obs, reward, terminated, truncated, info = envs.step(np.zeros((3, 3)))
+    assert truncated.all() and info["_final_obs"].all()
+    np.testing.assert_allclose(info["final_obs"][:, -3:], 0.1)
+    qpos = np.tile(nominal_model("hopper").qpos0, (3, 1))
+    envs.set_state(qpos, np.zeros((3, 6)))
+    envs.close()
+
+
+def test_generic_wrapper_applies_dynamics_and_adversary_to_any_mujoco_env():
+    base = gym.make("Walker2d-v5")
+    nominal_friction = base.unwrapped.model.geom_friction.copy()
+    env = RobustnessWrapper(base, dynamics=DynamicsSetting.scaled(friction=0.5, torso_mass=2.0),
+                            adversary=lambda obs: np.ones(6), adversary_strength=0.2)
+    for _ in range(3):  # never compounding
+        obs, info = env.reset(seed=0)
+    np.testing.assert_allclose(env.unwrapped.model.geom_friction, nominal_friction * 0.5)
+    assert obs.shape == (17 + 6,)
+    obs, *_ = env.step(np.full(6, 0.9))
+    np.testing.assert_allclose(obs[-6:], 1.1)
+    with pytest.raises(ValueError, match="adversary_strength"):
+        RobustnessWrapper(gym.make("Walker2d-v5"), adversary=lambda o: o)
+    with pytest.raises(ValueError, match="unknown body 'pelvis'"):
+        RobustnessWrapper(gym.make("Walker2d-v5"), dynamics=DynamicsSetting(body_mass_scales=(("pelvis", 2.0),)))
