@@ -44,6 +44,54 @@ def simulate(robot: str, num_envs: int, steps: int, threads: int | None, adversa
 
 
 @cli.command()
+@click.option("--env", "robot", type=click.Choice(ROBOT_CHOICES), help="the robot to train")
+@click.option("--num-adversaries", type=int, default=0, show_default=True,
+              help="0: plain PPO; 1: one adversary; n >= 2: RAP with a population of n")
+@click.option("--total-steps", type=int, default=1_000_000, show_default=True, help="env steps to train for")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), help="the run directory (must not exist)")
+@click.option("--preset", default="fast", show_default=True,
+              help="fast (small budgets on a laptop) or paper (REFERENCE 2 exactly)")
+@click.option("--domain-randomization", is_flag=True, help="the DR baseline: a grid cell per episode, no adversary")
+@click.option("--friction-range", type=click.Choice(["good", "bad"]), default=None,
+              help="HalfCheetah's friction range for DR and evaluation (default: bad, as released)")
+@click.option("--num-envs", type=int, default=None, help="override the preset's number of envs")
+@click.option("--rollout-len", type=int, default=None, help="override the preset's steps per env per iteration")
+@click.option("--physics-threads", type=int, default=None, help="MuJoCo threads (default 2)")
+@click.option("--checkpoint-every", type=int, default=None, help="iterations between checkpoints")
+@click.option("--no-bootstrap-truncation", is_flag=True,
+              help="treat the time limit as terminal, as the released code did")
+@click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
+              help="continue the run in this directory from its last checkpoint")
+@click.option("--quiet", is_flag=True, help="no progress bar")
+def train(robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
+          num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation, resume_dir,
+          quiet) -> None:
+    """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies."""
+    from rap.train.config import make_config
+    from rap.train.run import resume_run, start_run
+
+    if resume_dir is not None:
+        if robot is not None or out_dir is not None:
+            raise ValueError("--resume DIR continues a run with its own config; give no --env or --out with it")
+        run_dir = resume_run(resume_dir, progress=not quiet)
+    else:
+        if robot is None or out_dir is None:
+            raise ValueError("give --env ROBOT and --out DIR (or --resume DIR to continue a run)")
+        overrides = {key: value for key, value in dict(num_envs=num_envs, rollout_len=rollout_len,
+                                                       physics_threads=physics_threads,
+                                                       checkpoint_every=checkpoint_every).items()
+                     if value is not None}
+        if no_bootstrap_truncation:
+            overrides["bootstrap_truncation"] = False
+        config = make_config(robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed,
+                             preset=preset, domain_randomization=domain_randomization,
+                             friction_range=friction_range, **overrides)
+        run_dir = start_run(config, out_dir, progress=not quiet)
+    click.echo(f"run finished: {run_dir} (agent.onnx, policy.json, metrics.csv)")
+
+
+@cli.command()
 def robots() -> None:
     """List the robots with their RAP facts (adversary strength, ranges, holdouts)."""
     from rap.envs.robots import ROBOTS
@@ -52,6 +100,45 @@ def robots() -> None:
         holdouts = " ".join(f"{name}={','.join(map(str, geoms))}" for name, geoms in robot.holdouts)
         click.echo(f"{robot.name:<12} {robot.gymnasium_id:<15} eps={robot.adversary_strength:<5} "
                    f"mass={robot.mass_range} friction={robot.friction_range} holdouts: {holdouts}")
+
+
+@cli.command("eval")
+@click.argument("run_dir", required=False)
+@click.option("--suite", required=True,
+              help="nominal, grid, holdout, adversaries (the run's own, each in turn) or all")
+@click.option("--episodes", type=int, default=None, help="episodes per setting (per adversary) [default: 20]")
+@click.option("--stochastic", is_flag=True, help="sample a ~ N(mean, exp(log_std)) each step (the paper's rollouts)")
+@click.option("--friction-range", default=None, help="named friction range: good or bad (HalfCheetah)")
+@click.option("--seed", type=int, default=0, show_default=True, help="seeds reset noise and action noise")
+@click.option("--policy", default=None, help="evaluate this ONNX policy (agent.onnx contract) instead of a run")
+@click.option("--env", "robot", default=None, help="the robot a --policy acts on: hopper, halfcheetah or ant")
+@click.option("--out", default=None, help="results folder [default: RUN_DIR/eval; required with --policy]")
+@click.option("--threads", type=int, default=None, help="physics threads (default: all cores, at most 8)")
+def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: bool, friction_range: str | None,
+          seed: int, policy: str | None, robot: str | None, out: str | None, threads: int | None) -> None:
+    """Evaluate a run (or an ONNX policy) on robustness suites; writes <suite>.csv, <suite>.json (and grid.png)."""
+    from rap.eval.commands import eval_command
+
+    for line in eval_command(run_dir, suite=suite, policy=policy, robot=robot, out=out, episodes=episodes,
+                             stochastic=stochastic, friction_range=friction_range, seed=seed, num_threads=threads):
+        click.echo(line)
+
+
+@cli.command()
+@click.argument("run_dirs", nargs=-1, required=True)
+@click.option("--out", required=True, help="folder for swap.csv, swap_long.csv, swap.png")
+@click.option("--episodes", type=int, default=None, help="episodes per adversary [default: 20]")
+@click.option("--stochastic", is_flag=True, help="sample actions instead of taking the mean")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--threads", type=int, default=None, help="physics threads (default: all cores, at most 8)")
+def swap(run_dirs: tuple[str, ...], out: str, episodes: int | None, stochastic: bool, seed: int,
+         threads: int | None) -> None:
+    """Swap matrix: the agent of each run against the adversaries of every run (rows agent, columns adversary)."""
+    from rap.eval.commands import swap_command
+
+    for line in swap_command(list(run_dirs), out=out, episodes=episodes, stochastic=stochastic, seed=seed,
+                             num_threads=threads):
+        click.echo(line)
 
 
 def main() -> None:

@@ -1,0 +1,217 @@
+"""Training configurations: frozen dataclasses, presets not forks (DESIGN decision 5).
+
+A run is described by a `TrainConfig`: which robot, how many adversaries (0 = plain PPO, 1 = one adversary,
+n >= 2 = RAP), domain randomization or not, the budget and seed, and one `PPOConfig` each for the agent and the
+adversaries. `make_config` resolves a preset into a full config; every run writes the resolved config.
+
+Presets:
+- `paper`: REFERENCE 2 exactly (RLlib 0.8 PPO as the paper ran it: 100k samples per iteration, minibatch 640,
+  10 epochs, adaptive KL, value clip 100, Xavier init, network-output log-std), with the per-configuration
+  (GAE lambda, learning rate) from the paper's validation-set selection. One deliberate difference: a
+  time-limit end bootstraps from the final observation's value (`bootstrap_truncation=True`); the released code
+  treated it as terminal, which `--no-bootstrap-truncation` reproduces.
+- `fast`: CleanRL/SB3-style small-budget settings for 1-5M steps on a laptop (REFERENCE 2, last paragraph), with
+  batch sizes chosen so that the update costs less than the physics (REFERENCE 6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+
+from rap.envs.robots import get_robot
+
+__all__ = ["PPOConfig", "TrainConfig", "PRESETS", "PAPER_LAMBDA_LR", "config_from_dict", "make_config"]
+
+PRESETS = ("fast", "paper")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters of one learner (the agent, or the adversary population)."""
+
+    learning_rate: float = 3e-4
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    epochs: int = 10
+    num_minibatches: int = 8
+    clip_coef: float = 0.2
+    vf_clip: float | None = None
+    vf_coef: float = 0.5
+    ent_coef: float = 0.0
+    kl_coef: float | None = None  # initial adaptive-KL coefficient; None: no KL penalty
+    kl_target: float = 0.01
+    max_grad_norm: float | None = 0.5
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    init: str = "orthogonal"
+    log_std_mode: str = "state_independent"
+    initial_log_std: float = 0.0
+    adam_eps: float = 1e-5
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden_sizes", tuple(self.hidden_sizes))
+        checks = [
+            (self.learning_rate > 0, f"learning_rate must be > 0, got {self.learning_rate}"),
+            (0 < self.gamma <= 1, f"gamma must be in (0, 1], got {self.gamma}"),
+            (0 <= self.gae_lambda <= 1, f"gae_lambda must be in [0, 1], got {self.gae_lambda}"),
+            (self.epochs >= 1, f"epochs must be >= 1, got {self.epochs}"),
+            (self.num_minibatches >= 1, f"num_minibatches must be >= 1, got {self.num_minibatches}"),
+            (self.clip_coef > 0, f"clip_coef must be > 0, got {self.clip_coef}"),
+            (self.init in ("orthogonal", "xavier"), f"init must be orthogonal or xavier, got {self.init!r}"),
+            (self.log_std_mode in ("state_independent", "network"),
+             f"log_std_mode must be state_independent or network, got {self.log_std_mode!r}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+
+
+# REFERENCE 2: (GAE lambda, learning rate) per robot and number of adversaries, selected on the validation set;
+# key "dr" is domain randomization. HalfCheetah has one table per friction range.
+PAPER_LAMBDA_LR: dict[str, dict[int | str, tuple[float, float]]] = {
+    "hopper": {0: (1.0, 5e-5), 1: (1.0, 5e-4), 2: (0.5, 5e-5), 3: (0.5, 5e-4), 5: (0.5, 5e-4), 7: (0.9, 5e-4),
+               9: (1.0, 5e-5), 11: (0.9, 5e-4), "dr": (0.9, 5e-4)},
+    "halfcheetah/bad": {0: (0.95, 5e-4), 1: (0.95, 3e-4), 3: (0.9, 3e-4), 5: (0.9, 5e-4), "dr": (1.0, 3e-4)},
+    "halfcheetah/good": {0: (0.95, 5e-4), 1: (0.9, 5e-4), 3: (0.9, 3e-4), 5: (0.9, 3e-4), "dr": (0.9, 5e-4)},
+    "ant": {0: (0.5, 5e-4), 1: (0.5, 5e-4), 3: (0.5, 5e-4), 5: (0.5, 5e-4), "dr": (0.9, 5e-5)},
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run. Derived sizes are properties; `to_dict` is what `config.json` holds."""
+
+    robot: str
+    num_adversaries: int = 0
+    domain_randomization: bool = False
+    friction_range: str | None = None
+    total_steps: int = 1_000_000
+    seed: int = 0
+    preset: str = "fast"
+    num_envs: int = 64
+    rollout_len: int = 128
+    agent: PPOConfig = field(default_factory=PPOConfig)
+    adversary: PPOConfig = field(default_factory=PPOConfig)
+    adversary_strength: float | None = None
+    observe_previous_action: bool = True
+    normalize_rewards: bool = True
+    bootstrap_truncation: bool = True
+    max_episode_steps: int = 1000
+    physics_threads: int = 2
+    torch_threads: int = 1
+    checkpoint_every: int = 10
+    return_window: int = 20
+
+    def __post_init__(self) -> None:
+        get_robot(self.robot)
+        checks = [
+            (isinstance(self.num_adversaries, int) and self.num_adversaries >= 0,
+             f"the number of adversaries must be an integer >= 0, got {self.num_adversaries!r}"),
+            (self.total_steps > 0, f"total steps must be > 0, got {self.total_steps}"),
+            (self.preset in PRESETS, f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}"),
+            (self.num_envs >= 1, f"num_envs must be >= 1, got {self.num_envs}"),
+            (self.rollout_len >= 1, f"rollout_len must be >= 1, got {self.rollout_len}"),
+            (self.checkpoint_every >= 1, f"checkpoint_every must be >= 1, got {self.checkpoint_every}"),
+            (self.adversary_strength is None or self.adversary_strength >= 0,
+             f"adversary_strength must be >= 0, got {self.adversary_strength}"),
+            (self.physics_threads >= 1 and self.torch_threads >= 1, "thread counts must be >= 1"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+        if self.domain_randomization and self.num_adversaries:
+            raise ValueError("domain randomization is a baseline without adversaries: use "
+                             "--num-adversaries 0 with --domain-randomization")
+        get_robot(self.robot).named_friction_range(self.friction_range)
+
+    @property
+    def method(self) -> str:
+        """`ppo` (no adversary), `adversary` (one), `rap` (n >= 2) or `dr` (domain randomization)."""
+        if self.domain_randomization:
+            return "dr"
+        return {0: "ppo", 1: "adversary"}.get(self.num_adversaries, "rap")
+
+    @property
+    def samples_per_iteration(self) -> int:
+        return self.num_envs * self.rollout_len
+
+    @property
+    def num_iterations(self) -> int:
+        return math.ceil(self.total_steps / self.samples_per_iteration)
+
+    @property
+    def resolved_adversary_strength(self) -> float:
+        if self.adversary_strength is not None:
+            return float(self.adversary_strength)
+        return get_robot(self.robot).adversary_strength
+
+    def to_dict(self) -> dict:
+        data = dataclasses.asdict(self)
+        data["method"] = self.method
+        data["samples_per_iteration"] = self.samples_per_iteration
+        data["num_iterations"] = self.num_iterations
+        data["adversary_strength"] = self.resolved_adversary_strength
+        return data
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+
+def config_from_dict(data: dict) -> TrainConfig:
+    """Inverse of `TrainConfig.to_dict` (derived keys are dropped); raises ValueError on a malformed config."""
+    try:
+        known = {f.name for f in dataclasses.fields(TrainConfig)}
+        values = {k: v for k, v in data.items() if k in known}
+        values["agent"] = PPOConfig(**values["agent"])
+        values["adversary"] = PPOConfig(**values["adversary"])
+        return TrainConfig(**values)
+    except (KeyError, TypeError) as error:
+        raise ValueError(f"malformed run config ({error}); the run directory's config.json is damaged") from error
+
+
+def _paper_ppo(robot: str, num_adversaries: int, domain_randomization: bool,
+               friction_range: str | None) -> PPOConfig:
+    cheetah = robot == "halfcheetah"
+    table_key = f"halfcheetah/{friction_range or 'bad'}" if cheetah else robot
+    table = PAPER_LAMBDA_LR[table_key]
+    key: int | str = "dr" if domain_randomization else num_adversaries
+    if key not in table:
+        # the paper tuned only the listed configurations; use the nearest tuned population size
+        tuned = sorted(k for k in table if isinstance(k, int))
+        key = min(tuned, key=lambda k: (abs(k - num_adversaries), k))
+    gae_lambda, learning_rate = table[key]
+    return PPOConfig(
+        learning_rate=learning_rate, anneal_lr=False,
+        gamma=0.99 if cheetah else 0.995, gae_lambda=gae_lambda,
+        epochs=10, num_minibatches=100000 // 640,  # SGD minibatch 640 of 100k samples (REFERENCE 2)
+        clip_coef=0.2 if cheetah else 0.3, vf_clip=100.0, vf_coef=0.5 if cheetah else 1.0, ent_coef=0.0,
+        kl_coef=1.0 if cheetah else 0.2, kl_target=0.01, max_grad_norm=0.5 if cheetah else None,
+        hidden_sizes=(64, 64), init="xavier", log_std_mode="network", initial_log_std=0.0, adam_eps=1e-8,
+    )
+
+
+def make_config(robot: str, *, num_adversaries: int = 0, total_steps: int = 1_000_000, seed: int = 0,
+                preset: str = "fast", domain_randomization: bool = False, friction_range: str | None = None,
+                **overrides) -> TrainConfig:
+    """The full config of a run from a preset; `overrides` replace any TrainConfig field."""
+    robot = get_robot(robot).name
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    if isinstance(num_adversaries, bool) or not isinstance(num_adversaries, int) or num_adversaries < 0:
+        raise ValueError(f"the number of adversaries must be an integer >= 0, got {num_adversaries!r}")
+    common = dict(robot=robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed, preset=preset,
+                  domain_randomization=domain_randomization, friction_range=friction_range)
+    if preset == "paper":
+        ppo = _paper_ppo(robot, num_adversaries, domain_randomization, friction_range)
+        base = dict(num_envs=100, rollout_len=1000, agent=ppo, adversary=ppo, normalize_rewards=False,
+                    checkpoint_every=1)
+    else:
+        ppo = PPOConfig()
+        base = dict(num_envs=64, rollout_len=128, agent=ppo, adversary=ppo, normalize_rewards=True,
+                    checkpoint_every=10)
+    base.update(common)
+    base.update(overrides)
+    return TrainConfig(**base)

@@ -1,0 +1,250 @@
+"""A training run as a directory (DESIGN decision 6, docs/RUN_DIR.md): start, checkpoint, resume, export.
+
+Crash safety: every file is written to a temporary name and moved into place (`os.replace` is atomic), so a
+run killed at any instant leaves either the old or the new version of each file, never a torn one. The
+checkpoint holds the metrics rows it covers, and a resumed run rewrites `metrics.csv` from them: rows written
+after the last checkpoint are dropped and redone, so the file never has a gap or a duplicate iteration.
+What a resume cannot restore is the middle of the episodes that were running at the kill: the envs start new
+episodes (seeded from the run's seed and the iteration), everything else (weights, optimizers, filters, KL
+coefficients, reward scale, random streams) continues exactly.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import pickle
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from rap.envs.robots import get_robot
+from rap.train.config import TrainConfig, config_from_dict
+from rap.train.loop import Trainer
+
+__all__ = ["export_policies", "resume_run", "start_run"]
+
+CHECKPOINT_FORMAT = "rap-checkpoint/1"
+POLICY_FORMAT = "rap-policy/1"
+
+
+# ------------------------------------------------------------------------------------------------ files
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write `data` to `path` through a temporary file in the same directory and an atomic rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def metrics_csv(rows: list[dict]) -> str:
+    buffer = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def append_metrics_row(path: Path, row: dict, write_header: bool) -> None:
+    """Append one row and flush it to disk (a torn last line is dropped on resume by the rewrite)."""
+    with open(path, "a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(row), lineterminator="\n")
+        if write_header:
+            writer.writeheader()
+        writer.writerow(row)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+# ------------------------------------------------------------------------------------------ checkpoints
+def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
+    """Everything needed to continue, as tensors and plain values (loadable with `weights_only=True`)."""
+    state = {
+        "format": CHECKPOINT_FORMAT,
+        "iteration": trainer.iteration,
+        "env_steps": trainer.env_steps,
+        "wall_seconds": trainer.wall_seconds,
+        "episodes_finished": trainer.episodes_finished,
+        "agent": trainer.agent.state_dict(),
+        "adversaries": trainer.adversaries.state_dict() if trainer.adversaries is not None else None,
+        "reward_scaler": trainer.reward_scaler.state_dict() if trainer.reward_scaler is not None else None,
+        "rng": trainer.rng.bit_generator.state,
+        "recent_returns": list(trainer.recent_returns),
+        "recent_lengths": list(trainer.recent_lengths),
+        "metrics": rows,
+    }
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write_bytes(run_dir / "checkpoint.pt", buffer.getvalue())
+    atomic_write_text(run_dir / "checkpoint.json", json.dumps(
+        {"iteration": trainer.iteration, "env_steps": trainer.env_steps, "saved_at": time.time()}, indent=2))
+
+
+def load_checkpoint(run_dir: Path) -> dict | None:
+    path = run_dir / "checkpoint.pt"
+    if not path.exists():
+        return None
+    try:
+        state = torch.load(path, weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as error:
+        raise ValueError(f"{path} is corrupt ({type(error).__name__}); it cannot be resumed. Start a new run "
+                         "with another --out, or restore the file") from error
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a rap checkpoint (format {CHECKPOINT_FORMAT} expected)")
+    return state
+
+
+def restore(trainer: Trainer, state: dict) -> list[dict]:
+    """Load a checkpoint into a freshly built trainer; returns the metrics rows it covers."""
+    trainer.agent.load_state_dict(state["agent"])
+    if trainer.adversaries is not None:
+        trainer.adversaries.load_state_dict(state["adversaries"])
+    if trainer.reward_scaler is not None:
+        trainer.reward_scaler.load_state_dict(state["reward_scaler"])
+    trainer.iteration = int(state["iteration"])
+    trainer.env_steps = int(state["env_steps"])
+    trainer.wall_seconds = float(state["wall_seconds"])
+    trainer.episodes_finished = int(state["episodes_finished"])
+    trainer.recent_returns.extend(state["recent_returns"])
+    trainer.recent_lengths.extend(state["recent_lengths"])
+    trainer.rng.bit_generator.state = state["rng"]
+    # new episodes, seeded by the run's seed and the iteration, so that a resume is itself repeatable
+    trainer.restart_episodes(seed=trainer.config.seed + 7919 * trainer.iteration)
+    return list(state["metrics"])
+
+
+# ----------------------------------------------------------------------------------------------- export
+def export_policies(trainer: Trainer, run_dir: Path) -> None:
+    """`agent.onnx`, `adversary_<k>.onnx` and `policy.json` (the contract in docs/RUN_DIR.md)."""
+    config = trainer.config
+    robot = get_robot(config.robot)
+    trainer.agent.export(0, str(run_dir / "agent.onnx"), action_bound=1.0)
+    adversary_files = []
+    for k in range(config.num_adversaries):
+        name = f"adversary_{k}.onnx"
+        trainer.adversaries.export(k, str(run_dir / name), action_bound=config.resolved_adversary_strength)
+        adversary_files.append(name)
+    layout = [[f"qpos[{robot.qpos_skip}:]", trainer.sim.nq - robot.qpos_skip],
+              ["qvel" + (f" (clipped to +-{robot.qvel_clip:g})" if robot.qvel_clip else ""), trainer.sim.nv]]
+    if config.observe_previous_action:
+        layout.append(["previous perturbed action", trainer.action_dim])
+    policy = {
+        "format": POLICY_FORMAT, "robot": robot.name, "gymnasium_id": robot.gymnasium_id,
+        "obs_dim": trainer.obs_dim, "action_dim": trainer.action_dim, "observation_layout": layout,
+        "observe_previous_action": config.observe_previous_action, "action_bound": 1.0, "agent": "agent.onnx",
+        "adversary_strength": config.resolved_adversary_strength, "adversaries": adversary_files,
+        "method": config.method, "num_adversaries": config.num_adversaries,
+        "domain_randomization": config.domain_randomization, "friction_range": config.friction_range,
+        "seed": config.seed, "env_steps": trainer.env_steps,
+    }
+    atomic_write_text(run_dir / "policy.json", json.dumps(policy, indent=2))
+
+
+# -------------------------------------------------------------------------------------------------- runs
+def _tensorboard(run_dir: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is optional
+        return None
+    return SummaryWriter(str(run_dir / "tensorboard"))
+
+
+def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool) -> Path:
+    config = trainer.config
+    metrics_path = run_dir / "metrics.csv"
+    atomic_write_text(metrics_path, metrics_csv(rows))
+    writer = _tensorboard(run_dir)
+    bar = tqdm(total=config.num_iterations * config.samples_per_iteration, initial=trainer.env_steps,
+               unit="step", unit_scale=True, dynamic_ncols=True, disable=not progress,
+               desc=f"{config.robot} {config.method}{config.num_adversaries if config.method == 'rap' else ''}")
+    try:
+        while trainer.iteration < config.num_iterations:
+            row = trainer.iterate()
+            rows.append(row)
+            append_metrics_row(metrics_path, row, write_header=len(rows) == 1)
+            if writer is not None:
+                for key, value in row.items():
+                    if key != "iteration" and isinstance(value, (int, float)) and math.isfinite(value):
+                        writer.add_scalar(key, value, row["env_steps"])
+            if trainer.iteration % config.checkpoint_every == 0 or trainer.iteration == config.num_iterations:
+                save_checkpoint(trainer, run_dir, rows)
+            bar.update(config.samples_per_iteration)
+            bar.set_postfix(sps=f"{row['steps_per_second']:.0f}", ret=f"{row['episode_return_mean']:.0f}")
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+    export_policies(trainer, run_dir)
+    atomic_write_text(run_dir / "done.json", json.dumps(
+        {"iterations": trainer.iteration, "env_steps": trainer.env_steps,
+         "wall_seconds": trainer.wall_seconds}, indent=2))
+    return run_dir
+
+
+def start_run(config: TrainConfig, out_dir: str | os.PathLike, progress: bool = True) -> Path:
+    """Create `out_dir` (it must not exist, or be empty), write `config.json`, train, export."""
+    run_dir = Path(out_dir)
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        raise FileExistsError(f"{run_dir} already exists; continue it with `rap train --resume {run_dir}` "
+                              "or choose another --out")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "config.json", config.to_json())
+    return _train(Trainer(config), run_dir, [], progress)
+
+
+def read_config(run_dir: Path) -> TrainConfig:
+    path = run_dir / "config.json"
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"no run directory at {run_dir}; give the --out of an earlier `rap train`")
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir} is not a rap run (no config.json)")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not valid JSON ({error.msg} at line {error.lineno}); the run cannot be "
+                         "resumed") from error
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} does not hold a run config (a JSON object)")
+    return config_from_dict(data)
+
+
+def resume_run(run_dir: str | os.PathLike, progress: bool = True) -> Path:
+    """Continue a run from its last checkpoint (from scratch if it was killed before the first one)."""
+    run_dir = Path(run_dir)
+    config = read_config(run_dir)
+    state = load_checkpoint(run_dir)  # fails before anything is touched when the checkpoint is corrupt
+    if (run_dir / "done.json").exists() and state is not None and state["iteration"] >= config.num_iterations:
+        if not (run_dir / "agent.onnx").exists() or not (run_dir / "policy.json").exists():
+            trainer = Trainer(config)
+            restore(trainer, state)
+            export_policies(trainer, run_dir)
+        return run_dir
+    trainer = Trainer(config)
+    rows = restore(trainer, state) if state is not None else []
+    return _train(trainer, run_dir, rows, progress)
+
+
+def read_metrics(run_dir: str | os.PathLike) -> list[dict]:
+    """metrics.csv as a list of dicts of floats (for tests and reports)."""
+    with open(Path(run_dir) / "metrics.csv", newline="") as handle:
+        return [{k: float(v) if v not in ("", "nan") else np.nan for k, v in row.items()}
+                for row in csv.DictReader(handle)]
