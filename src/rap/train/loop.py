@@ -94,8 +94,8 @@ class RewardScaler:
         return rewards / np.sqrt(self.m2 / self.count + 1e-8)
 
     def state_dict(self) -> dict:
-        return {"discounted": torch.from_numpy(self.discounted.copy()), "count": self.count, "mean": self.mean,
-                "m2": self.m2}
+        return {"discounted": torch.from_numpy(self.discounted.copy()), "count": int(self.count),
+                "mean": float(self.mean), "m2": float(self.m2)}
 
     def load_state_dict(self, state: dict) -> None:
         self.discounted = state["discounted"].numpy().copy()

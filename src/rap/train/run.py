@@ -16,10 +16,8 @@ import io
 import json
 import math
 import os
-import pickle
 import tempfile
 import time
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -90,7 +88,8 @@ def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
         "rng": trainer.rng.bit_generator.state,
         "recent_returns": list(trainer.recent_returns),
         "recent_lengths": list(trainer.recent_lengths),
-        "metrics": rows,
+        # plain Python numbers only: numpy scalars are not among the types weights_only loading accepts
+        "metrics": [{key: _plain(value) for key, value in row.items()} for row in rows],
     }
     buffer = io.BytesIO()
     torch.save(state, buffer)
@@ -99,13 +98,17 @@ def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
         {"iteration": trainer.iteration, "env_steps": trainer.env_steps, "saved_at": time.time()}, indent=2))
 
 
+def _plain(value):
+    return value.item() if isinstance(value, np.generic) else value
+
+
 def load_checkpoint(run_dir: Path) -> dict | None:
     path = run_dir / "checkpoint.pt"
     if not path.exists():
         return None
     try:
         state = torch.load(path, weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as error:
+    except Exception as error:  # a damaged file can make the unpickler raise almost anything
         raise ValueError(f"{path} is corrupt ({type(error).__name__}); it cannot be resumed. Start a new run "
                          "with another --out, or restore the file") from error
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
