@@ -20,6 +20,7 @@ from __future__ import annotations
 import collections
 import time
 from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,8 +106,14 @@ class RewardScaler:
 class Trainer:
     """Runs the loop for one `TrainConfig`; `iterate()` does one iteration and returns its metrics row."""
 
-    def __init__(self, config: TrainConfig):
+    def __init__(self, config: TrainConfig, frozen_agent: Callable[[np.ndarray], np.ndarray] | None = None):
+        """`frozen_agent`, when given, replaces the learning agent by a fixed policy (raw observations `[E, D]`
+        -> actions `[E, A]`, e.g. an exported `agent.onnx`); only the adversaries learn. This is the
+        fresh-adversary attack on a trained agent (paper hypothesis H1: how exploitable is it?)."""
+        if frozen_agent is not None and config.num_adversaries < 1:
+            raise ValueError("a frozen agent is attacked by adversaries: give num_adversaries >= 1")
         self.config = config
+        self.frozen_agent = frozen_agent
         torch.set_num_threads(config.torch_threads)
         robot = get_robot(config.robot)
         dynamics = (DomainRandomization.for_robot(robot, config.friction_range)
@@ -158,8 +165,12 @@ class Trainer:
         physics_seconds = 0.0
         for t in range(steps):
             members = torch.from_numpy(self.adversary_of_env)
-            agent_step = self.agent.act(self.obs, agent_members)
-            _store(agent, t, agent_step, self.obs, agent_members)
+            if self.frozen_agent is None:
+                agent_step = self.agent.act(self.obs, agent_members)
+                _store(agent, t, agent_step, self.obs, agent_members)
+                agent_action = agent_step.actions.double().numpy()
+            else:
+                agent_action = np.asarray(self.frozen_agent(self.obs.numpy()), dtype=np.float64)
             adversary_action = None
             if self.adversaries is not None:
                 # each adversary sees exactly the agent's observation (REFERENCE 1), through its own filter
@@ -167,7 +178,7 @@ class Trainer:
                 _store(adversary, t, adversary_step, self.obs, members)
                 adversary_action = adversary_step.actions.double().numpy()
             tick = time.perf_counter()
-            result = self.sim.step(agent_step.actions.double().numpy(), adversary_action)
+            result = self.sim.step(agent_action, adversary_action)
             physics_seconds += time.perf_counter() - tick
             rewards[t], terminated[t], truncated[t] = result.reward, result.terminated, result.truncated
             next_obs = torch.from_numpy(result.obs)
@@ -178,7 +189,9 @@ class Trainer:
                 finished = np.flatnonzero(done)
                 final_obs = torch.from_numpy(result.final_obs[finished])
                 finished_t = torch.from_numpy(finished)
-                final_values.append((t, finished_t, self.agent.value_of(final_obs, agent_members[finished_t])))
+                if self.frozen_agent is None:
+                    final_values.append((t, finished_t, self.agent.value_of(final_obs,
+                                                                            agent_members[finished_t])))
                 if self.adversaries is not None:
                     adversary_final_values.append((t, finished_t, self.adversaries.value_of(final_obs,
                                                                                         members[finished_t])))
@@ -187,7 +200,8 @@ class Trainer:
                 self.episodes_finished += len(finished)
                 self.adversary_of_env[finished] = self._draw_adversaries(len(finished))
             self.obs = next_obs
-        _fill_next_values(agent, self.agent.value_of(self.obs, agent_members), final_values)
+        if self.frozen_agent is None:
+            _fill_next_values(agent, self.agent.value_of(self.obs, agent_members), final_values)
         if adversary is not None:
             last_values = self.adversaries.value_of(self.obs, torch.from_numpy(self.adversary_of_env))
             _fill_next_values(adversary, last_values, adversary_final_values)
@@ -211,7 +225,8 @@ class Trainer:
         dones = terminated | truncated
         learn_rewards = self.reward_scaler.scale(rewards, dones) if self.reward_scaler else rewards
         cut = terminated if c.bootstrap_truncation else dones  # released code: the time limit was terminal
-        agent_batch = self._advantages(agent, learn_rewards, cut, truncated, c.agent)
+        learning_agent = self.frozen_agent is None
+        agent_batch = self._advantages(agent, learn_rewards, cut, truncated, c.agent) if learning_agent else None
         adversary_batch = (self._advantages(adversary, -learn_rewards, cut, truncated, c.adversary)
                            if adversary is not None else None)
 
@@ -221,13 +236,13 @@ class Trainer:
                             if adversary_batch is not None else None)
         # the two learners are independent, so the adversaries update on a second thread while the agent
         # updates here: the physics threads are idle during the update, and torch releases the GIL in its ops
-        agent_stats = self.agent.update(agent_batch)
+        agent_stats = self.agent.update(agent_batch) if learning_agent else None
         adversary_stats = adversary_future.result() if adversary_future is not None else None
         update_seconds = time.perf_counter() - tick
 
         # phase 4: filters and bookkeeping
-        flat_members = agent.member_index.reshape(-1)
-        self.agent.update_filter(agent.raw_obs.reshape(-1, self.obs_dim), flat_members)
+        if learning_agent:
+            self.agent.update_filter(agent.raw_obs.reshape(-1, self.obs_dim), agent.member_index.reshape(-1))
         if adversary is not None:
             self.adversaries.update_filter(adversary.raw_obs.reshape(-1, self.obs_dim),
                                            adversary.member_index.reshape(-1))
@@ -244,11 +259,8 @@ class Trainer:
             "episode_length_mean": _mean(self.recent_lengths),
             "episodes": self.episodes_finished - episodes_before,
             "learning_rate": agent_lr,
-            "agent_policy_loss": float(agent_stats["policy_loss"][0]),
-            "agent_value_loss": float(agent_stats["value_loss"][0]),
-            "agent_entropy": float(agent_stats["entropy"][0]),
-            "agent_approx_kl": float(agent_stats["approx_kl"][0]),
-            "agent_clip_fraction": float(agent_stats["clip_fraction"][0]),
+            **{f"agent_{name}": float(agent_stats[name][0]) if agent_stats is not None else float("nan")
+               for name in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")},
             "rollout_seconds": round(rollout_seconds, 3),
             "physics_seconds": round(timing["physics_seconds"], 3),
             "update_seconds": round(update_seconds, 3),
