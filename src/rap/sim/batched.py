@@ -11,6 +11,10 @@ One step (REFERENCE 1, 4):
    their final observation is returned beside the first observation of the next episode, and each reset draws
    the env's next dynamics setting.
 
+An optional `active` mask steps only some envs: the others keep their state exactly (physics, warm start,
+previous action, episode totals) and report reward 0, not terminated, not truncated. Evaluation runs one
+episode per env and stops stepping an env once its episode has ended, instead of spending physics on it.
+
 The agent's observation is Gymnasium's followed by the previous perturbed action (zeros after a reset).
 """
 
@@ -74,7 +78,8 @@ class RobotBatch:
         max_episode_steps: the time limit (1000 in v5).
         num_threads: physics threads (default: the machine's cores, at most 8).
         seed: seeds every random draw (reset noise and dynamics samples) of this batch.
-        autoreset: reset finished envs inside `step` (the batch's normal mode); False leaves them to `reset`.
+        autoreset: reset finished envs inside `step` (the batch's normal mode); False leaves them to `reset`,
+            and until then they may only be left out of `step`'s `active` mask.
         backend: "auto", "batch" or "threads" (see `rap.sim.physics`).
     """
 
@@ -120,7 +125,8 @@ class RobotBatch:
         self._forward_position = np.zeros(self.num_envs)
         self._episode_return = np.zeros(self.num_envs)
         self._episode_length = np.zeros(self.num_envs, dtype=np.int64)
-        self._needs_reset = True
+        # False before the first reset, and (autoreset=False) from an episode's end until the next reset
+        self._episode_running = np.zeros(self.num_envs, dtype=bool)
 
     # ----------------------------------------------------------------------------------------------- dynamics
     def _resolve(self, setting: DynamicsSetting) -> tuple[np.ndarray, np.ndarray]:
@@ -172,7 +178,7 @@ class RobotBatch:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self._reset_envs(np.arange(self.num_envs), first=True)
-        self._needs_reset = False
+        self._episode_running[:] = True
         return self.observe()
 
     def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -234,14 +240,39 @@ class RobotBatch:
             action = action + np.clip(adversary_action, -eps, eps)
         return action
 
-    def step(self, agent_action: np.ndarray, adversary_action: np.ndarray | None = None) -> BatchStep:
-        """Advance every env by one agent step; see the module docstring for the order of things."""
-        if self._needs_reset:
-            raise RuntimeError("call reset() before step()")
+    def _active_mask(self, active: np.ndarray | None) -> np.ndarray:
+        """`[N]` bool: the envs this step advances (all when `active` is None)."""
+        if active is None:
+            mask = np.ones(self.num_envs, dtype=bool)
+        else:
+            mask = np.asarray(active)
+            if mask.dtype != bool or mask.shape != (self.num_envs,):
+                raise ValueError(f"active must be a bool mask of shape [{self.num_envs}], got dtype {mask.dtype} "
+                                 f"and shape {mask.shape}")
+        waiting = np.flatnonzero(mask & ~self._episode_running)
+        if len(waiting):
+            raise RuntimeError(f"call reset() before step(): env(s) {waiting[:8].tolist()} have no episode running; "
+                               "with autoreset=False leave finished envs out of `active`")
+        return mask
+
+    def step(self, agent_action: np.ndarray, adversary_action: np.ndarray | None = None,
+             active: np.ndarray | None = None) -> BatchStep:
+        """Advance the envs by one agent step; see the module docstring for the order of things.
+
+        Args:
+            agent_action: `[N, A]`; rows of inactive envs are ignored.
+            adversary_action: `[N, A]` or None for no adversary; rows of inactive envs are ignored.
+            active: `[N]` bool, the envs to step (default all). Inactive envs keep their state bit for bit, get
+                reward 0 and terminated = truncated = False, and their `obs` row repeats their current one.
+        """
+        stepped = self._active_mask(active)
         action = self.compose_action(agent_action, adversary_action)
         robot = self.robot
 
-        self.physics.step(action, robot.frame_skip)
+        if active is None:
+            self.physics.step(action, robot.frame_skip)
+        elif stepped.any():
+            self.physics.step(action, robot.frame_skip, np.flatnonzero(stepped))
 
         forward_position = self._read_forward_position()
         forward_velocity = (forward_position - self._forward_position) / self.dt
@@ -251,18 +282,19 @@ class RobotBatch:
         if robot.health is not None:
             healthy = self._healthy()
             reward = reward + robot.healthy_reward * healthy
-            terminated = ~healthy
+            terminated = ~healthy & stepped
         else:
             terminated = np.zeros(self.num_envs, dtype=bool)
         if robot.uses_contact_forces:
             lo, hi = robot.contact_force_range
             contact = np.clip(self.physics.cfrc_ext(), lo, hi)
             reward = reward - robot.contact_cost_weight * np.sum(contact**2, axis=(1, 2))
+        reward = np.where(stepped, reward, 0.0)
 
-        self._prev_action = action
+        self._prev_action = np.where(stepped[:, None], action, self._prev_action)
         self._episode_return += reward
-        self._episode_length += 1
-        truncated = self._episode_length >= self.max_episode_steps
+        self._episode_length += stepped
+        truncated = (self._episode_length >= self.max_episode_steps) & stepped
         obs = self.observe()
         done = terminated | truncated
         episode_return = np.where(done, self._episode_return, 0.0)
@@ -270,12 +302,12 @@ class RobotBatch:
         final_obs = obs
         if done.any():
             final_obs = obs.copy()
+            ids = np.flatnonzero(done)
             if self.autoreset:
-                ids = np.flatnonzero(done)
                 self._reset_envs(ids)
                 obs[ids] = self.observe()[ids]
             else:
-                self._needs_reset = True
+                self._episode_running[ids] = False
         return BatchStep(obs, reward, terminated, truncated, final_obs, episode_return, episode_length)
 
     def close(self) -> None:

@@ -45,10 +45,15 @@ class BatchPhysics:
         self._body_mass = self._batch.expand("body_mass")
         self._batch.reset()
 
-    def step(self, ctrl: np.ndarray, nstep: int) -> None:
-        """Apply `ctrl` `[N, nu]` (MuJoCo clamps it to ctrlrange) and advance every env by `nstep` substeps."""
-        self._ctrl[:] = ctrl
-        self._batch.step(nstep=nstep)
+    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None) -> None:
+        """Apply `ctrl` `[N, nu]` (MuJoCo clamps it to ctrlrange) and advance by `nstep` substeps the envs `ids`
+        (`[n]` int, default all); the others, their ctrl and their warm start are left untouched."""
+        if ids is None:
+            self._ctrl[:] = ctrl
+            self._batch.step(nstep=nstep)
+            return
+        self._ctrl[ids] = ctrl[ids]
+        self._batch.step(ids=ids, nstep=nstep)
 
     def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """`mj_resetData`, then set `qpos` `[n, nq]`, `qvel` `[n, nv]` and run `mj_forward` (Gymnasium's reset)."""
@@ -115,7 +120,7 @@ class ThreadedPhysics:
         if self._post_constraint:
             self._cfrc_ext[i] = d.cfrc_ext
 
-    def _step_chunk(self, envs: range, ctrl: np.ndarray, nstep: int) -> None:
+    def _step_chunk(self, envs: range | np.ndarray, ctrl: np.ndarray, nstep: int) -> None:
         for i in envs:
             m, d = self._models[i], self._datas[i]
             d.ctrl[:] = ctrl[i]
@@ -125,13 +130,20 @@ class ThreadedPhysics:
                 mujoco.mj_rnePostConstraint(m, d)
             self._read(i)
 
-    def step(self, ctrl: np.ndarray, nstep: int) -> None:
-        """Apply `ctrl` `[N, nu]` and advance every env by `nstep` substeps."""
-        if self._pool is None:
-            self._step_chunk(self._chunks[0], ctrl, nstep)
+    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None) -> None:
+        """Apply `ctrl` `[N, nu]` and advance by `nstep` substeps the envs `ids` (`[n]` int, default all)."""
+        if ids is None:
+            chunks = self._chunks
+        else:
+            # the subset split evenly over the same threads, so that a thinning batch keeps every thread busy
+            chunks = [chunk for chunk in np.array_split(np.asarray(ids), len(self._chunks)) if len(chunk)]
+            if not chunks:
+                return
+        if len(chunks) == 1:  # always so without a pool: one thread, one chunk
+            self._step_chunk(chunks[0], ctrl, nstep)
             return
-        futures = [self._pool.submit(self._step_chunk, c, ctrl, nstep) for c in self._chunks[1:]]
-        self._step_chunk(self._chunks[0], ctrl, nstep)
+        futures = [self._pool.submit(self._step_chunk, c, ctrl, nstep) for c in chunks[1:]]
+        self._step_chunk(chunks[0], ctrl, nstep)
         for f in futures:
             f.result()
 

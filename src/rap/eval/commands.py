@@ -1,0 +1,65 @@
+"""The functions behind `rap eval` and `rap swap`: check everything, then run, then write (issue 4).
+
+All input is checked (run directory, policy sizes, suite names, episode counts, sampling outputs) before the
+first episode runs and before any file or folder is created, so bad input leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import os
+
+from rap.eval.runner import plan_suite, run_plan
+from rap.eval.suites import SuiteOptions, suites_for
+from rap.eval.swap import swap_matrix, write_swap_result
+from rap.eval.tables import write_suite_result
+from rap.eval.targets import load_run, target_from_onnx
+
+__all__ = ["eval_command", "swap_command"]
+
+
+def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, robot: str | None = None,
+                 out: str | None = None, episodes: int | None = None, stochastic: bool = False,
+                 friction_range: str | None = None, seed: int = 0, num_threads: int | None = None) -> list[str]:
+    """Evaluate a run directory (results in RUN_DIR/eval unless `out`) or a lone ONNX policy on `robot`
+    (results in `out`); returns one summary line per suite."""
+    if (run_dir is None) == (policy is None):
+        raise ValueError("give a run directory (rap eval DIR) or a policy file (rap eval --policy FILE.onnx "
+                         "--env ROBOT --out OUTDIR), not both and not neither")
+    if policy is not None:
+        if robot is None or out is None:
+            raise ValueError("--policy needs --env ROBOT (the robot it acts on) and --out OUTDIR (where results go)")
+        target = target_from_onnx(policy, robot)
+    else:
+        if robot is not None:
+            raise ValueError("--env is for --policy only; a run directory names its robot in policy.json")
+        target = load_run(run_dir)
+        out = out if out is not None else os.path.join(run_dir, "eval")
+    options = SuiteOptions(episodes=episodes, friction_range=friction_range, stochastic=stochastic, seed=seed)
+    plans = [plan_suite(target, s, options) for s in suites_for(suite, target)]
+    lines = []
+    for plan in plans:
+        result = run_plan(plan, num_threads=num_threads)
+        paths = write_suite_result(result, out)
+        cases = result.per_case()
+        worst = cases.loc[cases["mean"].idxmin()]
+        worst_name = worst["setting"] + (f" adversary {worst['adversary']}" if worst["adversary"] else "")
+        lines.append(f"{plan.suite.name}: {len(result.episodes)} episodes over {len(cases)} settings, mean return "
+                     f"{result.episodes['return'].mean():.1f}, worst setting {worst_name} {worst['mean']:.1f} -> "
+                     f"{', '.join(paths)}")
+    return lines
+
+
+def swap_command(run_dirs: list[str], *, out: str, episodes: int | None = None, stochastic: bool = False,
+                 seed: int = 0, num_threads: int | None = None) -> list[str]:
+    """The swap matrix of `run_dirs` written to `out`; returns summary lines."""
+    result = swap_matrix(list(run_dirs), episodes=episodes, stochastic=stochastic, seed=seed,
+                         num_threads=num_threads)
+    paths = write_swap_result(result, out)
+    matrix = result.matrix.to_numpy()
+    diagonal = matrix.diagonal().mean()
+    lines = [f"swap: {len(matrix)} runs, diagonal mean {diagonal:.1f}"]
+    if len(matrix) > 1:
+        off_diagonal = (matrix.sum() - matrix.trace()) / (matrix.size - len(matrix))
+        lines[0] += f", off-diagonal mean {off_diagonal:.1f}"
+    lines.append(f"-> {', '.join(paths)}")
+    return lines

@@ -1,0 +1,196 @@
+"""Batched evaluation: every (case, episode) of a suite is one env of ONE `RobotBatch` (issue 4).
+
+Each env runs exactly one episode; once it ends the env leaves the step's `active` mask, so no physics is spent
+on it. Each step makes one onnxruntime call for the agent over the active rows and one per adversary over the
+active rows of the envs it acts in (each env keeps one adversary for its episode, REFERENCE 1).
+
+Episode e of every case starts from the same initial state, drawn with the robot's reset noise from the seed:
+cases are compared on common initial states, and episodes within a case differ by their reset noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from rap.envs.robots import RobotSpec
+from rap.eval.policy import ActionSource, require_sampling
+from rap.eval.suites import Suite, SuiteCase, SuiteOptions, get_suite
+from rap.eval.targets import EvalTarget
+from rap.sim.batched import RobotBatch
+
+__all__ = ["RESULT_COLUMNS", "SuitePlan", "SuiteResult", "evaluate_cases", "plan_suite", "run_plan", "run_suite"]
+
+# one row per episode (issue 4); `adversary` is "" for none, `friction_scale` empty where geoms differ (holdouts)
+RESULT_COLUMNS = ["suite", "setting", "mass_scale", "friction_scale", "adversary", "episode", "return", "length"]
+
+
+def check_episodes(episodes: int) -> int:
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes per setting must be a positive integer, got {episodes!r} (--episodes N, N >= 1)")
+    return int(episodes)
+
+
+def check_sampling(target: EvalTarget, cases: list[SuiteCase]) -> None:
+    """ValueError unless the agent and every case's adversary can sample (`--stochastic`)."""
+    require_sampling(target.agent)
+    for case in cases:
+        if case.adversary is not None:
+            require_sampling(case.adversary)
+
+
+def initial_states(robot: RobotSpec, num_episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """`num_episodes` initial states from the simulator's own reset: qpos `[E, nq]`, qvel `[E, nv]`."""
+    sim = RobotBatch(robot, num_episodes, seed=seed, num_threads=1)
+    sim.reset()
+    states = sim.physics.qpos.copy(), sim.physics.qvel.copy()
+    sim.close()
+    return states
+
+
+def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case: int, *, stochastic: bool = False,
+                   seed: int = 0, num_threads: int | None = None, progress: bool = True,
+                   desc: str = "eval") -> pd.DataFrame:
+    """Run `episodes_per_case` episodes of every case, all together in one batch of C * E envs.
+
+    Returns a DataFrame of C * E rows, case-major: `case` (index into `cases`), `episode` (0..E-1), `return`,
+    `length`.
+    """
+    episodes_per_case = check_episodes(episodes_per_case)
+    if not cases:
+        raise ValueError("a suite needs at least one case to evaluate")
+    if stochastic:
+        check_sampling(target, cases)
+    num_envs = len(cases) * episodes_per_case
+    case_of_env = np.repeat(np.arange(len(cases)), episodes_per_case)  # [N]
+    episode_of_env = np.tile(np.arange(episodes_per_case), len(cases))  # [N]
+    # independent streams for the initial states and the action noise, both from the one seed
+    initial_seed, action_seed = (int(child.generate_state(1)[0]) for child in np.random.SeedSequence(seed).spawn(2))
+
+    sim = RobotBatch(target.robot, num_envs, dynamics=[cases[c].setting for c in case_of_env],
+                     adversary_strength=target.adversary_strength,
+                     observe_previous_action=target.observe_previous_action, num_threads=num_threads,
+                     seed=initial_seed, autoreset=False)
+    sim.reset()
+    qpos, qvel = initial_states(target.robot, episodes_per_case, initial_seed)
+    sim.set_state(qpos[episode_of_env], qvel[episode_of_env])
+    obs = sim.observe()
+
+    # one group of envs per adversary object, so that each adversary is one call per step
+    groups: dict[int, tuple[ActionSource, list[int]]] = {}
+    for env, case_index in enumerate(case_of_env):
+        adversary = cases[case_index].adversary
+        if adversary is not None:
+            groups.setdefault(id(adversary), (adversary, []))[1].append(env)
+    adversary_groups = [(adversary, np.array(envs)) for adversary, envs in groups.values()]
+    action_rng = np.random.default_rng(action_seed) if stochastic else None
+
+    returns = np.zeros(num_envs)
+    lengths = np.zeros(num_envs, dtype=np.int64)
+    active = np.ones(num_envs, dtype=bool)
+    agent_action = np.zeros((num_envs, sim.action_dim))
+    adversary_action = np.zeros((num_envs, sim.action_dim)) if adversary_groups else None
+    try:
+        with tqdm(total=num_envs * sim.max_episode_steps, unit="step", unit_scale=True, desc=desc,
+                  disable=not progress) as bar:
+            while active.any():
+                rows = np.flatnonzero(active)
+                agent_action[rows] = target.agent.act(obs[rows], action_rng)
+                for adversary, envs in adversary_groups:
+                    acting = envs[active[envs]]
+                    if len(acting):
+                        adversary_action[acting] = adversary.act(obs[acting], action_rng)
+                result = sim.step(agent_action, adversary_action, active=active)
+                done = result.done
+                returns[done] = result.episode_return[done]
+                lengths[done] = result.episode_length[done]
+                active &= ~done
+                obs = result.obs
+                bar.update(len(rows))
+            bar.total = bar.n  # the bar's total was the most steps possible; episodes that fell ended early
+            bar.refresh()
+    finally:
+        sim.close()
+    return pd.DataFrame({"case": case_of_env, "episode": episode_of_env, "return": returns, "length": lengths})
+
+
+@dataclass(frozen=True)
+class SuitePlan:
+    """A suite resolved for one target: the cases `[C]` and `options.episodes` (never None) per case."""
+
+    suite: Suite
+    target: EvalTarget
+    options: SuiteOptions
+    cases: list[SuiteCase]
+
+
+def plan_suite(target: EvalTarget, suite: str | Suite, options: SuiteOptions = SuiteOptions()) -> SuitePlan:
+    """Build and check a suite's cases without running anything (bad input fails here, before any file)."""
+    suite = get_suite(suite) if isinstance(suite, str) else suite
+    episodes = suite.default_episodes if options.episodes is None else check_episodes(options.episodes)
+    options = replace(options, episodes=episodes)
+    cases = suite.build_cases(target, options)
+    if options.stochastic:
+        check_sampling(target, cases)
+    return SuitePlan(suite, target, options, cases)
+
+
+@dataclass(frozen=True)
+class SuiteResult:
+    """One suite's results: the plan it ran and the tidy per-episode table `[C * E rows]`: RESULT_COLUMNS plus
+    `case`, the row's index into `plan.cases`."""
+
+    plan: SuitePlan
+    episodes: pd.DataFrame
+
+    @property
+    def name(self) -> str:
+        return self.plan.suite.name
+
+    def per_case(self) -> pd.DataFrame:
+        """One row per case, in case order: setting, mass_scale, friction_scale, adversary, episodes, mean, std
+        (sample, 0 for one episode), worst (lowest return), p10 (10th percentile), mean_length."""
+        keys = ["setting", "mass_scale", "friction_scale", "adversary"]
+        grouped = self.episodes.groupby("case", sort=True)
+        table = grouped[keys].first()
+        returns = grouped["return"]
+        table["episodes"] = returns.size()
+        table["mean"] = returns.mean()
+        table["std"] = returns.std(ddof=1).fillna(0.0)
+        table["worst"] = returns.min()
+        table["p10"] = returns.quantile(0.10)
+        table["mean_length"] = grouped["length"].mean()
+        return table.reset_index(drop=True)
+
+
+def run_plan(plan: SuitePlan, *, num_threads: int | None = None, progress: bool = True) -> SuiteResult:
+    """Run a planned suite in one batch; returns its tidy per-episode table."""
+    runs = evaluate_cases(plan.target, plan.cases, plan.options.episodes, stochastic=plan.options.stochastic,
+                          seed=plan.options.seed, num_threads=num_threads, progress=progress,
+                          desc=f"{plan.target.label} {plan.suite.name}")
+    case_rows = pd.DataFrame({
+        "setting": [case.setting.name for case in plan.cases],
+        "mass_scale": [case.setting.mass_scale for case in plan.cases],
+        # one all-geom friction scale describes a grid cell; a holdout scales geoms differently and has none
+        "friction_scale": [np.nan if case.setting.geom_friction_scales else case.setting.friction_scale
+                           for case in plan.cases],
+        "adversary": [case.adversary_label for case in plan.cases],
+    })
+    table = case_rows.iloc[runs["case"]].reset_index(drop=True)
+    table.insert(0, "suite", plan.suite.name)
+    table = pd.concat([table, runs[["episode", "return", "length"]]], axis=1)
+    table["case"] = runs["case"]
+    return SuiteResult(plan, table[[*RESULT_COLUMNS, "case"]])
+
+
+def run_suite(target: EvalTarget, suite: str | Suite = "nominal", options: SuiteOptions = SuiteOptions(), *,
+              num_threads: int | None = None, progress: bool = True) -> SuiteResult:
+    """Plan and run one suite on `target`: all its settings x episodes in one batch (see the module docstring).
+
+    `suite` is a registered name or a `Suite`; for example `run_suite(load_run(dir), "grid",
+    SuiteOptions(episodes=20)).per_case()` gives the 121 cells' mean, std, worst and 10th-percentile returns.
+    """
+    return run_plan(plan_suite(target, suite, options), num_threads=num_threads, progress=progress)

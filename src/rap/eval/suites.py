@@ -1,0 +1,135 @@
+"""Evaluation suites: each a list of cases (a dynamics setting, optionally an adversary acting throughout) run
+for a number of episodes per case (issue 4).
+
+Built in:
+
+- `nominal`: the unchanged robot;
+- `grid`: the 11 x 11 torso-mass scale x all-geom friction scale validation grid (REFERENCE 3), mass-major;
+- `holdout`: tests A-H by geom index (REFERENCE 3);
+- `adversaries`: the run's own trained adversaries, each in turn, on the nominal robot. The released code never
+  applied them at evaluation (REFERENCE 1 / issue 4); here they act through `RobotBatch.step`'s adversary
+  action, clipped to eps.
+
+A new suite is a `Suite` value handed to `register_suite`; its `build_cases(target, options)` returns the cases,
+with any adversary it brings (a fresh one it trained, say) as an `ActionSource` inside them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from rap.envs.dynamics import DynamicsSetting, holdout_settings, validation_grid
+from rap.eval.figures import grid_heatmap
+from rap.eval.policy import ActionSource
+from rap.eval.targets import EvalTarget
+
+__all__ = ["SUITES", "Suite", "SuiteCase", "SuiteOptions", "get_suite", "register_suite", "suites_for"]
+
+DEFAULT_EPISODES = 20  # REFERENCE 3 and 5: 20 rollouts per grid cell, per holdout test, per model
+
+
+@dataclass(frozen=True)
+class SuiteCase:
+    """One group of episodes: all run on `setting`, with `adversary` (None: no adversary) acting every step.
+
+    `adversary_label` names the adversary in tables ("" without one; the run's adversary index for the
+    `adversaries` suite).
+    """
+
+    setting: DynamicsSetting
+    adversary: ActionSource | None = None
+    adversary_label: str = ""
+
+
+@dataclass(frozen=True)
+class SuiteOptions:
+    """Choices shared by every suite.
+
+    Attributes:
+        episodes: episodes per case; None for the suite's default.
+        friction_range: a named friction range ("good"/"bad" for HalfCheetah); None for the robot's default.
+        stochastic: sample a ~ N(mean, exp(log_std)) each step, as the paper's rollouts did, instead of the
+            deterministic action.
+        seed: seeds the episodes' initial states (reset noise) and, with `stochastic`, the action noise.
+    """
+
+    episodes: int | None = None
+    friction_range: str | None = None
+    stochastic: bool = False
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A named, registered suite.
+
+    Attributes:
+        name: the `--suite` value and the stem of its result files (`eval/<name>.csv`).
+        description: one line for help texts.
+        build_cases: (target, options) -> the cases `[num_cases]`; raises ValueError when the target cannot
+            take this suite.
+        default_episodes: episodes per case when `options.episodes` is None.
+        in_all: whether `--suite all` runs it.
+        needs_adversaries: `--suite all` leaves it out for a target without adversaries.
+        draw: optional (result) -> matplotlib Figure, saved as `eval/<name>.png`.
+    """
+
+    name: str
+    description: str
+    build_cases: Callable[[EvalTarget, SuiteOptions], list[SuiteCase]]
+    default_episodes: int = DEFAULT_EPISODES
+    in_all: bool = True
+    needs_adversaries: bool = False
+    draw: Callable | None = None
+
+
+SUITES: dict[str, Suite] = {}
+
+
+def register_suite(suite: Suite) -> Suite:
+    """Add a suite to the registry (`rap eval --suite NAME` then finds it); names are unique."""
+    if suite.name in SUITES or suite.name == "all":
+        raise ValueError(f"a suite called {suite.name!r} is already registered; give the new one another name")
+    SUITES[suite.name] = suite
+    return suite
+
+
+def get_suite(name: str) -> Suite:
+    if name not in SUITES:
+        raise ValueError(f"unknown suite {name!r}; choose one of {', '.join([*SUITES, 'all'])}")
+    return SUITES[name]
+
+
+def suites_for(name: str, target: EvalTarget) -> list[Suite]:
+    """The suites `--suite name` runs: that one, or for "all" every suite in `all` that the target can take."""
+    if name == "all":
+        return [s for s in SUITES.values() if s.in_all and (target.adversaries or not s.needs_adversaries)]
+    return [get_suite(name)]
+
+
+def _nominal_cases(target: EvalTarget, options: SuiteOptions) -> list[SuiteCase]:
+    return [SuiteCase(DynamicsSetting())]
+
+
+def _grid_cases(target: EvalTarget, options: SuiteOptions) -> list[SuiteCase]:
+    return [SuiteCase(setting) for setting in validation_grid(target.robot, options.friction_range)]
+
+
+def _holdout_cases(target: EvalTarget, options: SuiteOptions) -> list[SuiteCase]:
+    return [SuiteCase(setting) for setting in holdout_settings(target.robot, options.friction_range)]
+
+
+def _adversary_cases(target: EvalTarget, options: SuiteOptions) -> list[SuiteCase]:
+    if not target.adversaries:
+        raise ValueError(f"{target.label} has no adversaries (policy.json lists none); the adversaries suite "
+                         "needs a run trained with adversaries")
+    return [SuiteCase(DynamicsSetting(), adversary, str(k)) for k, adversary in enumerate(target.adversaries)]
+
+
+register_suite(Suite("nominal", "the unchanged robot", _nominal_cases))
+register_suite(Suite("grid", "11 x 11 torso-mass x friction validation grid (REFERENCE 3)", _grid_cases,
+                     draw=grid_heatmap))
+register_suite(Suite("holdout", "holdout tests A-H, by geom index (REFERENCE 3)", _holdout_cases))
+register_suite(Suite("adversaries", "the run's own adversaries, each in turn, on the nominal robot",
+                     _adversary_cases, needs_adversaries=True))

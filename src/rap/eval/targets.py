@@ -1,0 +1,98 @@
+"""What a suite evaluates: a robot, an agent policy and the adversaries that came with it.
+
+Read from a run directory (`policy.json` + `agent.onnx` + `adversary_<k>.onnx`, docs/RUN_DIR.md) or from a
+lone ONNX policy and a robot name. Everything is checked before any episode runs, so that bad input fails with
+a one-line message and nothing written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+
+from rap.envs.robots import RobotSpec, get_robot
+from rap.eval.policy import ActionSource, OnnxPolicy, observe_previous_action_for
+
+__all__ = ["POLICY_FORMAT", "EvalTarget", "load_run", "target_from_onnx"]
+
+POLICY_FORMAT = "rap-policy/1"
+
+
+@dataclass(frozen=True)
+class EvalTarget:
+    """An agent to evaluate on one robot.
+
+    Attributes:
+        label: a name for tables (the run directory's name, or the policy file's).
+        source: the run directory or policy file it came from.
+        robot: the robot it acts on.
+        agent: the agent policy, obs `[B, obs_dim]` -> action `[B, A]`.
+        adversaries: the run's trained adversaries (empty for a lone policy), each seeing the agent's observation
+            (REFERENCE 1).
+        observe_previous_action: whether the observation ends with the previous perturbed action.
+        adversary_strength: eps, the bound the simulator clips adversary actions to (REFERENCE 1).
+    """
+
+    label: str
+    source: str
+    robot: RobotSpec
+    agent: ActionSource
+    adversaries: tuple[ActionSource, ...]
+    observe_previous_action: bool
+    adversary_strength: float
+
+
+def _read_policy_json(run_dir: str) -> dict:
+    if not os.path.isdir(run_dir):
+        raise FileNotFoundError(f"run directory {run_dir} does not exist")
+    path = os.path.join(run_dir, "policy.json")
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{run_dir} has no policy.json; a run writes it with its exported policies "
+                                "(docs/RUN_DIR.md), or evaluate a lone file with --policy FILE.onnx --env ROBOT")
+    try:
+        with open(path) as file:
+            meta = json.load(file)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not valid JSON ({error}); rewrite it or re-export the run") from error
+    if not isinstance(meta, dict) or meta.get("format") != POLICY_FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise ValueError(f"{path} has format {found!r}; rap reads {POLICY_FORMAT!r} (docs/RUN_DIR.md)")
+    for key in ("robot", "agent"):
+        if key not in meta:
+            raise ValueError(f"{path} lacks the key {key!r} (docs/RUN_DIR.md lists the contract)")
+    return meta
+
+
+def load_run(run_dir: str) -> EvalTarget:
+    """The agent and adversaries of a run directory, checked against its robot and its policy.json."""
+    meta = _read_policy_json(run_dir)
+    robot = get_robot(meta["robot"])
+    agent = OnnxPolicy(os.path.join(run_dir, meta["agent"]), name=f"{run_dir}/{meta['agent']}")
+    observe_previous_action = observe_previous_action_for(robot, agent)
+    declared = meta.get("observe_previous_action")
+    if declared is not None and bool(declared) != observe_previous_action:
+        raise ValueError(f"{run_dir}/policy.json says observe_previous_action={declared}, but the agent's input "
+                         f"size {agent.obs_dim} says {observe_previous_action}; re-export the run")
+    adversaries = []
+    for file_name in meta.get("adversaries", []):
+        adversary = OnnxPolicy(os.path.join(run_dir, file_name), name=f"{run_dir}/{file_name}")
+        if (adversary.obs_dim, adversary.action_dim) != (agent.obs_dim, agent.action_dim):
+            raise ValueError(f"{adversary.name} maps {adversary.obs_dim} -> {adversary.action_dim}, but the agent "
+                             f"maps {agent.obs_dim} -> {agent.action_dim}; an adversary sees the agent's "
+                             "observation and acts in its action space (REFERENCE 1)")
+        adversaries.append(adversary)
+    strength = float(meta.get("adversary_strength", robot.adversary_strength))
+    label = os.path.basename(os.path.normpath(run_dir))
+    return EvalTarget(label=label, source=run_dir, robot=robot, agent=agent, adversaries=tuple(adversaries),
+                      observe_previous_action=observe_previous_action, adversary_strength=strength)
+
+
+def target_from_onnx(policy_path: str, robot: str | RobotSpec) -> EvalTarget:
+    """A lone ONNX policy on `robot`; whether it observes the previous action is read from its input size."""
+    robot = get_robot(robot)
+    agent = OnnxPolicy(policy_path)
+    observe_previous_action = observe_previous_action_for(robot, agent)
+    return EvalTarget(label=os.path.splitext(os.path.basename(policy_path))[0], source=policy_path, robot=robot,
+                      agent=agent, adversaries=(), observe_previous_action=observe_previous_action,
+                      adversary_strength=robot.adversary_strength)

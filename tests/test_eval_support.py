@@ -1,0 +1,73 @@
+"""Builders for the evaluation tests: ONNX policies made with rap.nets.export, and a run directory laid out by
+hand exactly as `rap train` writes one (docs/RUN_DIR.md), since training is built in parallel."""
+
+import json
+import os
+
+import numpy as np
+import torch
+
+from rap.envs import get_robot
+from rap.nets import PopulationGaussianPolicy, RunningMeanStd
+from rap.nets.export import export_member_onnx
+
+torch.set_num_threads(1)  # two cores shared with other work (REFERENCE 6: threads compete)
+
+HOPPER_OBS_DIM = 11 + 3  # Hopper-v5's observation and the previous perturbed action
+
+
+def export_policy(path, obs_dim=HOPPER_OBS_DIM, action_dim=3, *, seed=0, gain=1.0, constant=None,
+                  action_bound=1.0, log_std=-1.0):
+    """A one-member Gaussian policy exported to `path`.
+
+    With `constant` (a number or `[A]`), every weight is zero and the last bias is `constant`, so the action is
+    clip(constant, -action_bound, action_bound) whatever the observation. Otherwise Xavier weights with the
+    last layer's gain `gain`, drawn from `seed`.
+    """
+    torch.manual_seed(seed)
+    policy = PopulationGaussianPolicy(1, obs_dim, action_dim, init="xavier", out_gain=gain, initial_log_std=log_std)
+    if constant is not None:
+        with torch.no_grad():
+            for weight in policy.net.weights:
+                weight.zero_()
+            for bias in policy.net.biases:
+                bias.zero_()
+            policy.net.biases[-1][0, 0, :] = torch.as_tensor(constant, dtype=torch.float32)
+    export_member_onnx(policy, RunningMeanStd(1, obs_dim), 0, str(path), action_bound=action_bound)
+    return str(path)
+
+
+def make_run_dir(root, name="run", *, robot="hopper", adversary_constants=(0.25, -0.25), agent_constant=None,
+                 agent_seed=0, agent_gain=1.0, observe_previous_action=True):
+    """A finished run directory: policy.json, agent.onnx and one constant adversary_<k>.onnx per entry of
+    `adversary_constants` (action = the constant clipped to eps)."""
+    spec = get_robot(robot)
+    run_dir = os.path.join(str(root), name)
+    os.makedirs(run_dir, exist_ok=True)
+    from rap.sim import RobotBatch
+
+    sim = RobotBatch(spec, 1, observe_previous_action=observe_previous_action, num_threads=1)
+    obs_dim, action_dim = sim.obs_dim, sim.action_dim
+    export_policy(os.path.join(run_dir, "agent.onnx"), obs_dim, action_dim, seed=agent_seed, gain=agent_gain,
+                  constant=agent_constant)
+    adversaries = []
+    for k, constant in enumerate(adversary_constants):
+        file_name = f"adversary_{k}.onnx"
+        export_policy(os.path.join(run_dir, file_name), obs_dim, action_dim, constant=constant,
+                      action_bound=spec.adversary_strength)
+        adversaries.append(file_name)
+    meta = {
+        "format": "rap-policy/1", "robot": spec.name, "gymnasium_id": spec.gymnasium_id, "obs_dim": obs_dim,
+        "action_dim": action_dim, "observe_previous_action": observe_previous_action, "action_bound": 1.0,
+        "agent": "agent.onnx", "adversary_strength": spec.adversary_strength, "adversaries": adversaries,
+        "method": "rap" if adversaries else "ppo", "num_adversaries": len(adversaries),
+        "domain_randomization": False, "friction_range": None, "seed": 0, "env_steps": 0,
+    }
+    with open(os.path.join(run_dir, "policy.json"), "w") as file:
+        json.dump(meta, file)
+    return run_dir
+
+
+def standard_error(values):
+    values = np.asarray(values, dtype=float)
+    return values.std(ddof=1) / np.sqrt(len(values))
