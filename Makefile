@@ -17,9 +17,12 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# the main job at a small default scale
+# the main job at a small default scale: train RAP with 3 adversaries on Hopper for 200k steps (a few minutes
+# on 2 cores) and export its policies; a second `make demo` finds the finished run and only re-evaluates it
+DEMO_DIR ?= runs/demo-hopper-rap3
 demo: setup
-	$(VENV)/bin/rap simulate --env hopper --num-envs 64 --steps 500
+	if [ -d $(DEMO_DIR) ]; then $(VENV)/bin/rap train --resume $(DEMO_DIR); \
+	else $(VENV)/bin/rap train --env hopper --num-adversaries 3 --total-steps 200000 --seed 0 --out $(DEMO_DIR); fi
 
 test: setup
 	$(PY) -m pytest

@@ -10,8 +10,9 @@ Presets:
   (GAE lambda, learning rate) from the paper's validation-set selection. One deliberate difference: a
   time-limit end bootstraps from the final observation's value (`bootstrap_truncation=True`); the released code
   treated it as terminal, which `--no-bootstrap-truncation` reproduces.
-- `fast`: CleanRL/SB3-style small-budget settings for 1-5M steps on a laptop (REFERENCE 2, last paragraph), with
-  batch sizes chosen so that the update costs less than the physics (REFERENCE 6).
+- `fast`: CleanRL-style small-budget settings for 1-5M steps on a laptop (REFERENCE 2, last paragraph): 2048
+  samples per iteration, 32 minibatches of 64, 10 epochs. Measured on Hopper, these reach about twice the 1M-step
+  return of 8192-sample iterations with minibatch 1024, at a higher update cost per sample (BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -209,9 +210,11 @@ def make_config(robot: str, *, num_adversaries: int = 0, total_steps: int = 1_00
         base = dict(num_envs=100, rollout_len=1000, agent=ppo, adversary=ppo, normalize_rewards=False,
                     checkpoint_every=1)
     else:
-        ppo = PPOConfig()
-        base = dict(num_envs=64, rollout_len=128, agent=ppo, adversary=ppo, normalize_rewards=True,
-                    checkpoint_every=10)
+        # CleanRL's MuJoCo PPO (2048 samples per iteration, minibatch 64, 10 epochs, lr 3e-4 annealed, value
+        # clipping 0.2 on normalised rewards), spread over 32 envs so that the physics runs batched
+        ppo = PPOConfig(num_minibatches=32, vf_clip=0.2)
+        base = dict(num_envs=32, rollout_len=64, agent=ppo, adversary=ppo, normalize_rewards=True,
+                    checkpoint_every=20)
     base.update(common)
     base.update(overrides)
     return TrainConfig(**base)

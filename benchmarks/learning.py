@@ -1,0 +1,66 @@
+"""Final deterministic return on the nominal robot after a budget of steps, several seeds, `fast` preset.
+
+Trains each configuration with `rap train`'s own code (one run directory per seed under --out, resumable:
+finished runs are skipped, killed ones resume) and evaluates each final agent.onnx with `rap.eval` on the
+nominal robot, deterministic actions, 10 episodes. Prints one line per configuration beside the published
+1M-step PPO numbers of REFERENCE 6 (CleanRL v4, 3 seeds, training-episode returns; rl-baselines3-zoo, one run).
+
+    python benchmarks/learning.py --configs hopper:0 halfcheetah:0 ant:0 hopper:3 --seeds 0 1 2 3 4
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rap.eval import SuiteOptions, load_run, run_suite
+from rap.train.config import make_config
+from rap.train.run import resume_run, start_run
+
+PUBLISHED = {"hopper": "CleanRL 2383 +- 272, zoo 2410", "halfcheetah": "CleanRL 1443 +- 46, zoo 5819 (tuned)",
+             "ant": "zoo 1327"}
+
+
+def run_and_evaluate(robot: str, num_adversaries: int, seed: int, steps: int, out: Path) -> float:
+    run_dir = out / f"{robot}_n{num_adversaries}_s{seed}"
+    if run_dir.exists():
+        resume_run(run_dir, progress=False)
+    else:
+        start_run(make_config(robot, num_adversaries=num_adversaries, total_steps=steps, seed=seed), run_dir,
+                  progress=False)
+    result = run_suite(load_run(str(run_dir)), "nominal", SuiteOptions(episodes=10, seed=1000 + seed),
+                       progress=False)
+    score = float(result.episodes["return"].mean())
+    (run_dir / "learning_eval.json").write_text(json.dumps({"nominal_deterministic_return": score}))
+    return score
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--configs", nargs="+", default=["hopper:0", "halfcheetah:0", "ant:0", "hopper:3"],
+                        help="robot:num_adversaries")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--total-steps", type=int, default=1_000_000)
+    parser.add_argument("--out", default="runs/learning")
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"# learning: fast preset, {args.total_steps:,} steps, seeds {args.seeds}, deterministic nominal "
+          "return over 10 episodes per seed")
+    for item in args.configs:
+        robot, n = item.split(":")
+        start = time.perf_counter()
+        scores = [run_and_evaluate(robot, int(n), seed, args.total_steps, out) for seed in args.seeds]
+        label = "PPO" if n == "0" else f"RAP-{n}" if int(n) > 1 else "1 adversary"
+        print(f"{robot:<12} {label:<12} mean {np.mean(scores):7.0f} +- {np.std(scores):5.0f} over "
+              f"{len(scores)} seeds  per seed {[round(s) for s in scores]}  "
+              f"({time.perf_counter() - start:.0f} s)  published PPO@1M: {PUBLISHED.get(robot, '-')}",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
