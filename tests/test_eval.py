@@ -326,3 +326,18 @@ def test_returns_agree_with_gymnasium_hopper_under_the_same_dynamics(tmp_path):
     assert abs(rap_returns.mean() - np.mean(gym_returns)) < tolerance
     # and the comparison can see the dynamics change: nominal returns are far from these
     assert abs(rap_nominal.mean() - rap_returns.mean()) > 3 * tolerance
+
+
+def test_attack_suite_exploits_a_fragile_policy(tmp_path):
+    """A constant zero-action Hopper balances for a while by itself; a fresh adversary of strength 0.25
+    trained against it for a few iterations topples it at once (the exploitability of hypothesis H1)."""
+    from rap.eval import SuiteOptions, run_suite, target_from_onnx
+
+    target = target_from_onnx(export_policy(tmp_path / "zero.onnx", constant=0.0), "hopper")
+    result = run_suite(target, "attack", SuiteOptions(episodes=5, attack_steps=3 * 2048, attack_seeds=1),
+                       progress=False)
+    cases = result.per_case()
+    nominal = cases.loc[cases["adversary"] == "", "mean"].item()
+    attacked = cases.loc[cases["adversary"] == "attack_seed0", "mean"].item()
+    assert set(result.episodes["suite"]) == {"attack"}
+    assert attacked < 0.5 * nominal, (nominal, attacked)

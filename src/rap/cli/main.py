@@ -105,7 +105,8 @@ def robots() -> None:
 @cli.command("eval")
 @click.argument("run_dir", required=False)
 @click.option("--suite", required=True,
-              help="nominal, grid, holdout, adversaries (the run's own, each in turn) or all")
+              help="nominal, grid, holdout, adversaries (the run's own, each in turn), all (those four), or attack "
+                   "(fresh adversaries trained against the frozen agent)")
 @click.option("--episodes", type=int, default=None, help="episodes per setting (per adversary) [default: 20]")
 @click.option("--stochastic", is_flag=True, help="sample a ~ N(mean, exp(log_std)) each step (the paper's rollouts)")
 @click.option("--friction-range", default=None, help="named friction range: good or bad (HalfCheetah)")
@@ -114,13 +115,19 @@ def robots() -> None:
 @click.option("--env", "robot", default=None, help="the robot a --policy acts on: hopper, halfcheetah or ant")
 @click.option("--out", default=None, help="results folder [default: RUN_DIR/eval; required with --policy]")
 @click.option("--threads", type=int, default=None, help="physics threads (default: all cores, at most 8)")
+@click.option("--attack-steps", type=int, default=200_000, show_default=True,
+              help="attack suite: env steps each fresh adversary trains for")
+@click.option("--attack-seeds", type=int, default=3, show_default=True,
+              help="attack suite: number of fresh adversaries (seeds)")
 def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: bool, friction_range: str | None,
-          seed: int, policy: str | None, robot: str | None, out: str | None, threads: int | None) -> None:
+          seed: int, policy: str | None, robot: str | None, out: str | None, threads: int | None,
+          attack_steps: int, attack_seeds: int) -> None:
     """Evaluate a run (or an ONNX policy) on robustness suites; writes <suite>.csv, <suite>.json (and grid.png)."""
     from rap.eval.commands import eval_command
 
     for line in eval_command(run_dir, suite=suite, policy=policy, robot=robot, out=out, episodes=episodes,
-                             stochastic=stochastic, friction_range=friction_range, seed=seed, num_threads=threads):
+                             stochastic=stochastic, friction_range=friction_range, seed=seed, num_threads=threads,
+                             attack_steps=attack_steps, attack_seeds=attack_seeds):
         click.echo(line)
 
 

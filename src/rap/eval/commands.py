@@ -19,7 +19,9 @@ __all__ = ["eval_command", "swap_command"]
 
 def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, robot: str | None = None,
                  out: str | None = None, episodes: int | None = None, stochastic: bool = False,
-                 friction_range: str | None = None, seed: int = 0, num_threads: int | None = None) -> list[str]:
+                 friction_range: str | None = None, seed: int = 0, num_threads: int | None = None,
+                 attack_steps: int = SuiteOptions.attack_steps, attack_seeds: int = SuiteOptions.attack_seeds
+                 ) -> list[str]:
     """Evaluate a run directory (results in RUN_DIR/eval unless `out`) or a lone ONNX policy on `robot`
     (results in `out`); returns one summary line per suite."""
     if (run_dir is None) == (policy is None):
@@ -34,7 +36,8 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
             raise ValueError("--env is for --policy only; a run directory names its robot in policy.json")
         target = load_run(run_dir)
         out = out if out is not None else os.path.join(run_dir, "eval")
-    options = SuiteOptions(episodes=episodes, friction_range=friction_range, stochastic=stochastic, seed=seed)
+    options = SuiteOptions(episodes=episodes, friction_range=friction_range, stochastic=stochastic, seed=seed,
+                           attack_steps=attack_steps, attack_seeds=attack_seeds)
     plans = [plan_suite(target, s, options) for s in suites_for(suite, target)]
     lines = []
     for plan in plans:

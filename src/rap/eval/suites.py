@@ -52,12 +52,16 @@ class SuiteOptions:
         stochastic: sample a ~ N(mean, exp(log_std)) each step, as the paper's rollouts did, instead of the
             deterministic action.
         seed: seeds the episodes' initial states (reset noise) and, with `stochastic`, the action noise.
+        attack_steps: env steps each fresh adversary of the `attack` suite trains for.
+        attack_seeds: how many fresh adversaries (training seeds) the `attack` suite trains.
     """
 
     episodes: int | None = None
     friction_range: str | None = None
     stochastic: bool = False
     seed: int = 0
+    attack_steps: int = 200_000
+    attack_seeds: int = 3
 
 
 @dataclass(frozen=True)

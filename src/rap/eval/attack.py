@@ -1,0 +1,87 @@
+"""The `attack` suite: a fresh adversary trained with PPO against the frozen agent (paper hypothesis H1).
+
+RAP's claim is that an agent trained against a population is harder to exploit. The direct measurement is to
+freeze the trained agent, train a new adversary of the same strength eps against it (reward = minus the
+agent's, REFERENCE 1) for a given number of steps with several seeds, and report the agent's return under each
+trained attacker beside its nominal return. The attacker trains with the same loop as `rap train` (its
+frozen-agent mode, `fast` preset), attacking the agent as it is evaluated: deterministic actions unless
+`--stochastic`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from rap.envs.dynamics import DynamicsSetting
+from rap.eval.policy import ActionSource
+from rap.eval.suites import Suite, SuiteCase, SuiteOptions, register_suite
+from rap.eval.targets import EvalTarget
+from rap.train.config import make_config
+from rap.train.learner import Learner
+from rap.train.loop import Trainer
+
+__all__ = ["LearnerAdversary", "train_attacker"]
+
+
+class LearnerAdversary:
+    """Member `member` of a trained adversary population as an `ActionSource` (actions clipped to eps)."""
+
+    can_sample = True
+
+    def __init__(self, learner: Learner, member: int, bound: float, name: str):
+        self.learner, self.member, self.bound, self.name = learner, member, bound, name
+        self.obs_dim = learner.normalizer.dim
+        self.action_dim = learner.policy.act_dim
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Actions `[B, A]`: the clipped mean, or with `rng` a Gaussian sample (the simulator clips it to eps)."""
+        raw = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float64))
+        members = torch.full((raw.shape[0],), self.member, dtype=torch.long)
+        normalized = self.learner.normalizer.normalize(raw, members).float()
+        mean, log_std = self.learner.policy.distribution_params(normalized, members)
+        mean, log_std = mean.double().numpy(), log_std.double().numpy()
+        if rng is None:
+            return np.clip(mean, -self.bound, self.bound)
+        return mean + np.exp(log_std) * rng.standard_normal(mean.shape)
+
+
+def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool = False,
+                   progress: bool = True) -> LearnerAdversary:
+    """Train one fresh adversary against `target`'s frozen agent for `steps` env steps."""
+    if steps <= 0:
+        raise ValueError(f"attack steps must be > 0, got {steps}")
+    config = make_config(target.robot.name, num_adversaries=1, total_steps=steps, seed=seed, preset="fast",
+                         adversary_strength=target.adversary_strength,
+                         observe_previous_action=target.observe_previous_action)
+    rng = np.random.default_rng(seed)
+    agent = target.agent
+
+    def frozen_agent(obs: np.ndarray) -> np.ndarray:
+        return agent.act(obs, rng if stochastic else None)
+
+    trainer = Trainer(config, frozen_agent=frozen_agent)
+    with tqdm(total=config.num_iterations * config.samples_per_iteration, unit="step", unit_scale=True,
+              desc=f"attack seed {seed}", disable=not progress, leave=False) as bar:
+        while trainer.iteration < config.num_iterations:
+            trainer.iterate()
+            bar.update(config.samples_per_iteration)
+    trainer.sim.close()
+    return LearnerAdversary(trainer.adversaries, 0, target.adversary_strength, f"attack_seed{seed}")
+
+
+def _attack_cases(target: EvalTarget, options: SuiteOptions) -> list[SuiteCase]:
+    if options.attack_seeds < 1:
+        raise ValueError(f"the attack suite needs at least one attacker seed, got {options.attack_seeds}")
+    cases = [SuiteCase(DynamicsSetting())]  # the agent's own nominal return, beside the attacked ones
+    for k in range(options.attack_seeds):
+        attacker: ActionSource = train_attacker(target, options.attack_steps, seed=options.seed + k,
+                                                stochastic=options.stochastic)
+        cases.append(SuiteCase(DynamicsSetting(), attacker, attacker.name))
+    return cases
+
+
+register_suite(Suite("attack", "fresh adversaries trained against the frozen agent (paper hypothesis H1)",
+                     _attack_cases, in_all=False))
