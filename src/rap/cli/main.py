@@ -148,6 +148,49 @@ def swap(run_dirs: tuple[str, ...], out: str, episodes: int | None, stochastic: 
         click.echo(line)
 
 
+@cli.command()
+@click.argument("study")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="the study directory (created; re-running the same command continues it)")
+@click.option("--seeds", default=None, help="0,1,2 or 0-4 [default: the study's, 0-9 as in the paper]")
+@click.option("--total-steps", type=int, default=None,
+              help="env steps per run [default: the study file's, else 1M with fast and 70M with paper]")
+@click.option("--preset", default=None, help="fast or paper [default: the study file's, else fast]")
+@click.option("--select-hparams", is_flag=True, default=None,
+              help="first choose (GAE lambda, lr) per method on the validation grid (REFERENCE 2 grids, seed 0)")
+@click.option("--episodes", type=int, default=None, help="evaluation episodes per setting [default: 20]")
+@click.option("--backend", default="local", show_default=True,
+              help="local (this machine) or ray (tasks on an existing cluster, see --address)")
+@click.option("--address", default=None, help="the Ray cluster's HOST:PORT (with --backend ray)")
+@click.option("--workers", type=int, default=None, help="local backend: runs at a time, in subprocesses [default 1]")
+@click.option("--quiet", is_flag=True, help="no progress bars or per-run lines")
+def experiment(study, out_dir, seeds, total_steps, preset, select_hparams, episodes, backend, address, workers,
+               quiet) -> None:
+    """Run a STUDY (paper-main, hopper-main, adversary-sweep, cheetah-dr-ranges, or a study JSON file) into
+    --out: train and evaluate every run, swap matrices, then report.md."""
+    from rap.experiments import StudyFailed, load_study, run_study
+
+    spec = load_study(study, seeds=seeds, total_steps=total_steps, preset=preset, episodes=episodes,
+                      select_hparams=select_hparams)
+    try:
+        outcome = run_study(spec, out_dir, backend=backend, address=address, workers=workers, progress=not quiet,
+                            log=(lambda line: None) if quiet else None)
+    except StudyFailed as failure:
+        click.echo(f"rap: error: {failure}", err=True)
+        sys.exit(1)
+    click.echo(f"study {spec.name}: {outcome.runs} runs ({outcome.trained} trained now, {outcome.skipped} already "
+               f"finished), {outcome.swaps} swap matrices computed -> {outcome.report}")
+
+
+@cli.command()
+@click.argument("study_dir", type=click.Path(file_okay=False))
+def report(study_dir: str) -> None:
+    """Redraw STUDY_DIR/report.md with its figures and tables from the study's saved files."""
+    from rap.report import build_report
+
+    click.echo(f"report: {build_report(study_dir)}")
+
+
 def main() -> None:
     cli(prog_name="rap")
 

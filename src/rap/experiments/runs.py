@@ -1,0 +1,190 @@
+"""One run of a study, start to finish: `run_one(spec, run_dir)` trains (or resumes) and evaluates it.
+
+Both backends call exactly this function, locally or inside a Ray task, so the same seeds give the same files
+wherever they ran. It is idempotent: a finished run (done.json and every suite's result files with the study's
+evaluation options) is left untouched; an unfinished one continues from its last checkpoint (rap.train.run);
+an evaluation that is missing, or was made with other options, is (re)done.
+
+A per-run lock file beside the run directory (`.seed0.lock`) keeps two processes from working on one run at
+once; the operating system drops it when its holder dies, so a killed study leaves no stale lock.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rap.eval.runner import plan_suite, run_plan
+from rap.eval.suites import SuiteOptions
+from rap.eval.swap import swap_matrix, write_swap_result
+from rap.eval.tables import write_suite_result
+from rap.eval.targets import load_run
+from rap.experiments.spec import RunSpec
+from rap.train.run import atomic_write_text, resume_run, start_run
+
+__all__ = ["SWAP_RUNS_FILE", "SwapSpec", "eval_is_current", "run_is_finished", "run_lock", "run_one", "run_swap",
+           "swap_is_current", "trained_steps"]
+
+LOCK_WAIT_SECONDS = 60.0  # a killed study's workers may take a moment to die and drop their locks
+SWAP_RUNS_FILE = "runs.json"  # written last into a swap folder: which runs it covers, with which options
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: Path, wait_seconds: float = LOCK_WAIT_SECONDS):
+    """Hold an exclusive lock on `run_dir` (a `.NAME.lock` file beside it) for the block."""
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    path = run_dir.parent / f".{run_dir.name}.lock"
+    with open(path, "a+") as handle:
+        deadline = time.monotonic() + wait_seconds
+        while True:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise ValueError(f"run {run_dir} is locked by another process ({path}); wait for the other "
+                                     "`rap experiment` to finish or stop it") from None
+                time.sleep(0.2)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def eval_is_current(spec: RunSpec, run_dir: Path, suite: str) -> bool:
+    """Whether eval/<suite>.csv and .json exist and were made with this study's evaluation options."""
+    summary = _read_json(run_dir / "eval" / f"{suite}.json")
+    if summary is None or not (run_dir / "eval" / f"{suite}.csv").is_file():
+        return False
+    wanted = {"episodes_per_setting": spec.episodes, "stochastic": spec.stochastic, "seed": spec.eval_seed,
+              "friction_range_name": spec.config.friction_range}
+    return all(summary.get(key) == value for key, value in wanted.items())
+
+
+def run_is_finished(spec: RunSpec, run_dir: Path) -> bool:
+    """Trained (done.json) and every suite evaluated with the study's options: nothing left to do."""
+    return (run_dir / "done.json").is_file() and all(eval_is_current(spec, run_dir, s) for s in spec.suites)
+
+
+def trained_steps(run_dir: Path) -> int:
+    """Env steps a run has trained so far, read from the last complete line of its metrics.csv (0 if none)."""
+    done = _read_json(run_dir / "done.json")
+    if done is not None:
+        return int(done.get("env_steps", 0))
+    try:
+        lines = (run_dir / "metrics.csv").read_text().splitlines()
+    except OSError:
+        return 0
+    if len(lines) < 2:
+        return 0
+    header = lines[0].split(",")
+    for line in reversed(lines[1:]):  # the last line may be half-written while the run appends it
+        values = line.split(",")
+        if len(values) == len(header):
+            try:
+                return int(float(values[header.index("env_steps")]))
+            except (ValueError, IndexError):
+                continue
+    return 0
+
+
+def _check_config(spec: RunSpec, run_dir: Path) -> None:
+    """ValueError if the run directory holds a run of another config (the code's defaults changed, say)."""
+    stored = _read_json(run_dir / "config.json")
+    if stored is None:
+        raise ValueError(f"{run_dir} exists but its config.json is missing or damaged; remove the directory to "
+                         "retrain that run")
+    wanted = json.loads(spec.config.to_json())
+    differing = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
+    if differing:
+        raise ValueError(f"{run_dir} holds a run with another config ({', '.join(differing)} differ); remove it "
+                         "to retrain, or use another --out")
+
+
+def run_one(spec: RunSpec, run_dir: str | os.PathLike) -> dict:
+    """Train (or resume) and evaluate one run; returns what was done: {run, trained, evaluated, env_steps}.
+
+    Everything is in `run_dir` (docs/RUN_DIR.md); evaluation results go to `run_dir/eval/<suite>.csv|json`.
+    """
+    run_dir = Path(run_dir)
+    with run_lock(run_dir):
+        trained = False
+        if not run_dir.exists() or not any(run_dir.iterdir()):
+            start_run(spec.config, run_dir, progress=False)
+            trained = True
+        else:
+            _check_config(spec, run_dir)
+            if not (run_dir / "done.json").is_file():
+                resume_run(run_dir, progress=False)
+                trained = True
+        evaluated = []
+        pending = [suite for suite in spec.suites if not eval_is_current(spec, run_dir, suite)]
+        if pending:
+            target = load_run(str(run_dir))
+            options = SuiteOptions(episodes=spec.episodes, friction_range=spec.config.friction_range,
+                                   stochastic=spec.stochastic, seed=spec.eval_seed)
+            for suite in pending:
+                # the run's own thread budget, so that a Ray task stays within the CPUs it asked for
+                result = run_plan(plan_suite(target, suite, options), num_threads=spec.config.physics_threads,
+                                  progress=False)
+                write_suite_result(result, str(run_dir / "eval"))
+                evaluated.append(suite)
+        return {"run": spec.label, "trained": trained, "evaluated": evaluated, "env_steps": trained_steps(run_dir)}
+
+
+# ------------------------------------------------------------------------------------------------ swaps
+@dataclass(frozen=True)
+class SwapSpec:
+    """A swap matrix of one (environment, method) across its seeds (REFERENCE 5), written to `relative_dir`.
+
+    `run_dirs` are relative to the study directory; `episodes` per adversary, `stochastic` and `seed` are the
+    study's evaluation options; `num_threads` the physics threads it may use.
+    """
+
+    environment: str
+    method: str
+    relative_dir: str
+    run_dirs: tuple[str, ...]
+    episodes: int
+    stochastic: bool
+    seed: int
+    num_threads: int
+
+    @property
+    def label(self) -> str:
+        return self.relative_dir
+
+    def record(self) -> dict:
+        """The content of runs.json: what the matrix covers (the report reads it to name the matrix)."""
+        return {"environment": self.environment, "method": self.method, "runs": list(self.run_dirs),
+                "episodes": self.episodes, "stochastic": self.stochastic, "seed": self.seed}
+
+
+def swap_is_current(spec: SwapSpec, out_dir: Path) -> bool:
+    return _read_json(out_dir / SWAP_RUNS_FILE) == spec.record() and (out_dir / "swap.csv").is_file()
+
+
+def run_swap(spec: SwapSpec, study_dir: str | os.PathLike) -> dict:
+    """Compute and write one swap matrix (swap.csv, swap_long.csv, swap.png, README.md, runs.json last)."""
+    study_dir = Path(study_dir)
+    out_dir = study_dir / spec.relative_dir
+    if swap_is_current(spec, out_dir):
+        return {"swap": spec.label, "computed": False}
+    result = swap_matrix([str(study_dir / d) for d in spec.run_dirs], episodes=spec.episodes,
+                         stochastic=spec.stochastic, seed=spec.seed, num_threads=spec.num_threads, progress=False)
+    write_swap_result(result, str(out_dir))
+    atomic_write_text(out_dir / SWAP_RUNS_FILE, json.dumps(spec.record(), indent=2))
+    return {"swap": spec.label, "computed": True}

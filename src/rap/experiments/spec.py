@@ -1,0 +1,385 @@
+"""Studies as data: which runs a study trains and evaluates (issue 5).
+
+A study is methods x seeds x environments at one budget and preset, plus the evaluation suites every run gets
+and the methods whose seeds are swapped against each other. `StudySpec` holds the choices; `plan_runs` expands
+them into one `RunSpec` (a fully resolved `TrainConfig` and what to evaluate) per run directory.
+
+Names on the command line and in study files:
+
+- methods: `ppo` (0 adversaries), `adversary` (1), `rap-N` (a population of N >= 2), `dr` (domain randomization);
+- environments: a robot (`hopper`, `halfcheetah`, `ant`), optionally with a named friction range
+  (`halfcheetah-good`, `halfcheetah-bad`); the range sets the DR training set and the evaluation grid/holdouts;
+- seeds: `0,1,2`, `0-4` or a mix (`0-2,7`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rap.envs.robots import ROBOTS, get_robot
+from rap.eval.suites import DEFAULT_EPISODES, SUITES
+from rap.train.config import PRESETS, TrainConfig, make_config
+
+__all__ = [
+    "DEFAULT_TOTAL_STEPS",
+    "HPARAM_GRIDS",
+    "STUDIES",
+    "Environment",
+    "Method",
+    "RunSpec",
+    "StudySpec",
+    "load_study",
+    "parse_environment",
+    "parse_method",
+    "parse_seeds",
+    "plan_hparam_trials",
+    "plan_runs",
+    "with_hparams",
+]
+
+# the paper trained 70M steps (REFERENCE 2: 700 iterations of 100k samples); the fast preset is for 1-5M
+DEFAULT_TOTAL_STEPS = {"fast": 1_000_000, "paper": 70_000_000}
+PAPER_SEEDS = tuple(range(10))  # REFERENCE 2 / 5: ten seeds, 0-9
+
+# REFERENCE 2 search grids of (GAE lambda) x (learning rate), trained on seed 0, chosen on the validation grid
+HPARAM_GRIDS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+    "hopper": ((0.5, 0.9, 1.0), (5e-5, 5e-4)),
+    "ant": ((0.5, 0.9, 1.0), (5e-5, 5e-4)),
+    "halfcheetah": ((0.9, 0.95, 1.0), (3e-4, 5e-4)),
+}
+HPARAM_TRIAL_SEED = 0
+
+# fields of TrainConfig that the study itself sets for each run; a study file's train_overrides may set the rest
+STUDY_FIELDS = {"robot", "num_adversaries", "domain_randomization", "friction_range", "total_steps", "seed",
+                "preset"}
+PPO_FIELDS = {"agent", "adversary"}
+
+
+# ---------------------------------------------------------------------------------------------- names
+@dataclass(frozen=True)
+class Method:
+    """A training method: `name` as written (`rap-3`), and the config it stands for."""
+
+    name: str
+    num_adversaries: int
+    domain_randomization: bool
+
+    @property
+    def dir_name(self) -> str:
+        """The run-directory component: `ppo`, `adversary`, `rap3`, `dr`."""
+        return self.name.replace("-", "")
+
+
+def parse_method(text: str) -> Method:
+    """`ppo`, `adversary`, `rap-N` (N >= 2) or `dr`; ValueError naming the accepted forms otherwise."""
+    fixed = {"ppo": Method("ppo", 0, False), "adversary": Method("adversary", 1, False),
+             "dr": Method("dr", 0, True)}
+    if text in fixed:
+        return fixed[text]
+    match = re.fullmatch(r"rap-(\d+)", str(text))
+    if match is None:
+        raise ValueError(f"unknown method {text!r}; choose ppo, adversary, rap-N (N >= 2 adversaries) or dr")
+    count = int(match.group(1))
+    if count < 2:
+        raise ValueError(f"method {text!r}: rap-N needs N >= 2 (one adversary is the method `adversary`, "
+                         "none is `ppo`)")
+    return Method(f"rap-{count}", count, False)
+
+
+@dataclass(frozen=True)
+class Environment:
+    """A robot and the named friction range its DR training and evaluation use (None: the robot's default)."""
+
+    robot: str
+    friction_range: str | None
+
+    @property
+    def label(self) -> str:
+        """`hopper`, `halfcheetah-good`: the directory component and the report's section name."""
+        return self.robot if self.friction_range is None else f"{self.robot}-{self.friction_range}"
+
+
+def parse_environment(text: str) -> Environment:
+    """`ROBOT` or `ROBOT-RANGE` (a named friction range of that robot, e.g. `halfcheetah-good`)."""
+    robot, _, range_name = str(text).partition("-")
+    if robot not in ROBOTS:
+        raise ValueError(f"unknown environment {text!r}; choose a robot ({', '.join(ROBOTS)}), optionally with a "
+                         "named friction range such as halfcheetah-good")
+    get_robot(robot).named_friction_range(range_name or None)  # ValueError naming the robot's ranges
+    return Environment(robot, range_name or None)
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """`0,1,2`, `0-4` or a mix such as `0-2,7`, in the order given; ValueError on anything else or a repeat."""
+    seeds: list[int] = []
+    for part in str(text).split(","):
+        match = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
+        if match is None:
+            raise ValueError(f"seeds {text!r} do not parse; give integers >= 0 separated by commas, or ranges like "
+                             "0-4 (--seeds 0,1,2 or --seeds 0-4)")
+        first = int(match.group(1))
+        last = int(match.group(2)) if match.group(2) is not None else first
+        if last < first:
+            raise ValueError(f"seed range {part.strip()!r} runs backwards; write it low-high, e.g. 0-4")
+        seeds.extend(range(first, last + 1))
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds {text!r} name a seed twice; list each seed once")
+    return tuple(seeds)
+
+
+# ---------------------------------------------------------------------------------------------- study
+@dataclass(frozen=True)
+class StudySpec:
+    """A study: every (environment, method, seed) run, trained at `total_steps` with `preset`, then evaluated.
+
+    Attributes:
+        name: a label (a predefined study's name, or the study file's `name`/stem).
+        environments: environment names (`hopper`, `halfcheetah-good`), in report order.
+        methods: method names (`ppo`, `adversary`, `rap-3`, `dr`), in report order.
+        seeds: training seeds; REFERENCE 5 used 0-9.
+        total_steps: env steps per run.
+        preset: `fast` or `paper` (rap.train.config).
+        suites: evaluation suites every run gets (`adversaries` only on runs that have adversaries).
+        swap_methods: methods whose seeds' agents and adversaries are swapped (REFERENCE 5 swap matrix).
+        episodes: episodes per setting in every suite and per adversary in swaps (REFERENCE 3: 20).
+        stochastic: sample actions in evaluation, as the paper's rollouts did (REFERENCE 5: "stochastic
+            rollouts"); False evaluates the mean action.
+        eval_seed: seeds the evaluation episodes; the same for every run, so that methods are compared on the
+            same initial states.
+        select_hparams: choose (GAE lambda, learning rate) per environment and method on the validation grid
+            first (REFERENCE 2 search grids, seed 0), then train the seeds with the choice.
+        train_overrides: further TrainConfig fields for every run (num_envs, rollout_len, physics_threads, ...).
+    """
+
+    name: str
+    environments: tuple[str, ...]
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...] = PAPER_SEEDS
+    total_steps: int = DEFAULT_TOTAL_STEPS["fast"]
+    preset: str = "fast"
+    suites: tuple[str, ...] = ("nominal", "grid", "holdout")
+    swap_methods: tuple[str, ...] = ()
+    episodes: int = DEFAULT_EPISODES
+    stochastic: bool = True
+    eval_seed: int = 0
+    select_hparams: bool = False
+    train_overrides: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("environments", "methods", "seeds", "suites", "swap_methods"):
+            value = getattr(self, name)
+            if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+                raise ValueError(f"study field {name} must be a list, got {value!r}")
+            object.__setattr__(self, name, tuple(value))
+        object.__setattr__(self, "environments", tuple(parse_environment(e).label for e in self.environments))
+        object.__setattr__(self, "methods", tuple(parse_method(m).name for m in self.methods))
+        object.__setattr__(self, "swap_methods", tuple(parse_method(m).name for m in self.swap_methods))
+        object.__setattr__(self, "train_overrides", dict(self.train_overrides))
+        for seed in self.seeds:
+            if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+                raise ValueError(f"seeds must be integers >= 0, got {seed!r}")
+        for what, values in (("environment", self.environments), ("method", self.methods),
+                             ("seed", self.seeds), ("suite", self.suites)):
+            if not values:
+                raise ValueError(f"a study needs at least one {what}")
+            if len(set(values)) != len(values):
+                raise ValueError(f"the study lists a {what} twice ({list(values)}); list each once")
+        for suite in self.suites:
+            if not isinstance(suite, str) or suite not in SUITES:
+                raise ValueError(f"unknown suite {suite!r}; choose among {', '.join(SUITES)}")
+        for method in self.swap_methods:
+            if method not in self.methods:
+                raise ValueError(f"swap method {method!r} is not among the study's methods {list(self.methods)}")
+            if parse_method(method).num_adversaries == 0:
+                raise ValueError(f"swap method {method!r} trains no adversaries; swap matrices need adversaries")
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
+        if isinstance(self.total_steps, bool) or not isinstance(self.total_steps, int) or self.total_steps < 1:
+            raise ValueError(f"total steps must be a positive integer, got {self.total_steps!r}")
+        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
+            raise ValueError(f"episodes per setting must be a positive integer, got {self.episodes!r}")
+        if not isinstance(self.stochastic, bool) or not isinstance(self.select_hparams, bool):
+            raise ValueError("study fields stochastic and select_hparams must be true or false")
+        known = {f.name for f in dataclasses.fields(TrainConfig)}
+        for key in self.train_overrides:
+            if key in STUDY_FIELDS or key in PPO_FIELDS or key not in known:
+                settable = sorted(known - STUDY_FIELDS - PPO_FIELDS)
+                raise ValueError(f"train_overrides cannot set {key!r}; it may set {', '.join(settable)} (the study "
+                                 "sets robot, method, budget, seed and preset; PPO settings come from the preset)")
+        plan_runs(self)  # every run's config is built once here, so a bad combination fails before any run
+
+    def to_dict(self) -> dict:
+        """The JSON form stored in study.json (lists, not tuples, so that it compares equal after a reload)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    def differences(self, other: dict) -> list[str]:
+        """`field: stored value there, this value here` for each field that differs from the dict `other`."""
+        mine = self.to_dict()
+        return [f"{key}: {other.get(key)!r} there, {mine.get(key)!r} here"
+                for key in sorted(set(mine) | set(other)) if mine.get(key) != other.get(key)]
+
+
+def _study(name: str, **fields) -> StudySpec:
+    return StudySpec(name=name, **fields)
+
+
+# REFERENCE 5: the paper's main comparison per robot, its adversary-number sweep, and HalfCheetah's DR ranges
+_MAIN = dict(methods=("ppo", "adversary", "rap-3", "rap-5", "dr"), suites=("nominal", "grid", "holdout"),
+             swap_methods=("adversary", "rap-3"))
+STUDIES: dict[str, dict] = {
+    "paper-main": dict(environments=("hopper", "halfcheetah", "ant"), **_MAIN),
+    "hopper-main": dict(environments=("hopper",), **_MAIN),
+    "adversary-sweep": dict(environments=("hopper",),
+                            methods=("adversary", "rap-2", "rap-3", "rap-5", "rap-7", "rap-9", "rap-11"),
+                            suites=("grid", "holdout")),
+    "cheetah-dr-ranges": dict(environments=("halfcheetah-bad", "halfcheetah-good"), methods=("ppo", "dr"),
+                              suites=("nominal", "grid", "holdout")),
+}
+
+
+def _read_study_file(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"study file {path} is not valid JSON ({error.msg} at line {error.lineno})") from error
+    if not isinstance(data, dict):
+        raise ValueError(f"study file {path} must hold a JSON object with the study's fields")
+    known = {f.name for f in dataclasses.fields(StudySpec)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"study file {path} has unknown fields {unknown}; known fields: {', '.join(sorted(known))}")
+    for required in ("environments", "methods"):
+        if required not in data:
+            raise ValueError(f"study file {path} lacks {required!r}; a study names its environments and methods")
+    data.setdefault("name", path.stem)
+    if isinstance(data.get("seeds"), str):  # "0-4" reads as on the command line
+        data["seeds"] = parse_seeds(data["seeds"])
+    return data
+
+
+def load_study(study: str, *, seeds: str | None = None, total_steps: int | None = None, preset: str | None = None,
+               episodes: int | None = None, select_hparams: bool | None = None) -> StudySpec:
+    """A predefined study by name, or a study JSON file by path, with the command line's choices on top.
+
+    Without --total-steps the study file's budget is used, else the preset's default (DEFAULT_TOTAL_STEPS).
+    """
+    if study in STUDIES:
+        fields = dict(name=study, **STUDIES[study])
+    elif study.endswith(".json") or os.path.isfile(study):
+        path = Path(study)
+        if not path.is_file():
+            raise FileNotFoundError(f"no study file at {study}")
+        fields = _read_study_file(path)
+    else:
+        raise ValueError(f"unknown study {study!r}; choose one of {', '.join(STUDIES)}, or give a study JSON file")
+    if preset is not None:
+        fields["preset"] = preset
+    fields.setdefault("preset", "fast")
+    if fields["preset"] not in PRESETS:
+        raise ValueError(f"unknown preset {fields['preset']!r}; choose one of {', '.join(PRESETS)}")
+    if total_steps is not None:
+        fields["total_steps"] = total_steps
+    fields.setdefault("total_steps", DEFAULT_TOTAL_STEPS[fields["preset"]])
+    if seeds is not None:
+        fields["seeds"] = parse_seeds(seeds)
+    if episodes is not None:
+        fields["episodes"] = episodes
+    if select_hparams is not None:
+        fields["select_hparams"] = select_hparams
+    return StudySpec(**fields)
+
+
+# ----------------------------------------------------------------------------------------------- runs
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a study: its place, its full config and what to evaluate on it.
+
+    Attributes:
+        environment: the environment label (`hopper`, `halfcheetah-good`).
+        method: the method name (`rap-3`).
+        relative_dir: the run directory inside the study directory (`runs/hopper/rap3/seed0`).
+        config: the resolved training config.
+        suites: the suites to run on it, each into `eval/<suite>.csv` / `.json`.
+        episodes, stochastic, eval_seed: evaluation options (StudySpec).
+    """
+
+    environment: str
+    method: str
+    relative_dir: str
+    config: TrainConfig
+    suites: tuple[str, ...]
+    episodes: int
+    stochastic: bool
+    eval_seed: int
+
+    @property
+    def label(self) -> str:
+        return self.relative_dir
+
+
+def _config(study: StudySpec, environment: Environment, method: Method, seed: int) -> TrainConfig:
+    return make_config(environment.robot, num_adversaries=method.num_adversaries, total_steps=study.total_steps,
+                       seed=seed, preset=study.preset, domain_randomization=method.domain_randomization,
+                       friction_range=environment.friction_range, **study.train_overrides)
+
+
+def with_hparams(config: TrainConfig, gae_lambda: float, learning_rate: float) -> TrainConfig:
+    """The config with (GAE lambda, learning rate) set for the agent and the adversaries alike (REFERENCE 2: one
+    pair per configuration)."""
+    agent = dataclasses.replace(config.agent, gae_lambda=gae_lambda, learning_rate=learning_rate)
+    adversary = dataclasses.replace(config.adversary, gae_lambda=gae_lambda, learning_rate=learning_rate)
+    return dataclasses.replace(config, agent=agent, adversary=adversary)
+
+
+def _suites_for(study: StudySpec, method: Method) -> tuple[str, ...]:
+    # the adversaries suite plays a run's own adversaries: runs without any have nothing for it to play
+    return tuple(s for s in study.suites if s != "adversaries" or method.num_adversaries > 0)
+
+
+def plan_runs(study: StudySpec, hparams: dict[tuple[str, str], tuple[float, float]] | None = None) -> list[RunSpec]:
+    """Every main run, environment-major then method then seed: `runs/<environment>/<method>/seed<k>`.
+
+    `hparams` maps (environment, method) to the selected (GAE lambda, learning rate); without an entry the
+    preset's values stay (the paper preset's are the paper's own selection, PAPER_LAMBDA_LR).
+    """
+    runs = []
+    for environment in map(parse_environment, study.environments):
+        for method in map(parse_method, study.methods):
+            for seed in study.seeds:
+                config = _config(study, environment, method, seed)
+                chosen = (hparams or {}).get((environment.label, method.name))
+                if chosen is not None:
+                    config = with_hparams(config, *chosen)
+                runs.append(RunSpec(environment.label, method.name,
+                                    f"runs/{environment.label}/{method.dir_name}/seed{seed}", config,
+                                    _suites_for(study, method), study.episodes, study.stochastic, study.eval_seed))
+    return runs
+
+
+def trial_name(gae_lambda: float, learning_rate: float) -> str:
+    """The directory of one hyper-parameter trial: `lambda0.9_lr0.0005`."""
+    return f"lambda{gae_lambda:g}_lr{learning_rate:g}"
+
+
+def plan_hparam_trials(study: StudySpec) -> list[RunSpec]:
+    """The selection runs: every (lambda, lr) of the robot's REFERENCE 2 grid, on seed 0, evaluated on the
+    validation grid only: `hparams/<environment>/<method>/lambda<l>_lr<r>/seed0`."""
+    trials = []
+    for environment in map(parse_environment, study.environments):
+        lambdas, learning_rates = HPARAM_GRIDS[environment.robot]
+        for method in map(parse_method, study.methods):
+            base = _config(study, environment, method, HPARAM_TRIAL_SEED)
+            for gae_lambda in lambdas:
+                for learning_rate in learning_rates:
+                    trials.append(RunSpec(
+                        environment.label, method.name,
+                        f"hparams/{environment.label}/{method.dir_name}/{trial_name(gae_lambda, learning_rate)}/"
+                        f"seed{HPARAM_TRIAL_SEED}",
+                        with_hparams(base, gae_lambda, learning_rate), ("grid",), study.episodes, study.stochastic,
+                        study.eval_seed))
+    return trials

@@ -1,0 +1,230 @@
+"""Running a study into a directory: study.json, optional hyper-parameter selection, runs, swaps, report.
+
+Re-running the same command continues where an interrupted one stopped: finished runs are skipped (their files
+stay untouched), unfinished ones resume from their last checkpoint, missing evaluations and swaps are made.
+A different study in the same directory is refused, naming what differs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+from tqdm import tqdm
+
+from rap.experiments.backends import Backend, Job, make_backend
+from rap.experiments.progress import StudyProgress
+from rap.experiments.runs import SwapSpec, run_is_finished, run_one, run_swap, swap_is_current
+from rap.experiments.spec import RunSpec, StudySpec, parse_method, plan_hparam_trials, plan_runs
+from rap.report import build_report
+from rap.train.run import atomic_write_text
+
+__all__ = ["STUDY_FILE", "StudyFailed", "StudyOutcome", "run_study", "select_hparams"]
+
+STUDY_FILE = "study.json"
+STUDY_FORMAT = "rap-study/1"
+
+
+class StudyFailed(RuntimeError):
+    """Some jobs of a study failed; the message lists them (one line each) after a one-line summary."""
+
+
+@dataclass
+class StudyOutcome:
+    """What a `run_study` call did: counts of runs trained, skipped (already finished), swaps computed."""
+
+    study_dir: Path
+    runs: int = 0
+    trained: int = 0
+    skipped: int = 0
+    swaps: int = 0
+    report: Path | None = None
+
+
+@contextlib.contextmanager
+def _study_lock(study_dir: Path):
+    """One `rap experiment` per study directory at a time (the lock dies with its process)."""
+    path = study_dir / ".study.lock"
+    with open(path, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ValueError(f"another `rap experiment` is running on {study_dir}; wait for it to end, or use "
+                             "another --out") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _check_study_file(study: StudySpec, path: Path) -> None:
+    """ValueError unless the study.json at `path` holds this same study."""
+    try:
+        stored = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not valid JSON ({error.msg}); restore it or use another --out") from None
+    if not isinstance(stored, dict) or stored.get("format") != STUDY_FORMAT:
+        raise ValueError(f"{path} is not a rap study file ({STUDY_FORMAT}); use another --out")
+    differences = study.differences(stored.get("study", {}))
+    if differences:
+        raise ValueError(f"{path.parent} holds another study ({'; '.join(differences)}); repeat the original "
+                         "command to continue it, or use another --out")
+
+
+def _write_study_file(study: StudySpec, path: Path) -> None:
+    record = {"format": STUDY_FORMAT, "study": study.to_dict(),
+              "runs": [run.relative_dir for run in plan_runs(study)]}
+    atomic_write_text(path, json.dumps(record, indent=2) + "\n")
+
+
+def _failure_line(job: Job, error: BaseException) -> str:
+    """`label: ErrorType: first line of the message`."""
+    message = str(error).strip()
+    return f"{job.label}: {type(error).__name__}" + (f": {message.splitlines()[0]}" if message else "")
+
+
+def _run_job(run: RunSpec, study_dir: Path) -> Job:
+    config = run.config
+    return Job(run.label, run_one, (run, str(study_dir / run.relative_dir)),
+               cpus=max(config.physics_threads, config.torch_threads), run_dir=study_dir / run.relative_dir)
+
+
+def _steps_of(run: RunSpec) -> int:
+    return run.config.num_iterations * run.config.samples_per_iteration
+
+
+def _execute_runs(backend: Backend, runs: list[RunSpec], study_dir: Path, outcome: StudyOutcome, *, desc: str,
+                  progress: bool, log) -> list[str]:
+    """Run every unfinished run of `runs`; returns one line per failed run."""
+    finished = {study_dir / r.relative_dir for r in runs if run_is_finished(r, study_dir / r.relative_dir)}
+    jobs = [_run_job(r, study_dir) for r in runs if study_dir / r.relative_dir not in finished]
+    outcome.runs += len(runs)
+    outcome.skipped += len(finished)
+    failures = []
+    bars = StudyProgress({study_dir / r.relative_dir: _steps_of(r) for r in runs}, finished=finished, desc=desc,
+                         disable=not progress)
+    with bars:
+        if finished:
+            log(f"{desc}: {len(finished)} of {len(runs)} runs already finished, skipped")
+
+        def on_finish(job: Job, result: dict | None, error: BaseException | None) -> None:
+            if error is not None:
+                failures.append(_failure_line(job, error))
+                log(f"failed {failures[-1]}")
+                return
+            bars.finish(job.run_dir)
+            outcome.trained += int(result["trained"])
+            done = "trained" if result["trained"] else "already trained"
+            evaluated = f", evaluated {', '.join(result['evaluated'])}" if result["evaluated"] else ""
+            log(f"{job.label}: {done} ({result['env_steps']} env steps){evaluated}")
+
+        backend.execute(jobs, on_finish)
+    return failures
+
+
+def select_hparams(trials: list[RunSpec], study_dir: Path) -> dict[tuple[str, str], tuple[float, float]]:
+    """Per (environment, method), the trial with the highest mean validation-grid return (REFERENCE 2); ties go to
+    the first in grid order. Writes hparams/selection.csv (every trial, `selected` marking the choice)."""
+    rows = []
+    for trial in trials:
+        table = pd.read_csv(study_dir / trial.relative_dir / "eval" / "grid.csv")
+        rows.append({"environment": trial.environment, "method": trial.method,
+                     "gae_lambda": trial.config.agent.gae_lambda, "learning_rate": trial.config.agent.learning_rate,
+                     "grid_mean": float(table["return"].mean()), "run": trial.relative_dir})
+    frame = pd.DataFrame(rows)
+    best = frame.groupby(["environment", "method"], sort=False)["grid_mean"].idxmax()
+    frame["selected"] = False
+    frame.loc[best.to_numpy(), "selected"] = True
+    path = study_dir / "hparams" / "selection.csv"
+    atomic_write_text(path, frame.to_csv(index=False))
+    chosen = frame[frame["selected"]]
+    return {(row.environment, row.method): (float(row.gae_lambda), float(row.learning_rate))
+            for row in chosen.itertuples(index=False)}
+
+
+def _plan_swaps(study: StudySpec, runs: list[RunSpec]) -> list[SwapSpec]:
+    swaps = []
+    for environment in study.environments:
+        for method in study.swap_methods:
+            members = [r for r in runs if r.environment == environment and r.method == method]
+            swaps.append(SwapSpec(environment, method, f"swap/{environment}/{parse_method(method).dir_name}",
+                                  tuple(r.relative_dir for r in members), study.episodes, study.stochastic,
+                                  study.eval_seed, members[0].config.physics_threads))
+    return swaps
+
+
+def _execute_swaps(backend: Backend, swaps: list[SwapSpec], study_dir: Path, outcome: StudyOutcome,
+                   log) -> list[str]:
+    jobs = [Job(s.label, run_swap, (s, str(study_dir)), cpus=s.num_threads) for s in swaps
+            if not swap_is_current(s, study_dir / s.relative_dir)]
+    failures = []
+
+    def on_finish(job: Job, result: dict | None, error: BaseException | None) -> None:
+        if error is not None:
+            failures.append(_failure_line(job, error))
+            log(f"failed {failures[-1]}")
+            return
+        outcome.swaps += int(result["computed"])
+        log(f"{job.label}: swap matrix written")
+
+    backend.execute(jobs, on_finish)
+    return failures
+
+
+def _raise_if_failed(failures: list[str], study_dir: Path, phase: str) -> None:
+    if failures:
+        raise StudyFailed(f"{len(failures)} {phase} failed in {study_dir}; fix the cause and re-run the same command "
+                          "(finished runs are kept):\n" + "\n".join(failures))
+
+
+def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "local", address: str | None = None,
+              workers: int | None = None, progress: bool = True,
+              log: Callable[[str], None] | None = None) -> StudyOutcome:
+    """Run `study` into `out_dir` on the chosen backend and write its report (DIR/report.md).
+
+    Phases: hyper-parameter trials (with `select_hparams`), then the runs, then the swap matrices; each phase
+    ends before the next starts, and a phase with failures stops the study with StudyFailed. `log` gets one line
+    per finished job (default: printed above the progress bars).
+    """
+    log = tqdm.write if log is None else log
+    study_dir = Path(out_dir).resolve()
+    if study_dir.exists() and not study_dir.is_dir():
+        raise FileExistsError(f"{study_dir} exists and is not a directory; choose another --out")
+    study_file = study_dir / STUDY_FILE
+    if study_file.exists():  # checked before the lock file is made, so that a refused study leaves no trace
+        _check_study_file(study, study_file)
+    # connect (or fail) before anything is written, so that bad backend options leave no directory behind
+    runner = make_backend(backend, address=address, workers=workers, study_dir=str(study_dir))
+    try:
+        study_dir.mkdir(parents=True, exist_ok=True)
+        with _study_lock(study_dir):
+            if study_file.exists():
+                _check_study_file(study, study_file)
+            else:
+                _write_study_file(study, study_file)
+            outcome = StudyOutcome(study_dir)
+            selection = None
+            if study.select_hparams:
+                trials = plan_hparam_trials(study)
+                failures = _execute_runs(runner, trials, study_dir, outcome, desc="hparams", progress=progress,
+                                         log=log)
+                _raise_if_failed(failures, study_dir, "hyper-parameter trials")
+                selection = select_hparams(trials, study_dir)
+                for (environment, method), (gae_lambda, learning_rate) in selection.items():
+                    log(f"selected {environment} {method}: gae_lambda {gae_lambda:g}, learning rate "
+                        f"{learning_rate:g}")
+            runs = plan_runs(study, selection)
+            failures = _execute_runs(runner, runs, study_dir, outcome, desc=study.name, progress=progress, log=log)
+            _raise_if_failed(failures, study_dir, "runs")
+            failures = _execute_swaps(runner, _plan_swaps(study, runs), study_dir, outcome, log)
+            _raise_if_failed(failures, study_dir, "swap matrices")
+            outcome.report = build_report(study_dir)
+            return outcome
+    finally:
+        runner.close()

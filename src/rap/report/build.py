@@ -1,0 +1,340 @@
+"""`build_report(DIR)`: DIR/report.md with figures (DIR/figures/*.png) and tables (DIR/tables/*.csv).
+
+Every number in the report comes from the study's files (rap.report.data) or from published.json; the report
+can be redrawn at any time (`rap report DIR`), also while a study is still running (it shows what is there).
+Files are written atomically; figures and tables that a redraw no longer produces are removed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import pandas as pd
+from matplotlib.figure import Figure
+
+from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published, load_suite,
+                             load_swaps, method_sort_key, published_for, read_study)
+from rap.report.figures import grid_figure, learning_curve_figure, swap_figure, sweep_figure
+from rap.report.tables import (GRID_QUANTILE, cell_means, holdout_tests_table, learning_curves, main_table,
+                               swap_summary, sweep_table)
+
+__all__ = ["REPORT_FILE", "build_report"]
+
+REPORT_FILE = "report.md"
+MAIN_SUITES = ("nominal", "grid", "holdout")
+NOT_PUBLISHED = "not published"
+NOT_RUN = "not run"
+
+
+# ------------------------------------------------------------------------------------------------ files
+def _atomic(path: Path, write: Callable[[str], None]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+class _Writer:
+    """Writes the report's files and remembers them, so that stale ones can be removed afterwards."""
+
+    def __init__(self, study_dir: Path) -> None:
+        self.study_dir = study_dir
+        self.written: set[Path] = set()
+
+    def table(self, frame: pd.DataFrame, name: str) -> str:
+        path = self.study_dir / "tables" / name
+        _atomic(path, lambda tmp: frame.to_csv(tmp, index=False))
+        self.written.add(path)
+        return f"tables/{name}"
+
+    def figure(self, fig: Figure, name: str) -> str:
+        path = self.study_dir / "figures" / name
+        _atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+        self.written.add(path)
+        return f"figures/{name}"
+
+    def text(self, text: str, name: str) -> Path:
+        path = self.study_dir / name
+
+        def write(tmp: str) -> None:
+            with open(tmp, "w") as handle:
+                handle.write(text)
+
+        _atomic(path, write)
+        return path
+
+    def remove_stale(self) -> None:
+        for folder, suffix in (("figures", ".png"), ("tables", ".csv")):
+            for path in (self.study_dir / folder).glob(f"*{suffix}"):
+                if path not in self.written:
+                    path.unlink()
+
+
+# ----------------------------------------------------------------------------------------------- format
+def _finite(value) -> bool:
+    return value is not None and not (isinstance(value, float) and math.isnan(value))
+
+
+def _ours(mean: float, std: float = float("nan")) -> str:
+    if not _finite(mean):
+        return NOT_RUN
+    return f"{mean:.0f} ± {std:.0f}" if _finite(std) else f"{mean:.0f}"
+
+
+def _paper(value: float, plus_minus: float = float("nan")) -> str:
+    if not _finite(value):
+        return NOT_PUBLISHED
+    return f"{value:.0f} ± {plus_minus:.0f}" if _finite(plus_minus) else f"{value:.0f}"
+
+
+def _pct(value: float, missing: str) -> str:
+    return f"{value:+.1f}%" if _finite(value) else missing
+
+
+def _markdown_table(headers: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join(" --- " for _ in headers) + "|"]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _dir_name(method: str) -> str:
+    return method.replace("-", "")
+
+
+# --------------------------------------------------------------------------------------------- sections
+def _header(study_dir: Path, study: dict | None, runs: pd.DataFrame, suites: dict[str, pd.DataFrame],
+            published: dict) -> list[str]:
+    name = study["name"] if study else study_dir.name
+    lines = [f"# Study report: {name}", "",
+             f"Drawn by `rap report {study_dir}` from the study's saved files only (run configs, metrics.csv, "
+             "eval/*.csv, swap/*); redraw it at any time with the same command.", ""]
+    if study:
+        mode = "stochastic (sampled) actions" if study["stochastic"] else "deterministic (mean) actions"
+        overrides = ", ".join(f"{k}={v}" for k, v in sorted(study.get("train_overrides", {}).items())) or "none"
+        lines += [
+            "Study settings (study.json): "
+            f"environments {', '.join(study['environments'])}; methods {', '.join(study['methods'])}; "
+            f"seeds {', '.join(map(str, study['seeds']))}; {study['total_steps']:,} env steps per run, preset "
+            f"`{study['preset']}`; train overrides: {overrides}; hyper-parameter selection: "
+            f"{'yes' if study['select_hparams'] else 'no'}; evaluation: {study['episodes']} episodes per setting, "
+            f"{mode}, evaluation seed {study['eval_seed']}.", ""]
+    else:
+        lines += ["This directory has no study.json: runs were found by their config.json alone.", ""]
+    counts = ", ".join(f"{suite} {table[['environment', 'method', 'seed']].drop_duplicates().shape[0]}"
+                       for suite, table in suites.items())
+    lines += [f"Runs found: {len(runs)} ({int(runs['finished'].sum())} finished training); runs with results per "
+              f"suite: {counts or 'none'}.", ""]
+    lines += [f"Paper numbers (\"paper\" columns) come from src/rap/report/published.json: {published['title']}. "
+              "Sources:", ""]
+    lines += [f"- {what}: {source}" for what, source in published["sources"].items()]
+    lines += ["", "Conventions: a run's value on a suite is its mean return over all the suite's episodes; "
+              "\"mean ± std\" is across seeds (sample std; no ± for one seed); % change is 100 * (method - PPO) / "
+              "|PPO| on the seed means, as in the paper's Table 1; the worst grid cell is the lowest cell after "
+              f"averaging each cell over seeds; grid p{GRID_QUANTILE * 100:.0f} is the "
+              f"{GRID_QUANTILE * 100:.0f}th percentile of those seed-averaged cell means. \"{NOT_RUN}\": the study "
+              f"has no result for it (yet); \"{NOT_PUBLISHED}\": the paper gives no number for it.", ""]
+    return lines
+
+
+def _main_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list[str]:
+    headers = ["method", "seeds", "nominal", "paper", "grid mean", "paper", "grid vs PPO", "paper",
+               "worst grid cell", "paper", f"grid p{GRID_QUANTILE * 100:.0f}", "paper", "holdout mean", "paper",
+               "holdout vs PPO", "paper"]
+    rows = []
+    for row in main.itertuples(index=False):
+        seeds = max((int(s) for s in (row.nominal_seeds, row.grid_seeds, row.holdout_seeds) if _finite(s)),
+                    default=0)
+        baseline = row.method == "ppo"
+        worst = f"{row.worst_cell_mean:.0f} ({row.worst_cell})" if _finite(row.worst_cell_mean) else NOT_RUN
+        rows.append([
+            row.method, seeds, _ours(row.nominal_mean, row.nominal_std), _paper(row.nominal_published),
+            _ours(row.grid_mean, row.grid_std), _paper(row.grid_published),
+            "baseline" if baseline else _pct(row.grid_change_pct, NOT_RUN),
+            "baseline" if baseline else _pct(row.grid_change_pct_published, NOT_PUBLISHED),
+            worst, _paper(row.worst_cell_published), _ours(row.grid_p10), NOT_PUBLISHED,
+            _ours(row.holdout_mean, row.holdout_std), _paper(row.holdout_published),
+            "baseline" if baseline else _pct(row.holdout_change_pct, NOT_RUN),
+            "baseline" if baseline else _pct(row.holdout_change_pct_published, NOT_PUBLISHED),
+        ])
+    csv = writer.table(main, f"{environment}_main.csv")
+    return ["### Main table", "", "Validation grid and holdout means per method (the paper's Table 1, with its "
+            "nominal and worst-cell numbers from REFERENCE 5).", "", _markdown_table(headers, rows), "",
+            f"Table: [{csv}]({csv})", ""]
+
+
+def _holdout_section(tests: pd.DataFrame, methods: list[str], writer: _Writer, environment: str) -> list[str]:
+    if not len(tests):
+        return []
+    headers = ["test"] + [h for m in methods for h in (m, "paper")]
+    rows = []
+    for test in sorted(tests["test"].unique()):
+        row = [test]
+        for method in methods:
+            cell = tests[(tests["test"] == test) & (tests["method"] == method)].iloc[0]
+            row += [_ours(cell["mean"], cell["std"]), _paper(cell["published_mean"], cell["published_pm"])]
+        rows.append(row)
+    csv = writer.table(tests, f"{environment}_holdout_tests.csv")
+    return ["### Holdout tests A-H", "", "Mean ± std across seeds of each seed's mean on the test; the paper's "
+            "appendix gives mean ± its own spread (not a std across seeds).", "", _markdown_table(headers, rows), "",
+            f"Table: [{csv}]({csv})", ""]
+
+
+def _grid_section(cells: pd.DataFrame, methods: list[str], writer: _Writer, environment: str) -> list[str]:
+    if not len(cells):
+        return []
+    lines = ["### Validation grid per method (seed-averaged)", ""]
+    for method in methods:
+        method_cells = cells[cells["method"] == method]
+        if not len(method_cells):
+            continue
+        seeds = int(method_cells["seeds"].max())
+        fig = grid_figure(method_cells, f"{environment} {method}\nmean return per cell, averaged over {seeds} "
+                                        f"seed{'s' if seeds != 1 else ''}")
+        path = writer.figure(fig, f"{environment}_grid_{_dir_name(method)}.png")
+        lines += [f"![{environment} {method} grid]({path})", ""]
+    csv = writer.table(cells, f"{environment}_grid_cells.csv")
+    return lines + [f"Table (every cell): [{csv}]({csv})", ""]
+
+
+def _swap_section(swaps: list[dict], published: dict, writer: _Writer, environment: str) -> list[str]:
+    mine = sorted((s for s in swaps if s["environment"] == environment), key=lambda s: method_sort_key(s["method"]))
+    if not mine:
+        return []
+    rows, figures, records = [], [], []
+    for swap in mine:
+        diagonal, off_diagonal = swap_summary(swap["matrix"])
+        paper = published.get("swap", {}).get(swap["method"], {})
+        paper_diagonal = float(paper.get("diagonal", float("nan")))
+        paper_off = float(paper.get("off_diagonal", float("nan")))
+        runs = len(swap["matrix"])
+        rows.append([swap["method"], runs, _ours(diagonal), _paper(paper_diagonal), _ours(off_diagonal),
+                     _paper(paper_off)])
+        records.append({"environment": environment, "method": swap["method"], "runs": runs,
+                        "diagonal_mean": diagonal, "off_diagonal_mean": off_diagonal,
+                        "diagonal_published": paper_diagonal, "off_diagonal_published": paper_off})
+        fig = swap_figure(swap["matrix"], f"{environment} {swap['method']}\nagent of run (rows) vs adversaries of "
+                                          f"run (columns)")
+        path = writer.figure(fig, f"{environment}_swap_{_dir_name(swap['method'])}.png")
+        figures += [f"![{environment} {swap['method']} swap matrix]({path})", ""]
+    csv = writer.table(pd.DataFrame(records), f"{environment}_swap.csv")
+    headers = ["method", "seeds", "diagonal mean", "paper", "off-diagonal mean", "paper"]
+    return (["### Swap matrices", "", "Agent of seed i against the adversaries of seed j on the nominal robot "
+             "(each cell averages all of seed j's adversaries): diagonal = its own adversaries.", "",
+             _markdown_table(headers, rows), "", f"Table: [{csv}]({csv})", ""] + figures)
+
+
+def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list[str]:
+    counts = {}
+    for method in main["method"]:
+        if method != "dr":
+            counts[method] = method_sort_key(method)[1]
+    ran = main[main["method"].isin(list(counts)) & (main["grid_mean"].notna() | main["holdout_mean"].notna())]
+    if ran["method"].map(counts).nunique() < 2:
+        return []
+    sweep = sweep_table(ran, counts)
+    path = writer.figure(sweep_figure(sweep, f"{environment}: robustness against the number of adversaries"),
+                         f"{environment}_sweep.png")
+    csv = writer.table(sweep, f"{environment}_sweep.csv")
+    rows = [[int(r.num_adversaries), r.method, _ours(r.grid_mean, r.grid_std), _paper(r.grid_published),
+             _ours(r.holdout_mean, r.holdout_std), _paper(r.holdout_published)] for r in sweep.itertuples()]
+    headers = ["adversaries", "method", "grid mean", "paper", "holdout mean", "paper"]
+    return ["### Number of adversaries", "", _markdown_table(headers, rows), "", f"![{environment} sweep]({path})",
+            "", f"Table: [{csv}]({csv})", ""]
+
+
+def _curves_section(curves: pd.DataFrame, methods: list[str], writer: _Writer, environment: str) -> list[str]:
+    if not len(curves):
+        return []
+    path = writer.figure(learning_curve_figure(curves, methods, f"{environment}: training episode return "
+                                                                "(mean ± std over seeds)"),
+                         f"{environment}_learning_curves.png")
+    csv = writer.table(curves, f"{environment}_learning_curves.csv")
+    return ["### Learning curves", "", "episode_return_mean of metrics.csv against env steps: the return during "
+            "training, under each method's own perturbations (adversaries, or randomized dynamics); the paper "
+            f"publishes no numbers for these curves ({NOT_PUBLISHED}).", "",
+            f"![{environment} learning curves]({path})", "", f"Table: [{csv}]({csv})", ""]
+
+
+def _hparams_section(selection: pd.DataFrame | None, runs: pd.DataFrame, published: dict,
+                     writer: _Writer) -> list[str]:
+    if selection is None or not len(selection):
+        return []
+    csv = writer.table(selection, "hparam_trials.csv")
+    facts = runs.drop_duplicates("environment").set_index("environment")
+    rows = []
+    for row in selection[selection["selected"]].itertuples(index=False):
+        paper = {}
+        if row.environment in facts.index:
+            fact = facts.loc[row.environment]
+            friction_range = fact["friction_range"] if isinstance(fact["friction_range"], str) else None
+            entry = published_for(published, fact["robot"], friction_range)
+            paper = entry.get("selected_hparams", {}).get(row.method, {})
+        paper_text = (f"{paper['gae_lambda']:g}, {paper['learning_rate']:g}" if paper else NOT_PUBLISHED)
+        trials = selection[(selection["environment"] == row.environment) & (selection["method"] == row.method)]
+        rows.append([row.environment, row.method, f"{row.gae_lambda:g}, {row.learning_rate:g}",
+                     f"{row.grid_mean:.0f}", len(trials), paper_text])
+    headers = ["environment", "method", "selected (lambda, lr)", "its grid mean (seed 0)", "trials",
+               "paper's selection"]
+    return ["## Hyper-parameter selection", "", "Each (GAE lambda, learning rate) of the search grid trained on "
+            "seed 0; the highest mean validation-grid return was selected (REFERENCE 2).", "",
+            _markdown_table(headers, rows), "", f"Table (every trial): [{csv}]({csv})", ""]
+
+
+# ------------------------------------------------------------------------------------------------ build
+def build_report(study_dir: str | os.PathLike) -> Path:
+    """Write DIR/report.md, DIR/figures/*.png and DIR/tables/*.csv from the study's files; returns the report
+    path. Raises FileNotFoundError for a missing directory, ValueError for one without runs."""
+    study_dir = Path(study_dir)
+    if not study_dir.is_dir():
+        raise FileNotFoundError(f"no study directory at {study_dir}; give the --out of a `rap experiment`")
+    study = read_study(study_dir)
+    runs = discover_runs(study_dir)
+    published = load_published()
+    suites = {suite: load_suite(study_dir, runs, suite) for suite in MAIN_SUITES}
+    suites = {suite: table for suite, table in suites.items() if len(table)}
+    metrics = load_metrics(study_dir, runs)
+    swaps = load_swaps(study_dir)
+    writer = _Writer(study_dir)
+
+    listed = study["environments"] if study else []
+    environments = [e for e in listed if e in set(runs["environment"])]
+    environments += sorted(set(runs["environment"]) - set(environments))
+    lines = _header(study_dir, study, runs, suites, published)
+    for environment in environments:
+        env_runs = runs[runs["environment"] == environment]
+        fact = env_runs.iloc[0]
+        friction_range = fact["friction_range"] if isinstance(fact["friction_range"], str) else None
+        paper = published_for(published, fact["robot"], friction_range)
+        methods = sorted(env_runs["method"].unique(), key=method_sort_key)
+        env_suites = {s: t[t["environment"] == environment] for s, t in suites.items()}
+        main = main_table(environment, methods, env_suites, paper)
+        lines += [f"## {environment}", "",
+                  f"{len(env_runs)} runs: " + ", ".join(
+                      f"{m} ({(env_runs['method'] == m).sum()} seeds)" for m in methods) + ".", ""]
+        if not paper.get("methods"):
+            lines += [f"The paper publishes no results for {environment}: every paper column reads "
+                      f"\"{NOT_PUBLISHED}\".", ""]
+        lines += _main_section(main, writer, environment)
+        holdout = env_suites.get("holdout", pd.DataFrame())
+        lines += _holdout_section(holdout_tests_table(environment, methods, holdout, paper), methods, writer,
+                                  environment)
+        grid = env_suites.get("grid", pd.DataFrame())
+        lines += _grid_section(cell_means(grid) if len(grid) else pd.DataFrame(), methods, writer, environment)
+        lines += _swap_section(swaps, paper, writer, environment)
+        lines += _sweep_section(main, writer, environment)
+        env_metrics = metrics[metrics["environment"] == environment]
+        lines += _curves_section(learning_curves(env_metrics) if len(env_metrics) else pd.DataFrame(), methods,
+                                 writer, environment)
+    lines += _hparams_section(load_hparam_selection(study_dir), runs, published, writer)
+    path = writer.text("\n".join(lines).rstrip() + "\n", REPORT_FILE)
+    writer.remove_stale()
+    return path

@@ -1,0 +1,155 @@
+"""Reading a study directory's saved files, and the paper's published numbers (published.json).
+
+The report reads only files (DESIGN: "report: tables and figures drawn from saved result files only"):
+
+- `study.json` (optional): the study's settings, for the report's header and its method order;
+- `runs/**/config.json`: one per run; robot, friction range, number of adversaries, DR and seed are read from it,
+  not from the directory names;
+- `<run>/eval/<suite>.csv`: one row per episode (rap eval);
+- `<run>/metrics.csv`: one row per training iteration;
+- `swap/<environment>/<method>/swap.csv` with its `runs.json` (which environment and method it covers);
+- `hparams/selection.csv` (optional): the hyper-parameter trials and the selected one.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from importlib import resources
+from pathlib import Path
+
+import pandas as pd
+
+__all__ = [
+    "discover_runs",
+    "environment_label",
+    "load_hparam_selection",
+    "load_metrics",
+    "load_published",
+    "load_suite",
+    "load_swaps",
+    "method_label",
+    "method_sort_key",
+    "published_for",
+    "read_study",
+]
+
+
+def load_published() -> dict:
+    """published.json: the paper's numbers with their sources (REFERENCE 5, REFERENCE 2, the paper's tables)."""
+    return json.loads(resources.files("rap.report").joinpath("published.json").read_text())
+
+
+def published_for(published: dict, robot: str, friction_range: str | None) -> dict:
+    """The published entry for a robot and friction range ({} where the paper published none)."""
+    for entry in published["environments"]:
+        if entry["robot"] == robot and friction_range in entry["friction_ranges"]:
+            return entry
+    return {}
+
+
+def method_label(config: dict) -> str:
+    """`ppo`, `adversary`, `rap-N` or `dr`, from a run's config.json."""
+    if config.get("domain_randomization"):
+        return "dr"
+    count = int(config.get("num_adversaries", 0))
+    return {0: "ppo", 1: "adversary"}.get(count, f"rap-{count}")
+
+
+def environment_label(config: dict) -> str:
+    """`hopper`, or `halfcheetah-good` where the run names a friction range."""
+    range_name = config.get("friction_range")
+    return config["robot"] if range_name is None else f"{config['robot']}-{range_name}"
+
+
+def method_sort_key(method: str) -> tuple[int, int]:
+    """The paper's column order: PPO, DR, then by number of adversaries."""
+    if method == "ppo":
+        return (0, 0)
+    if method == "dr":
+        return (1, 0)
+    if method == "adversary":
+        return (2, 1)
+    match = re.fullmatch(r"rap-(\d+)", method)
+    return (2, int(match.group(1))) if match else (3, 0)
+
+
+def read_study(study_dir: Path) -> dict | None:
+    """The `study` block of study.json, or None where the directory has none."""
+    path = study_dir / "study.json"
+    if not path.is_file():
+        return None
+    try:
+        content = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not valid JSON ({error.msg}); restore it or remove it") from None
+    return content.get("study") if isinstance(content, dict) else None
+
+
+def discover_runs(study_dir: Path) -> pd.DataFrame:
+    """One row per run under `runs/`: environment, robot, friction_range, method, num_adversaries, seed,
+    run_dir (relative to the study directory), finished (done.json present); sorted."""
+    rows = []
+    for config_path in sorted((study_dir / "runs").rglob("config.json")):
+        try:
+            config = json.loads(config_path.read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{config_path} is not valid JSON ({error.msg}); repair or remove that run") from None
+        run_dir = config_path.parent
+        rows.append({"environment": environment_label(config), "robot": config["robot"],
+                     "friction_range": config.get("friction_range"), "method": method_label(config),
+                     "num_adversaries": int(config.get("num_adversaries", 0)), "seed": int(config["seed"]),
+                     "run_dir": run_dir.relative_to(study_dir).as_posix(),
+                     "finished": (run_dir / "done.json").is_file()})
+    if not rows:
+        raise ValueError(f"no runs under {study_dir}/runs (no config.json found); give the --out of a `rap "
+                         "experiment`")
+    return pd.DataFrame(rows)
+
+
+def load_suite(study_dir: Path, runs: pd.DataFrame, suite: str) -> pd.DataFrame:
+    """Every run's eval/<suite>.csv stacked, with environment, method and seed columns; empty if none."""
+    tables = []
+    for run in runs.itertuples(index=False):
+        path = study_dir / run.run_dir / "eval" / f"{suite}.csv"
+        if path.is_file():
+            table = pd.read_csv(path, dtype={"adversary": str, "setting": str}, keep_default_na=False,
+                                na_values={"mass_scale": [""], "friction_scale": [""]})
+            tables.append(table.assign(environment=run.environment, method=run.method, seed=run.seed))
+    if not tables:
+        return pd.DataFrame(columns=["environment", "method", "seed", "setting", "mass_scale", "friction_scale",
+                                     "episode", "return"])
+    return pd.concat(tables, ignore_index=True)
+
+
+def load_metrics(study_dir: Path, runs: pd.DataFrame) -> pd.DataFrame:
+    """env_steps and episode_return_mean of every iteration of every run, with environment, method, seed."""
+    tables = []
+    for run in runs.itertuples(index=False):
+        path = study_dir / run.run_dir / "metrics.csv"
+        if path.is_file() and path.stat().st_size:
+            table = pd.read_csv(path, usecols=["env_steps", "episode_return_mean"])
+            tables.append(table.assign(environment=run.environment, method=run.method, seed=run.seed))
+    if not tables:
+        return pd.DataFrame(columns=["environment", "method", "seed", "env_steps", "episode_return_mean"])
+    return pd.concat(tables, ignore_index=True)
+
+
+def load_swaps(study_dir: Path) -> list[dict]:
+    """Each swap matrix: {environment, method, matrix (DataFrame, rows agent run, columns adversary run)}."""
+    swaps = []
+    for record_path in sorted((study_dir / "swap").glob("*/*/runs.json")):
+        matrix_path = record_path.parent / "swap.csv"
+        if not matrix_path.is_file():
+            continue
+        record = json.loads(record_path.read_text())
+        matrix = pd.read_csv(matrix_path, index_col=0)
+        swaps.append({"environment": record["environment"], "method": record["method"], "matrix": matrix,
+                      "episodes": record.get("episodes")})
+    return swaps
+
+
+def load_hparam_selection(study_dir: Path) -> pd.DataFrame | None:
+    """hparams/selection.csv (environment, method, gae_lambda, learning_rate, grid_mean, run, selected)."""
+    path = study_dir / "hparams" / "selection.csv"
+    return pd.read_csv(path) if path.is_file() else None

@@ -1,0 +1,88 @@
+"""The report's figures, drawn on bare `matplotlib.figure.Figure`s (no pyplot state, no GUI backend)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+__all__ = ["grid_figure", "learning_curve_figure", "swap_figure", "sweep_figure"]
+
+
+def _heatmap(values: np.ndarray, *, x_labels: list[str], y_labels: list[str], x_title: str, y_title: str,
+             title: str, lower_origin: bool) -> Figure:
+    """An annotated heatmap of `values` `[rows, columns]`; row 0 at the bottom when `lower_origin`."""
+    rows, columns = values.shape
+    # wide enough for a two-line title even for a 2 x 2 swap matrix
+    fig = Figure(figsize=(max(4.8, 1.6 + 0.62 * columns), 1.6 + 0.5 * rows), layout="constrained")
+    ax = fig.add_subplot()
+    image = ax.imshow(values, origin="lower" if lower_origin else "upper", cmap="viridis", aspect="auto")
+    fig.colorbar(image, ax=ax, label="mean return")
+    ax.set_xticks(range(columns), x_labels, rotation=45 if columns > 6 else 0, ha="right" if columns > 6 else "center")
+    ax.set_yticks(range(rows), y_labels)
+    ax.set_xlabel(x_title)
+    ax.set_ylabel(y_title)
+    ax.set_title(title, fontsize=10)
+    finite = values[np.isfinite(values)]
+    low, high = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
+    for r in range(rows):
+        for c in range(columns):
+            # dark text on the bright end of viridis, light text on the dark end
+            bright = high > low and (values[r, c] - low) / (high - low) > 0.6
+            ax.text(c, r, f"{values[r, c]:.0f}", ha="center", va="center", fontsize=7 if columns > 6 else 9,
+                    color="black" if bright else "white")
+    return fig
+
+
+def grid_figure(cells: pd.DataFrame, title: str) -> Figure:
+    """Seed-averaged mean return per validation-grid cell: friction scale on x, torso-mass scale on y."""
+    means = cells.pivot(index="mass_scale", columns="friction_scale", values="mean").sort_index().sort_index(axis=1)
+    return _heatmap(means.to_numpy(dtype=float), x_labels=[f"{f:.2f}" for f in means.columns],
+                    y_labels=[f"{m:.2f}" for m in means.index], x_title="friction scale (all geoms)",
+                    y_title="torso mass scale", title=title, lower_origin=True)
+
+
+def swap_figure(matrix: pd.DataFrame, title: str) -> Figure:
+    """A swap matrix `[agent runs, adversary runs]` of mean returns, first agent run on top."""
+    return _heatmap(matrix.to_numpy(dtype=float), x_labels=list(matrix.columns), y_labels=list(matrix.index),
+                    x_title="adversaries of run", y_title="agent of run", title=title, lower_origin=False)
+
+
+def sweep_figure(sweep: pd.DataFrame, title: str) -> Figure:
+    """Grid and holdout mean return (+- std across seeds) against the number of adversaries, with the paper's
+    published points as open markers."""
+    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    for suite, color in (("grid", "tab:blue"), ("holdout", "tab:orange")):
+        ours = sweep[np.isfinite(sweep[f"{suite}_mean"])]
+        if len(ours):
+            ax.errorbar(ours["num_adversaries"], ours[f"{suite}_mean"], yerr=ours[f"{suite}_std"].fillna(0.0),
+                        marker="o", color=color, capsize=3, label=f"{suite} (ours)")
+        paper = sweep[np.isfinite(sweep[f"{suite}_published"])]
+        if len(paper):
+            ax.plot(paper["num_adversaries"], paper[f"{suite}_published"], linestyle="--", marker="o",
+                    markerfacecolor="none", color=color, label=f"{suite} (paper)")
+    ax.set_xlabel("number of adversaries (0 = PPO)")
+    ax.set_ylabel("mean return")
+    ax.set_xticks(sorted(sweep["num_adversaries"].unique()))
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str) -> Figure:
+    """Training episode return (mean +- std over seeds) against env steps, one line per method."""
+    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    for method in methods:
+        curve = curves[curves["method"] == method]
+        if not len(curve):
+            continue
+        steps, mean, std = curve["env_steps"], curve["mean"], curve["std"].fillna(0.0)
+        (line,) = ax.plot(steps, mean, label=method)
+        ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("training episode return")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    return fig

@@ -1,0 +1,152 @@
+"""The report's numbers, computed from per-episode result tables (rap.report.data), each beside the paper's.
+
+Conventions (stated again in report.md):
+
+- a run's value on a suite is its mean return over all the suite's episodes (every setting has the same number
+  of episodes, so this is also the mean of its per-setting means);
+- across seeds: the mean of the runs' values and their sample standard deviation (ddof=1; none for one seed);
+- % change from PPO: 100 * (method - ppo) / |ppo| on the seed means, as the paper's Table 1;
+- worst grid cell: the lowest cell after averaging each cell over seeds (REFERENCE 5); grid p10: the 10th
+  percentile (linear interpolation) of those seed-averaged cell means.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "across_seeds",
+    "cell_means",
+    "holdout_tests_table",
+    "learning_curves",
+    "main_table",
+    "percent_change",
+    "seed_values",
+    "swap_summary",
+    "sweep_table",
+]
+
+GRID_QUANTILE = 0.10
+
+
+def seed_values(episodes: pd.DataFrame, by: tuple[str, ...] = ()) -> pd.DataFrame:
+    """Mean return per (environment, method, seed, *by) over episodes: columns ..., value."""
+    keys = ["environment", "method", "seed", *by]
+    return episodes.groupby(keys, sort=False)["return"].mean().rename("value").reset_index()
+
+
+def across_seeds(values: pd.DataFrame, by: tuple[str, ...] = ()) -> pd.DataFrame:
+    """Mean, sample std (NaN for one seed) and number of seeds of `value` per (environment, method, *by)."""
+    keys = ["environment", "method", *by]
+    grouped = values.groupby(keys, sort=False)["value"]
+    return pd.DataFrame({"mean": grouped.mean(), "std": grouped.std(ddof=1), "seeds": grouped.size()}).reset_index()
+
+
+def cell_means(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Seed-averaged mean return per grid cell: environment, method, setting, mass_scale, friction_scale, mean,
+    std (across seeds), seeds."""
+    per_seed = seed_values(episodes, by=("setting", "mass_scale", "friction_scale"))
+    return across_seeds(per_seed, by=("setting", "mass_scale", "friction_scale"))
+
+
+def percent_change(value: float, baseline: float) -> float:
+    """100 * (value - baseline) / |baseline|; NaN without a usable baseline."""
+    if baseline is None or not np.isfinite(baseline) or baseline == 0 or value is None or not np.isfinite(value):
+        return float("nan")
+    return 100.0 * (value - baseline) / abs(baseline)
+
+
+def _lookup(table: pd.DataFrame, method: str, column: str) -> float:
+    row = table[table["method"] == method]
+    return float(row[column].iloc[0]) if len(row) else float("nan")
+
+
+def _published(entry: dict, method: str, key: str) -> float:
+    value = entry.get("methods", {}).get(method, {}).get(key)
+    return float("nan") if value is None else float(value)
+
+
+def main_table(environment: str, methods: list[str], suites: dict[str, pd.DataFrame], published: dict) -> pd.DataFrame:
+    """The paper's main table for one environment, one row per method (NaN where not run / not published).
+
+    `suites` maps suite name to its per-episode table (already restricted to this environment).
+    """
+    summaries = {name: across_seeds(seed_values(table)) if len(table) else pd.DataFrame(columns=["method"])
+                 for name, table in suites.items()}
+    grid = suites.get("grid", pd.DataFrame())
+    cells = cell_means(grid) if len(grid) else pd.DataFrame(columns=["method"])
+    rows = []
+    for method in methods:
+        row = {"environment": environment, "method": method}
+        for suite in ("nominal", "grid", "holdout"):
+            summary = summaries.get(suite, pd.DataFrame(columns=["method"]))
+            row[f"{suite}_seeds"] = _lookup(summary, method, "seeds") if len(summary) else float("nan")
+            row[f"{suite}_mean"] = _lookup(summary, method, "mean") if len(summary) else float("nan")
+            row[f"{suite}_std"] = _lookup(summary, method, "std") if len(summary) else float("nan")
+            row[f"{suite}_published"] = _published(published, method, suite)
+        method_cells = cells[cells["method"] == method] if len(cells) else cells
+        if len(method_cells):
+            worst = method_cells.loc[method_cells["mean"].idxmin()]
+            row["worst_cell"] = worst["setting"]
+            row["worst_cell_mean"] = float(worst["mean"])
+            row["grid_p10"] = float(np.quantile(method_cells["mean"], GRID_QUANTILE))
+        else:
+            row.update(worst_cell="", worst_cell_mean=float("nan"), grid_p10=float("nan"))
+        row["worst_cell_published"] = _published(published, method, "worst_cell")
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    for suite in ("grid", "holdout"):
+        baseline = _lookup(table, "ppo", f"{suite}_mean")
+        table[f"{suite}_change_pct"] = [percent_change(v, baseline) for v in table[f"{suite}_mean"]]
+        table[f"{suite}_change_pct_published"] = [_published(published, m, f"{suite}_change_pct")
+                                                  for m in table["method"]]
+    return table
+
+
+def holdout_tests_table(environment: str, methods: list[str], holdout: pd.DataFrame,
+                        published: dict) -> pd.DataFrame:
+    """Per holdout test and method: mean and std across seeds of each seed's test mean, and the paper's mean
+    and +- (its appendix tables): environment, test, method, mean, std, seeds, published_mean, published_pm."""
+    summary = across_seeds(seed_values(holdout, by=("setting",)), by=("setting",)) if len(holdout) else None
+    tests = sorted(holdout["setting"].unique()) if len(holdout) else []
+    rows = []
+    for test in tests:
+        for method in methods:
+            ours = summary[(summary["setting"] == test) & (summary["method"] == method)]
+            paper = published.get("holdout_tests", {}).get(method, {}).get(test, {})
+            rows.append({"environment": environment, "test": test, "method": method,
+                         "mean": float(ours["mean"].iloc[0]) if len(ours) else float("nan"),
+                         "std": float(ours["std"].iloc[0]) if len(ours) else float("nan"),
+                         "seeds": int(ours["seeds"].iloc[0]) if len(ours) else 0,
+                         "published_mean": float(paper.get("mean", float("nan"))),
+                         "published_pm": float(paper.get("plus_minus", float("nan")))})
+    return pd.DataFrame(rows, columns=["environment", "test", "method", "mean", "std", "seeds", "published_mean",
+                                       "published_pm"])
+
+
+def swap_summary(matrix: pd.DataFrame) -> tuple[float, float]:
+    """(diagonal mean, off-diagonal mean) of a square swap matrix; off-diagonal NaN for one run."""
+    values = matrix.to_numpy(dtype=float)
+    runs = len(values)
+    diagonal = float(np.trace(values) / runs)
+    off_diagonal = float((values.sum() - np.trace(values)) / (values.size - runs)) if runs > 1 else float("nan")
+    return diagonal, off_diagonal
+
+
+def sweep_table(main: pd.DataFrame, method_adversaries: dict[str, int]) -> pd.DataFrame:
+    """Grid and holdout mean/std per number of adversaries (PPO = 0), from the main table's rows."""
+    rows = main[main["method"].isin(list(method_adversaries))].copy()
+    rows.insert(1, "num_adversaries", [method_adversaries[m] for m in rows["method"]])
+    columns = ["environment", "num_adversaries", "method", "grid_mean", "grid_std", "grid_seeds", "grid_published",
+               "holdout_mean", "holdout_std", "holdout_seeds", "holdout_published"]
+    return rows[columns].sort_values("num_adversaries").reset_index(drop=True)
+
+
+def learning_curves(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Mean and std over seeds of episode_return_mean at each env_steps: environment, method, env_steps, mean,
+    std, seeds (iterations without a finished episode, NaN, are left out)."""
+    finite = metrics[np.isfinite(metrics["episode_return_mean"].astype(float))]
+    grouped = finite.groupby(["environment", "method", "env_steps"], sort=True)["episode_return_mean"]
+    return pd.DataFrame({"mean": grouped.mean(), "std": grouped.std(ddof=1),
+                         "seeds": grouped.size()}).reset_index()

@@ -1,0 +1,315 @@
+"""The experiments layer: study specs, a tiny study end to end (local, worker processes, Ray), interruption and
+re-run, bad input."""
+
+import hashlib
+import json
+import os
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from rap.cli.main import cli
+from rap.experiments import (STUDIES, load_study, parse_environment, parse_method, parse_seeds, plan_hparam_trials,
+                             plan_runs, select_hparams)
+from rap.train.run import read_metrics
+
+TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
+TINY_TRAINING = {"num_envs": 4, "rollout_len": 16, "physics_threads": 1, "checkpoint_every": 1}
+TINY_STUDY = {"name": "tiny", "environments": ["hopper"], "methods": ["ppo", "rap-2"], "seeds": [0, 1],
+              "total_steps": 4 * 16 * 2, "suites": ["nominal", "holdout"], "swap_methods": ["rap-2"], "episodes": 2,
+              "train_overrides": TINY_TRAINING}
+TINY_RUNS = ["hopper/ppo/seed0", "hopper/ppo/seed1", "hopper/rap2/seed0", "hopper/rap2/seed1"]
+
+
+def write_study(path: Path, **changes) -> Path:
+    path.write_text(json.dumps({**TINY_STUDY, **changes}))
+    return path
+
+
+def rap_cli(*args, env=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "rap.cli.main", *map(str, args)], capture_output=True, text=True,
+                          env=env, timeout=timeout)
+
+
+def invoke(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def digest(path: Path) -> tuple[str, int]:
+    return hashlib.sha256(path.read_bytes()).hexdigest(), path.stat().st_mtime_ns
+
+
+def assert_same_results(first: Path, second: Path) -> None:
+    """metrics.csv without its timing columns, and every evaluation CSV, identical run by run."""
+    for run in TINY_RUNS:
+        a, b = first / "runs" / run, second / "runs" / run
+        metrics_a, metrics_b = pd.read_csv(a / "metrics.csv"), pd.read_csv(b / "metrics.csv")
+        columns = [c for c in metrics_a.columns if c not in TIMING]
+        pd.testing.assert_frame_equal(metrics_a[columns], metrics_b[columns])
+        for suite in ("nominal", "holdout"):
+            pd.testing.assert_frame_equal(pd.read_csv(a / "eval" / f"{suite}.csv"),
+                                          pd.read_csv(b / "eval" / f"{suite}.csv"))
+    pd.testing.assert_frame_equal(pd.read_csv(first / "swap/hopper/rap2/swap.csv"),
+                                  pd.read_csv(second / "swap/hopper/rap2/swap.csv"))
+
+
+# -------------------------------------------------------------------------------------------------- specs
+def test_names_parse_and_bad_names_say_what_is_accepted():
+    assert parse_seeds("0,1,2") == (0, 1, 2) and parse_seeds("0-4") == (0, 1, 2, 3, 4)
+    assert parse_seeds("0-2, 7") == (0, 1, 2, 7)
+    for bad, message in (("a", "do not parse"), ("1,,2", "do not parse"), ("4-1", "runs backwards"),
+                         ("1,1", "twice"), ("-1", "do not parse")):
+        with pytest.raises(ValueError, match=message):
+            parse_seeds(bad)
+    assert parse_method("rap-3").num_adversaries == 3 and parse_method("rap-3").dir_name == "rap3"
+    assert parse_method("dr").domain_randomization and parse_method("adversary").num_adversaries == 1
+    for bad in ("rap-1", "rap3", "ppo2"):
+        with pytest.raises(ValueError, match="rap-N"):
+            parse_method(bad)
+    assert parse_environment("halfcheetah-good").friction_range == "good"
+    with pytest.raises(ValueError, match="unknown friction range 'good' for hopper"):
+        parse_environment("hopper-good")
+    with pytest.raises(ValueError, match="unknown environment 'walker'"):
+        parse_environment("walker")
+
+
+def test_predefined_studies_expand_to_the_papers_runs():
+    assert set(STUDIES) == {"paper-main", "hopper-main", "adversary-sweep", "cheetah-dr-ranges"}
+    main = load_study("paper-main")
+    runs = plan_runs(main)
+    assert len(runs) == 3 * 5 * 10 and main.seeds == tuple(range(10)) and main.total_steps == 1_000_000
+    assert runs[0].relative_dir == "runs/hopper/ppo/seed0" and runs[-1].relative_dir == "runs/ant/dr/seed9"
+    assert main.swap_methods == ("adversary", "rap-3") and main.suites == ("nominal", "grid", "holdout")
+    sweep = plan_runs(load_study("adversary-sweep", seeds="0"))
+    assert [r.config.num_adversaries for r in sweep] == [1, 2, 3, 5, 7, 9, 11]
+    ranges = plan_runs(load_study("cheetah-dr-ranges", seeds="0"))
+    assert [(r.relative_dir, r.config.friction_range, r.config.domain_randomization) for r in ranges] == [
+        ("runs/halfcheetah-bad/ppo/seed0", "bad", False), ("runs/halfcheetah-bad/dr/seed0", "bad", True),
+        ("runs/halfcheetah-good/ppo/seed0", "good", False), ("runs/halfcheetah-good/dr/seed0", "good", True)]
+    paper = load_study("hopper-main", preset="paper", seeds="0-2")
+    assert paper.total_steps == 70_000_000 and len(plan_runs(paper)) == 15
+    assert {r.config.agent.gae_lambda for r in plan_runs(paper) if r.method == "rap-3"} == {0.5}  # REFERENCE 2
+
+
+def test_hparam_trials_follow_reference_2_grids_and_the_best_grid_mean_is_chosen(tmp_path):
+    study = load_study(str(write_study(tmp_path / "s.json", environments=["hopper", "halfcheetah"],
+                                       methods=["ppo", "rap-3"], suites=["grid"], swap_methods=[])),
+                       select_hparams=True)
+    trials = plan_hparam_trials(study)
+    assert len(trials) == 2 * 2 * 6 and {t.config.seed for t in trials} == {0}
+    assert trials[0].relative_dir == "hparams/hopper/ppo/lambda0.5_lr5e-05/seed0"
+    cheetah = {(t.config.agent.gae_lambda, t.config.agent.learning_rate) for t in trials
+               if t.environment == "halfcheetah"}
+    assert cheetah == {(l, r) for l in (0.9, 0.95, 1.0) for r in (3e-4, 5e-4)}
+    for index, trial in enumerate(trials):  # fake grid results: the best per (environment, method) is known
+        wanted = (0.9, 5e-4) if trial.environment == "hopper" else (1.0, 3e-4)
+        best = (trial.config.agent.gae_lambda, trial.config.agent.learning_rate) == wanted
+        folder = tmp_path / trial.relative_dir / "eval"
+        folder.mkdir(parents=True)
+        pd.DataFrame({"return": [1000.0 if best else float(index)] * 3}).to_csv(folder / "grid.csv", index=False)
+    chosen = select_hparams(trials, tmp_path)
+    assert chosen == {("hopper", "ppo"): (0.9, 5e-4), ("hopper", "rap-3"): (0.9, 5e-4),
+                      ("halfcheetah", "ppo"): (1.0, 3e-4), ("halfcheetah", "rap-3"): (1.0, 3e-4)}
+    table = pd.read_csv(tmp_path / "hparams" / "selection.csv")
+    assert len(table) == len(trials) and table["selected"].sum() == 4
+    runs = plan_runs(study, chosen)
+    assert {(r.config.agent.gae_lambda, r.config.adversary.learning_rate) for r in runs
+            if r.environment == "hopper"} == {(0.9, 5e-4)}
+
+
+def test_local_backend_never_imports_ray():
+    code = ("import sys, rap.experiments, rap.cli.main\n"
+            "rap.experiments.make_backend('local', address=None, workers=2, study_dir='x').close()\n"
+            "print('ray' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
+# ------------------------------------------------------------------------------------------- end to end
+@pytest.fixture(scope="module")
+def local_study(tmp_path_factory):
+    """The tiny study through the CLI on the local backend, two runs at a time in worker processes."""
+    folder = tmp_path_factory.mktemp("local")
+    result = rap_cli("experiment", write_study(folder / "tiny.json"), "--out", folder / "study", "--workers", 2)
+    assert result.returncode == 0, result.stderr
+    return folder / "study", result
+
+
+def test_tiny_study_end_to_end_on_the_local_backend(local_study):
+    study_dir, result = local_study
+    assert "study tiny: 4 runs (4 trained now, 0 already finished), 1 swap matrices computed" in result.stdout
+    stored = json.loads((study_dir / "study.json").read_text())
+    assert stored["study"]["methods"] == ["ppo", "rap-2"] and stored["runs"][0] == "runs/hopper/ppo/seed0"
+    for run in TINY_RUNS:
+        run_dir = study_dir / "runs" / run
+        assert (run_dir / "done.json").exists()
+        assert [row["iteration"] for row in read_metrics(run_dir)] == [1.0, 2.0]
+        holdout = pd.read_csv(run_dir / "eval" / "holdout.csv")
+        assert list(holdout["setting"].unique()) == list("ABCDEFGH") and len(holdout) == 8 * 2
+        summary = json.loads((run_dir / "eval" / "nominal.json").read_text())
+        assert summary["episodes_per_setting"] == 2 and summary["stochastic"] is True
+    matrix = pd.read_csv(study_dir / "swap/hopper/rap2/swap.csv", index_col=0)
+    assert list(matrix.index) == ["seed0", "seed1"] and list(matrix.columns) == ["seed0", "seed1"]
+    report = (study_dir / "report.md").read_text()
+    assert "## hopper" in report and "| rap-2 | 2 |" in report
+    assert (study_dir / "figures" / "hopper_swap_rap2.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_seeds_give_the_same_results_in_this_process_as_in_worker_processes(local_study, tmp_path):
+    study_dir, _ = local_study
+    result = rap_cli("experiment", write_study(tmp_path / "tiny.json"), "--out", tmp_path / "study", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert_same_results(study_dir, tmp_path / "study")
+
+
+def test_a_failing_run_is_named_and_the_study_exits_1(local_study, tmp_path):
+    study_dir = tmp_path / "study"
+    shutil.copytree(local_study[0], study_dir)
+    run = study_dir / "runs/hopper/ppo/seed0"
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "seed": 5}))
+    (run / "eval" / "nominal.json").unlink()  # so that the run is not finished and run_one looks at it
+    result = invoke("experiment", write_study(tmp_path / "tiny.json"), "--out", study_dir, "--quiet")
+    assert result.exit_code == 1, result.output
+    lines = result.stderr.strip().splitlines()
+    assert lines[0].startswith("rap: error: 1 runs failed in ") and "re-run the same command" in lines[0]
+    assert lines[1].startswith("runs/hopper/ppo/seed0: ValueError: ") and "another config (seed differ)" in lines[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _group_members(group: int) -> list[int]:
+    """Live (not zombie) processes of a process group, read from /proc."""
+    members = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == group and fields[0] != "Z":
+                members.append(int(entry))
+    return members
+
+
+def _stop_group(group: int) -> None:
+    os.killpg(group, signal.SIGTERM)
+    deadline = time.monotonic() + 3
+    while _group_members(group) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    if _group_members(group):  # Ray's GCS can take longer than that to honour SIGTERM
+        os.killpg(group, signal.SIGKILL)
+    deadline = time.monotonic() + 10
+    while _group_members(group) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _group_members(group), "the test's Ray cluster did not stop"
+
+
+@pytest.fixture
+def ray_cluster():
+    """A Ray head node on 127.0.0.1 (REFERENCE 8) in a session of its own and its own temp dir; yields the client
+    environment and the address. Stopped by its process group (every daemon `ray start` leaves behind is in it),
+    SIGTERM then SIGKILL, and waited for."""
+    pytest.importorskip("ray", reason="the Ray backend test needs ray (pip install 'ray>=2.9', in the dev extra)")
+    env = dict(os.environ, RAY_AUTH_TOKEN=secrets.token_hex(16), RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")
+    port = _free_port()
+    temp_dir = tempfile.mkdtemp(prefix="rap-ray-", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    start = subprocess.Popen(
+        ["ray", "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "2",
+         "--include-dashboard=false", "--disable-usage-stats", "--temp-dir", temp_dir,
+         "--dashboard-port", str(_free_port())],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        output, _ = start.communicate(timeout=120)
+        assert start.returncode == 0, output[-2000:]
+        yield env, f"127.0.0.1:{port}"
+    finally:
+        _stop_group(start.pid)
+        shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+def test_tiny_study_on_a_ray_cluster_gives_the_same_results(local_study, ray_cluster, tmp_path):
+    env, address = ray_cluster
+    study_dir, _ = local_study
+    result = rap_cli("experiment", write_study(tmp_path / "tiny.json"), "--out", tmp_path / "study", "--backend",
+                     "ray", "--address", address, "--quiet", env=env)
+    assert result.returncode == 0, result.stderr
+    assert "4 runs (4 trained now" in result.stdout
+    assert_same_results(study_dir, tmp_path / "study")
+
+
+# ------------------------------------------------------------------------------------------ interruption
+def test_a_killed_study_rerun_skips_finished_runs_and_completes_the_rest(tmp_path):
+    iterations = 10
+    study_file = write_study(tmp_path / "kill.json", methods=["ppo"], swap_methods=[],
+                             total_steps=4 * 16 * iterations, train_overrides={**TINY_TRAINING, "checkpoint_every": 2})
+    study_dir = tmp_path / "study"
+    first, second = study_dir / "runs/hopper/ppo/seed0", study_dir / "runs/hopper/ppo/seed1"
+    process = subprocess.Popen([sys.executable, "-m", "rap.cli.main", "experiment", str(study_file), "--out",
+                                str(study_dir), "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline:  # kill once seed0 is complete and seed1 is a few iterations in
+        if (first / "eval" / "holdout.json").exists() and (second / "metrics.csv").exists() and \
+                len((second / "metrics.csv").read_text().splitlines()) >= 1 + 3:
+            break
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert not (second / "done.json").exists(), "the study must be killed while seed1 trains"
+    finished = {p.relative_to(first): digest(p) for p in first.rglob("*") if p.is_file()}
+    study_record = digest(study_dir / "study.json")
+
+    result = rap_cli("experiment", study_file, "--out", study_dir, "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "2 runs (1 trained now, 1 already finished)" in result.stdout
+    assert {p.relative_to(first): digest(p) for p in first.rglob("*") if p.is_file()} == finished
+    assert digest(study_dir / "study.json") == study_record
+    assert [row["iteration"] for row in read_metrics(second)] == list(range(1, iterations + 1))
+    assert json.loads((second / "done.json").read_text())["iterations"] == iterations
+    assert len(pd.read_csv(second / "eval" / "holdout.csv")) == 8 * 2
+    assert not list(study_dir.rglob("*.tmp")), "a temporary file was left behind"
+    assert (study_dir / "report.md").exists()
+
+
+# -------------------------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("args,message", [
+    (["nope", "--out", "{dir}/new"], "unknown study 'nope'"),
+    (["{dir}/bad_method.json", "--out", "{dir}/new"], "unknown method 'rap'"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--seeds", "0-x"], "seeds '0-x' do not parse"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--backend", "ray", "--address", "127.0.0.1:{port}"],
+     "no Ray cluster answers at 127.0.0.1:"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--backend", "ray", "--address", "somewhere"], "is not HOST:PORT"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--backend", "ray"], "needs --address"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--backend", "slurm"], "unknown backend 'slurm'"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--workers", "0"], "--workers must be a positive integer"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--preset", "huge"], "unknown preset 'huge'"),
+    (["{dir}/missing.json", "--out", "{dir}/new"], "no study file"),
+    (["{dir}/tiny.json", "--out", "{dir}/existing", "--seeds", "0-2"], "holds another study (seeds: [0, 1] there"),
+])
+def test_bad_input_is_a_one_line_error_and_writes_nothing(tmp_path, args, message):
+    write_study(tmp_path / "tiny.json")
+    write_study(tmp_path / "bad_method.json", methods=["ppo", "rap"])
+    existing = tmp_path / "existing"
+    existing.mkdir()
+    stored = {"format": "rap-study/1", "study": load_study(str(tmp_path / "tiny.json")).to_dict(), "runs": []}
+    (existing / "study.json").write_text(json.dumps(stored))
+    result = invoke("experiment", *[a.format(dir=tmp_path, port=_free_port()) for a in args])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rap: error: ") and message in lines[0], result.stderr
+    assert not (tmp_path / "new").exists()
+    assert sorted(p.name for p in existing.iterdir()) == ["study.json"]

@@ -1,0 +1,188 @@
+"""The report layer on a study directory built by hand: its tables against numbers computed here, the paper's
+numbers beside ours, figures as PNG, and it reads files only (no torch, no MuJoCo)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from rap.cli.main import cli
+from rap.report import build_report, load_published
+
+COLUMNS = ["suite", "setting", "mass_scale", "friction_scale", "adversary", "episode", "return", "length"]
+SCALES = (0.7, 1.0, 1.3)
+EPISODES = 3
+STEPS = (64, 128, 192)
+# (environment dir, robot, friction range, method dir, adversaries, domain randomization, seeds, return level)
+RUNS = [("hopper", "hopper", None, "ppo", 0, False, (0, 1), 500.0),
+        ("hopper", "hopper", None, "rap3", 3, False, (0, 1), 800.0),
+        ("halfcheetah-good", "halfcheetah", "good", "dr", 0, True, (0,), 3000.0)]
+
+
+def _episodes(rng, suite, settings, level):
+    rows = []
+    for setting, mass, friction in settings:
+        for episode in range(EPISODES):
+            rows.append([suite, setting, mass, friction, "", episode, level + rng.normal(0, 100), 1000])
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def make_study(root: Path) -> Path:
+    """A study directory as `rap experiment` leaves it, written by hand with random returns."""
+    rng = np.random.default_rng(0)
+    grid = [(f"m{m:.2f}_f{f:.2f}", m, f) for m in SCALES for f in SCALES]
+    holdout = [(test, 1.0, float("nan")) for test in "ABCDEFGH"]
+    for environment, robot, friction_range, method_dir, adversaries, dr, seeds, level in RUNS:
+        for seed in seeds:
+            run = root / "runs" / environment / method_dir / f"seed{seed}"
+            (run / "eval").mkdir(parents=True)
+            (run / "config.json").write_text(json.dumps({
+                "robot": robot, "num_adversaries": adversaries, "domain_randomization": dr,
+                "friction_range": friction_range, "seed": seed}))
+            (run / "done.json").write_text(json.dumps({"iterations": 3, "env_steps": STEPS[-1]}))
+            pd.DataFrame({"iteration": [1, 2, 3], "env_steps": STEPS, "wall_seconds": [1.0, 2.0, 3.0],
+                          "episode_return_mean": [np.nan, level / 2 + seed, level + seed]}).to_csv(
+                run / "metrics.csv", index=False)
+            _episodes(rng, "nominal", [("nominal", 1.0, 1.0)], level + 200).to_csv(run / "eval/nominal.csv",
+                                                                                  index=False)
+            _episodes(rng, "grid", grid, level).to_csv(run / "eval/grid.csv", index=False)
+            _episodes(rng, "holdout", holdout, level - 300).to_csv(run / "eval/holdout.csv", index=False)
+    swap = root / "swap" / "hopper" / "rap3"
+    swap.mkdir(parents=True)
+    matrix = pd.DataFrame([[900.0, 400.0], [500.0, 1000.0]], index=["seed0", "seed1"], columns=["seed0", "seed1"])
+    matrix.index.name = "agent_run \\ adversary_run"
+    matrix.to_csv(swap / "swap.csv")
+    (swap / "runs.json").write_text(json.dumps({"environment": "hopper", "method": "rap-3", "runs": [],
+                                                "episodes": EPISODES, "stochastic": True, "seed": 0}))
+    (root / "hparams").mkdir()
+    pd.DataFrame({"environment": ["hopper", "hopper"], "method": ["ppo", "ppo"], "gae_lambda": [0.5, 1.0],
+                  "learning_rate": [5e-4, 5e-5], "grid_mean": [100.0, 200.0], "run": ["a", "b"],
+                  "selected": [False, True]}).to_csv(root / "hparams" / "selection.csv", index=False)
+    return root
+
+
+def table_rows(report: str, section: str, heading: str) -> dict[str, list[str]]:
+    """The markdown table under `### heading` inside `## section`, as first cell -> the other cells."""
+    part = report.split(f"## {section}\n", 1)[1].split("\n## ", 1)[0]
+    table = part.split(f"### {heading}\n", 1)[1].split("\n### ", 1)[0]
+    lines = [line for line in table.splitlines() if line.startswith("|")][2:]
+    rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in lines]
+    return {row[0]: row[1:] for row in rows}
+
+
+def seed_stats(root: Path, environment: str, method_dir: str, suite: str, seeds) -> tuple[float, float]:
+    values = [pd.read_csv(root / "runs" / environment / method_dir / f"seed{s}" / "eval" / f"{suite}.csv")["return"]
+              .mean() for s in seeds]
+    return float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else float("nan")
+
+
+def seed_averaged_cells(root: Path, method_dir: str, suite: str) -> pd.Series:
+    tables = [pd.read_csv(root / "runs" / "hopper" / method_dir / f"seed{s}" / "eval" / f"{suite}.csv")
+              for s in (0, 1)]
+    per_seed = [t.groupby("setting")["return"].mean() for t in tables]
+    return (per_seed[0] + per_seed[1]) / 2
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    root = make_study(tmp_path_factory.mktemp("study"))
+    (root / "figures").mkdir()
+    (root / "figures" / "stale.png").write_bytes(b"old")
+    path = build_report(root)
+    return root, path.read_text()
+
+
+def test_main_table_matches_numbers_computed_from_the_episode_files(study):
+    root, report = study
+    rows = table_rows(report, "hopper", "Main table")
+    published = load_published()["environments"][0]["methods"]
+    ppo_grid, ppo_grid_std = seed_stats(root, "hopper", "ppo", "grid", (0, 1))
+    rap_grid, rap_grid_std = seed_stats(root, "hopper", "rap3", "grid", (0, 1))
+    rap_holdout, rap_holdout_std = seed_stats(root, "hopper", "rap3", "holdout", (0, 1))
+    ppo_holdout, _ = seed_stats(root, "hopper", "ppo", "holdout", (0, 1))
+    nominal, nominal_std = seed_stats(root, "hopper", "rap3", "nominal", (0, 1))
+    cells = seed_averaged_cells(root, "rap3", "grid")
+    # columns: seeds, nominal, paper, grid, paper, grid vs PPO, paper, worst, paper, p10, paper, holdout, paper,
+    # holdout vs PPO, paper
+    rap = rows["rap-3"]
+    assert rap[0] == "2"
+    assert rap[1] == f"{nominal:.0f} ± {nominal_std:.0f}" and rap[2] == f"{published['rap-3']['nominal']:.0f}"
+    assert rap[3] == f"{rap_grid:.0f} ± {rap_grid_std:.0f}" and rap[4] == "2039"
+    assert rap[5] == f"{100 * (rap_grid - ppo_grid) / abs(ppo_grid):+.1f}%" and rap[6] == "+72.6%"
+    assert rap[7] == f"{cells.min():.0f} ({cells.idxmin()})" and rap[8] == "583"
+    assert rap[9] == f"{np.quantile(cells.to_numpy(), 0.1):.0f}" and rap[10] == "not published"
+    assert rap[11] == f"{rap_holdout:.0f} ± {rap_holdout_std:.0f}" and rap[12] == "1598"
+    assert rap[13] == f"{100 * (rap_holdout - ppo_holdout) / abs(ppo_holdout):+.1f}%" and rap[14] == "+238.0%"
+    ppo = rows["ppo"]
+    assert ppo[3] == f"{ppo_grid:.0f} ± {ppo_grid_std:.0f}" and ppo[5] == "baseline" and ppo[4] == "1182"
+    csv = pd.read_csv(root / "tables" / "hopper_main.csv").set_index("method")
+    assert csv.loc["rap-3", "grid_mean"] == pytest.approx(rap_grid)
+    assert csv.loc["rap-3", "grid_std"] == pytest.approx(rap_grid_std)
+    assert csv.loc["rap-3", "worst_cell_mean"] == pytest.approx(cells.min())
+    assert csv.loc["rap-3", "grid_published"] == 2039
+
+
+def test_environment_without_published_numbers_says_so(study):
+    root, report = study
+    rows = table_rows(report, "halfcheetah-good", "Main table")
+    dr = rows["dr"]
+    grid, _ = seed_stats(root, "halfcheetah-good", "dr", "grid", (0,))
+    assert dr[0] == "1" and dr[3] == f"{grid:.0f}"  # one seed: no ± std
+    assert dr[2] == dr[4] == dr[8] == dr[12] == "not published"
+    assert "The paper publishes no results for halfcheetah-good" in report
+
+
+def test_holdout_tests_swap_and_sweep_tables(study):
+    root, report = study
+    tests = table_rows(report, "hopper", "Holdout tests A-H")
+    assert list(tests) == list("ABCDEFGH")
+    per_seed = [pd.read_csv(root / f"runs/hopper/ppo/seed{s}/eval/holdout.csv").query("setting == 'A'")["return"]
+                .mean() for s in (0, 1)]
+    assert tests["A"][:2] == [f"{np.mean(per_seed):.0f} ± {np.std(per_seed, ddof=1):.0f}", "410 ± 140"]
+    assert tests["H"][3] == "600 ± 230"  # rap-3's paper column
+    swap = table_rows(report, "hopper", "Swap matrices")
+    assert swap["rap-3"] == ["2", "950", "2831", "450", "2659"]
+    sweep = table_rows(report, "hopper", "Number of adversaries")
+    assert list(sweep) == ["0", "3"] and sweep["3"][0] == "rap-3" and sweep["3"][4] == "1598"
+
+
+def test_learning_curves_average_seeds_and_skip_iterations_without_episodes(study):
+    root, _ = study
+    curves = pd.read_csv(root / "tables" / "hopper_learning_curves.csv")
+    rap = curves[curves["method"] == "rap-3"].set_index("env_steps")
+    assert list(rap.index) == [128, 192]  # the first iteration had no finished episode (NaN)
+    assert rap.loc[192, "mean"] == pytest.approx(800.5) and rap.loc[192, "std"] == pytest.approx(np.std([800, 801],
+                                                                                                         ddof=1))
+
+
+def test_figures_are_png_and_stale_ones_are_removed(study):
+    root, report = study
+    names = sorted(p.name for p in (root / "figures").iterdir())
+    assert names == ["halfcheetah-good_grid_dr.png", "halfcheetah-good_learning_curves.png", "hopper_grid_ppo.png",
+                     "hopper_grid_rap3.png", "hopper_learning_curves.png", "hopper_swap_rap3.png",
+                     "hopper_sweep.png"]
+    for name in names:
+        assert (root / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"(figures/{name})" in report
+    assert "| hopper | ppo | 1, 5e-05 | 200 | 2 | 1, 5e-05 |" in report  # the paper chose the same for Hopper PPO
+
+
+def test_rap_report_redraws_the_same_report_reading_files_only(study, tmp_path):
+    root, report = study
+    code = ("import sys; from rap.report import build_report; build_report(sys.argv[1]); "
+            "print('torch' in sys.modules, 'mujoco' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code, str(root)], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+    assert (root / "report.md").read_text() == report
+    result = CliRunner().invoke(cli, ["report", str(root)])
+    assert result.exit_code == 0 and result.stdout.strip() == f"report: {root / 'report.md'}"
+    for folder, message in ((tmp_path / "missing", "no study directory"), (tmp_path, "no runs under")):
+        result = CliRunner().invoke(cli, ["report", str(folder)])
+        assert result.exit_code == 2
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("rap: error: ") and message in lines[0]
