@@ -1,20 +1,25 @@
 """PPO pure functions: GAE by hand, time-limit bootstrapping, the clipped loss, per-member clipping and update."""
 
+import copy
 import math
 
 import pytest
 import torch
 from torch import nn
 
-from rap.nets import PopulationGaussianPolicy, PopulationMLP, PopulationValue
+from rap.nets import PopulationGaussianPolicy, PopulationMLP, PopulationValue, gaussian_entropy, gaussian_kl
 from rap.ppo import (
     BATCH_KEYS,
     clip_grad_norm_per_member,
     compute_gae,
+    per_member_grad_norm,
     ppo_losses,
     ppo_update,
     update_kl_coef,
 )
+from rap.ppo.grad_clip import PopulationGradients
+from rap.ppo.losses import member_weights, stacked_ppo_losses
+from rap.ppo.update import _minibatch_layout
 
 torch.set_num_threads(1)
 
@@ -265,3 +270,143 @@ def test_ppo_update_rejects_an_incomplete_batch():
             num_minibatches=2, clip_coef=0.2, vf_clip=None, vf_coef=1.0, ent_coef=0.0, kl_coef=None,
             max_grad_norm=None, generator=torch.Generator(),
         )
+
+
+# ---- The stacked layout of the update, pinned against the plain per-sample computation. ----
+
+
+@pytest.mark.parametrize("counts, num_minibatches", [([7, 0, 12], 4), ([5], 5), ([3, 1], 8), ([20, 19, 21], 3)])
+def test_minibatch_layout_holds_the_tensor_split_parts(counts, num_minibatches):
+    positions, mask = _minibatch_layout(torch.tensor(counts), num_minibatches)
+    total = sum(counts)
+    concatenated = torch.randperm(total)
+    shuffled = concatenated.split(counts)
+    steps = positions.shape[0]
+    assert steps == min(num_minibatches, max(counts))
+    assert (positions[~mask] == total).all()
+    padded = torch.cat([concatenated, torch.tensor([-1])])
+    for member, rows in enumerate(shuffled):
+        parts = torch.tensor_split(rows, num_minibatches)
+        assert all(part.numel() == 0 for part in parts[steps:])
+        for step in range(steps):
+            assert torch.equal(padded[positions[step, member][mask[step, member]]], parts[step])
+
+
+def test_stacked_losses_ignore_padded_slots():
+    torch.manual_seed(4)
+    mask = torch.tensor([[True, True, True, False], [True, False, False, False], [False] * 4])
+    weights = member_weights(mask)
+    inputs = [torch.randn(3, 4, requires_grad=True) for _ in range(6)]
+    entropy, kl = torch.rand(3, 4), torch.rand(3, 4)
+    kwargs = dict(clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01, kl_coef=torch.tensor([0.3, 0.2, 0.1]))
+    losses, diagnostics = stacked_ppo_losses(*inputs, weights=weights, entropy=entropy, kl=kl, **kwargs)
+    losses.sum().backward()
+    # Garbage in the padded slots (large, but finite) changes neither the losses nor the real slots' gradients.
+    garbage = [torch.where(mask, value.detach(), 50.0 * torch.randn(3, 4)).requires_grad_() for value in inputs]
+    other_losses, other = stacked_ppo_losses(
+        *garbage, weights=weights, entropy=torch.where(mask, entropy, 7.0), kl=torch.where(mask, kl, 7.0), **kwargs
+    )
+    other_losses.sum().backward()
+    torch.testing.assert_close(other_losses, losses)
+    for name in diagnostics:
+        torch.testing.assert_close(other[name], diagnostics[name])
+    for value, noisy_value in zip(inputs, garbage):
+        torch.testing.assert_close(noisy_value.grad, value.grad)
+        assert (noisy_value.grad[~mask] == 0).all()
+    assert losses[2] == 0 and all(value[2] == 0 for value in diagnostics.values())
+    # Member 0's mean is over its 3 samples: the flat loss on those samples alone agrees.
+    flat_losses, flat = ppo_losses(
+        *(value.detach()[0, :3] for value in inputs), member_index=torch.zeros(3, dtype=torch.long),
+        num_members=1, entropy=entropy[0, :3], kl=kl[0, :3], **{**kwargs, "kl_coef": kwargs["kl_coef"][:1]},
+    )
+    torch.testing.assert_close(flat_losses, losses[:1].detach())
+    torch.testing.assert_close(flat["value_loss"], diagnostics["value_loss"][:1])
+
+
+@pytest.mark.parametrize("num_members", [1, 3])
+def test_population_gradients_match_the_per_parameter_norms_and_clipping(num_members):
+    torch.manual_seed(5)
+    policy = PopulationGaussianPolicy(num_members, OBS_DIM, ACT_DIM, (8, 6))
+    value_fn = PopulationValue(num_members, OBS_DIM, (8, 6))
+    params = [*policy.parameters(), *value_fn.parameters()]
+    gradients = PopulationGradients(params, num_members)
+    obs = torch.randn(num_members, 5, OBS_DIM)
+    scales = torch.tensor([30.0, 0.01, 1.0])[:num_members]
+
+    def backward():
+        gradients.zero_()
+        mean, log_std = policy.distribution_params(obs)
+        ((mean.pow(2).sum((1, 2)) + log_std.sum((1, 2)) + value_fn(obs).pow(2).sum(1)) * scales).sum().backward()
+
+    backward()
+    backward()  # the buffer is zeroed, not accumulated into
+    assert all(param.grad.is_contiguous() and param.grad.shape == param.shape for param in params)
+    copies = [param.grad.clone() for param in params]
+    for param, copy in zip(params, copies):
+        param.grad = copy
+    expected_norms = clip_grad_norm_per_member(params, 0.5, num_members)
+    expected = [param.grad.clone() for param in params]
+    gradients = PopulationGradients(params, num_members)  # rebinds .grad to a fresh buffer
+    backward()
+    torch.testing.assert_close(gradients.norms(), per_member_grad_norm(params, num_members))
+    torch.testing.assert_close(gradients.clip_(0.5), expected_norms)
+    for param, grad in zip(params, expected):
+        torch.testing.assert_close(param.grad, grad)
+
+
+def test_ppo_update_is_one_plain_ppo_step_with_one_minibatch():
+    # One epoch of one minibatch: exactly one step of the per-sample (flat) loss, clipping and Adam.
+    torch.manual_seed(6)
+    policy = PopulationGaussianPolicy(2, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
+    value_fn = PopulationValue(2, OBS_DIM, (8, 8))
+    parts = [make_member_data(policy, 0, 9, seed=10), make_member_data(policy, 1, 6, seed=11)]
+    batch = {key: torch.cat([part[key] for part in parts]) for key in BATCH_KEYS}
+    reference_policy, reference_value_fn = copy.deepcopy(policy), copy.deepcopy(value_fn)
+    kl_coef = torch.tensor([0.2, 0.5])
+    settings = dict(clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01, kl_coef=kl_coef)
+
+    optimizer = torch.optim.Adam([*policy.parameters(), *value_fn.parameters()], lr=1e-2, fused=True)
+    diagnostics = ppo_update(policy, value_fn, optimizer, batch, num_members=2, epochs=1, num_minibatches=1,
+                             max_grad_norm=0.5, generator=torch.Generator().manual_seed(0), **settings)
+
+    member_index = batch["member_index"]
+    advantages = batch["advantages"].clone()
+    for member in range(2):
+        rows = member_index == member
+        centred = advantages[rows] - advantages[rows].mean()
+        advantages[rows] = centred / centred.pow(2).mean().sqrt()
+    mean, log_std = reference_policy.distribution_params(batch["obs"], member_index)
+    losses, expected = ppo_losses(
+        reference_policy.log_prob(batch["obs"], batch["actions"], member_index), batch["log_probs"], advantages,
+        reference_value_fn(batch["obs"], member_index), batch["values"], batch["returns"],
+        member_index=member_index, num_members=2, entropy=gaussian_entropy(log_std),
+        kl=gaussian_kl(batch["mean"], batch["log_std"], mean, log_std), **settings,
+    )
+    reference_params = [*reference_policy.parameters(), *reference_value_fn.parameters()]
+    reference_optimizer = torch.optim.Adam(reference_params, lr=1e-2)
+    losses.sum().backward()
+    grad_norms = clip_grad_norm_per_member(reference_params, 0.5, 2)
+    reference_optimizer.step()
+
+    for param, reference in zip([*policy.parameters(), *value_fn.parameters()], reference_params):
+        torch.testing.assert_close(param, reference, atol=1e-6, rtol=1e-5)
+    for name in ("loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl", "kl"):
+        torch.testing.assert_close(diagnostics[name], expected[name])
+    torch.testing.assert_close(diagnostics["grad_norm"], grad_norms)
+
+
+def test_ppo_update_reports_nan_for_what_it_does_not_compute():
+    torch.manual_seed(7)
+    policy = PopulationGaussianPolicy(2, OBS_DIM, ACT_DIM, (8, 8))
+    value_fn = PopulationValue(2, OBS_DIM, (8, 8))
+    batch = make_member_data(policy, 0, 12, seed=3)  # member 1 has no samples
+    optimizer = torch.optim.Adam([*policy.parameters(), *value_fn.parameters()], lr=1e-3)
+    diagnostics = ppo_update(
+        policy, value_fn, optimizer, batch, num_members=2, epochs=2, num_minibatches=5, clip_coef=0.2,
+        vf_clip=None, vf_coef=0.5, ent_coef=0.0, kl_coef=None, max_grad_norm=None, generator=torch.Generator(),
+    )
+    assert set(diagnostics) == {"loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl", "kl",
+                                "grad_norm"}
+    assert torch.isnan(diagnostics["kl"]).all() and torch.isnan(diagnostics["grad_norm"]).all()
+    for name in ("loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl"):
+        assert torch.isfinite(diagnostics[name][0]) and torch.isnan(diagnostics[name][1])

@@ -79,7 +79,7 @@ class PopulationGaussianPolicy(nn.Module):
         if self.log_std_mode == "network":
             mean, raw_log_std = out.split(self.act_dim, dim=-1)
             return mean, raw_log_std + self.initial_log_std
-        log_std = self.log_std[:, None, :] if member_index is None else self.log_std[member_index]
+        log_std = self.log_std.unsqueeze(1) if member_index is None else self.log_std[member_index]
         return out, log_std.expand_as(out)
 
     def sample(

@@ -82,19 +82,25 @@ class PopulationMLP(nn.Module):
                 init_fn(member_weight, gain=gain)
                 weight[member].copy_(member_weight.T)
 
+    def _layers(self) -> list[tuple[nn.Parameter, nn.Parameter]]:
+        """``(weights[l], biases[l])`` for every layer l, first to last.
+
+        Read from the ParameterLists' registries, where they register every item in order: their own iterators
+        cost ~25 us a forward on a slow CPU, which the PPO update's small minibatch steps feel.
+        """
+        return list(zip(self.weights._parameters.values(), self.biases._parameters.values()))
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Run member p on row block p: x ``[P, B, in_dim]`` -> ``[P, B, out_dim]``."""
         if x.dim() != 3 or x.shape[0] != self.num_members or x.shape[2] != self.in_dim:
             raise ValueError(
                 f"expected x of shape [P={self.num_members}, B, in_dim={self.in_dim}], got {tuple(x.shape)}"
             )
+        *hidden_layers, (last_weight, last_bias) = self._layers()
         hidden = x
-        last_layer = len(self.weights) - 1
-        for layer, (weight, bias) in enumerate(zip(self.weights, self.biases)):
-            hidden = torch.baddbmm(bias, hidden, weight)
-            if layer != last_layer:
-                hidden = self._activation(hidden)
-        return hidden
+        for weight, bias in hidden_layers:
+            hidden = self._activation(torch.baddbmm(bias, hidden, weight))
+        return torch.baddbmm(last_bias, hidden, last_weight)
 
     def forward_members(self, x: torch.Tensor, member_index: torch.Tensor) -> torch.Tensor:
         """Run each row through its own member: x ``[B, in_dim]``, member_index ``[B]`` long -> ``[B, out_dim]``.
@@ -108,10 +114,8 @@ class PopulationMLP(nn.Module):
             raise ValueError(
                 f"member_index must have shape [B={x.shape[0]}], got {tuple(member_index.shape)}"
             )
+        *hidden_layers, (last_weight, last_bias) = self._layers()
         hidden = x.unsqueeze(1)
-        last_layer = len(self.weights) - 1
-        for layer, (weight, bias) in enumerate(zip(self.weights, self.biases)):
-            hidden = torch.baddbmm(bias[member_index], hidden, weight[member_index])
-            if layer != last_layer:
-                hidden = self._activation(hidden)
-        return hidden.squeeze(1)
+        for weight, bias in hidden_layers:
+            hidden = self._activation(torch.baddbmm(bias[member_index], hidden, weight[member_index]))
+        return torch.baddbmm(last_bias[member_index], hidden, last_weight[member_index]).squeeze(1)

@@ -38,3 +38,84 @@ def clip_grad_norm_per_member(
     for param in params:
         param.grad.mul_(scales.to(param.grad).view(num_members, *([1] * (param.grad.dim() - 1))))
     return norms
+
+
+class PopulationGradients:
+    """The gradients of stacked parameters ``[P, ...]`` held in one flat buffer, for per-member norms at few ops.
+
+    Binds every parameter's ``.grad`` to a contiguous view of one zeroed buffer (parameters with
+    ``requires_grad=False`` are left alone); backward then accumulates into it in place, so ``zero_()`` clears
+    every gradient at once and ``norms``/``clip_`` run a few ops per trailing width instead of several per
+    parameter. The views keep each parameter's own layout, as fused optimizers need. The parameters are grouped
+    by trailing width w in the buffer, so each group is one ``[rows, w]`` matrix whose rows each belong to one
+    member. Same results as ``per_member_grad_norm`` and ``clip_grad_norm_per_member`` up to summation order.
+
+    Valid while nothing replaces the ``.grad`` tensors (``optimizer.zero_grad()`` sets them to None: call
+    ``zero_()`` instead).
+    """
+
+    def __init__(self, params: Iterable[torch.Tensor], num_members: int) -> None:
+        params = [param for param in params if param.requires_grad]
+        if not params:
+            raise ValueError("no parameter requires a gradient")
+        wrong = [tuple(param.shape) for param in params if param.dim() == 0 or param.shape[0] != num_members]
+        if wrong:
+            raise ValueError(f"every parameter must be stacked with leading axis P={num_members}, got {wrong}")
+        if len({(param.dtype, param.device) for param in params}) > 1:
+            raise ValueError("all parameters must share one dtype and device")
+
+        def trailing_width(param: torch.Tensor) -> int:
+            return param.shape[-1] if param.dim() > 1 else 1
+
+        params = sorted(params, key=trailing_width)  # stable: parameters of one width become adjacent
+        self.num_members = num_members
+        self.buffer = torch.zeros(sum(param.numel() for param in params), dtype=params[0].dtype,
+                                  device=params[0].device)
+        self._groups: list[torch.Tensor] = []  # [rows_g, w_g] views of the buffer
+        row_members = []  # [rows_g] long per group: the member each row belongs to
+        offset = 0
+        members = torch.arange(num_members, device=self.buffer.device)
+        for width in sorted({trailing_width(param) for param in params}):
+            start = offset
+            for param in (param for param in params if trailing_width(param) == width):
+                param.grad = self.buffer[offset : offset + param.numel()].view_as(param)
+                row_members.append(members.repeat_interleave(param[0].numel() // width))
+                offset += param.numel()
+            self._groups.append(self.buffer[start:offset].view(-1, width))
+        self._row_members = torch.cat(row_members)  # [rows] over all groups, in order
+        self._group_rows = [group.shape[0] for group in self._groups]
+        self._params = params
+        self._grads = [param.grad for param in params]
+
+    def bound(self) -> bool:
+        """Whether every parameter's ``.grad`` is still its view of the buffer."""
+        return all(param.grad is grad for param, grad in zip(self._params, self._grads))
+
+    def zero_(self) -> None:
+        """Set every gradient to 0, in place."""
+        self.buffer.zero_()
+
+    def norms(self) -> torch.Tensor:
+        """Each member's global gradient L2 norm over all its slices -> ``[P]``."""
+        if self.num_members == 1:
+            return torch.linalg.vector_norm(self.buffer).reshape(1)
+        row_squares = torch.cat([torch.linalg.vecdot(rows, rows) for rows in self._groups])  # [rows]
+        squared_norms = torch.zeros(self.num_members, dtype=self.buffer.dtype, device=self.buffer.device)
+        return squared_norms.index_add_(0, self._row_members, row_squares).sqrt()
+
+    def clip_(self, max_norm: float) -> torch.Tensor:
+        """Scale each member's gradients so its global norm is at most ``max_norm``; returns the norms ``[P]`` before.
+
+        The scale is ``clip_grad_norm_per_member``'s: ``max_norm / (norm + 1e-6)``, capped at 1.
+        """
+        norms = self.norms()
+        scales = (max_norm / (norms + 1e-6)).clamp(max=1.0)
+        if not bool((scales < 1.0).any()):
+            return norms  # every member within the limit: scaling by exactly 1 would change nothing
+        if self.num_members == 1:
+            self.buffer.mul_(scales)
+        else:
+            row_scales = scales[self._row_members].unsqueeze(1).split(self._group_rows)  # [rows_g, 1] per group
+            for rows, row_scale in zip(self._groups, row_scales):
+                rows.mul_(row_scale)
+        return norms

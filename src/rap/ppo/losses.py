@@ -2,11 +2,22 @@
 
 Each member's loss is the mean over its own samples; the caller sums the members' losses (never averages them),
 so a member's gradient is exactly the gradient of its own loss, whatever the other members' sample counts.
+
+Two layouts of the same loss:
+
+- stacked (``stacked_ppo_losses``, what ``ppo_update`` uses): every per-sample input is ``[P, M]``, member p's
+  samples in row p, padded to the widest member; ``weights`` ``[P, M]`` (``member_weights``) holds
+  ``1 / n_p`` on member p's ``n_p`` real slots and 0 on padding, so a member's mean is one weighted sum over M;
+- flat (``ppo_losses``): every per-sample input is ``[B]`` with ``member_index`` ``[B]``; it lays the samples out
+  stacked and calls ``stacked_ppo_losses``.
 """
 
 from __future__ import annotations
 
 import torch
+
+# The per-member diagnostics of the loss, in the order ``stacked_ppo_losses`` returns them ("kl" only with kl).
+DIAGNOSTICS = ("loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl", "kl")
 
 
 def member_mean(values: torch.Tensor, member_index: torch.Tensor, num_members: int) -> torch.Tensor:
@@ -17,6 +28,96 @@ def member_mean(values: torch.Tensor, member_index: torch.Tensor, num_members: i
     counts = torch.bincount(member_index, minlength=num_members).to(values.dtype)
     sums = torch.zeros(num_members, dtype=values.dtype, device=values.device).index_add(0, member_index, values)
     return sums / counts.clamp(min=1.0)
+
+
+def member_weights(mask: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Mean weights of a stacked layout: mask ``[..., P, M]`` bool (real slots) -> ``1 / n_p`` there, else 0.
+
+    ``(x * weights).sum(-1)`` is then each member's mean of ``x`` over its own real slots (0 without any).
+    """
+    counts = mask.sum(-1, keepdim=True).clamp(min=1).to(dtype)
+    return mask.to(dtype) / counts
+
+
+def stacked_ppo_losses(
+    new_log_prob: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    new_values: torch.Tensor,
+    old_values: torch.Tensor,
+    returns: torch.Tensor,
+    *,
+    weights: torch.Tensor,
+    clip_coef: float,
+    vf_clip: float | None,
+    vf_coef: float,
+    entropy: torch.Tensor,
+    ent_coef: float,
+    kl: torch.Tensor | None = None,
+    kl_coef: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Per-member PPO losses ``[P]`` and per-member diagnostics, from the stacked layout ``[P, M]``.
+
+    Every per-sample input is ``[P, M]``: row p holds member p's samples, padded to M. ``weights`` ``[P, M]``
+    (``member_weights``) is ``1 / n_p`` on member p's real slots and 0 on padded ones; padded slots may hold any
+    finite values and never reach a loss, a diagnostic or a gradient. For member p, with means over its own
+    samples only (RLlib 0.8's PPO loss, REFERENCE 2):
+
+        loss_p = -mean(min(ratio * A, clip(ratio, 1 - clip_coef, 1 + clip_coef) * A))
+                 + vf_coef * mean(max((V - R)^2, (V_old + clip(V - V_old, -vf_clip, vf_clip) - R)^2))
+                 + kl_coef_p * mean(kl) - ent_coef * mean(entropy)
+
+    ``vf_clip=None`` drops the clipped branch (plain squared error). ``kl`` ``[P, M]`` is KL(old || new) per
+    sample (``rap.nets.gaussian_kl``); ``kl_coef`` ``[P]`` weights it per member and may be None for no penalty
+    (``kl`` is then only reported). A member without samples gets loss 0 and diagnostics 0.
+
+    Diagnostics, each ``[P]`` and detached, in the order of ``DIAGNOSTICS``: ``loss``, ``policy_loss``,
+    ``value_loss``, ``entropy``, ``clip_fraction`` (share of samples with ``|ratio - 1| > clip_coef``),
+    ``approx_kl`` (the ``(ratio - 1) - log ratio`` estimator) and ``kl`` (mean analytic KL, only when given).
+    """
+    num_members = weights.shape[0]
+    if kl_coef is not None and kl is None:
+        raise ValueError("kl_coef was given without kl: pass the per-sample KL(old || new) to penalise")
+    if kl_coef is not None and kl_coef.shape != (num_members,):
+        raise ValueError(f"kl_coef must have shape [P={num_members}], got {tuple(kl_coef.shape)}")
+
+    def mean_per_member(values: torch.Tensor) -> torch.Tensor:
+        return (values * weights).sum(-1)
+
+    # Padded slots get log ratio 0 (ratio 1), so nothing there can overflow into a loss or gradient.
+    log_ratio = torch.where(weights > 0, new_log_prob - old_log_prob, 0.0)
+    ratio = torch.exp(log_ratio)
+    surrogate = torch.min(ratio * advantages, torch.clamp(ratio, 1.0 - clip_coef, 1.0 + clip_coef) * advantages)
+    policy_loss = -mean_per_member(surrogate)
+
+    value_error = (new_values - returns) ** 2
+    if vf_clip is not None:
+        # RLlib 0.8 clips the prediction around the rollout-time value (vf_clip_param, 100 in REFERENCE 2).
+        clipped_values = old_values + torch.clamp(new_values - old_values, -vf_clip, vf_clip)
+        value_error = torch.max(value_error, (clipped_values - returns) ** 2)
+    value_loss = mean_per_member(value_error)
+
+    mean_entropy = mean_per_member(entropy)
+    losses = policy_loss + vf_coef * value_loss
+    if ent_coef != 0.0:  # subtracting 0 * entropy would change nothing
+        losses = losses - ent_coef * mean_entropy
+    mean_kl = mean_per_member(kl) if kl is not None else None
+    if kl_coef is not None:
+        losses = losses + kl_coef * mean_kl
+
+    with torch.no_grad():
+        ratio_change = ratio - 1.0
+        diagnostics = {
+            "loss": losses.detach(),
+            "policy_loss": policy_loss.detach(),
+            "value_loss": value_loss.detach(),
+            "entropy": mean_entropy.detach(),
+            "clip_fraction": mean_per_member((ratio_change.abs() > clip_coef).to(ratio.dtype)),
+            "approx_kl": mean_per_member(ratio_change - log_ratio),
+        }
+        if mean_kl is not None:
+            diagnostics["kl"] = mean_kl.detach()
+    return losses, diagnostics
 
 
 def ppo_losses(
@@ -37,64 +138,41 @@ def ppo_losses(
     kl: torch.Tensor | None = None,
     kl_coef: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """Per-member PPO losses ``[P]`` and per-member diagnostics, from B samples.
+    """Per-member PPO losses ``[P]`` and per-member diagnostics, from B samples in the flat layout.
 
     Every per-sample input is ``[B]``; ``member_index`` ``[B]`` long names the member that produced each sample.
-    For member p, with means over its own samples only (RLlib 0.8's PPO loss, REFERENCE 2):
-
-        loss_p = -mean(min(ratio * A, clip(ratio, 1 - clip_coef, 1 + clip_coef) * A))
-                 + vf_coef * mean(max((V - R)^2, (V_old + clip(V - V_old, -vf_clip, vf_clip) - R)^2))
-                 + kl_coef_p * mean(kl) - ent_coef * mean(entropy)
-
-    ``vf_clip=None`` drops the clipped branch (plain squared error). ``kl`` ``[B]`` is KL(old || new) per sample
-    (``rap.nets.gaussian_kl``); ``kl_coef`` ``[P]`` weights it per member and may be None for no penalty (``kl``
-    is then only reported). A member without samples gets loss 0 and NaN diagnostics.
+    The loss is ``stacked_ppo_losses``' (see there): the samples are laid out ``[P, M]``, each member's in its own
+    row in their order here. A member without samples gets loss 0 and NaN diagnostics.
 
     Diagnostics, each ``[P]`` and detached: ``loss``, ``policy_loss``, ``value_loss``, ``entropy``,
-    ``clip_fraction`` (share of samples with ``|ratio - 1| > clip_coef``), ``approx_kl`` (the
-    ``(ratio - 1) - log ratio`` estimator), ``kl`` (mean analytic KL, when given) and ``num_samples``.
+    ``clip_fraction``, ``approx_kl``, ``kl`` (mean analytic KL, when given) and ``num_samples``.
     """
     if kl_coef is not None and kl is None:
         raise ValueError("kl_coef was given without kl: pass the per-sample KL(old || new) to penalise")
     if kl_coef is not None and kl_coef.shape != (num_members,):
         raise ValueError(f"kl_coef must have shape [P={num_members}], got {tuple(kl_coef.shape)}")
 
-    def mean_per_member(values: torch.Tensor) -> torch.Tensor:
-        return member_mean(values, member_index, num_members)
+    # Lay the samples out [P, M]: sample b goes to row member_index[b], at its rank among that member's samples.
+    num_samples = torch.bincount(member_index, minlength=num_members)
+    order = torch.argsort(member_index, stable=True)
+    first_of_member = num_samples.cumsum(0) - num_samples
+    slots = torch.empty_like(member_index)
+    slots[order] = torch.arange(member_index.numel(), device=member_index.device) - first_of_member[member_index[order]]
+    width = max(int(num_samples.max()), 1)
+    mask = torch.zeros(num_members, width, dtype=torch.bool, device=member_index.device)
+    mask[member_index, slots] = True
 
-    log_ratio = new_log_prob - old_log_prob
-    ratio = torch.exp(log_ratio)
-    surrogate = torch.min(ratio * advantages, torch.clamp(ratio, 1.0 - clip_coef, 1.0 + clip_coef) * advantages)
-    policy_loss = -mean_per_member(surrogate)
+    def stacked(values: torch.Tensor) -> torch.Tensor:
+        out = values.new_zeros(num_members, width)
+        return out.index_put((member_index, slots), values)
 
-    value_error = (new_values - returns) ** 2
-    if vf_clip is not None:
-        # RLlib 0.8 clips the prediction around the rollout-time value (vf_clip_param, 100 in REFERENCE 2).
-        clipped_values = old_values + torch.clamp(new_values - old_values, -vf_clip, vf_clip)
-        value_error = torch.max(value_error, (clipped_values - returns) ** 2)
-    value_loss = mean_per_member(value_error)
-
-    mean_entropy = mean_per_member(entropy)
-    losses = policy_loss + vf_coef * value_loss - ent_coef * mean_entropy
-    mean_kl = mean_per_member(kl) if kl is not None else None
-    if kl_coef is not None:
-        losses = losses + kl_coef * mean_kl
-
-    num_samples = torch.bincount(member_index, minlength=num_members).to(losses.dtype)
+    losses, diagnostics = stacked_ppo_losses(
+        stacked(new_log_prob), stacked(old_log_prob), stacked(advantages), stacked(new_values),
+        stacked(old_values), stacked(returns), weights=member_weights(mask, new_log_prob.dtype),
+        clip_coef=clip_coef, vf_clip=vf_clip, vf_coef=vf_coef, entropy=stacked(entropy), ent_coef=ent_coef,
+        kl=stacked(kl) if kl is not None else None, kl_coef=kl_coef,
+    )
     has_samples = num_samples > 0
-    with torch.no_grad():
-        diagnostics = {
-            "loss": losses,
-            "policy_loss": policy_loss,
-            "value_loss": value_loss,
-            "entropy": mean_entropy,
-            "clip_fraction": mean_per_member(((ratio - 1.0).abs() > clip_coef).to(ratio.dtype)),
-            "approx_kl": mean_per_member((ratio - 1.0) - log_ratio),
-        }
-        if mean_kl is not None:
-            diagnostics["kl"] = mean_kl
-        diagnostics = {
-            name: torch.where(has_samples, value.detach(), torch.nan) for name, value in diagnostics.items()
-        }
-        diagnostics["num_samples"] = num_samples
+    diagnostics = {name: torch.where(has_samples, value, torch.nan) for name, value in diagnostics.items()}
+    diagnostics["num_samples"] = num_samples.to(losses.dtype)
     return losses, diagnostics

@@ -1,8 +1,13 @@
 """The PPO update over a population: epochs of minibatch steps, each member on its own samples.
 
-Read top to bottom in phases (PureJaxRL style): check the batch, normalise advantages per member, then for every
-epoch shuffle each member's samples, and for every minibatch run forward, loss, backward, clip, step; last,
-average the diagnostics.
+Read top to bottom in phases (PureJaxRL style): check the batch, normalise advantages per member, lay out where
+every minibatch slot reads from, then for every epoch shuffle each member's samples and gather the whole batch
+into the stacked minibatch layout ``[S, P, M, ...]`` at once, and for every minibatch step slice it and run
+forward, loss, backward, clip, step; last, average the diagnostics.
+
+Everything that only depends on the members' sample counts (the layout, its masks and mean weights) is built once
+per call, and everything that depends on the shuffle once per epoch, so a minibatch step runs only the networks,
+the loss and the optimizer (the fixed per-step cost dominates at small minibatches).
 """
 
 from __future__ import annotations
@@ -10,8 +15,8 @@ from __future__ import annotations
 import torch
 
 from rap.nets import PopulationGaussianPolicy, PopulationValue, gaussian_entropy, gaussian_kl, gaussian_log_prob
-from rap.ppo.grad_clip import clip_grad_norm_per_member, per_member_grad_norm
-from rap.ppo.losses import member_mean, ppo_losses
+from rap.ppo.grad_clip import PopulationGradients
+from rap.ppo.losses import DIAGNOSTICS, member_mean, member_weights, stacked_ppo_losses
 
 BATCH_KEYS = ("obs", "actions", "log_probs", "advantages", "returns", "values", "member_index", "mean", "log_std")
 
@@ -45,21 +50,38 @@ def _normalize_advantages(advantages: torch.Tensor, member_index: torch.Tensor, 
     return centred / std[member_index]
 
 
-def _shuffled_parts(
-    member_rows: list[torch.Tensor], num_minibatches: int, generator: torch.Generator
-) -> list[tuple[torch.Tensor, ...]]:
-    """Shuffle each member's sample indices and split them into num_minibatches parts.
+def _minibatch_layout(counts: torch.Tensor, num_minibatches: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where each slot of every minibatch step reads from: positions ``[S, P, M]`` long and mask ``[S, P, M]`` bool.
+
+    ``counts`` ``[P]`` long holds each member's sample count n_p. The positions index the members' shuffled
+    sample indices concatenated member after member, plus one pad entry at position ``N = sum(counts)``. Step j
+    holds part j of every member's shuffled samples, split as ``torch.tensor_split(rows, num_minibatches)``
+    splits them (the first ``n_p % K`` parts one longer), in row p of a ``[P, M]`` layout, M the longest part;
+    padded slots (mask False) point at the pad entry. S = min(K, max n_p): later steps would hold no sample.
+    """
+    num_steps = min(num_minibatches, int(counts.max()))
+    base, extra = counts // num_minibatches, counts % num_minibatches  # [P]
+    steps = torch.arange(num_steps)[:, None]  # [S, 1]
+    part_sizes = base + (steps < extra).long()  # [S, P]
+    part_starts = steps * base + torch.minimum(steps, extra)  # [S, P], within the member's shuffled rows
+    slots = torch.arange(int(part_sizes.max()))  # [M]
+    mask = slots < part_sizes[..., None]  # [S, P, M]
+    member_starts = counts.cumsum(0) - counts  # [P], in the concatenation
+    positions = (member_starts + part_starts)[..., None] + slots
+    return torch.where(mask, positions, int(counts.sum())), mask
+
+
+def _shuffled_rows(member_rows: list[torch.Tensor], generator: torch.Generator) -> list[torch.Tensor]:
+    """Each member's sample indices, shuffled.
 
     Each member shuffles with its own generator, seeded from ``generator`` by a fixed number of draws, so a
     member's minibatches depend only on its own sample count, never on the other members'.
     """
     seeds = torch.randint(0, 2**62, (len(member_rows),), generator=generator)
-    parts = []
-    for rows, seed in zip(member_rows, seeds.tolist()):
-        member_generator = torch.Generator().manual_seed(seed)
-        shuffled = rows[torch.randperm(rows.numel(), generator=member_generator)]
-        parts.append(torch.tensor_split(shuffled, num_minibatches))
-    return parts
+    return [
+        rows[torch.randperm(rows.numel(), generator=torch.Generator().manual_seed(seed))]
+        for rows, seed in zip(member_rows, seeds.tolist())
+    ]
 
 
 def ppo_update(
@@ -96,12 +118,15 @@ def ppo_update(
 
     ``kl_coef`` ``[P]`` (or None for no penalty) weights the KL(old || new) penalty; ``max_grad_norm`` (or None)
     clips each member's gradient norm over policy and value parameters together, as RLlib clips the whole
-    model's gradient (REFERENCE 2: grad clip). The optimizer must hold ``policy`` and ``value_fn`` parameters.
+    model's gradient (REFERENCE 2: grad clip). The optimizer must hold ``policy`` and ``value_fn`` parameters;
+    their ``.grad`` are left bound to one flat buffer (``PopulationGradients``), holding the last step's gradient.
 
-    Returns per-member diagnostics, each ``[P]``: the sample-weighted means over all steps of ``ppo_losses``'
+    Returns per-member diagnostics, each ``[P]``: the sample-weighted means over all steps of the loss'
     ``loss``, ``policy_loss``, ``value_loss``, ``entropy``, ``clip_fraction``, ``approx_kl`` and ``kl`` (mean
-    analytic KL, what ``update_kl_coef`` takes, as RLlib 0.8's controller), and ``grad_norm`` (mean norm before
-    clipping over the steps where the member had samples); NaN for a member without samples.
+    analytic KL, what ``update_kl_coef`` takes, as RLlib 0.8's controller; NaN when ``kl_coef`` is None, as it
+    is then never computed), and ``grad_norm`` (mean norm before clipping over the steps where the member had
+    samples; NaN when ``max_grad_norm`` is None, as nothing is clipped: pass ``float("inf")`` for the norms
+    without clipping); NaN for a member without samples.
     """
     # Phase 1: check the inputs.
     if policy.num_members != num_members or value_fn.num_members != num_members:
@@ -113,82 +138,88 @@ def ppo_update(
         raise ValueError(f"epochs and num_minibatches must be at least 1, got {epochs} and {num_minibatches}")
     _check_batch(batch, num_members)
     member_index = batch["member_index"]
+    num_samples = member_index.numel()
 
     # Phase 2: advantages, standardised per member over the whole batch (RLlib 0.8 standardises per policy).
     advantages = batch["advantages"]
     if normalize_advantages:
         advantages = _normalize_advantages(advantages, member_index, num_members)
 
-    # Phase 3: each member's own sample indices.
+    # Phase 3: the stacked minibatch layout, fixed by the member counts: positions, masks, mean weights [S, P, M].
     member_rows = [torch.nonzero(member_index == member).squeeze(1) for member in range(num_members)]
-    params = [*policy.parameters(), *value_fn.parameters()]
-    members = torch.arange(num_members)
-    totals: dict[str, torch.Tensor] = {}
-    total_samples = torch.zeros(num_members)
+    counts = torch.tensor([rows.numel() for rows in member_rows])  # [P]
+    positions, mask = _minibatch_layout(counts, num_minibatches)
+    dtype = batch["log_probs"].dtype
+    weights = member_weights(mask, dtype).unbind(0)  # S x [P, M]: 1 / n on a member's n real slots, else 0
+    step_counts = mask.sum(-1).to(dtype)  # [S, P]
+    step_has_samples = (step_counts > 0).to(dtype)  # [S, P]
+    # Row N of every batch tensor is a zero pad row, where padded slots read (finite, and masked out).
+    samples = {key: batch[key] for key in ("obs", "actions", "log_probs", "returns", "values", "mean", "log_std")}
+    samples["advantages"] = advantages
+    padded = {key: torch.cat([value, value.new_zeros(1, *value.shape[1:])]) for key, value in samples.items()}
+    pad_row = torch.tensor([num_samples])
+
+    # Phase 4: gradients in one flat buffer, and the running sums of the diagnostics.
+    gradients = PopulationGradients([*policy.parameters(), *value_fn.parameters()], num_members)
+    names = DIAGNOSTICS if kl_coef is not None else tuple(name for name in DIAGNOSTICS if name != "kl")
+    totals = torch.zeros(len(names), num_members, dtype=dtype)  # [D, P], sample-weighted sums
     grad_norm_total = torch.zeros(num_members)
-    steps_with_samples = torch.zeros(num_members)
 
     for _ in range(epochs):
-        # Phase 4: shuffle each member's samples; step j takes part j of every member.
-        parts = _shuffled_parts(member_rows, num_minibatches, generator)
-        for part in range(num_minibatches):
-            member_parts = [member_parts[part] for member_parts in parts]
-            part_sizes = torch.tensor([rows.numel() for rows in member_parts])
-            max_part_size = int(part_sizes.max())
-            if max_part_size == 0:
-                continue
-
-            # Phase 5: stacked minibatch [P, M]; padded slots are masked out of the loss.
-            valid = torch.arange(max_part_size)[None, :] < part_sizes[:, None]  # [P, M]
-            stacked_rows = torch.zeros(num_members, max_part_size, dtype=torch.long)
-            stacked_rows[valid] = torch.cat(member_parts)
-            rows = stacked_rows[valid]  # [B], member by member
-            minibatch_members = members[:, None].expand_as(stacked_rows)[valid]  # [B]
+        # Phase 5: shuffle each member's samples and gather the whole batch into the layout [S, P, M, ...].
+        rows = torch.cat([*_shuffled_rows(member_rows, generator), pad_row])[positions].view(-1)  # [S * P * M]
+        epoch_batch = {  # S steps of [P, M, ...] each
+            key: value.index_select(0, rows).view(*positions.shape, *value.shape[1:]).unbind(0)
+            for key, value in padded.items()
+        }
+        for step in range(positions.shape[0]):
+            minibatch = {key: value[step] for key, value in epoch_batch.items()}
 
             # Phase 6: forward every member at once.
-            stacked_obs = batch["obs"][stacked_rows]  # [P, M, obs_dim]
-            new_mean, new_log_std = policy.distribution_params(stacked_obs)  # [P, M, A]
-            new_values = value_fn(stacked_obs)[valid]  # [B]
-            new_mean, new_log_std = new_mean[valid], new_log_std[valid]  # [B, A]
+            new_mean, new_log_std = policy.distribution_params(minibatch["obs"])  # [P, M, A]
+            new_values = value_fn(minibatch["obs"])  # [P, M]
+            # Without an entropy weight the entropy is only reported: keep it out of the backward pass.
+            entropy = gaussian_entropy(new_log_std if ent_coef != 0.0 else new_log_std.detach())
+            kl = None
+            if kl_coef is not None:
+                kl = gaussian_kl(minibatch["mean"], minibatch["log_std"], new_mean, new_log_std)
 
             # Phase 7: per-member losses, summed so each member's gradient is its own loss's.
-            losses, diagnostics = ppo_losses(
-                gaussian_log_prob(new_mean, new_log_std, batch["actions"][rows]),
-                batch["log_probs"][rows],
-                advantages[rows],
+            losses, diagnostics = stacked_ppo_losses(
+                gaussian_log_prob(new_mean, new_log_std, minibatch["actions"]),
+                minibatch["log_probs"],
+                minibatch["advantages"],
                 new_values,
-                batch["values"][rows],
-                batch["returns"][rows],
-                member_index=minibatch_members,
-                num_members=num_members,
+                minibatch["values"],
+                minibatch["returns"],
+                weights=weights[step],
                 clip_coef=clip_coef,
                 vf_clip=vf_clip,
                 vf_coef=vf_coef,
-                entropy=gaussian_entropy(new_log_std),
+                entropy=entropy,
                 ent_coef=ent_coef,
-                kl=gaussian_kl(batch["mean"][rows], batch["log_std"][rows], new_mean, new_log_std),
+                kl=kl,
                 kl_coef=kl_coef,
             )
 
             # Phase 8: backward, per-member clipping, one optimizer step for all members.
-            optimizer.zero_grad()
+            gradients.zero_()
             losses.sum().backward()
-            if max_grad_norm is None:
-                grad_norms = per_member_grad_norm(params, num_members)
-            else:
-                grad_norms = clip_grad_norm_per_member(params, max_grad_norm, num_members)
+            if not gradients.bound():
+                raise RuntimeError("backward replaced the parameters' .grad tensors: clipping would miss them")
+            if max_grad_norm is not None:
+                grad_norm_total.addcmul_(gradients.clip_(max_grad_norm), step_has_samples[step])
             optimizer.step()
 
-            # Phase 9: accumulate sample-weighted diagnostics.
-            samples = diagnostics.pop("num_samples")
-            for name, value in diagnostics.items():
-                totals[name] = totals.get(name, torch.zeros(num_members)) + torch.nan_to_num(value) * samples
-            total_samples += samples
-            has_samples = (samples > 0).to(grad_norm_total)
-            grad_norm_total += grad_norms * has_samples
-            steps_with_samples += has_samples
+            # Phase 9: accumulate sample-weighted diagnostics (each a member mean, 0 without samples).
+            totals.addcmul_(torch.stack([diagnostics[name] for name in names]), step_counts[step])
 
     # Phase 10: per-member means; 0 / 0 leaves NaN for a member that had no samples.
-    results = {name: total / total_samples for name, total in totals.items()}
-    results["grad_norm"] = grad_norm_total / steps_with_samples
+    results = dict(zip(names, totals / (epochs * counts.to(dtype))))
+    if kl_coef is None:
+        results["kl"] = torch.full((num_members,), torch.nan)
+    if max_grad_norm is not None:
+        results["grad_norm"] = grad_norm_total / (epochs * step_has_samples.sum(0))
+    else:
+        results["grad_norm"] = torch.full((num_members,), torch.nan)
     return results
