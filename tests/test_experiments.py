@@ -225,11 +225,17 @@ def ray_cluster():
     environment and the address. Stopped by its process group (every daemon `ray start` leaves behind is in it),
     SIGTERM then SIGKILL, and waited for."""
     pytest.importorskip("ray", reason="the Ray backend test needs ray (pip install 'ray>=2.9', in the dev extra)")
-    env = dict(os.environ, RAY_AUTH_TOKEN=secrets.token_hex(16), RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")
+    # the `ray` command of this interpreter's environment: `make test` runs .venv/bin/python without activating
+    # the venv, so .venv/bin need not be on PATH
+    bin_dir = str(Path(sys.executable).parent)
+    env = dict(os.environ, RAY_AUTH_TOKEN=secrets.token_hex(16), RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0",
+               PATH=os.pathsep.join([bin_dir, os.environ.get("PATH", "")]))
+    ray_command = shutil.which("ray", path=env["PATH"])
+    assert ray_command, f"ray is importable but its `ray` command is not in {bin_dir} nor on PATH"
     port = _free_port()
     temp_dir = tempfile.mkdtemp(prefix="rap-ray-", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
     start = subprocess.Popen(
-        ["ray", "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "2",
+        [ray_command, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "2",
          "--include-dashboard=false", "--disable-usage-stats", "--temp-dir", temp_dir,
          "--dashboard-port", str(_free_port())],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)

@@ -11,10 +11,11 @@ import rap
 from rap.envs.robots import ROBOTS
 
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "rap"
-LAYERS = ["envs", "sim", "nets", "ppo", "train", "eval", "experiments", "report", "cli"]
+LAYERS = ["util", "envs", "sim", "nets", "ppo", "train", "eval", "experiments", "report", "cli"]
 
 # which rap layers each layer may import (besides itself), and which outside packages it must never import
 ALLOWED = {
+    "util": set(),
     "envs": set(),
     "sim": {"envs"},
     "nets": set(),
@@ -26,6 +27,7 @@ ALLOWED = {
     "cli": set(LAYERS),
 }
 FORBIDDEN = {
+    "util": {"torch", "mujoco", "gymnasium"},
     "envs": {"torch"},
     "sim": {"torch"},
     "nets": {"gymnasium", "mujoco"},
@@ -62,7 +64,7 @@ def test_module_respects_layer_rules(layer, path):
         assert top not in FORBIDDEN.get(layer, set()), f"{path.name} ({layer}) imports {name}"
         if top == "rap" and name != "rap":
             target = name.split(".")[1]
-            assert target == layer or target in ALLOWED[layer], f"{path.name} ({layer}) imports {name}"
+            assert target in (layer, "util") or target in ALLOWED[layer], f"{path.name} ({layer}) imports {name}"
             for forbidden in FORBIDDEN_MODULES.get(layer, ()):
                 assert not name.startswith(forbidden), f"{path.name} ({layer}) imports {name}"
 

@@ -161,14 +161,14 @@ def test_per_member_clipping_matches_clip_grad_norm_on_separate_copies():
     copies = []
     for member in range(num_members):
         member_params = [nn.Parameter(param[member].detach().clone()) for param in population.parameters()]
-        for copy, param in zip(member_params, population.parameters()):
-            copy.grad = param.grad[member].clone()
+        for member_copy, param in zip(member_params, population.parameters()):
+            member_copy.grad = param.grad[member].clone()
         copies.append((member_params, nn.utils.clip_grad_norm_(member_params, max_norm)))
     norms = clip_grad_norm_per_member(population.parameters(), max_norm, num_members)
     for member, (member_params, expected_norm) in enumerate(copies):
         torch.testing.assert_close(norms[member], expected_norm)
-        for copy, param in zip(member_params, population.parameters()):
-            torch.testing.assert_close(param.grad[member], copy.grad)
+        for member_copy, param in zip(member_params, population.parameters()):
+            torch.testing.assert_close(param.grad[member], member_copy.grad)
     assert norms[1] < max_norm < norms[0]
 
 
@@ -220,7 +220,11 @@ def run_update(member_0_samples: int, member_0_seed: int) -> tuple[PopulationGau
     batch = {key: value[order] for key, value in batch.items()}
     diagnostics = ppo_update(
         policy, value_fn, optimizer, batch, num_members=NUM_MEMBERS, epochs=3, num_minibatches=4,
-        clip_coef=0.2, vf_clip=100.0, vf_coef=0.5, ent_coef=0.0, kl_coef=torch.full((NUM_MEMBERS,), 0.2),
+        clip_coef=0.2, vf_clip=100.0, vf_coef=0.5, ent_coef=0.0,
+        # no KL weight for member 2: the update evaluates the policy in its stacked [P, M] layout, whose float
+        # rounding differs from the draw's by ~1e-7, and Adam's scale invariance would turn that KL noise into
+        # lr-sized steps; with it off, member 2's policy gradient is exactly zero unless another member leaks in
+        kl_coef=torch.tensor([0.2, 0.2, 0.0]),
         max_grad_norm=0.5, generator=torch.Generator().manual_seed(7),
     )
     return policy, value_fn, diagnostics
@@ -342,8 +346,8 @@ def test_population_gradients_match_the_per_parameter_norms_and_clipping(num_mem
     backward()  # the buffer is zeroed, not accumulated into
     assert all(param.grad.is_contiguous() and param.grad.shape == param.shape for param in params)
     copies = [param.grad.clone() for param in params]
-    for param, copy in zip(params, copies):
-        param.grad = copy
+    for param, saved in zip(params, copies):
+        param.grad = saved
     expected_norms = clip_grad_norm_per_member(params, 0.5, num_members)
     expected = [param.grad.clone() for param in params]
     gradients = PopulationGradients(params, num_members)  # rebinds .grad to a fresh buffer

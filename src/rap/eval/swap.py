@@ -17,8 +17,9 @@ from rap.envs.dynamics import DynamicsSetting
 from rap.eval.figures import swap_heatmap
 from rap.eval.runner import check_episodes, check_sampling, evaluate_cases
 from rap.eval.suites import DEFAULT_EPISODES, SuiteCase
+from rap.eval.tables import write_csv, write_figure
 from rap.eval.targets import EvalTarget, load_run
-from rap.eval.tables import atomic_write, write_csv, write_figure
+from rap.util.files import atomic_write
 
 __all__ = ["SwapResult", "load_swap_runs", "swap_matrix", "write_swap_result"]
 

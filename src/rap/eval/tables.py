@@ -6,29 +6,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
-from collections.abc import Callable
 
 import pandas as pd
 from matplotlib.figure import Figure
 
 from rap.eval.runner import RESULT_COLUMNS, SuiteResult
+from rap.util.files import atomic_write
 
-__all__ = ["atomic_write", "suite_summary", "write_csv", "write_figure", "write_json", "write_suite_result"]
-
-
-def atomic_write(path: str, write: Callable[[str], None]) -> None:
-    """Call `write(tmp_path)`, then move the finished file onto `path` in one step."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+__all__ = ["suite_summary", "write_csv", "write_figure", "write_json", "write_suite_result"]
 
 
 def write_csv(table: pd.DataFrame, path: str, *, index: bool = False) -> None:

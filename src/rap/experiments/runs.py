@@ -25,7 +25,8 @@ from rap.eval.swap import swap_matrix, write_swap_result
 from rap.eval.tables import write_suite_result
 from rap.eval.targets import load_run
 from rap.experiments.spec import RunSpec
-from rap.train.run import atomic_write_text, resume_run, start_run
+from rap.train.run import resume_run, start_run
+from rap.util.files import atomic_write_text
 
 __all__ = ["SWAP_RUNS_FILE", "SwapSpec", "eval_is_current", "run_is_finished", "run_lock", "run_one", "run_swap",
            "swap_is_current", "trained_steps"]

@@ -23,7 +23,7 @@ from rap.experiments.progress import StudyProgress
 from rap.experiments.runs import SwapSpec, run_is_finished, run_one, run_swap, swap_is_current
 from rap.experiments.spec import RunSpec, StudySpec, parse_method, plan_hparam_trials, plan_runs
 from rap.report import build_report
-from rap.train.run import atomic_write_text
+from rap.util.files import atomic_write_text
 
 __all__ = ["STUDY_FILE", "StudyFailed", "StudyOutcome", "run_study", "select_hparams"]
 

@@ -8,8 +8,6 @@ A policy file needs only onnxruntime to run.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import warnings
 
 import torch
@@ -17,6 +15,7 @@ from torch import nn
 
 from rap.nets.normalization import RunningMeanStd
 from rap.nets.policies import PopulationGaussianPolicy
+from rap.util.files import atomic_write
 
 __all__ = ["export_member_onnx"]
 
@@ -59,10 +58,8 @@ def export_member_onnx(policy: PopulationGaussianPolicy, normalizer: RunningMean
     """Write member `member` of `policy` (with its observation filter) to `path` atomically."""
     module = _MemberPolicy(policy, normalizer, member, action_bound, normalizer.epsilon).eval()
     example = torch.zeros(1, normalizer.dim)
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(suffix=".onnx.tmp", dir=directory)
-    os.close(fd)
-    try:
+
+    def write(tmp: str) -> None:
         with warnings.catch_warnings():
             # the TorchScript exporter needs no onnxscript and handles this small static graph exactly
             warnings.simplefilter("ignore")
@@ -70,7 +67,4 @@ def export_member_onnx(policy: PopulationGaussianPolicy, normalizer: RunningMean
                               output_names=["action", "mean", "log_std"],
                               dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}, "mean": {0: "batch"},
                                             "log_std": {0: "batch"}}, dynamo=False)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    atomic_write(path, write)

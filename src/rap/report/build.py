@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
@@ -21,6 +19,7 @@ from rap.report.data import (discover_runs, load_hparam_selection, load_metrics,
 from rap.report.figures import grid_figure, learning_curve_figure, swap_figure, sweep_figure
 from rap.report.tables import (GRID_QUANTILE, cell_means, holdout_tests_table, learning_curves, main_table,
                                swap_summary, sweep_table)
+from rap.util.files import atomic_write
 
 __all__ = ["REPORT_FILE", "build_report"]
 
@@ -31,18 +30,6 @@ NOT_RUN = "not run"
 
 
 # ------------------------------------------------------------------------------------------------ files
-def _atomic(path: Path, write: Callable[[str], None]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
 class _Writer:
     """Writes the report's files and remembers them, so that stale ones can be removed afterwards."""
 
@@ -52,13 +39,13 @@ class _Writer:
 
     def table(self, frame: pd.DataFrame, name: str) -> str:
         path = self.study_dir / "tables" / name
-        _atomic(path, lambda tmp: frame.to_csv(tmp, index=False))
+        atomic_write(path, lambda tmp: frame.to_csv(tmp, index=False))
         self.written.add(path)
         return f"tables/{name}"
 
     def figure(self, fig: Figure, name: str) -> str:
         path = self.study_dir / "figures" / name
-        _atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
         self.written.add(path)
         return f"figures/{name}"
 
@@ -69,7 +56,7 @@ class _Writer:
             with open(tmp, "w") as handle:
                 handle.write(text)
 
-        _atomic(path, write)
+        atomic_write(path, write)
         return path
 
     def remove_stale(self) -> None:

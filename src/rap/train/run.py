@@ -16,7 +16,6 @@ import io
 import json
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -27,6 +26,7 @@ from tqdm import tqdm
 from rap.envs.robots import get_robot
 from rap.train.config import TrainConfig, config_from_dict
 from rap.train.loop import Trainer
+from rap.util.files import atomic_write_bytes, atomic_write_text
 
 __all__ = ["export_policies", "resume_run", "start_run"]
 
@@ -35,24 +35,6 @@ POLICY_FORMAT = "rap-policy/1"
 
 
 # ------------------------------------------------------------------------------------------------ files
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file in the same directory and an atomic rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
-
-
 def metrics_csv(rows: list[dict]) -> str:
     buffer = io.StringIO()
     if rows:
