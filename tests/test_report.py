@@ -186,3 +186,56 @@ def test_rap_report_redraws_the_same_report_reading_files_only(study, tmp_path):
         assert result.exit_code == 2
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("rap: error: ") and message in lines[0]
+
+
+def _main_rows(rows):
+    """A main table as main_table() returns it, from (method, {metric: (mean, std, seeds)}, worst cell)."""
+    records = []
+    for method, stats, worst in rows:
+        record = {"environment": "hopper", "method": method, "worst_cell_mean": worst}
+        for metric in ("nominal", "grid", "holdout"):
+            mean, std, seeds = stats.get(metric, (float("nan"), float("nan"), 0))
+            record.update({f"{metric}_mean": mean, f"{metric}_std": std, f"{metric}_seeds": seeds})
+        records.append(record)
+    return pd.DataFrame(records)
+
+
+def test_findings_are_read_off_the_paper_and_judged_by_the_seeds_spread():
+    from rap.report.tables import findings_table
+
+    published = {"methods": {"ppo": {"nominal": 1000, "grid": 1000, "holdout": 500, "worst_cell": 300},
+                             "adversary": {"nominal": 500, "grid": 1050, "holdout": 900},
+                             "rap-3": {"nominal": 1050, "grid": 2000, "holdout": 1500, "worst_cell": 600}},
+                 "swap": {"adversary": {"diagonal": 2000, "off_diagonal": 1000},
+                          "rap-3": {"diagonal": 2000, "off_diagonal": 1900}}}
+    main = _main_rows([
+        ("ppo", {"nominal": (1000, 100, 4), "grid": (1000, 100, 4), "holdout": (500, 50, 4)}, 300),
+        ("adversary", {"nominal": (950, 100, 4), "grid": (1100, 100, 4), "holdout": (520, 50, 4)}, 350),
+        ("rap-3", {"nominal": (1200, 100, 4), "grid": (800, 100, 4), "holdout": (600, float("nan"), 1)}, 400),
+    ])
+    findings = findings_table("hopper", main, {"adversary": 0.5, "rap-3": 0.9}, published)
+    verdicts = {(row.a, row.b, row.metric): row.verdict for row in findings.itertuples()}
+    # paper gaps under 10% are no findings: adversary vs ppo grid (+5%), rap-3 vs ppo nominal (+5%)
+    assert ("adversary", "ppo", "grid") not in verdicts and ("rap-3", "ppo", "nominal") not in verdicts
+    # ours -50 against a 2-SE band of 2 * sqrt(100^2/4 * 2) = 141: right sign, but within noise
+    assert verdicts[("adversary", "ppo", "nominal")] == "same direction, within noise"
+    assert verdicts[("rap-3", "ppo", "grid")] == "not supported"       # -200 beyond 141, paper +1000
+    assert verdicts[("rap-3", "adversary", "grid")] == "not supported"  # -300
+    assert verdicts[("rap-3", "ppo", "worst_cell")] == "same direction (no noise estimate)"
+    assert verdicts[("rap-3", "adversary", "nominal")] == "supported"   # +250 beyond 141, paper +550
+    assert verdicts[("rap-3", "ppo", "holdout")] == "same direction (no noise estimate)"  # one seed: std NaN
+    assert verdicts[("adversary", "ppo", "holdout")] == "same direction, within noise"  # +20 within 71
+    swap = findings[findings["metric"] == "swap_ratio"].iloc[0]
+    assert (swap.a, swap.b, swap.paper_a, swap.paper_b) == ("rap-3", "adversary", 0.95, 0.5)
+    assert swap.verdict == "same direction (no noise estimate)"
+    row = findings.set_index(["a", "b", "metric"]).loc[("rap-3", "ppo", "grid")]
+    assert row.claim == "rap-3 has a higher validation-grid mean than ppo"
+    assert row.paper_gap == 1000 and row.ours_gap == -200
+
+
+def test_report_has_the_findings_section(study):
+    root, report = study
+    assert "### The paper's findings, checked" in report
+    findings = pd.read_csv(root / "tables" / "hopper_findings.csv")
+    assert {"rap-3", "ppo"} <= set(findings["a"]) | set(findings["b"])
+    assert findings["verdict"].notna().all()

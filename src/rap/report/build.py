@@ -17,8 +17,9 @@ from matplotlib.figure import Figure
 from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published, load_suite,
                              load_swaps, method_sort_key, published_for, read_study)
 from rap.report.figures import grid_figure, learning_curve_figure, swap_figure, sweep_figure
-from rap.report.tables import (GRID_QUANTILE, cell_means, holdout_tests_table, learning_curves, main_table,
-                               swap_summary, sweep_table)
+from rap.report.tables import (FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE, cell_means,
+                               findings_table, holdout_tests_table, learning_curves, main_table, swap_summary,
+                               sweep_table)
 from rap.util.files import atomic_write
 
 __all__ = ["REPORT_FILE", "build_report"]
@@ -156,6 +157,33 @@ def _main_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list
     return ["### Main table", "", "Validation grid and holdout means per method (the paper's Table 1, with its "
             "nominal and worst-cell numbers from REFERENCE 5).", "", _markdown_table(headers, rows), "",
             f"Table: [{csv}]({csv})", ""]
+
+
+def _findings_section(findings: pd.DataFrame, writer: _Writer, environment: str) -> list[str]:
+    if not len(findings):
+        return []
+    def number(value: float) -> str:
+        return f"{value:.2f}" if abs(value) < 10 else f"{value:.0f}"
+
+    rows = []
+    for row in findings.itertuples(index=False):
+        ours = f"{number(row.ours_a)} vs {number(row.ours_b)}" if _finite(row.ours_gap) else NOT_RUN
+        gap = number(row.ours_gap) if _finite(row.ours_gap) else NOT_RUN
+        if _finite(row.ours_gap_se):
+            gap += f" ± {number(FINDING_CLEAR_SE * row.ours_gap_se)}"
+        rows.append([row.claim, f"{number(row.paper_a)} vs {number(row.paper_b)}", ours, gap, row.verdict])
+    csv = writer.table(findings, f"{environment}_findings.csv")
+    counts = findings["verdict"].value_counts()
+    summary = "; ".join(f"{verdict}: {count}" for verdict, count in counts.items())
+    return ["### The paper's findings, checked", "",
+            "Each row is a difference the paper's own numbers show (at least "
+            f"{FINDING_MIN_RELATIVE_GAP:.0%} of the second method's value), with ours for the same comparison. Our "
+            f"gap is shown ± {FINDING_CLEAR_SE:g} standard errors from the seeds' spread; \"supported\" means the "
+            "same sign beyond that band, \"not supported\" the opposite sign beyond it. A small study's budget and "
+            "seeds are far below the paper's (its sources above), so this tests each difference's direction, not "
+            "its size.", "",
+            _markdown_table(["finding (paper)", "paper", "ours", "our gap", "verdict"], rows), "",
+            f"Verdicts: {summary}.", "", f"Table: [{csv}]({csv})", ""]
 
 
 def _holdout_section(tests: pd.DataFrame, methods: list[str], writer: _Writer, environment: str) -> list[str]:
@@ -311,6 +339,12 @@ def build_report(study_dir: str | os.PathLike) -> Path:
             lines += [f"The paper publishes no results for {environment}: every paper column reads "
                       f"\"{NOT_PUBLISHED}\".", ""]
         lines += _main_section(main, writer, environment)
+        swap_ratios = {}
+        for swap in swaps:
+            if swap["environment"] == environment:
+                diagonal, off_diagonal = swap_summary(swap["matrix"])
+                swap_ratios[swap["method"]] = off_diagonal / diagonal if diagonal else float("nan")
+        lines += _findings_section(findings_table(environment, main, swap_ratios, paper), writer, environment)
         holdout = env_suites.get("holdout", pd.DataFrame())
         lines += _holdout_section(holdout_tests_table(environment, methods, holdout, paper), methods, writer,
                                   environment)

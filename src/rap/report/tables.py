@@ -7,7 +7,8 @@ Conventions (stated again in report.md):
 - across seeds: the mean of the runs' values and their sample standard deviation (ddof=1; none for one seed);
 - % change from PPO: 100 * (method - ppo) / |ppo| on the seed means, as the paper's Table 1;
 - worst grid cell: the lowest cell after averaging each cell over seeds (REFERENCE 5); grid p10: the 10th
-  percentile (linear interpolation) of those seed-averaged cell means.
+  percentile (linear interpolation) of those seed-averaged cell means;
+- a finding: a difference between two methods that the paper's own numbers show (`findings_table`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import pandas as pd
 __all__ = [
     "across_seeds",
     "cell_means",
+    "findings_table",
     "holdout_tests_table",
     "learning_curves",
     "main_table",
@@ -28,6 +30,12 @@ __all__ = [
 ]
 
 GRID_QUANTILE = 0.10
+# the paper's differences smaller than this share of the baseline's magnitude are not read as findings
+FINDING_MIN_RELATIVE_GAP = 0.10
+# our difference counts as clear beyond this many standard errors (from the seeds' spread)
+FINDING_CLEAR_SE = 2.0
+FINDING_METRICS = {"nominal": "nominal return", "grid": "validation-grid mean", "holdout": "holdout mean",
+                   "worst_cell": "worst grid cell"}
 
 
 def seed_values(episodes: pd.DataFrame, by: tuple[str, ...] = ()) -> pd.DataFrame:
@@ -150,3 +158,76 @@ def learning_curves(metrics: pd.DataFrame) -> pd.DataFrame:
     grouped = finite.groupby(["environment", "method", "env_steps"], sort=True)["episode_return_mean"]
     return pd.DataFrame({"mean": grouped.mean(), "std": grouped.std(ddof=1),
                          "seeds": grouped.size()}).reset_index()
+
+
+def _verdict(paper_gap: float, our_gap: float, standard_error: float) -> str:
+    """How our difference `a - b` stands to the paper's: supported, not supported, or within the seeds' noise."""
+    if not np.isfinite(our_gap):
+        return "not run"
+    same_direction = np.sign(our_gap) == np.sign(paper_gap)
+    if not np.isfinite(standard_error):
+        return "same direction (no noise estimate)" if same_direction else "opposite direction (no noise estimate)"
+    if abs(our_gap) <= FINDING_CLEAR_SE * standard_error:
+        return "same direction, within noise" if same_direction else "opposite direction, within noise"
+    return "supported" if same_direction else "not supported"
+
+
+def _finding(environment, claim, metric, a, b, paper_a, paper_b, ours_a, ours_b, standard_error) -> dict:
+    return {"environment": environment, "claim": claim, "metric": metric, "a": a, "b": b,
+            "paper_a": paper_a, "paper_b": paper_b, "paper_gap": paper_a - paper_b,
+            "ours_a": ours_a, "ours_b": ours_b, "ours_gap": ours_a - ours_b, "ours_gap_se": standard_error,
+            "verdict": _verdict(paper_a - paper_b, ours_a - ours_b, standard_error)}
+
+
+def findings_table(environment: str, main: pd.DataFrame, swap_ratios: dict[str, float],
+                   published: dict) -> pd.DataFrame:
+    """The paper's findings for one environment, each checked against ours: one row per comparison.
+
+    The findings are read off the published numbers, not written down by hand: for every pair of methods that
+    both the paper and this study ran, and every metric of the main table (nominal, validation-grid mean,
+    holdout mean, worst grid cell), the paper's difference `a - b` is a finding when it is at least
+    FINDING_MIN_RELATIVE_GAP of |b|; pairs are each method against PPO, and each RAP-n against the single
+    adversary. `swap_ratios` maps a method to our off-diagonal / diagonal swap mean (1 = its agents do as well
+    against other seeds' adversaries as against their own); the paper's swap numbers give one more finding per
+    pair of swapped methods.
+
+    Our difference's standard error comes from the seeds' spread, sqrt(std_a^2 / n_a + std_b^2 / n_b); the worst
+    cell and the swap ratio have none. Verdicts: "supported" (same sign, beyond FINDING_CLEAR_SE standard
+    errors), "not supported" (opposite sign, beyond), "... within noise", "... (no noise estimate)", "not run".
+    Columns: environment, claim, metric, a, b, paper_a, paper_b, paper_gap, ours_a, ours_b, ours_gap,
+    ours_gap_se, verdict.
+    """
+    rows = []
+    ran = list(main["method"])
+    pairs = [(m, "ppo") for m in ran if m != "ppo" and "ppo" in ran]
+    pairs += [(m, "adversary") for m in ran if m.startswith("rap-") and "adversary" in ran]
+    for a, b in pairs:
+        for metric, label in FINDING_METRICS.items():
+            paper_a, paper_b = _published(published, a, metric), _published(published, b, metric)
+            if not (np.isfinite(paper_a) and np.isfinite(paper_b)) or \
+                    abs(paper_a - paper_b) < FINDING_MIN_RELATIVE_GAP * abs(paper_b):
+                continue
+            column = "worst_cell_mean" if metric == "worst_cell" else f"{metric}_mean"
+            ours_a, ours_b = _lookup(main, a, column), _lookup(main, b, column)
+            standard_error = float("nan")
+            if metric != "worst_cell":
+                terms = [_lookup(main, m, f"{metric}_std") ** 2 / _lookup(main, m, f"{metric}_seeds") for m in (a, b)]
+                standard_error = float(np.sqrt(sum(terms)))
+            higher = "higher" if paper_a > paper_b else "lower"
+            rows.append(_finding(environment, f"{a} has a {higher} {label} than {b}", metric, a, b, paper_a,
+                                 paper_b, ours_a, ours_b, standard_error))
+    paper_swaps = published.get("swap", {})
+    paper_ratios = {m: v["off_diagonal"] / v["diagonal"] for m, v in paper_swaps.items() if v.get("diagonal")}
+    swapped = [m for m in ran if m in paper_ratios and m in swap_ratios]
+    for i, a in enumerate(swapped):
+        for b in swapped[i + 1:]:
+            if abs(paper_ratios[a] - paper_ratios[b]) < FINDING_MIN_RELATIVE_GAP * abs(paper_ratios[b]):
+                continue
+            first, second = (a, b) if paper_ratios[a] > paper_ratios[b] else (b, a)
+            rows.append(_finding(environment, f"{first}'s agents hold up better than {second}'s against other "
+                                 "seeds' adversaries (swap off-diagonal / diagonal)", "swap_ratio", first, second,
+                                 paper_ratios[first], paper_ratios[second], swap_ratios.get(first, float("nan")),
+                                 swap_ratios.get(second, float("nan")), float("nan")))
+    columns = ["environment", "claim", "metric", "a", "b", "paper_a", "paper_b", "paper_gap", "ours_a", "ours_b",
+               "ours_gap", "ours_gap_se", "verdict"]
+    return pd.DataFrame(rows, columns=columns)
