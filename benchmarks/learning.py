@@ -20,6 +20,7 @@ import numpy as np
 from rap.eval import SuiteOptions, load_run, run_suite
 from rap.train.config import make_config
 from rap.train.run import resume_run, start_run
+from rap.util.files import atomic_write_text
 
 PUBLISHED = {"hopper": "CleanRL 2383 +- 272, zoo 2410", "halfcheetah": "CleanRL 1443 +- 46, zoo 5819 (tuned)",
              "ant": "zoo 1327"}
@@ -35,7 +36,7 @@ def run_and_evaluate(robot: str, num_adversaries: int, seed: int, steps: int, ou
     result = run_suite(load_run(str(run_dir)), "nominal", SuiteOptions(episodes=10, seed=1000 + seed),
                        progress=False)
     score = float(result.episodes["return"].mean())
-    (run_dir / "learning_eval.json").write_text(json.dumps({"nominal_deterministic_return": score}))
+    atomic_write_text(run_dir / "learning_eval.json", json.dumps({"nominal_deterministic_return": score}))
     return score
 
 
