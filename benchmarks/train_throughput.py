@@ -8,7 +8,10 @@
 
 Runs are interleaved and the medians reported, so that load on a shared machine hits every variant alike.
 
-    python benchmarks/train_throughput.py [--iterations 4] [--repeats 3]
+    python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases]
+
+`--phases` also prints where an iteration's time goes for n = 1 and n = 11 (rollout, physics within it, update),
+from the timing columns `Trainer.iterate` writes into metrics.csv.
 """
 
 from __future__ import annotations
@@ -39,10 +42,25 @@ def time_training(num_adversaries: int, iterations: int) -> tuple[float, float]:
     return iterations * trainer.config.samples_per_iteration / elapsed, elapsed
 
 
+def phase_seconds(num_adversaries: int, iterations: int) -> dict[str, float]:
+    """Mean rollout, physics, update and whole-iteration seconds over `iterations` iterations after a warm-up."""
+    trainer = Trainer(make_config("hopper", num_adversaries=num_adversaries, preset="fast",
+                                  total_steps=10**7, seed=0))
+    trainer.iterate()
+    rows = [trainer.iterate() for _ in range(iterations)]
+    trainer.sim.close()
+    phases = {name: float(np.mean([row[f"{name}_seconds"] for row in rows]))
+              for name in ("rollout", "physics", "update")}
+    phases["iteration"] = float(np.mean([trainer.config.samples_per_iteration / row["steps_per_second"]
+                                         for row in rows]))
+    return phases
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--phases", action="store_true", help="also print the per-phase breakdown, n = 1 and 11")
     args = parser.parse_args()
     config = make_config("hopper", num_adversaries=3, preset="fast")
     print(f"# train_throughput: hopper, fast preset: {config.num_envs} envs x {config.rollout_len} steps = "
@@ -63,6 +81,10 @@ def main() -> None:
           f"ratio {rap3 / physics:.2f}")
     print(f"wall time for {args.iterations} iterations: n=1 {wall1:.2f} s, n=11 {wall11:.2f} s; "
           f"ratio n=11/n=1 {wall11 / wall1:.2f}")
+    if args.phases:
+        for n in (1, 11):
+            phases = phase_seconds(n, args.iterations)
+            print(f"phases, n={n}: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
 
 
 if __name__ == "__main__":

@@ -213,7 +213,10 @@ def test_findings_are_read_off_the_paper_and_judged_by_the_seeds_spread():
         ("adversary", {"nominal": (950, 100, 4), "grid": (1100, 100, 4), "holdout": (520, 50, 4)}, 350),
         ("rap-3", {"nominal": (1200, 100, 4), "grid": (800, 100, 4), "holdout": (600, float("nan"), 1)}, 400),
     ])
-    findings = findings_table("hopper", main, {"adversary": 0.5, "rap-3": 0.9}, published)
+    # swap matrices whose off-diagonal / diagonal means are 0.5 and 0.9
+    swaps = {method: pd.DataFrame([[1000.0, ratio * 1000.0], [ratio * 1000.0, 1000.0]])
+             for method, ratio in (("adversary", 0.5), ("rap-3", 0.9))}
+    findings = findings_table("hopper", main, swaps, published)
     verdicts = {(row.a, row.b, row.metric): row.verdict for row in findings.itertuples()}
     # paper gaps under 10% are no findings: adversary vs ppo grid (+5%), rap-3 vs ppo nominal (+5%)
     assert ("adversary", "ppo", "grid") not in verdicts and ("rap-3", "ppo", "nominal") not in verdicts

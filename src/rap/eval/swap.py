@@ -14,12 +14,12 @@ from dataclasses import dataclass, replace
 import pandas as pd
 
 from rap.envs.dynamics import DynamicsSetting
-from rap.eval.figures import swap_heatmap
 from rap.eval.runner import check_episodes, check_sampling, evaluate_cases
 from rap.eval.suites import DEFAULT_EPISODES, SuiteCase
 from rap.eval.tables import write_csv, write_figure
 from rap.eval.targets import EvalTarget, load_run
 from rap.util.files import atomic_write
+from rap.util.heatmap import swap_matrix_heatmap
 
 __all__ = ["SwapResult", "load_swap_runs", "swap_matrix", "write_swap_result"]
 
@@ -104,7 +104,7 @@ def write_swap_result(result: SwapResult, out_dir: str) -> list[str]:
     write_csv(result.matrix, paths[0], index=True)
     write_csv(result.long, paths[1])
     mode = "stochastic" if result.stochastic else "deterministic"
-    write_figure(swap_heatmap(result.matrix, f"swap matrix: mean return\n({result.episodes_per_adversary} "
+    write_figure(swap_matrix_heatmap(result.matrix, f"swap matrix: mean return\n({result.episodes_per_adversary} "
                                              f"episodes per adversary, {mode})"), paths[2])
     readme = (
         "# Swap matrix\n\n"

@@ -16,11 +16,12 @@ from matplotlib.figure import Figure
 
 from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published, load_suite,
                              load_swaps, method_sort_key, published_for, read_study)
-from rap.report.figures import grid_figure, learning_curve_figure, swap_figure, sweep_figure
+from rap.report.figures import learning_curve_figure, sweep_figure
 from rap.report.tables import (FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE, cell_means,
                                findings_table, holdout_tests_table, learning_curves, main_table, swap_summary,
                                sweep_table)
 from rap.util.files import atomic_write
+from rap.util.heatmap import grid_cells_heatmap, swap_matrix_heatmap
 
 __all__ = ["REPORT_FILE", "build_report"]
 
@@ -162,6 +163,7 @@ def _main_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list
 def _findings_section(findings: pd.DataFrame, writer: _Writer, environment: str) -> list[str]:
     if not len(findings):
         return []
+
     def number(value: float) -> str:
         return f"{value:.2f}" if abs(value) < 10 else f"{value:.0f}"
 
@@ -212,8 +214,8 @@ def _grid_section(cells: pd.DataFrame, methods: list[str], writer: _Writer, envi
         if not len(method_cells):
             continue
         seeds = int(method_cells["seeds"].max())
-        fig = grid_figure(method_cells, f"{environment} {method}\nmean return per cell, averaged over {seeds} "
-                                        f"seed{'s' if seeds != 1 else ''}")
+        title = f"{environment} {method}\nmean return per cell, averaged over {seeds} seed{'s' if seeds != 1 else ''}"
+        fig = grid_cells_heatmap(method_cells, title)
         path = writer.figure(fig, f"{environment}_grid_{_dir_name(method)}.png")
         lines += [f"![{environment} {method} grid]({path})", ""]
     csv = writer.table(cells, f"{environment}_grid_cells.csv")
@@ -236,8 +238,8 @@ def _swap_section(swaps: list[dict], published: dict, writer: _Writer, environme
         records.append({"environment": environment, "method": swap["method"], "runs": runs,
                         "diagonal_mean": diagonal, "off_diagonal_mean": off_diagonal,
                         "diagonal_published": paper_diagonal, "off_diagonal_published": paper_off})
-        fig = swap_figure(swap["matrix"], f"{environment} {swap['method']}\nagent of run (rows) vs adversaries of "
-                                          f"run (columns)")
+        title = f"{environment} {swap['method']}\nagent of run (rows) vs adversaries of run (columns)"
+        fig = swap_matrix_heatmap(swap["matrix"], title)
         path = writer.figure(fig, f"{environment}_swap_{_dir_name(swap['method'])}.png")
         figures += [f"![{environment} {swap['method']} swap matrix]({path})", ""]
     csv = writer.table(pd.DataFrame(records), f"{environment}_swap.csv")
@@ -339,12 +341,8 @@ def build_report(study_dir: str | os.PathLike) -> Path:
             lines += [f"The paper publishes no results for {environment}: every paper column reads "
                       f"\"{NOT_PUBLISHED}\".", ""]
         lines += _main_section(main, writer, environment)
-        swap_ratios = {}
-        for swap in swaps:
-            if swap["environment"] == environment:
-                diagonal, off_diagonal = swap_summary(swap["matrix"])
-                swap_ratios[swap["method"]] = off_diagonal / diagonal if diagonal else float("nan")
-        lines += _findings_section(findings_table(environment, main, swap_ratios, paper), writer, environment)
+        env_swaps = {swap["method"]: swap["matrix"] for swap in swaps if swap["environment"] == environment}
+        lines += _findings_section(findings_table(environment, main, env_swaps, paper), writer, environment)
         holdout = env_suites.get("holdout", pd.DataFrame())
         lines += _holdout_section(holdout_tests_table(environment, methods, holdout, paper), methods, writer,
                                   environment)

@@ -6,23 +6,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rap.util.heatmap import annotated_heatmap
-
-__all__ = ["grid_figure", "learning_curve_figure", "swap_figure", "sweep_figure"]
-
-
-def grid_figure(cells: pd.DataFrame, title: str) -> Figure:
-    """Seed-averaged mean return per validation-grid cell: friction scale on x, torso-mass scale on y."""
-    means = cells.pivot(index="mass_scale", columns="friction_scale", values="mean").sort_index().sort_index(axis=1)
-    return annotated_heatmap(means.to_numpy(dtype=float), x_labels=[f"{f:.2f}" for f in means.columns],
-                    y_labels=[f"{m:.2f}" for m in means.index], x_title="friction scale (all geoms)",
-                    y_title="torso mass scale", title=title, lower_origin=True)
-
-
-def swap_figure(matrix: pd.DataFrame, title: str) -> Figure:
-    """A swap matrix `[agent runs, adversary runs]` of mean returns, first agent run on top."""
-    return annotated_heatmap(matrix.to_numpy(dtype=float), x_labels=list(matrix.columns), y_labels=list(matrix.index),
-                    x_title="adversaries of run", y_title="agent of run", title=title, lower_origin=False)
+__all__ = ["learning_curve_figure", "sweep_figure"]
 
 
 def sweep_figure(sweep: pd.DataFrame, title: str) -> Figure:

@@ -179,7 +179,7 @@ def _finding(environment, claim, metric, a, b, paper_a, paper_b, ours_a, ours_b,
             "verdict": _verdict(paper_a - paper_b, ours_a - ours_b, standard_error)}
 
 
-def findings_table(environment: str, main: pd.DataFrame, swap_ratios: dict[str, float],
+def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.DataFrame],
                    published: dict) -> pd.DataFrame:
     """The paper's findings for one environment, each checked against ours: one row per comparison.
 
@@ -187,9 +187,9 @@ def findings_table(environment: str, main: pd.DataFrame, swap_ratios: dict[str, 
     both the paper and this study ran, and every metric of the main table (nominal, validation-grid mean,
     holdout mean, worst grid cell), the paper's difference `a - b` is a finding when it is at least
     FINDING_MIN_RELATIVE_GAP of |b|; pairs are each method against PPO, and each RAP-n against the single
-    adversary. `swap_ratios` maps a method to our off-diagonal / diagonal swap mean (1 = its agents do as well
-    against other seeds' adversaries as against their own); the paper's swap numbers give one more finding per
-    pair of swapped methods.
+    adversary. `swaps` maps a method to its swap matrix; its off-diagonal / diagonal mean (`swap_summary`; 1 =
+    its agents do as well against other seeds' adversaries as against their own) beside the paper's gives one
+    more finding per pair of swapped methods.
 
     Our difference's standard error comes from the seeds' spread, sqrt(std_a^2 / n_a + std_b^2 / n_b); the worst
     cell and the swap ratio have none. Verdicts: "supported" (same sign, beyond FINDING_CLEAR_SE standard
@@ -216,6 +216,10 @@ def findings_table(environment: str, main: pd.DataFrame, swap_ratios: dict[str, 
             higher = "higher" if paper_a > paper_b else "lower"
             rows.append(_finding(environment, f"{a} has a {higher} {label} than {b}", metric, a, b, paper_a,
                                  paper_b, ours_a, ours_b, standard_error))
+    swap_ratios = {}
+    for method, matrix in swaps.items():
+        diagonal, off_diagonal = swap_summary(matrix)
+        swap_ratios[method] = off_diagonal / diagonal if diagonal else float("nan")
     paper_swaps = published.get("swap", {})
     paper_ratios = {m: v["off_diagonal"] / v["diagonal"] for m, v in paper_swaps.items() if v.get("diagonal")}
     swapped = [m for m in ran if m in paper_ratios and m in swap_ratios]

@@ -5,7 +5,7 @@ never a torn one."""
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
 from collections.abc import Callable
 
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text"]
@@ -16,12 +16,9 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> None:
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
-    os.close(fd)
+    tmp = _create_temporary(directory, os.path.basename(path))
     try:
         write(tmp)
-        # mkstemp makes the file owner-only (0600); give it the mode an ordinary open() would, under the umask
-        os.chmod(tmp, 0o666 & ~_umask())
         with open(tmp, "rb+") as handle:  # on disk before the rename makes it visible
             os.fsync(handle.fileno())
         os.replace(tmp, path)
@@ -30,11 +27,16 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> None:
             os.remove(tmp)
 
 
-def _umask() -> int:
-    """The process's umask (reading it means setting it; set straight back)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
+def _create_temporary(directory: str, name: str) -> str:
+    """A new empty file `.<name>.<random>.tmp` in `directory`. Unlike mkstemp's owner-only 0600, it is created
+    with mode 0666, so the kernel applies the umask and the final file gets the mode an ordinary open() gives."""
+    while True:
+        tmp = os.path.join(directory, f".{name}.{secrets.token_hex(6)}.tmp")
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            return tmp
+        except FileExistsError:  # a 48-bit name already taken: draw again
+            continue
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:

@@ -4,9 +4,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 from matplotlib.figure import Figure
 
-__all__ = ["annotated_heatmap"]
+__all__ = ["annotated_heatmap", "grid_cells_heatmap", "swap_matrix_heatmap"]
 
 
 def annotated_heatmap(values: np.ndarray, *, x_labels: list[str], y_labels: list[str], x_title: str,
@@ -32,3 +33,18 @@ def annotated_heatmap(values: np.ndarray, *, x_labels: list[str], y_labels: list
             ax.text(c, r, f"{values[r, c]:.0f}", ha="center", va="center", fontsize=7 if columns > 6 else 9,
                     color="black" if bright else "white")
     return fig
+
+
+def swap_matrix_heatmap(matrix: pd.DataFrame, title: str) -> Figure:
+    """A swap matrix `[agent runs, adversary runs]` of mean returns, first agent run on top."""
+    return annotated_heatmap(matrix.to_numpy(dtype=float), x_labels=list(matrix.columns), y_labels=list(matrix.index),
+                             x_title="adversaries of run", y_title="agent of run", title=title, lower_origin=False)
+
+
+def grid_cells_heatmap(cells: pd.DataFrame, title: str) -> Figure:
+    """Mean return per validation-grid cell, from rows with `mass_scale`, `friction_scale` and `mean`: friction
+    scale on x, torso-mass scale on y, as in the paper's figures."""
+    means = cells.pivot(index="mass_scale", columns="friction_scale", values="mean").sort_index().sort_index(axis=1)
+    return annotated_heatmap(means.to_numpy(dtype=float), x_labels=[f"{f:.2f}" for f in means.columns],
+                             y_labels=[f"{m:.2f}" for m in means.index], x_title="friction scale (all geoms)",
+                             y_title="torso mass scale", title=title, lower_origin=True)
