@@ -17,7 +17,7 @@ from rap.ppo import (
     ppo_update,
     update_kl_coef,
 )
-from rap.ppo.grad_clip import PopulationGradients
+from rap.ppo.grad_clip import PopulationParameters
 from rap.ppo.losses import member_weights, stacked_ppo_losses
 from rap.ppo.update import _minibatch_layout
 
@@ -198,11 +198,17 @@ def make_member_data(
     }
 
 
+def flat_adam(policy, value_fn, **adam_kwargs) -> tuple[PopulationParameters, torch.optim.Adam]:
+    """The policy's and value function's parameters in flat buffers, and an Adam stepping them (as a Learner)."""
+    parameters = PopulationParameters([*policy.parameters(), *value_fn.parameters()], policy.num_members)
+    return parameters, torch.optim.Adam([parameters.flat], **adam_kwargs)
+
+
 def run_update(member_0_samples: int, member_0_seed: int) -> tuple[PopulationGaussianPolicy, PopulationValue, dict]:
     torch.manual_seed(0)
     policy = PopulationGaussianPolicy(NUM_MEMBERS, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
     value_fn = PopulationValue(NUM_MEMBERS, OBS_DIM, (8, 8))
-    optimizer = torch.optim.Adam([*policy.parameters(), *value_fn.parameters()], lr=1e-2)
+    parameters, optimizer = flat_adam(policy, value_fn, lr=1e-2)
     # Member 2 has no advantage signal.
     parts = [
         make_member_data(policy, 0, member_0_samples, member_0_seed),
@@ -219,7 +225,7 @@ def run_update(member_0_samples: int, member_0_seed: int) -> tuple[PopulationGau
         order[slot_members == member] = torch.nonzero(member_index == member).squeeze(1)
     batch = {key: value[order] for key, value in batch.items()}
     diagnostics = ppo_update(
-        policy, value_fn, optimizer, batch, num_members=NUM_MEMBERS, epochs=3, num_minibatches=4,
+        policy, value_fn, parameters, optimizer, batch, num_members=NUM_MEMBERS, epochs=3, num_minibatches=4,
         clip_coef=0.2, vf_clip=100.0, vf_coef=0.5, ent_coef=0.0,
         # no KL weight for member 2: the update evaluates the policy in its stacked [P, M] layout, whose float
         # rounding differs from the draw's by ~1e-7, and Adam's scale invariance would turn that KL noise into
@@ -270,7 +276,7 @@ def test_ppo_update_rejects_an_incomplete_batch():
     del batch["mean"]
     with pytest.raises(ValueError, match="missing \\['mean'\\]"):
         ppo_update(
-            policy, value_fn, torch.optim.Adam(policy.parameters()), batch, num_members=1, epochs=1,
+            policy, value_fn, *flat_adam(policy, value_fn), batch, num_members=1, epochs=1,
             num_minibatches=2, clip_coef=0.2, vf_clip=None, vf_coef=1.0, ent_coef=0.0, kl_coef=None,
             max_grad_norm=None, generator=torch.Generator(),
         )
@@ -328,32 +334,41 @@ def test_stacked_losses_ignore_padded_slots():
 
 
 @pytest.mark.parametrize("num_members", [1, 3])
-def test_population_gradients_match_the_per_parameter_norms_and_clipping(num_members):
+def test_population_parameters_match_the_per_parameter_norms_and_clipping(num_members):
     torch.manual_seed(5)
     policy = PopulationGaussianPolicy(num_members, OBS_DIM, ACT_DIM, (8, 6))
     value_fn = PopulationValue(num_members, OBS_DIM, (8, 6))
     params = [*policy.parameters(), *value_fn.parameters()]
-    gradients = PopulationGradients(params, num_members)
+    initial = [param.detach().clone() for param in params]
+    parameters = PopulationParameters(params, num_members)
     obs = torch.randn(num_members, 5, OBS_DIM)
     scales = torch.tensor([30.0, 0.01, 1.0])[:num_members]
 
     def backward():
-        gradients.zero_()
+        parameters.zero_grad()
         mean, log_std = policy.distribution_params(obs)
         ((mean.pow(2).sum((1, 2)) + log_std.sum((1, 2)) + value_fn(obs).pow(2).sum(1)) * scales).sum().backward()
 
+    # the values survive the move into the flat buffer, and every parameter is a view of it
+    assert all(torch.equal(param, before) for param, before in zip(params, initial))
+    assert parameters.flat.numel() == sum(param.numel() for param in params)
+    with torch.no_grad():
+        parameters.flat.add_(1.0)
+    assert all(torch.equal(param, before + 1.0) for param, before in zip(params, initial))
     backward()
     backward()  # the buffer is zeroed, not accumulated into
+    assert parameters.bound()
     assert all(param.grad.is_contiguous() and param.grad.shape == param.shape for param in params)
     copies = [param.grad.clone() for param in params]
     for param, saved in zip(params, copies):
         param.grad = saved
+    assert not parameters.bound()
     expected_norms = clip_grad_norm_per_member(params, 0.5, num_members)
     expected = [param.grad.clone() for param in params]
-    gradients = PopulationGradients(params, num_members)  # rebinds .grad to a fresh buffer
+    parameters = PopulationParameters(params, num_members)  # rebinds .grad to a fresh buffer
     backward()
-    torch.testing.assert_close(gradients.norms(), per_member_grad_norm(params, num_members))
-    torch.testing.assert_close(gradients.clip_(0.5), expected_norms)
+    torch.testing.assert_close(parameters.norms(), per_member_grad_norm(params, num_members))
+    torch.testing.assert_close(parameters.clip_(0.5), expected_norms)
     for param, grad in zip(params, expected):
         torch.testing.assert_close(param.grad, grad)
 
@@ -369,8 +384,8 @@ def test_ppo_update_is_one_plain_ppo_step_with_one_minibatch():
     kl_coef = torch.tensor([0.2, 0.5])
     settings = dict(clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01, kl_coef=kl_coef)
 
-    optimizer = torch.optim.Adam([*policy.parameters(), *value_fn.parameters()], lr=1e-2, fused=True)
-    diagnostics = ppo_update(policy, value_fn, optimizer, batch, num_members=2, epochs=1, num_minibatches=1,
+    parameters, optimizer = flat_adam(policy, value_fn, lr=1e-2, fused=True)
+    diagnostics = ppo_update(policy, value_fn, parameters, optimizer, batch, num_members=2, epochs=1, num_minibatches=1,
                              max_grad_norm=0.5, generator=torch.Generator().manual_seed(0), **settings)
 
     member_index = batch["member_index"]
@@ -404,9 +419,8 @@ def test_ppo_update_reports_nan_for_what_it_does_not_compute():
     policy = PopulationGaussianPolicy(2, OBS_DIM, ACT_DIM, (8, 8))
     value_fn = PopulationValue(2, OBS_DIM, (8, 8))
     batch = make_member_data(policy, 0, 12, seed=3)  # member 1 has no samples
-    optimizer = torch.optim.Adam([*policy.parameters(), *value_fn.parameters()], lr=1e-3)
     diagnostics = ppo_update(
-        policy, value_fn, optimizer, batch, num_members=2, epochs=2, num_minibatches=5, clip_coef=0.2,
+        policy, value_fn, *flat_adam(policy, value_fn, lr=1e-3), batch, num_members=2, epochs=2, num_minibatches=5, clip_coef=0.2,
         vf_clip=None, vf_coef=0.5, ent_coef=0.0, kl_coef=None, max_grad_norm=None, generator=torch.Generator(),
     )
     assert set(diagnostics) == {"loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl", "kl",

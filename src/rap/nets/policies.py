@@ -76,6 +76,30 @@ class PopulationGaussianPolicy(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(mean, log_std), each ``[P, B, act_dim]`` (stacked) or ``[B, act_dim]`` (indexed)."""
         out = self.net(obs) if member_index is None else self.net.forward_members(obs, member_index)
+        return self._split(out, member_index)
+
+    def distribution_params_cached(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+        """Stacked ``distribution_params(obs)`` (mean, log_std ``[P, B, A]``) and the cache
+        ``backward_into_grads`` takes."""
+        out, cache = self.net.forward_cached(obs)
+        return *self._split(out, None), cache
+
+    def backward_into_grads(self, cache: list[torch.Tensor], grad_mean: torch.Tensor,
+                            grad_log_std: torch.Tensor) -> None:
+        """Write d loss / d parameters into every parameter's ``.grad`` (replacing it), from d loss / d mean and
+        d loss / d log_std, each ``[P, B, A]``, of a ``distribution_params_cached`` call (stacked layout)."""
+        if self.log_std_mode == "network":
+            self.net.backward_into_grads(cache, torch.cat([grad_mean, grad_log_std], dim=-1))
+            return
+        self.net.backward_into_grads(cache, grad_mean)
+        # log_std [P, A] was broadcast over the B samples: its gradient sums over them
+        if self.log_std.grad is None:
+            self.log_std.grad = grad_log_std.sum(1)
+        else:
+            torch.sum(grad_log_std, dim=1, out=self.log_std.grad)
+
+    def _split(self, out: torch.Tensor, member_index: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network output ``[P, B, out]`` (stacked) or ``[B, out]`` (indexed) as (mean, log_std)."""
         if self.log_std_mode == "network":
             mean, raw_log_std = out.split(self.act_dim, dim=-1)
             return mean, raw_log_std + self.initial_log_std
@@ -131,3 +155,12 @@ class PopulationValue(nn.Module):
         """Values: obs ``[P, B, obs_dim]`` -> ``[P, B]``, or obs ``[B, obs_dim]`` + member_index -> ``[B]``."""
         out = self.net(obs) if member_index is None else self.net.forward_members(obs, member_index)
         return out.squeeze(-1)
+
+    def forward_cached(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """Stacked values ``[P, B]`` of obs ``[P, B, obs_dim]`` and the cache ``backward_into_grads`` takes."""
+        out, cache = self.net.forward_cached(obs)
+        return out.squeeze(-1), cache
+
+    def backward_into_grads(self, cache: list[torch.Tensor], grad_values: torch.Tensor) -> None:
+        """Write d loss / d parameters into every ``.grad`` (replacing it) from d loss / d values ``[P, B]``."""
+        self.net.backward_into_grads(cache, grad_values.unsqueeze(-1))

@@ -13,6 +13,12 @@ import torch
 from torch import nn
 
 ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {"tanh": torch.tanh, "relu": torch.relu}
+# d activation / d input from the activation's output, as autograd computes them: grad * (1 - out^2) for tanh,
+# grad * (out > 0) for relu.
+_ACTIVATION_BACKWARDS: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
+    "tanh": torch.ops.aten.tanh_backward,
+    "relu": lambda grad, out: torch.ops.aten.threshold_backward(grad, out, 0),
+}
 INITS = ("orthogonal", "xavier")
 
 
@@ -102,6 +108,35 @@ class PopulationMLP(nn.Module):
             hidden = self._activation(torch.baddbmm(bias, hidden, weight))
         return torch.baddbmm(last_bias, hidden, last_weight)
 
+    def forward_cached(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``forward(x)`` ``[P, B, out_dim]`` and what ``backward_into_grads`` needs: every layer's input,
+        x ``[P, B, in_dim]`` then each hidden activation ``[P, B, hidden_l]``."""
+        *hidden_layers, (last_weight, last_bias) = self._layers()
+        layer_inputs = [x]
+        for weight, bias in hidden_layers:
+            layer_inputs.append(self._activation(torch.baddbmm(bias, layer_inputs[-1], weight)))
+        return torch.baddbmm(last_bias, layer_inputs[-1], last_weight), layer_inputs
+
+    def backward_into_grads(self, layer_inputs: list[torch.Tensor], grad_out: torch.Tensor) -> None:
+        """Write d loss / d (weights, biases) into every parameter's ``.grad``, replacing what was there.
+
+        ``layer_inputs`` from ``forward_cached``; ``grad_out`` ``[P, B, out_dim]`` is d loss / d output. Member
+        p's gradients come from row block p only (bmm never mixes the leading axis). Hand-derived rather than
+        autograd for the PPO update's small minibatches (64 samples), where autograd's per-node bookkeeping
+        costs more than the arithmetic; ``tests/test_nets.py`` pins it to autograd. Existing ``.grad`` tensors
+        are written in place (``out=``), so gradients bound to a flat buffer stay bound.
+        """
+        layers = self._layers()
+        activation_backward = _ACTIVATION_BACKWARDS[self.activation]
+        grad = grad_out  # d loss / d this layer's pre-activation output
+        for layer in range(len(layers) - 1, -1, -1):
+            weight, bias = layers[layer]
+            layer_input = layer_inputs[layer]
+            _write_grad(weight, torch.bmm, layer_input.transpose(1, 2), grad)
+            _write_grad(bias, torch.sum, grad, dim=1, keepdim=True)
+            if layer > 0:  # the network's input needs no gradient
+                grad = activation_backward(torch.bmm(grad, weight.transpose(1, 2)), layer_input)
+
     def forward_members(self, x: torch.Tensor, member_index: torch.Tensor) -> torch.Tensor:
         """Run each row through its own member: x ``[B, in_dim]``, member_index ``[B]`` long -> ``[B, out_dim]``.
 
@@ -119,3 +154,11 @@ class PopulationMLP(nn.Module):
         for weight, bias in hidden_layers:
             hidden = self._activation(torch.baddbmm(bias[member_index], hidden, weight[member_index]))
         return torch.baddbmm(last_bias[member_index], hidden, last_weight[member_index]).squeeze(1)
+
+
+def _write_grad(param: torch.Tensor, op: Callable[..., torch.Tensor], *args, **kwargs) -> None:
+    """``param.grad = op(*args, **kwargs)``, computed into the existing ``.grad`` tensor when there is one."""
+    if param.grad is None:
+        param.grad = op(*args, **kwargs)
+    else:
+        op(*args, **kwargs, out=param.grad)

@@ -3,18 +3,27 @@
 Each member's loss is the mean over its own samples; the caller sums the members' losses (never averages them),
 so a member's gradient is exactly the gradient of its own loss, whatever the other members' sample counts.
 
-Two layouts of the same loss:
+Three functions of the same loss:
 
 - stacked (``stacked_ppo_losses``, what ``ppo_update`` uses): every per-sample input is ``[P, M]``, member p's
   samples in row p, padded to the widest member; ``weights`` ``[P, M]`` (``member_weights``) holds
   ``1 / n_p`` on member p's ``n_p`` real slots and 0 on padding, so a member's mean is one weighted sum over M;
 - flat (``ppo_losses``): every per-sample input is ``[B]`` with ``member_index`` ``[B]``; it lays the samples out
-  stacked and calls ``stacked_ppo_losses``.
+  stacked and calls ``stacked_ppo_losses``;
+- stacked with hand-derived gradients (``stacked_ppo_loss_gradients``, what ``ppo_update`` runs): the losses and
+  diagnostics of ``stacked_ppo_losses`` together with d loss / d (mean, log_std, value), the network outputs, so
+  no autograd graph is built. ``stacked_ppo_losses`` with autograd is its reference (tests/test_ppo.py).
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
+
+from rap.nets import gaussian_entropy
+
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 # The per-member diagnostics of the loss, in the order ``stacked_ppo_losses`` returns them ("kl" only with kl).
 DIAGNOSTICS = ("loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl", "kl")
@@ -118,6 +127,106 @@ def stacked_ppo_losses(
         if mean_kl is not None:
             diagnostics["kl"] = mean_kl.detach()
     return losses, diagnostics
+
+
+def stacked_ppo_loss_gradients(
+    new_mean: torch.Tensor,
+    new_log_std: torch.Tensor,
+    actions: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    new_values: torch.Tensor,
+    old_values: torch.Tensor,
+    returns: torch.Tensor,
+    *,
+    weights: torch.Tensor,
+    clip_coef: float,
+    vf_clip: float | None,
+    vf_coef: float,
+    ent_coef: float,
+    old_mean: torch.Tensor | None = None,
+    old_log_std: torch.Tensor | None = None,
+    kl_coef: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """``stacked_ppo_losses`` of a diagonal Gaussian policy, with the gradient of the summed losses by hand.
+
+    Inputs are the networks' outputs in the stacked layout: ``new_mean``, ``new_log_std``, ``actions``,
+    ``old_mean`` and ``old_log_std`` ``[P, M, A]``; the rest ``[P, M]``; ``weights`` ``[P, M]`` as in
+    ``stacked_ppo_losses``. The KL(old || new) penalty is computed when ``kl_coef`` ``[P]`` is given, from the
+    behaviour distribution (``old_mean``, ``old_log_std``). Returns ``(losses [P], diagnostics,
+    (grad_mean [P, M, A], grad_log_std [P, M, A], grad_values [P, M]))``, the gradients being those of
+    ``losses.sum()``; losses and diagnostics equal ``stacked_ppo_losses``' on the same inputs.
+
+    Why by hand: a minibatch of 64 samples makes autograd's per-node bookkeeping cost more than the arithmetic
+    (the update is most of a training iteration, BENCHMARKS.md). Where autograd splits a gradient between tied
+    branches of a min or max, so does this (a tie inside the clip range gives the unclipped branch the whole
+    gradient, since the clamp passes the other half through).
+    """
+    if kl_coef is not None and (old_mean is None or old_log_std is None):
+        raise ValueError("kl_coef was given without old_mean and old_log_std: the KL penalty needs the old policy")
+    real = weights > 0
+    inv_std = torch.exp(-new_log_std)
+    z = (actions - new_mean) * inv_std  # [P, M, A]
+    new_log_prob = (-0.5 * z**2 - new_log_std - _LOG_SQRT_2PI).sum(-1)  # gaussian_log_prob's formula
+
+    # Policy: d(-min(r A, clip(r) A)) / d log_prob is -r A where the unclipped term is the minimum, else 0.
+    # Padded slots get log ratio 0 (ratio 1), so nothing there can overflow; their weight 0 drops them.
+    log_ratio = torch.where(real, new_log_prob - old_log_prob, 0.0)
+    ratio = torch.exp(log_ratio)
+    unclipped = ratio * advantages
+    clipped = torch.clamp(ratio, 1.0 - clip_coef, 1.0 + clip_coef) * advantages
+    surrogate = torch.minimum(unclipped, clipped)
+    policy_loss = -(surrogate * weights).sum(-1)
+    grad_log_prob = torch.where(unclipped <= clipped, unclipped * -weights, 0.0)[..., None]  # [P, M, 1]
+    grad_mean = grad_log_prob * z * inv_std  # d log_prob / d mean = (a - mean) / std^2
+    grad_log_std = grad_log_prob * (z**2 - 1.0)  # d log_prob / d log_std = z^2 - 1
+
+    # Value: squared error, or RLlib 0.8's max with the error of the prediction clipped around the old value.
+    error = new_values - returns
+    value_error = error**2
+    grad_value_error = 2.0 * error
+    if vf_clip is not None:
+        change = new_values - old_values
+        clipped_error = old_values + torch.clamp(change, -vf_clip, vf_clip) - returns
+        clipped_value_error = clipped_error**2
+        grad_clipped = torch.where(change.abs() <= vf_clip, 2.0 * clipped_error, 0.0)
+        grad_value_error = torch.where(value_error > clipped_value_error, grad_value_error,
+                                       torch.where(value_error < clipped_value_error, grad_clipped,
+                                                   0.5 * (grad_value_error + grad_clipped)))
+        value_error = torch.maximum(value_error, clipped_value_error)
+    value_loss = (value_error * weights).sum(-1)
+    grad_values = grad_value_error * (vf_coef * weights)
+
+    mean_entropy = (gaussian_entropy(new_log_std) * weights).sum(-1)
+    losses = policy_loss + vf_coef * value_loss
+    if ent_coef != 0.0:
+        losses = losses - ent_coef * mean_entropy
+        grad_log_std = grad_log_std - ent_coef * weights[..., None]  # d entropy / d log_std = 1 per action dim
+    mean_kl = None
+    if kl_coef is not None:
+        # KL(old || new) = sum(log_std - old_log_std + (old_var + (old_mean - mean)^2) / (2 var) - 1/2)
+        var_ratio = torch.exp(2.0 * (old_log_std - new_log_std))
+        mean_gap = new_mean - old_mean
+        mean_term = mean_gap**2 * inv_std**2
+        kl = (new_log_std - old_log_std + 0.5 * (var_ratio + mean_term - 1.0)).sum(-1)
+        mean_kl = (kl * weights).sum(-1)
+        losses = losses + kl_coef * mean_kl
+        kl_weights = (kl_coef[:, None] * weights)[..., None]  # [P, M, 1]
+        grad_mean = grad_mean + kl_weights * mean_gap * inv_std**2
+        grad_log_std = grad_log_std + kl_weights * (1.0 - var_ratio - mean_term)
+
+    ratio_change = ratio - 1.0
+    diagnostics = {
+        "loss": losses,
+        "policy_loss": policy_loss,
+        "value_loss": value_loss,
+        "entropy": mean_entropy,
+        "clip_fraction": ((ratio_change.abs() > clip_coef).to(ratio.dtype) * weights).sum(-1),
+        "approx_kl": ((ratio_change - log_ratio) * weights).sum(-1),
+    }
+    if mean_kl is not None:
+        diagnostics["kl"] = mean_kl
+    return losses, diagnostics, (grad_mean, grad_log_std, grad_values)
 
 
 def ppo_losses(

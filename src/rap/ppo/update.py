@@ -3,20 +3,23 @@
 Read top to bottom in phases (PureJaxRL style): check the batch, normalise advantages per member, lay out where
 every minibatch slot reads from, then for every epoch shuffle each member's samples and gather the whole batch
 into the stacked minibatch layout ``[S, P, M, ...]`` at once, and for every minibatch step slice it and run
-forward, loss, backward, clip, step; last, average the diagnostics.
+forward, loss and gradients, clip, step; last, average the diagnostics.
 
 Everything that only depends on the members' sample counts (the layout, its masks and mean weights) is built once
 per call, and everything that depends on the shuffle once per epoch, so a minibatch step runs only the networks,
-the loss and the optimizer (the fixed per-step cost dominates at small minibatches).
+the loss and the optimizer. At the fast preset's minibatches of 64 the fixed per-step cost dominates, so the
+step builds no autograd graph: the loss gives its gradient with respect to the network outputs by hand
+(``stacked_ppo_loss_gradients``), the networks back-propagate it by hand into ``.grad`` views of one flat
+buffer (``PopulationParameters``), and one fused Adam step moves the one flat parameter tensor.
 """
 
 from __future__ import annotations
 
 import torch
 
-from rap.nets import PopulationGaussianPolicy, PopulationValue, gaussian_entropy, gaussian_kl, gaussian_log_prob
-from rap.ppo.grad_clip import PopulationGradients
-from rap.ppo.losses import DIAGNOSTICS, member_mean, member_weights, stacked_ppo_losses
+from rap.nets import PopulationGaussianPolicy, PopulationValue
+from rap.ppo.grad_clip import PopulationParameters
+from rap.ppo.losses import DIAGNOSTICS, member_mean, member_weights, stacked_ppo_loss_gradients
 
 BATCH_KEYS = ("obs", "actions", "log_probs", "advantages", "returns", "values", "member_index", "mean", "log_std")
 
@@ -40,6 +43,16 @@ def _check_batch(batch: dict[str, torch.Tensor], num_members: int) -> None:
             f"member_index must be long in [0, {num_members}); got {member_index.dtype} in "
             f"[{int(member_index.min())}, {int(member_index.max())}]"
         )
+
+
+def _check_parameters(policy: PopulationGaussianPolicy, value_fn: PopulationValue,
+                      parameters: PopulationParameters, optimizer: torch.optim.Optimizer) -> None:
+    trainable = {id(param) for param in [*policy.parameters(), *value_fn.parameters()] if param.requires_grad}
+    if trainable != {id(param) for param in parameters.params} or not parameters.bound():
+        raise ValueError("parameters must be PopulationParameters over exactly the policy's and value function's "
+                         "parameters, still bound to its flat buffers")
+    if not any(param is parameters.flat for group in optimizer.param_groups for param in group["params"]):
+        raise ValueError("the optimizer must step parameters.flat, the one tensor every parameter is a view of")
 
 
 def _normalize_advantages(advantages: torch.Tensor, member_index: torch.Tensor, num_members: int) -> torch.Tensor:
@@ -84,9 +97,11 @@ def _shuffled_rows(member_rows: list[torch.Tensor], generator: torch.Generator) 
     ]
 
 
+@torch.no_grad()  # gradients are derived by hand (module docstring): no autograd graph to build
 def ppo_update(
     policy: PopulationGaussianPolicy,
     value_fn: PopulationValue,
+    parameters: PopulationParameters,
     optimizer: torch.optim.Optimizer,
     batch: dict[str, torch.Tensor],
     *,
@@ -118,8 +133,9 @@ def ppo_update(
 
     ``kl_coef`` ``[P]`` (or None for no penalty) weights the KL(old || new) penalty; ``max_grad_norm`` (or None)
     clips each member's gradient norm over policy and value parameters together, as RLlib clips the whole
-    model's gradient (REFERENCE 2: grad clip). The optimizer must hold ``policy`` and ``value_fn`` parameters;
-    their ``.grad`` are left bound to one flat buffer (``PopulationGradients``), holding the last step's gradient.
+    model's gradient (REFERENCE 2: grad clip). ``parameters`` must hold every parameter of ``policy`` and
+    ``value_fn`` (``PopulationParameters([*policy.parameters(), *value_fn.parameters()], P)``) and the optimizer
+    must step ``parameters.flat``; the gradients are left holding the last step's (clipped) gradient.
 
     Returns per-member diagnostics, each ``[P]``: the sample-weighted means over all steps of the loss'
     ``loss``, ``policy_loss``, ``value_loss``, ``entropy``, ``clip_fraction``, ``approx_kl`` and ``kl`` (mean
@@ -137,6 +153,7 @@ def ppo_update(
     if epochs < 1 or num_minibatches < 1:
         raise ValueError(f"epochs and num_minibatches must be at least 1, got {epochs} and {num_minibatches}")
     _check_batch(batch, num_members)
+    _check_parameters(policy, value_fn, parameters, optimizer)
     member_index = batch["member_index"]
     num_samples = member_index.numel()
 
@@ -159,8 +176,7 @@ def ppo_update(
     padded = {key: torch.cat([value, value.new_zeros(1, *value.shape[1:])]) for key, value in samples.items()}
     pad_row = torch.tensor([num_samples])
 
-    # Phase 4: gradients in one flat buffer, and the running sums of the diagnostics.
-    gradients = PopulationGradients([*policy.parameters(), *value_fn.parameters()], num_members)
+    # Phase 4: the running sums of the diagnostics.
     names = DIAGNOSTICS if kl_coef is not None else tuple(name for name in DIAGNOSTICS if name != "kl")
     totals = torch.zeros(len(names), num_members, dtype=dtype)  # [D, P], sample-weighted sums
     grad_norm_total = torch.zeros(num_members)
@@ -175,40 +191,25 @@ def ppo_update(
         for step in range(positions.shape[0]):
             minibatch = {key: value[step] for key, value in epoch_batch.items()}
 
-            # Phase 6: forward every member at once.
-            new_mean, new_log_std = policy.distribution_params(minibatch["obs"])  # [P, M, A]
-            new_values = value_fn(minibatch["obs"])  # [P, M]
-            # Without an entropy weight the entropy is only reported: keep it out of the backward pass.
-            entropy = gaussian_entropy(new_log_std if ent_coef != 0.0 else new_log_std.detach())
-            kl = None
-            if kl_coef is not None:
-                kl = gaussian_kl(minibatch["mean"], minibatch["log_std"], new_mean, new_log_std)
+            # Phase 6: forward every member at once, keeping what the backward pass needs.
+            new_mean, new_log_std, policy_cache = policy.distribution_params_cached(minibatch["obs"])  # [P, M, A]
+            new_values, value_cache = value_fn.forward_cached(minibatch["obs"])  # [P, M]
 
-            # Phase 7: per-member losses, summed so each member's gradient is its own loss's.
-            losses, diagnostics = stacked_ppo_losses(
-                gaussian_log_prob(new_mean, new_log_std, minibatch["actions"]),
-                minibatch["log_probs"],
-                minibatch["advantages"],
-                new_values,
-                minibatch["values"],
-                minibatch["returns"],
-                weights=weights[step],
-                clip_coef=clip_coef,
-                vf_clip=vf_clip,
-                vf_coef=vf_coef,
-                entropy=entropy,
-                ent_coef=ent_coef,
-                kl=kl,
-                kl_coef=kl_coef,
+            # Phase 7: per-member losses and the gradient of their sum with respect to the network outputs; the
+            # sum, as each member's gradient is then its own loss's.
+            _, diagnostics, (grad_mean, grad_log_std, grad_values) = stacked_ppo_loss_gradients(
+                new_mean, new_log_std, minibatch["actions"], minibatch["log_probs"], minibatch["advantages"],
+                new_values, minibatch["values"], minibatch["returns"], weights=weights[step],
+                clip_coef=clip_coef, vf_clip=vf_clip, vf_coef=vf_coef, ent_coef=ent_coef,
+                old_mean=minibatch["mean"], old_log_std=minibatch["log_std"], kl_coef=kl_coef,
             )
 
-            # Phase 8: backward, per-member clipping, one optimizer step for all members.
-            gradients.zero_()
-            losses.sum().backward()
-            if not gradients.bound():
-                raise RuntimeError("backward replaced the parameters' .grad tensors: clipping would miss them")
+            # Phase 8: backward into the flat gradient buffer (every .grad is overwritten), per-member clipping,
+            # one optimizer step for all members.
+            policy.backward_into_grads(policy_cache, grad_mean, grad_log_std)
+            value_fn.backward_into_grads(value_cache, grad_values)
             if max_grad_norm is not None:
-                grad_norm_total.addcmul_(gradients.clip_(max_grad_norm), step_has_samples[step])
+                grad_norm_total.addcmul_(parameters.clip_(max_grad_norm), step_has_samples[step])
             optimizer.step()
 
             # Phase 9: accumulate sample-weighted diagnostics (each a member mean, 0 without samples).
