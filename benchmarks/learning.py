@@ -6,6 +6,9 @@ nominal robot, deterministic actions, 10 episodes. Prints one line per configura
 1M-step PPO numbers of REFERENCE 6 (CleanRL v4, 3 seeds, training-episode returns; rl-baselines3-zoo, one run).
 
     python benchmarks/learning.py --configs hopper:0 halfcheetah:0 ant:0 hopper:3 --seeds 0 1 2 3 4
+                                  [--out runs/learning] [--physics-threads 2]
+
+`--physics-threads 1` lets two of these share a 2-core machine; the thread count changes speed, not results.
 """
 
 from __future__ import annotations
@@ -26,13 +29,14 @@ PUBLISHED = {"hopper": "CleanRL 2383 +- 272, zoo 2410", "halfcheetah": "CleanRL 
              "ant": "zoo 1327"}
 
 
-def run_and_evaluate(robot: str, num_adversaries: int, seed: int, steps: int, out: Path) -> float:
+def run_and_evaluate(robot: str, num_adversaries: int, seed: int, steps: int, out: Path,
+                     physics_threads: int) -> float:
     run_dir = out / f"{robot}_n{num_adversaries}_s{seed}"
     if run_dir.exists():
         resume_run(run_dir, progress=False)
     else:
-        start_run(make_config(robot, num_adversaries=num_adversaries, total_steps=steps, seed=seed), run_dir,
-                  progress=False)
+        start_run(make_config(robot, num_adversaries=num_adversaries, total_steps=steps, seed=seed,
+                              physics_threads=physics_threads), run_dir, progress=False)
     result = run_suite(load_run(str(run_dir)), "nominal", SuiteOptions(episodes=10, seed=1000 + seed),
                        progress=False)
     score = float(result.episodes["return"].mean())
@@ -47,6 +51,7 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--total-steps", type=int, default=1_000_000)
     parser.add_argument("--out", default="runs/learning")
+    parser.add_argument("--physics-threads", type=int, default=make_config("hopper").physics_threads)
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -55,7 +60,8 @@ def main() -> None:
     for item in args.configs:
         robot, n = item.split(":")
         start = time.perf_counter()
-        scores = [run_and_evaluate(robot, int(n), seed, args.total_steps, out) for seed in args.seeds]
+        scores = [run_and_evaluate(robot, int(n), seed, args.total_steps, out, args.physics_threads)
+                  for seed in args.seeds]
         label = "PPO" if n == "0" else f"RAP-{n}" if int(n) > 1 else "1 adversary"
         print(f"{robot:<12} {label:<12} mean {np.mean(scores):7.0f} +- {np.std(scores):5.0f} over "
               f"{len(scores)} seeds  per seed {[round(s) for s in scores]}  "

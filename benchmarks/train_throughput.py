@@ -65,7 +65,7 @@ def main() -> None:
     config = make_config("hopper", num_adversaries=3, preset="fast")
     print(f"# train_throughput: hopper, fast preset: {config.num_envs} envs x {config.rollout_len} steps = "
           f"{config.samples_per_iteration} samples/iteration, {config.agent.epochs} epochs x "
-          f"{config.agent.num_minibatches} minibatches, {config.physics_threads} physics threads, "
+          f"minibatch {config.agent.minibatch_size}, {config.physics_threads} physics threads, "
           f"{config.torch_threads} torch thread(s) per learner; {args.iterations} iterations x {args.repeats} "
           f"interleaved repeats (medians); {platform.machine()}, torch {torch.__version__}")
     rates = {"rap3": [], "physics": []}

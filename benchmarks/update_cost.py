@@ -1,19 +1,22 @@
-"""Cost of one PPO update per sample and epoch: `rap.ppo.ppo_update` against the implementation it replaced.
+"""Cost of one PPO update per sample and epoch: `rap.ppo.ppo_update` against an earlier implementation.
 
-For P in {1, 3, 11} members and total minibatch sizes {64, 256, 1024, 4096} (num_minibatches = N / size), on
-N = 8192 samples of a 14-d observation and 3-d action, 64x64 tanh policy and value nets, fused Adam (as the
-trainer builds them): microseconds per sample per epoch of `ppo_update(epochs=2)` after one warm-up update.
-Members get samples uniformly at random, so their counts differ as in RAP.
+For P in {1, 3, 11} members and total minibatch sizes {66, 264, 1056, 4224} (K = N / size minibatch steps an
+epoch), on N = 8448 samples of a 14-d observation and 3-d action, 64x64 tanh policy and value nets, fused Adam
+(as the trainer builds them): microseconds per sample per epoch of `ppo_update(epochs=2)` after one warm-up
+update. The members get equal shares of the samples, interleaved at random, so that both implementations split
+each member into the same K minibatches (the baseline splits every member into K parts; `ppo_update` into
+minibatches of `minibatch_size = size / P`, which with equal counts is the same K parts): same mathematics.
 
-BASELINE below is a copy of the previous `ppo_update` (per-step gather/stack/cat of every batch tensor, flat
-losses with bincount/index_add member means, KL and per-parameter grad norms always computed), with the previous
-network forward, kept only for this comparison (input checks dropped). Both run in this process on identical
+BASELINE below is a copy of an earlier `ppo_update` (autograd through the networks and the loss, per-step
+gather/stack/cat of every batch tensor, flat losses with bincount/index_add member means, KL and per-parameter
+grad norms always computed, Adam over every parameter tensor), with the previous network forward, kept only for
+this comparison (input checks dropped). Both run in this process on identical
 copies of the networks; every repeat runs every configuration, baseline then new, each cost is the median over
 the repeats and each speedup the median of the repeats' baseline/new ratios, so that load on a shared machine
 hits all alike. max|dW| is the largest weight difference between the two after the identical warm-up update:
 rounding only, as the mathematics is the same.
 
-    python benchmarks/update_cost.py [--repeats 5] [--members 1 3 11] [--minibatches 64 256 1024 4096]
+    python benchmarks/update_cost.py [--repeats 5] [--members 1 3 11] [--minibatches 66 264 1056 4224]
                                      [--preset fast|paper] [--threads 1]
 
 `--preset paper` uses the paper's loss settings (KL penalty, value clipping, no grad clipping, network log-std).
@@ -31,9 +34,9 @@ import time
 import torch
 
 from rap.nets import PopulationGaussianPolicy, PopulationValue
-from rap.ppo import BATCH_KEYS, ppo_update
+from rap.ppo import BATCH_KEYS, PopulationParameters, ppo_update
 
-NUM_SAMPLES, OBS_DIM, ACT_DIM, EPOCHS = 8192, 14, 3, 2
+NUM_SAMPLES, OBS_DIM, ACT_DIM, EPOCHS = 8448, 14, 3, 2  # 8448 = 2^8 * 3 * 11
 
 PRESETS = {
     "fast": dict(clip_coef=0.2, vf_clip=None, vf_coef=0.5, ent_coef=0.0, kl=None, max_grad_norm=0.5,
@@ -228,9 +231,9 @@ def make_learner(num_members: int, preset: dict) -> tuple:
 
 
 def make_batch(policy: PopulationGaussianPolicy, num_members: int) -> dict[str, torch.Tensor]:
-    """N samples acted by ``policy``, each from a member drawn uniformly (so the counts differ)."""
+    """N samples acted by ``policy``, N / P from each member, interleaved at random."""
     generator = torch.Generator().manual_seed(1)
-    member_index = torch.randint(0, num_members, (NUM_SAMPLES,), generator=generator)
+    member_index = torch.randperm(NUM_SAMPLES, generator=generator) % num_members
     obs = torch.randn(NUM_SAMPLES, OBS_DIM, generator=generator)
     with torch.no_grad():
         draw = policy.sample(obs, member_index, generator=generator)
@@ -248,10 +251,16 @@ class Runner:
     def __init__(self, update, policy, value_fn, batch, num_members, minibatch, preset):
         self.update, self.batch = update, batch
         self.policy, self.value_fn = copy.deepcopy(policy), copy.deepcopy(value_fn)
-        self.optimizer = torch.optim.Adam([*self.policy.parameters(), *self.value_fn.parameters()], lr=3e-4,
-                                          eps=1e-5, fused=True)
+        params = [*self.policy.parameters(), *self.value_fn.parameters()]
+        if update is ppo_update:  # as rap.train.Learner builds it: member rows, Adam per member row
+            parameters = PopulationParameters(params, num_members)
+            self.state = (parameters, torch.optim.Adam(parameters.members, lr=3e-4, eps=1e-5, fused=True))
+            split = dict(minibatch_size=minibatch // num_members)
+        else:
+            self.state = (torch.optim.Adam(params, lr=3e-4, eps=1e-5, fused=True),)
+            split = dict(num_minibatches=NUM_SAMPLES // minibatch)
         kl = preset["kl"]
-        self.kwargs = dict(num_members=num_members, num_minibatches=NUM_SAMPLES // minibatch,
+        self.kwargs = dict(num_members=num_members, **split,
                            clip_coef=preset["clip_coef"], vf_clip=preset["vf_clip"], vf_coef=preset["vf_coef"],
                            ent_coef=preset["ent_coef"], max_grad_norm=preset["max_grad_norm"],
                            kl_coef=torch.full((num_members,), kl) if kl is not None else None)
@@ -259,7 +268,7 @@ class Runner:
 
     def run(self, epochs: int) -> float:
         start = time.perf_counter()
-        self.update(self.policy, self.value_fn, self.optimizer, self.batch, epochs=epochs,
+        self.update(self.policy, self.value_fn, *self.state, self.batch, epochs=epochs,
                     generator=self.generator, **self.kwargs)
         return time.perf_counter() - start
 
@@ -271,11 +280,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--members", type=int, nargs="+", default=[1, 3, 11])
-    parser.add_argument("--minibatches", type=int, nargs="+", default=[64, 256, 1024, 4096])
+    parser.add_argument("--minibatches", type=int, nargs="+", default=[66, 264, 1056, 4224])
     parser.add_argument("--preset", choices=sorted(PRESETS), default="fast")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    uneven = [(n, size) for n in args.members for size in args.minibatches
+              if NUM_SAMPLES % size or size % n or (NUM_SAMPLES // n) % (size // n)]
+    if uneven:
+        parser.error(f"each minibatch size must divide N={NUM_SAMPLES} and split evenly over the members and their "
+                     f"samples; not so for (members, minibatch) {uneven}")
     preset = PRESETS[args.preset]
     print(f"# update_cost: N={NUM_SAMPLES}, obs {OBS_DIM}, act {ACT_DIM}, 64x64 tanh policy + value, fused Adam, "
           f"{args.preset} preset {preset}; us per sample per epoch of ppo_update(epochs={EPOCHS}) after a warm-up, "

@@ -199,9 +199,9 @@ def make_member_data(
 
 
 def flat_adam(policy, value_fn, **adam_kwargs) -> tuple[PopulationParameters, torch.optim.Adam]:
-    """The policy's and value function's parameters in flat buffers, and an Adam stepping them (as a Learner)."""
+    """The policy's and value function's parameters in member rows, and an Adam stepping them (as a Learner)."""
     parameters = PopulationParameters([*policy.parameters(), *value_fn.parameters()], policy.num_members)
-    return parameters, torch.optim.Adam([parameters.flat], **adam_kwargs)
+    return parameters, torch.optim.Adam(parameters.members, **adam_kwargs)
 
 
 def run_update(member_0_samples: int, member_0_seed: int) -> tuple[PopulationGaussianPolicy, PopulationValue, dict]:
@@ -225,7 +225,7 @@ def run_update(member_0_samples: int, member_0_seed: int) -> tuple[PopulationGau
         order[slot_members == member] = torch.nonzero(member_index == member).squeeze(1)
     batch = {key: value[order] for key, value in batch.items()}
     diagnostics = ppo_update(
-        policy, value_fn, parameters, optimizer, batch, num_members=NUM_MEMBERS, epochs=3, num_minibatches=4,
+        policy, value_fn, parameters, optimizer, batch, num_members=NUM_MEMBERS, epochs=3, minibatch_size=6,
         clip_coef=0.2, vf_clip=100.0, vf_coef=0.5, ent_coef=0.0,
         # no KL weight for member 2: the update evaluates the policy in its stacked [P, M] layout, whose float
         # rounding differs from the draw's by ~1e-7, and Adam's scale invariance would turn that KL noise into
@@ -269,6 +269,39 @@ def test_ppo_update_member_is_unaffected_by_another_members_sample_count():
         torch.testing.assert_close(first[1], second[1], atol=1e-6, rtol=0)
 
 
+def test_member_with_fewer_minibatches_trains_as_its_own_learner():
+    # Member 0 has one minibatch an epoch, member 1 two: member 0 must sit out step 2 (no Adam momentum step),
+    # and end exactly where one learner trained on its samples alone ends.
+    torch.manual_seed(8)
+    policy = PopulationGaussianPolicy(2, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
+    value_fn = PopulationValue(2, OBS_DIM, (8, 8))
+    alone_policy = PopulationGaussianPolicy(1, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
+    alone_value_fn = PopulationValue(1, OBS_DIM, (8, 8))
+    with torch.no_grad():
+        for alone, param in zip([*alone_policy.parameters(), *alone_value_fn.parameters()],
+                                [*policy.parameters(), *value_fn.parameters()]):
+            alone.copy_(param[:1])
+    member_0 = make_member_data(policy, 0, 5, seed=20)
+    member_1 = make_member_data(policy, 1, 12, seed=21)
+    batch = {key: torch.cat([member_0[key], member_1[key]]) for key in BATCH_KEYS}
+    settings = dict(epochs=3, minibatch_size=6, clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01,
+                    max_grad_norm=0.5)
+
+    diagnostics = ppo_update(policy, value_fn, *flat_adam(policy, value_fn, lr=1e-2), batch, num_members=2,
+                             kl_coef=torch.tensor([0.2, 0.2]), generator=torch.Generator().manual_seed(1),
+                             **settings)
+    alone_diagnostics = ppo_update(alone_policy, alone_value_fn, *flat_adam(alone_policy, alone_value_fn, lr=1e-2),
+                                   member_0, num_members=1, kl_coef=torch.tensor([0.2]),
+                                   generator=torch.Generator().manual_seed(2), **settings)
+
+    for alone, param in zip([*alone_policy.parameters(), *alone_value_fn.parameters()],
+                            [*policy.parameters(), *value_fn.parameters()]):
+        torch.testing.assert_close(param[:1], alone, atol=1e-6, rtol=1e-5)
+        assert not torch.allclose(param[1:], param[:1])
+    for name in ("policy_loss", "value_loss", "kl", "grad_norm"):
+        torch.testing.assert_close(diagnostics[name][:1], alone_diagnostics[name], atol=1e-6, rtol=1e-5)
+
+
 def test_ppo_update_rejects_an_incomplete_batch():
     policy = PopulationGaussianPolicy(1, OBS_DIM, ACT_DIM)
     value_fn = PopulationValue(1, OBS_DIM)
@@ -277,7 +310,7 @@ def test_ppo_update_rejects_an_incomplete_batch():
     with pytest.raises(ValueError, match="missing \\['mean'\\]"):
         ppo_update(
             policy, value_fn, *flat_adam(policy, value_fn), batch, num_members=1, epochs=1,
-            num_minibatches=2, clip_coef=0.2, vf_clip=None, vf_coef=1.0, ent_coef=0.0, kl_coef=None,
+            minibatch_size=4, clip_coef=0.2, vf_clip=None, vf_coef=1.0, ent_coef=0.0, kl_coef=None,
             max_grad_norm=None, generator=torch.Generator(),
         )
 
@@ -285,21 +318,24 @@ def test_ppo_update_rejects_an_incomplete_batch():
 # ---- The stacked layout of the update, pinned against the plain per-sample computation. ----
 
 
-@pytest.mark.parametrize("counts, num_minibatches", [([7, 0, 12], 4), ([5], 5), ([3, 1], 8), ([20, 19, 21], 3)])
-def test_minibatch_layout_holds_the_tensor_split_parts(counts, num_minibatches):
-    positions, mask = _minibatch_layout(torch.tensor(counts), num_minibatches)
+@pytest.mark.parametrize("counts, minibatch_size", [([7, 0, 12], 4), ([5], 5), ([3, 1], 8), ([20, 19, 21], 3)])
+def test_minibatch_layout_holds_the_tensor_split_parts(counts, minibatch_size):
+    positions, mask = _minibatch_layout(torch.tensor(counts), minibatch_size)
     total = sum(counts)
     concatenated = torch.randperm(total)
     shuffled = concatenated.split(counts)
+    num_parts = [math.ceil(count / minibatch_size) for count in counts]
     steps = positions.shape[0]
-    assert steps == min(num_minibatches, max(counts))
+    assert steps == max(num_parts)
+    assert positions.shape[2] <= minibatch_size
     assert (positions[~mask] == total).all()
     padded = torch.cat([concatenated, torch.tensor([-1])])
     for member, rows in enumerate(shuffled):
-        parts = torch.tensor_split(rows, num_minibatches)
-        assert all(part.numel() == 0 for part in parts[steps:])
+        parts = torch.tensor_split(rows, max(num_parts[member], 1))
+        assert all(part.numel() <= minibatch_size for part in parts)
         for step in range(steps):
-            assert torch.equal(padded[positions[step, member][mask[step, member]]], parts[step])
+            expected = parts[step] if step < num_parts[member] else rows[:0]
+            assert torch.equal(padded[positions[step, member][mask[step, member]]], expected)
 
 
 def test_stacked_losses_ignore_padded_slots():
@@ -333,6 +369,8 @@ def test_stacked_losses_ignore_padded_slots():
     torch.testing.assert_close(flat["value_loss"], diagnostics["value_loss"][:1])
 
 
+# autograd (used here as the reference) warns that it accumulates into strided .grad views; the update writes them
+@pytest.mark.filterwarnings("ignore:grad and param do not obey the gradient layout contract")
 @pytest.mark.parametrize("num_members", [1, 3])
 def test_population_parameters_match_the_per_parameter_norms_and_clipping(num_members):
     torch.manual_seed(5)
@@ -349,16 +387,17 @@ def test_population_parameters_match_the_per_parameter_norms_and_clipping(num_me
         mean, log_std = policy.distribution_params(obs)
         ((mean.pow(2).sum((1, 2)) + log_std.sum((1, 2)) + value_fn(obs).pow(2).sum(1)) * scales).sum().backward()
 
-    # the values survive the move into the flat buffer, and every parameter is a view of it
+    # the values survive the move into the member rows, and every parameter's slice p is a view of row p
     assert all(torch.equal(param, before) for param, before in zip(params, initial))
-    assert parameters.flat.numel() == sum(param.numel() for param in params)
+    assert parameters.values.shape == (num_members, sum(param[0].numel() for param in params))
     with torch.no_grad():
-        parameters.flat.add_(1.0)
-    assert all(torch.equal(param, before + 1.0) for param, before in zip(params, initial))
+        parameters.members[-1].add_(1.0)
+    for param, before in zip(params, initial):
+        assert torch.equal(param[:-1], before[:-1]) and torch.equal(param[-1], before[-1] + 1.0)
     backward()
     backward()  # the buffer is zeroed, not accumulated into
     assert parameters.bound()
-    assert all(param.grad.is_contiguous() and param.grad.shape == param.shape for param in params)
+    assert all(param.grad.shape == param.shape and param.grad.stride() == param.stride() for param in params)
     copies = [param.grad.clone() for param in params]
     for param, saved in zip(params, copies):
         param.grad = saved
@@ -385,7 +424,7 @@ def test_ppo_update_is_one_plain_ppo_step_with_one_minibatch():
     settings = dict(clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01, kl_coef=kl_coef)
 
     parameters, optimizer = flat_adam(policy, value_fn, lr=1e-2, fused=True)
-    diagnostics = ppo_update(policy, value_fn, parameters, optimizer, batch, num_members=2, epochs=1, num_minibatches=1,
+    diagnostics = ppo_update(policy, value_fn, parameters, optimizer, batch, num_members=2, epochs=1, minibatch_size=9,
                              max_grad_norm=0.5, generator=torch.Generator().manual_seed(0), **settings)
 
     member_index = batch["member_index"]
@@ -420,7 +459,7 @@ def test_ppo_update_reports_nan_for_what_it_does_not_compute():
     value_fn = PopulationValue(2, OBS_DIM, (8, 8))
     batch = make_member_data(policy, 0, 12, seed=3)  # member 1 has no samples
     diagnostics = ppo_update(
-        policy, value_fn, *flat_adam(policy, value_fn, lr=1e-3), batch, num_members=2, epochs=2, num_minibatches=5, clip_coef=0.2,
+        policy, value_fn, *flat_adam(policy, value_fn, lr=1e-3), batch, num_members=2, epochs=2, minibatch_size=3, clip_coef=0.2,
         vf_clip=None, vf_coef=0.5, ent_coef=0.0, kl_coef=None, max_grad_norm=None, generator=torch.Generator(),
     )
     assert set(diagnostics) == {"loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl", "kl",

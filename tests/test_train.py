@@ -44,7 +44,7 @@ def test_paper_preset_follows_reference_2():
     assert (hopper3.agent.gae_lambda, hopper3.agent.learning_rate) == PAPER_LAMBDA_LR["hopper"][3] == (0.5, 5e-4)
     assert hopper3.agent.gamma == 0.995 and hopper3.agent.clip_coef == 0.3 and hopper3.agent.kl_coef == 0.2
     assert hopper3.agent.vf_clip == 100 and hopper3.agent.vf_coef == 1.0 and hopper3.agent.max_grad_norm is None
-    assert 100_000 // hopper3.agent.num_minibatches == 641  # minibatch 640 (+ rounding) of 100k samples
+    assert hopper3.agent.minibatch_size == hopper3.adversary.minibatch_size == 640  # per policy, as RLlib
     assert hopper3.agent.init == "xavier" and hopper3.agent.log_std_mode == "network"
     cheetah_dr = make_config("halfcheetah", domain_randomization=True, preset="paper", friction_range="good")
     assert (cheetah_dr.agent.gae_lambda, cheetah_dr.agent.learning_rate) == (0.9, 5e-4)

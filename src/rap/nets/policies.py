@@ -96,7 +96,7 @@ class PopulationGaussianPolicy(nn.Module):
         if self.log_std.grad is None:
             self.log_std.grad = grad_log_std.sum(1)
         else:
-            torch.sum(grad_log_std, dim=1, out=self.log_std.grad)
+            self.log_std.grad.copy_(grad_log_std.sum(1))
 
     def _split(self, out: torch.Tensor, member_index: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """The network output ``[P, B, out]`` (stacked) or ``[B, out]`` (indexed) as (mean, log_std)."""

@@ -157,8 +157,14 @@ class PopulationMLP(nn.Module):
 
 
 def _write_grad(param: torch.Tensor, op: Callable[..., torch.Tensor], *args, **kwargs) -> None:
-    """``param.grad = op(*args, **kwargs)``, computed into the existing ``.grad`` tensor when there is one."""
+    """``param.grad = op(*args, **kwargs)``, written into the existing ``.grad`` tensor when there is one.
+
+    A contiguous ``.grad`` takes the result directly (``out=``); a strided one (a view of a member-major buffer,
+    ``rap.ppo.PopulationParameters``) by copy, which is 2-3x faster here than ``out=`` on a strided tensor.
+    """
     if param.grad is None:
         param.grad = op(*args, **kwargs)
-    else:
+    elif param.grad.is_contiguous():
         op(*args, **kwargs, out=param.grad)
+    else:
+        param.grad.copy_(op(*args, **kwargs))

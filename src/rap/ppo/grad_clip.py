@@ -41,18 +41,21 @@ def clip_grad_norm_per_member(
 
 
 class PopulationParameters:
-    """Stacked parameters ``[P, ...]`` moved into one flat tensor, and their gradients into another.
+    """Stacked parameters ``[P, ...]`` moved into one member-major matrix ``[P, S]``, gradients into another.
 
-    After construction every parameter (``requires_grad=True`` ones; others are left alone) is a view of
-    ``flat`` ``[total]`` and its ``.grad`` a view of ``flat.grad``; values are kept. So one optimizer holding
-    only ``flat`` steps every parameter at once (fused Adam on one tensor costs a quarter of its per-parameter
-    loop at these sizes), and per-member norms and clipping run a few ops per trailing width instead of several
-    per parameter. Each view keeps its parameter's own layout. The parameters are grouped by trailing width w,
-    so each group is one ``[rows, w]`` matrix whose rows each belong to one member. Norms and clipping equal
-    ``per_member_grad_norm`` and ``clip_grad_norm_per_member`` up to summation order.
+    Row p of ``values`` holds all of member p's S parameter values (every parameter's slice p, in turn), row p
+    of ``grads`` its gradients. After construction every parameter (``requires_grad=True`` ones; others are
+    left alone) is a view of ``values`` and its ``.grad`` a view of ``grads``; values are kept. So:
 
-    Valid while nothing rebinds a parameter's ``.data`` or ``.grad`` (``optimizer.zero_grad()`` sets ``.grad``
-    to None: call ``zero_grad()`` here instead; ``load_state_dict`` copies in place and keeps the binding).
+    - ``members`` are P tensors ``[S]``, row views, one per member: an optimizer holding them keeps each
+      member's own state and step count, and ``step`` can leave out a member that had no samples, exactly as
+      P separate optimizers would (RLlib 0.8 trains each policy on its own batch, REFERENCE 2);
+    - per-member gradient norms and clipping are one op each on ``grads``.
+
+    With P > 1 a parameter's member slices are S apart, so the views are not contiguous (a gradient is
+    written by copy, not ``out=``; the networks do this). Valid while nothing rebinds a parameter's ``.data``
+    or ``.grad`` (``optimizer.zero_grad()`` sets ``.grad`` to None: call ``zero_grad()`` here instead;
+    ``load_state_dict`` copies in place and keeps the binding).
     """
 
     def __init__(self, params: Iterable[torch.Tensor], num_members: int) -> None:
@@ -66,51 +69,37 @@ class PopulationParameters:
             raise ValueError("all parameters must share one dtype and device")
         if len({id(param) for param in params}) != len(params):
             raise ValueError("a parameter is listed twice")
-
-        def trailing_width(param: torch.Tensor) -> int:
-            return param.shape[-1] if param.dim() > 1 else 1
-
-        params = sorted(params, key=trailing_width)  # stable: parameters of one width become adjacent
         self.num_members = num_members
-        total = sum(param.numel() for param in params)
-        values = torch.empty(total, dtype=params[0].dtype, device=params[0].device)
-        self.flat = torch.nn.Parameter(values, requires_grad=False)  # shares values' storage
-        self.flat.grad = torch.zeros_like(values)
-        self._groups: list[torch.Tensor] = []  # [rows_g, w_g] views of flat.grad
-        row_members = []  # [rows_g] long per group: the member each row belongs to
+        size = sum(param[0].numel() for param in params)  # S, per member
+        self.values = torch.empty(num_members, size, dtype=params[0].dtype, device=params[0].device)
+        self.grads = torch.zeros_like(self.values)
         offset = 0
-        members = torch.arange(num_members, device=values.device)
-        for width in sorted({trailing_width(param) for param in params}):
-            start = offset
-            for param in (param for param in params if trailing_width(param) == width):
-                span = slice(offset, offset + param.numel())
-                values[span].copy_(param.detach().reshape(-1))
-                param.data = values[span].view_as(param)
-                param.grad = self.flat.grad[span].view_as(param)
-                row_members.append(members.repeat_interleave(param[0].numel() // width))
-                offset += param.numel()
-            self._groups.append(self.flat.grad[start:offset].view(-1, width))
-        self._row_members = torch.cat(row_members)  # [rows] over all groups, in order
-        self._group_rows = [group.shape[0] for group in self._groups]
-        self.params = params  # in the flat buffers' order
+        for param in params:
+            width = param[0].numel()
+            columns = slice(offset, offset + width)
+            self.values[:, columns].copy_(param.detach().reshape(num_members, width))
+            param.data = self.values[:, columns].view(param.shape)
+            param.grad = self.grads[:, columns].view(param.shape)
+            offset += width
+        self.members = [torch.nn.Parameter(self.values[member], requires_grad=False)
+                        for member in range(num_members)]  # [S] each, aliasing row `member`
+        for member, row in enumerate(self.members):
+            row.grad = self.grads[member]
+        self.params = params
         self._bindings = [(param.data_ptr(), param.grad) for param in params]
 
     def bound(self) -> bool:
-        """Whether every parameter and its ``.grad`` are still their views of ``flat`` and ``flat.grad``."""
+        """Whether every parameter and its ``.grad`` are still their views of ``values`` and ``grads``."""
         return all(param.data_ptr() == data_ptr and param.grad is grad
                    for param, (data_ptr, grad) in zip(self.params, self._bindings))
 
     def zero_grad(self) -> None:
         """Set every gradient to 0, in place."""
-        self.flat.grad.zero_()
+        self.grads.zero_()
 
     def norms(self) -> torch.Tensor:
         """Each member's global gradient L2 norm over all its slices -> ``[P]``."""
-        if self.num_members == 1:
-            return torch.linalg.vector_norm(self.flat.grad).reshape(1)
-        row_squares = torch.cat([torch.linalg.vecdot(rows, rows) for rows in self._groups])  # [rows]
-        squared_norms = torch.zeros(self.num_members, dtype=self.flat.dtype, device=self.flat.device)
-        return squared_norms.index_add_(0, self._row_members, row_squares).sqrt()
+        return torch.linalg.vector_norm(self.grads, dim=1)
 
     def clip_(self, max_norm: float) -> torch.Tensor:
         """Scale each member's gradients so its global norm is at most ``max_norm``; returns the norms ``[P]`` before.
@@ -119,12 +108,23 @@ class PopulationParameters:
         """
         norms = self.norms()
         scales = (max_norm / (norms + 1e-6)).clamp(max=1.0)
-        if not bool((scales < 1.0).any()):
-            return norms  # every member within the limit: scaling by exactly 1 would change nothing
-        if self.num_members == 1:
-            self.flat.grad.mul_(scales)
-        else:
-            row_scales = scales[self._row_members].unsqueeze(1).split(self._group_rows)  # [rows_g, 1] per group
-            for rows, row_scale in zip(self._groups, row_scales):
-                rows.mul_(row_scale)
+        if bool((scales < 1.0).any()):  # else scaling by exactly 1 would change nothing
+            self.grads.mul_(scales[:, None])
         return norms
+
+    def step(self, optimizer: torch.optim.Optimizer, active: list[bool] | None = None) -> None:
+        """``optimizer.step()`` on ``members``, leaving out members with ``active[p]`` False (state untouched).
+
+        The optimizer skips a tensor whose ``.grad`` is None, as if that member's optimizer were not called.
+        """
+        if active is None or all(active):
+            optimizer.step()
+            return
+        idle = [member for member, is_active in enumerate(active) if not is_active]
+        for member in idle:
+            self.members[member].grad = None
+        try:
+            optimizer.step()
+        finally:
+            for member in idle:
+                self.members[member].grad = self.grads[member]

@@ -9,8 +9,8 @@ Everything that only depends on the members' sample counts (the layout, its mask
 per call, and everything that depends on the shuffle once per epoch, so a minibatch step runs only the networks,
 the loss and the optimizer. At the fast preset's minibatches of 64 the fixed per-step cost dominates, so the
 step builds no autograd graph: the loss gives its gradient with respect to the network outputs by hand
-(``stacked_ppo_loss_gradients``), the networks back-propagate it by hand into ``.grad`` views of one flat
-buffer (``PopulationParameters``), and one fused Adam step moves the one flat parameter tensor.
+(``stacked_ppo_loss_gradients``), the networks back-propagate it by hand into ``.grad`` views of one
+member-major gradient matrix (``PopulationParameters``), and one fused Adam call steps every member's row.
 """
 
 from __future__ import annotations
@@ -50,9 +50,11 @@ def _check_parameters(policy: PopulationGaussianPolicy, value_fn: PopulationValu
     trainable = {id(param) for param in [*policy.parameters(), *value_fn.parameters()] if param.requires_grad}
     if trainable != {id(param) for param in parameters.params} or not parameters.bound():
         raise ValueError("parameters must be PopulationParameters over exactly the policy's and value function's "
-                         "parameters, still bound to its flat buffers")
-    if not any(param is parameters.flat for group in optimizer.param_groups for param in group["params"]):
-        raise ValueError("the optimizer must step parameters.flat, the one tensor every parameter is a view of")
+                         "parameters, still bound to its buffers")
+    stepped = {id(param) for group in optimizer.param_groups for param in group["params"]}
+    if stepped != {id(row) for row in parameters.members}:
+        raise ValueError("the optimizer must step exactly parameters.members, the member rows every parameter is a "
+                         "view of")
 
 
 def _normalize_advantages(advantages: torch.Tensor, member_index: torch.Tensor, num_members: int) -> torch.Tensor:
@@ -63,19 +65,20 @@ def _normalize_advantages(advantages: torch.Tensor, member_index: torch.Tensor, 
     return centred / std[member_index]
 
 
-def _minibatch_layout(counts: torch.Tensor, num_minibatches: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _minibatch_layout(counts: torch.Tensor, minibatch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Where each slot of every minibatch step reads from: positions ``[S, P, M]`` long and mask ``[S, P, M]`` bool.
 
-    ``counts`` ``[P]`` long holds each member's sample count n_p. The positions index the members' shuffled
-    sample indices concatenated member after member, plus one pad entry at position ``N = sum(counts)``. Step j
-    holds part j of every member's shuffled samples, split as ``torch.tensor_split(rows, num_minibatches)``
-    splits them (the first ``n_p % K`` parts one longer), in row p of a ``[P, M]`` layout, M the longest part;
-    padded slots (mask False) point at the pad entry. S = min(K, max n_p): later steps would hold no sample.
+    ``counts`` ``[P]`` long holds each member's sample count n_p. Member p's shuffled samples are split into
+    K_p = ceil(n_p / minibatch_size) parts as ``torch.tensor_split(rows, K_p)`` splits them (sizes differ by at
+    most one, none above ``minibatch_size``); step j holds part j of every member with K_p > j, in row p of a
+    ``[P, M]`` layout, M the longest part. S = max K_p. The positions index the members' shuffled sample
+    indices concatenated member after member, plus one pad entry at position ``N = sum(counts)``, where padded
+    slots (mask False) point. Member p has samples in steps j < K_p only.
     """
-    num_steps = min(num_minibatches, int(counts.max()))
-    base, extra = counts // num_minibatches, counts % num_minibatches  # [P]
-    steps = torch.arange(num_steps)[:, None]  # [S, 1]
-    part_sizes = base + (steps < extra).long()  # [S, P]
+    num_parts = (counts + minibatch_size - 1) // minibatch_size  # [P], K_p
+    base, extra = counts // num_parts.clamp(min=1), counts % num_parts.clamp(min=1)  # [P]
+    steps = torch.arange(int(num_parts.max()))[:, None]  # [S, 1]
+    part_sizes = torch.where(steps < num_parts, base + (steps < extra).long(), 0)  # [S, P]
     part_starts = steps * base + torch.minimum(steps, extra)  # [S, P], within the member's shuffled rows
     slots = torch.arange(int(part_sizes.max()))  # [M]
     mask = slots < part_sizes[..., None]  # [S, P, M]
@@ -107,7 +110,7 @@ def ppo_update(
     *,
     num_members: int,
     epochs: int,
-    num_minibatches: int,
+    minibatch_size: int,
     clip_coef: float,
     vf_clip: float | None,
     vf_coef: float,
@@ -124,18 +127,20 @@ def ppo_update(
     ``member_index`` ``[N]`` long (the member that produced each sample; all zeros for the agent), and the
     behaviour distribution ``mean`` ``[N, A]`` and ``log_std`` ``[N, A]`` for the KL term.
 
-    Members may have unequal sample counts (one adversary is drawn uniformly per episode, REFERENCE 1). Every
-    epoch splits each member's shuffled samples into ``num_minibatches`` parts, and minibatch step j holds part j
-    of every member, laid out stacked ``[P, M, ...]`` (M = the largest part) so one batched kernel serves all
-    members. So each member takes the same number of optimizer steps per epoch and its loss uses only its own
-    samples; the member losses are summed (DESIGN decision 2). A member with fewer than num_minibatches samples
-    has empty parts; on those steps its loss is 0, though Adam's momentum still moves it.
+    Members may have unequal sample counts (one adversary is drawn uniformly per episode, REFERENCE 1). Each
+    member trains as its own PPO learner would, as RLlib 0.8 trains each policy of a multi-agent run on its own
+    batch (REFERENCE 2: SGD minibatch 640): every epoch splits its shuffled samples into
+    ceil(n_p / minibatch_size) minibatches of at most ``minibatch_size``, and takes one optimizer step on each.
+    Minibatch step j holds minibatch j of every member that has one, laid out stacked ``[P, M, ...]`` (M = the
+    largest) so one batched kernel serves all members; the member losses are summed (DESIGN decision 2), and a
+    member without a minibatch j is left out of step j's optimizer step. So a member's weights depend only on its
+    own samples (and its shuffle), never on how many samples the other members had.
 
     ``kl_coef`` ``[P]`` (or None for no penalty) weights the KL(old || new) penalty; ``max_grad_norm`` (or None)
     clips each member's gradient norm over policy and value parameters together, as RLlib clips the whole
     model's gradient (REFERENCE 2: grad clip). ``parameters`` must hold every parameter of ``policy`` and
     ``value_fn`` (``PopulationParameters([*policy.parameters(), *value_fn.parameters()], P)``) and the optimizer
-    must step ``parameters.flat``; the gradients are left holding the last step's (clipped) gradient.
+    must step ``parameters.members``; the gradients are left holding the last step's (clipped) gradient.
 
     Returns per-member diagnostics, each ``[P]``: the sample-weighted means over all steps of the loss'
     ``loss``, ``policy_loss``, ``value_loss``, ``entropy``, ``clip_fraction``, ``approx_kl`` and ``kl`` (mean
@@ -150,8 +155,8 @@ def ppo_update(
             f"num_members={num_members} but the policy has {policy.num_members} and the value function "
             f"{value_fn.num_members} members"
         )
-    if epochs < 1 or num_minibatches < 1:
-        raise ValueError(f"epochs and num_minibatches must be at least 1, got {epochs} and {num_minibatches}")
+    if epochs < 1 or minibatch_size < 1:
+        raise ValueError(f"epochs and minibatch_size must be at least 1, got {epochs} and {minibatch_size}")
     _check_batch(batch, num_members)
     _check_parameters(policy, value_fn, parameters, optimizer)
     member_index = batch["member_index"]
@@ -165,11 +170,12 @@ def ppo_update(
     # Phase 3: the stacked minibatch layout, fixed by the member counts: positions, masks, mean weights [S, P, M].
     member_rows = [torch.nonzero(member_index == member).squeeze(1) for member in range(num_members)]
     counts = torch.tensor([rows.numel() for rows in member_rows])  # [P]
-    positions, mask = _minibatch_layout(counts, num_minibatches)
+    positions, mask = _minibatch_layout(counts, minibatch_size)
     dtype = batch["log_probs"].dtype
     weights = member_weights(mask, dtype).unbind(0)  # S x [P, M]: 1 / n on a member's n real slots, else 0
     step_counts = mask.sum(-1).to(dtype)  # [S, P]
     step_has_samples = (step_counts > 0).to(dtype)  # [S, P]
+    step_members = (step_counts > 0).tolist()  # S x P bools: who takes an optimizer step at each step
     # Row N of every batch tensor is a zero pad row, where padded slots read (finite, and masked out).
     samples = {key: batch[key] for key in ("obs", "actions", "log_probs", "returns", "values", "mean", "log_std")}
     samples["advantages"] = advantages
@@ -204,13 +210,13 @@ def ppo_update(
                 old_mean=minibatch["mean"], old_log_std=minibatch["log_std"], kl_coef=kl_coef,
             )
 
-            # Phase 8: backward into the flat gradient buffer (every .grad is overwritten), per-member clipping,
-            # one optimizer step for all members.
+            # Phase 8: backward into the gradient matrix (every .grad is overwritten), per-member clipping,
+            # one optimizer step for the members with samples in this step.
             policy.backward_into_grads(policy_cache, grad_mean, grad_log_std)
             value_fn.backward_into_grads(value_cache, grad_values)
             if max_grad_norm is not None:
                 grad_norm_total.addcmul_(parameters.clip_(max_grad_norm), step_has_samples[step])
-            optimizer.step()
+            parameters.step(optimizer, step_members[step])
 
             # Phase 9: accumulate sample-weighted diagnostics (each a member mean, 0 without samples).
             totals.addcmul_(torch.stack([diagnostics[name] for name in names]), step_counts[step])

@@ -11,8 +11,13 @@ Presets:
   time-limit end bootstraps from the final observation's value (`bootstrap_truncation=True`); the released code
   treated it as terminal, which `--no-bootstrap-truncation` reproduces.
 - `fast`: CleanRL-style small-budget settings for 1-5M steps on a laptop (REFERENCE 2, last paragraph): 2048
-  samples per iteration, 32 minibatches of 64, 10 epochs. Measured on Hopper, these reach about twice the 1M-step
-  return of 8192-sample iterations with minibatch 1024, at a higher update cost per sample (BENCHMARKS.md).
+  samples per iteration, minibatches of 64 (32 of them for the agent), 10 epochs. Measured on Hopper, these
+  reach about twice the 1M-step return of 8192-sample iterations with minibatch 1024, at a higher update cost
+  per sample (BENCHMARKS.md).
+
+Minibatch sizes are per policy, as RLlib trains each policy of a multi-agent run on its own batch: adversary k
+splits the samples of its own episodes into minibatches of `minibatch_size`, so with n adversaries each takes
+about 1/n of the agent's optimizer steps.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ class PPOConfig:
     gamma: float = 0.99
     gae_lambda: float = 0.95
     epochs: int = 10
-    num_minibatches: int = 8
+    minibatch_size: int = 64  # per member: each policy splits its own samples into minibatches this size
     clip_coef: float = 0.2
     vf_clip: float | None = None
     vf_coef: float = 0.5
@@ -59,7 +64,7 @@ class PPOConfig:
             (0 < self.gamma <= 1, f"gamma must be in (0, 1], got {self.gamma}"),
             (0 <= self.gae_lambda <= 1, f"gae_lambda must be in [0, 1], got {self.gae_lambda}"),
             (self.epochs >= 1, f"epochs must be >= 1, got {self.epochs}"),
-            (self.num_minibatches >= 1, f"num_minibatches must be >= 1, got {self.num_minibatches}"),
+            (self.minibatch_size >= 1, f"minibatch_size must be >= 1, got {self.minibatch_size}"),
             (self.clip_coef > 0, f"clip_coef must be > 0, got {self.clip_coef}"),
             (self.init in ("orthogonal", "xavier"), f"init must be orthogonal or xavier, got {self.init!r}"),
             (self.log_std_mode in ("state_independent", "network"),
@@ -163,6 +168,11 @@ class TrainConfig:
 
 def config_from_dict(data: dict) -> TrainConfig:
     """Inverse of `TrainConfig.to_dict` (derived keys are dropped); raises ValueError on a malformed config."""
+    for learner in ("agent", "adversary"):
+        if isinstance(data.get(learner), dict) and "num_minibatches" in data[learner]:
+            raise ValueError(f"this run's config.json is from an older rap whose {learner} split its batch into "
+                             "num_minibatches parts (now minibatch_size per member); retrain the run with this "
+                             "version")
     try:
         known = {f.name for f in dataclasses.fields(TrainConfig)}
         values = {k: v for k, v in data.items() if k in known}
@@ -187,7 +197,7 @@ def _paper_ppo(robot: str, num_adversaries: int, domain_randomization: bool,
     return PPOConfig(
         learning_rate=learning_rate, anneal_lr=False,
         gamma=0.99 if cheetah else 0.995, gae_lambda=gae_lambda,
-        epochs=10, num_minibatches=100000 // 640,  # SGD minibatch 640 of 100k samples (REFERENCE 2)
+        epochs=10, minibatch_size=640,  # SGD minibatch 640 per policy, each on its own samples (REFERENCE 2)
         clip_coef=0.2 if cheetah else 0.3, vf_clip=100.0, vf_coef=0.5 if cheetah else 1.0, ent_coef=0.0,
         kl_coef=1.0 if cheetah else 0.2, kl_target=0.01, max_grad_norm=0.5 if cheetah else None,
         hidden_sizes=(64, 64), init="xavier", log_std_mode="network", initial_log_std=0.0, adam_eps=1e-8,
@@ -211,8 +221,9 @@ def make_config(robot: str, *, num_adversaries: int = 0, total_steps: int = 1_00
                     checkpoint_every=1)
     else:
         # CleanRL's MuJoCo PPO (2048 samples per iteration, minibatch 64, 10 epochs, lr 3e-4 annealed, value
-        # clipping 0.2 on normalised rewards), spread over 32 envs so that the physics runs batched
-        ppo = PPOConfig(num_minibatches=32, vf_clip=0.2)
+        # clipping 0.2 on normalised rewards), spread over 32 envs so that the physics runs batched; each
+        # adversary takes minibatches of 64 of its own samples, as the paper's RLlib did at its own size
+        ppo = PPOConfig(minibatch_size=64, vf_clip=0.2)
         base = dict(num_envs=32, rollout_len=64, agent=ppo, adversary=ppo, normalize_rewards=True,
                     checkpoint_every=20)
     base.update(common)

@@ -39,9 +39,9 @@ class Learner:
                                                initial_log_std=config.initial_log_std)
         self.value = PopulationValue(num_members, obs_dim, config.hidden_sizes, init=config.init)
         self.normalizer = RunningMeanStd(num_members, obs_dim)
-        # every weight becomes a view of one flat tensor, which one fused Adam steps (rap.ppo.PopulationParameters)
+        # every weight becomes a view of one [P, S] matrix; Adam steps its P member rows, each with its own state
         self.parameters = PopulationParameters([*self.policy.parameters(), *self.value.parameters()], num_members)
-        self.optimizer = torch.optim.Adam([self.parameters.flat], lr=config.learning_rate, eps=config.adam_eps,
+        self.optimizer = torch.optim.Adam(self.parameters.members, lr=config.learning_rate, eps=config.adam_eps,
                                           fused=True)
         self.kl_coef = (torch.full((num_members,), float(config.kl_coef)) if config.kl_coef is not None else None)
         self.generator = torch.Generator().manual_seed(seed + 1)
@@ -85,7 +85,7 @@ class Learner:
         """One PPO update on flat samples (see `rap.ppo.ppo_update`); adapts the KL coefficient afterwards."""
         c = self.config
         diagnostics = ppo_update(self.policy, self.value, self.parameters, self.optimizer, batch, num_members=self.num_members,
-                                 epochs=c.epochs, num_minibatches=c.num_minibatches, clip_coef=c.clip_coef,
+                                 epochs=c.epochs, minibatch_size=c.minibatch_size, clip_coef=c.clip_coef,
                                  vf_clip=c.vf_clip, vf_coef=c.vf_coef, ent_coef=c.ent_coef, kl_coef=self.kl_coef,
                                  max_grad_norm=c.max_grad_norm, generator=self.generator)
         if self.kl_coef is not None:
