@@ -14,7 +14,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from rap.train.config import PAPER_LAMBDA_LR, make_config
+from rap.train.config import PAPER_LAMBDA_LR, config_from_dict, make_config
 from rap.train.loop import Trainer
 from rap.train.run import read_metrics, start_run
 
@@ -36,6 +36,15 @@ def test_methods_are_presets_of_one_loop():
     assert tiny_config(num_adversaries=0, domain_randomization=True).method == "dr"
     with pytest.raises(ValueError, match="domain randomization is a baseline without adversaries"):
         tiny_config(num_adversaries=2, domain_randomization=True)
+
+
+def test_config_round_trips_and_an_older_minibatch_schema_is_refused():
+    config = tiny_config(num_adversaries=3)
+    assert config_from_dict(json.loads(config.to_json())).to_dict() == config.to_dict()
+    legacy = json.loads(config.to_json())
+    legacy["adversary"]["num_minibatches"] = legacy["adversary"].pop("minibatch_size")
+    with pytest.raises(ValueError, match="older rap whose adversary split its batch into num_minibatches"):
+        config_from_dict(legacy)
 
 
 def test_paper_preset_follows_reference_2():
