@@ -196,3 +196,26 @@ def test_constructor_rejects_bad_arguments():
         PopulationGaussianPolicy(2, 3, 1, log_std_mode="learned")
     with pytest.raises(ValueError, match=r"\[P=2, B, in_dim=3\]"):
         PopulationMLP(2, 3, 1)(torch.zeros(3, 4, 3))
+
+
+@pytest.mark.parametrize("activation", ["tanh", "relu"])
+def test_hand_written_backward_equals_autograd(activation):
+    torch.manual_seed(3)
+    population = PopulationMLP(NUM_MEMBERS, IN_DIM, OUT_DIM, HIDDEN_SIZES, activation=activation)
+    x = torch.randn(NUM_MEMBERS, 7, IN_DIM)
+    grad_out = torch.randn(NUM_MEMBERS, 7, OUT_DIM)
+    expected = torch.autograd.grad((population(x) * grad_out).sum(), list(population.parameters()))
+    with torch.no_grad():
+        out, layer_inputs = population.forward_cached(x)
+        torch.testing.assert_close(out, population(x))
+        population.backward_into_grads(layer_inputs, grad_out)
+    for param, grad in zip(population.parameters(), expected):
+        torch.testing.assert_close(param.grad, grad)
+    # a second call overwrites the gradients (no accumulation), also through existing strided .grad views
+    for param in population.parameters():
+        param.grad = torch.full((param.shape[0] * 2, *param.shape[1:]), 7.0)[::2]
+    with torch.no_grad():
+        population.backward_into_grads(layer_inputs, grad_out)
+    for param, grad in zip(population.parameters(), expected):
+        assert not param.grad.is_contiguous()
+        torch.testing.assert_close(param.grad, grad)

@@ -7,7 +7,14 @@ import pytest
 import torch
 from torch import nn
 
-from rap.nets import PopulationGaussianPolicy, PopulationMLP, PopulationValue, gaussian_entropy, gaussian_kl
+from rap.nets import (
+    PopulationGaussianPolicy,
+    PopulationMLP,
+    PopulationValue,
+    gaussian_entropy,
+    gaussian_kl,
+    gaussian_log_prob,
+)
 from rap.ppo import (
     BATCH_KEYS,
     clip_grad_norm_per_member,
@@ -18,7 +25,7 @@ from rap.ppo import (
     update_kl_coef,
 )
 from rap.ppo.grad_clip import PopulationParameters
-from rap.ppo.losses import member_weights, stacked_ppo_losses
+from rap.ppo.losses import member_weights, stacked_ppo_loss_gradients, stacked_ppo_losses
 from rap.ppo.update import _minibatch_layout
 
 torch.set_num_threads(1)
@@ -467,3 +474,57 @@ def test_ppo_update_reports_nan_for_what_it_does_not_compute():
     assert torch.isnan(diagnostics["kl"]).all() and torch.isnan(diagnostics["grad_norm"]).all()
     for name in ("loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl"):
         assert torch.isfinite(diagnostics[name][0]) and torch.isnan(diagnostics[name][1])
+
+
+# ---- The hand-derived gradients of the update, pinned to autograd. ----
+
+
+@pytest.mark.parametrize("log_std_mode", ["state_independent", "network"])
+@pytest.mark.parametrize("vf_clip, ent_coef, with_kl", [(None, 0.0, False), (0.3, 0.01, True), (100.0, 0.0, True)])
+def test_hand_derived_gradients_equal_autograd(log_std_mode, vf_clip, ent_coef, with_kl):
+    torch.manual_seed(9)
+    num_members, width = 3, 6
+    policy = PopulationGaussianPolicy(num_members, OBS_DIM, ACT_DIM, (8, 5), log_std_mode=log_std_mode,
+                                      out_gain=1.0, init="xavier")
+    value_fn = PopulationValue(num_members, OBS_DIM, (8, 5))
+    obs = torch.randn(num_members, width, OBS_DIM)
+    with torch.no_grad():  # behaviour data near the current policy, so ratios fall on both sides of the clip
+        mean, log_std = policy.distribution_params(obs)
+        old_mean = mean + 0.3 * torch.randn_like(mean)
+        old_log_std = log_std + 0.2 * torch.randn_like(log_std)
+        actions = old_mean + old_log_std.exp() * torch.randn_like(old_mean)
+        old_log_prob = gaussian_log_prob(mean, log_std, actions) + 0.5 * torch.randn(num_members, width)
+        old_values = value_fn(obs) + 0.5 * torch.randn(num_members, width)
+    advantages, returns = torch.randn(num_members, width), torch.randn(num_members, width)
+    mask = torch.tensor([[True] * 6, [True] * 4 + [False] * 2, [True] + [False] * 5])  # member 2: one sample
+    weights = member_weights(mask)
+    kl_coef = torch.tensor([0.2, 0.5, 1.0]) if with_kl else None
+    settings = dict(weights=weights, clip_coef=0.2, vf_clip=vf_clip, vf_coef=0.5, ent_coef=ent_coef, kl_coef=kl_coef)
+    params = [*policy.parameters(), *value_fn.parameters()]
+
+    # reference: the autograd loss
+    new_mean, new_log_std = policy.distribution_params(obs)
+    new_values = value_fn(obs)
+    losses, diagnostics = stacked_ppo_losses(
+        gaussian_log_prob(new_mean, new_log_std, actions), old_log_prob, advantages, new_values, old_values,
+        returns, entropy=gaussian_entropy(new_log_std),
+        kl=gaussian_kl(old_mean, old_log_std, new_mean, new_log_std) if with_kl else None, **settings)
+    expected = torch.autograd.grad(losses.sum(), params)
+
+    # the update's path: hand-derived loss gradients, hand-written backward
+    with torch.no_grad():
+        new_mean, new_log_std, policy_cache = policy.distribution_params_cached(obs)
+        new_values, value_cache = value_fn.forward_cached(obs)
+        hand_losses, hand_diagnostics, (grad_mean, grad_log_std, grad_values) = stacked_ppo_loss_gradients(
+            new_mean, new_log_std, actions, old_log_prob, advantages, new_values, old_values, returns,
+            old_mean=old_mean, old_log_std=old_log_std, **settings)
+        policy.backward_into_grads(policy_cache, grad_mean, grad_log_std)
+        value_fn.backward_into_grads(value_cache, grad_values)
+
+    torch.testing.assert_close(hand_losses, losses.detach())
+    for name, value in diagnostics.items():
+        torch.testing.assert_close(hand_diagnostics[name], value)
+    for param, grad in zip(params, expected):
+        torch.testing.assert_close(param.grad, grad, atol=1e-6, rtol=1e-5)
+    clipped_share = (diagnostics["clip_fraction"][:2] * mask[:2].sum(1)).sum() / mask[:2].sum()
+    assert 0 < clipped_share < 1  # both branches of the clipped surrogate were exercised
