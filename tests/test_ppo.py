@@ -24,7 +24,7 @@ from rap.ppo import (
     ppo_update,
     update_kl_coef,
 )
-from rap.ppo.grad_clip import PopulationParameters
+from rap.ppo.members import PopulationParameters
 from rap.ppo.losses import member_weights, stacked_ppo_loss_gradients, stacked_ppo_losses
 from rap.ppo.update import _minibatch_layout
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 
 from rap.nets import PopulationGaussianPolicy, PopulationValue
-from rap.ppo.grad_clip import PopulationParameters
+from rap.ppo.members import PopulationParameters
 from rap.ppo.losses import DIAGNOSTICS, member_mean, member_weights, stacked_ppo_loss_gradients
 
 BATCH_KEYS = ("obs", "actions", "log_probs", "advantages", "returns", "values", "member_index", "mean", "log_std")

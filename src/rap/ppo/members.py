@@ -1,4 +1,8 @@
-"""Gradient-norm clipping per population member (DESIGN decision 2: members stay independent)."""
+"""Per-member gradient norms, clipping and optimizer steps (DESIGN decision 2: members stay independent).
+
+`PopulationParameters` holds a population's weights and gradients member-major, so that each is one op;
+`per_member_grad_norm` and `clip_grad_norm_per_member` are the plain per-parameter reference.
+"""
 
 from __future__ import annotations
 
