@@ -205,7 +205,7 @@ def make_member_data(
     }
 
 
-def flat_adam(policy, value_fn, **adam_kwargs) -> tuple[PopulationParameters, torch.optim.Adam]:
+def member_adam(policy, value_fn, **adam_kwargs) -> tuple[PopulationParameters, torch.optim.Adam]:
     """The policy's and value function's parameters in member rows, and an Adam stepping them (as a Learner)."""
     parameters = PopulationParameters([*policy.parameters(), *value_fn.parameters()], policy.num_members)
     return parameters, torch.optim.Adam(parameters.members, **adam_kwargs)
@@ -215,7 +215,7 @@ def run_update(member_0_samples: int, member_0_seed: int) -> tuple[PopulationGau
     torch.manual_seed(0)
     policy = PopulationGaussianPolicy(NUM_MEMBERS, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
     value_fn = PopulationValue(NUM_MEMBERS, OBS_DIM, (8, 8))
-    parameters, optimizer = flat_adam(policy, value_fn, lr=1e-2)
+    parameters, optimizer = member_adam(policy, value_fn, lr=1e-2)
     # Member 2 has no advantage signal.
     parts = [
         make_member_data(policy, 0, member_0_samples, member_0_seed),
@@ -294,10 +294,10 @@ def test_member_with_fewer_minibatches_trains_as_its_own_learner():
     settings = dict(epochs=3, minibatch_size=6, clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01,
                     max_grad_norm=0.5)
 
-    diagnostics = ppo_update(policy, value_fn, *flat_adam(policy, value_fn, lr=1e-2), batch, num_members=2,
+    diagnostics = ppo_update(policy, value_fn, *member_adam(policy, value_fn, lr=1e-2), batch, num_members=2,
                              kl_coef=torch.tensor([0.2, 0.2]), generator=torch.Generator().manual_seed(1),
                              **settings)
-    alone_diagnostics = ppo_update(alone_policy, alone_value_fn, *flat_adam(alone_policy, alone_value_fn, lr=1e-2),
+    alone_diagnostics = ppo_update(alone_policy, alone_value_fn, *member_adam(alone_policy, alone_value_fn, lr=1e-2),
                                    member_0, num_members=1, kl_coef=torch.tensor([0.2]),
                                    generator=torch.Generator().manual_seed(2), **settings)
 
@@ -316,7 +316,7 @@ def test_ppo_update_rejects_an_incomplete_batch():
     del batch["mean"]
     with pytest.raises(ValueError, match="missing \\['mean'\\]"):
         ppo_update(
-            policy, value_fn, *flat_adam(policy, value_fn), batch, num_members=1, epochs=1,
+            policy, value_fn, *member_adam(policy, value_fn), batch, num_members=1, epochs=1,
             minibatch_size=4, clip_coef=0.2, vf_clip=None, vf_coef=1.0, ent_coef=0.0, kl_coef=None,
             max_grad_norm=None, generator=torch.Generator(),
         )
@@ -430,7 +430,7 @@ def test_ppo_update_is_one_plain_ppo_step_with_one_minibatch():
     kl_coef = torch.tensor([0.2, 0.5])
     settings = dict(clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01, kl_coef=kl_coef)
 
-    parameters, optimizer = flat_adam(policy, value_fn, lr=1e-2, fused=True)
+    parameters, optimizer = member_adam(policy, value_fn, lr=1e-2, fused=True)
     diagnostics = ppo_update(policy, value_fn, parameters, optimizer, batch, num_members=2, epochs=1, minibatch_size=9,
                              max_grad_norm=0.5, generator=torch.Generator().manual_seed(0), **settings)
 
@@ -466,7 +466,7 @@ def test_ppo_update_reports_nan_for_what_it_does_not_compute():
     value_fn = PopulationValue(2, OBS_DIM, (8, 8))
     batch = make_member_data(policy, 0, 12, seed=3)  # member 1 has no samples
     diagnostics = ppo_update(
-        policy, value_fn, *flat_adam(policy, value_fn, lr=1e-3), batch, num_members=2, epochs=2, minibatch_size=3, clip_coef=0.2,
+        policy, value_fn, *member_adam(policy, value_fn, lr=1e-3), batch, num_members=2, epochs=2, minibatch_size=3, clip_coef=0.2,
         vf_clip=None, vf_coef=0.5, ent_coef=0.0, kl_coef=None, max_grad_norm=None, generator=torch.Generator(),
     )
     assert set(diagnostics) == {"loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl", "kl",

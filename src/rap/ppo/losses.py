@@ -5,7 +5,7 @@ so a member's gradient is exactly the gradient of its own loss, whatever the oth
 
 Three functions of the same loss:
 
-- stacked (``stacked_ppo_losses``, what ``ppo_update`` uses): every per-sample input is ``[P, M]``, member p's
+- stacked (``stacked_ppo_losses``, the autograd reference): every per-sample input is ``[P, M]``, member p's
   samples in row p, padded to the widest member; ``weights`` ``[P, M]`` (``member_weights``) holds
   ``1 / n_p`` on member p's ``n_p`` real slots and 0 on padding, so a member's mean is one weighted sum over M;
 - flat (``ppo_losses``): every per-sample input is ``[B]`` with ``member_index`` ``[B]``; it lays the samples out
@@ -207,12 +207,13 @@ def stacked_ppo_loss_gradients(
         # KL(old || new) = sum(log_std - old_log_std + (old_var + (old_mean - mean)^2) / (2 var) - 1/2)
         var_ratio = torch.exp(2.0 * (old_log_std - new_log_std))
         mean_gap = new_mean - old_mean
-        mean_term = mean_gap**2 * inv_std**2
+        inv_var = inv_std**2
+        mean_term = mean_gap**2 * inv_var
         kl = (new_log_std - old_log_std + 0.5 * (var_ratio + mean_term - 1.0)).sum(-1)
         mean_kl = (kl * weights).sum(-1)
         losses = losses + kl_coef * mean_kl
         kl_weights = (kl_coef[:, None] * weights)[..., None]  # [P, M, 1]
-        grad_mean = grad_mean + kl_weights * mean_gap * inv_std**2
+        grad_mean = grad_mean + kl_weights * mean_gap * inv_var
         grad_log_std = grad_log_std + kl_weights * (1.0 - var_ratio - mean_term)
 
     ratio_change = ratio - 1.0

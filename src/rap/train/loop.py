@@ -231,7 +231,8 @@ class Trainer:
         # phase 3: update
         tick = time.perf_counter()
         # one after the other: the updates' many small ops each take the GIL, so updating the two learners on
-        # two threads was measured slower than in turn (0.70 s against 0.54 s an iteration, RAP-3 Hopper)
+        # two threads was measured slower than in turn (0.70 s against 0.54 s for both updates of a RAP-3
+        # Hopper iteration, timed in-process when the threaded version was replaced; BENCHMARKS.md)
         agent_stats = self.agent.update(agent_batch) if learning_agent else None
         adversary_stats = self.adversaries.update(adversary_batch) if adversary_batch is not None else None
         update_seconds = time.perf_counter() - tick
