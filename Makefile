@@ -1,10 +1,8 @@
-# Everything runs in a project virtual environment, .venv, that `make setup` creates.
-# torch is installed first and pinned to its CPU build, so that the project's own requirement (torch>=2.4) is
-# already satisfied and never pulls a multi-GB CUDA build.
+# Everything runs in a project virtual environment, .venv, that `make setup` creates. The learning core is JAX
+# (CPU wheel from the registry), so the install pulls no CUDA packages (BENCHMARKS.md: install size).
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
-TORCH  ?= torch==2.13.0
 
 .PHONY: setup demo test bench clean
 
@@ -13,12 +11,11 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet $(TORCH)
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# the main job at a small default scale: train RAP with 3 adversaries on Hopper for 200k steps (a few minutes
-# on 2 cores) and export its policies; a second `make demo` finds the finished run and only re-evaluates it
+# the main job at a small default scale: train RAP with 3 adversaries on Hopper for 200k steps (well under a
+# minute on 2 cores) and export its policies; a second `make demo` finds the finished run and only re-exports it
 DEMO_DIR ?= runs/demo-hopper-rap3
 demo: setup
 	if [ -d $(DEMO_DIR) ]; then $(VENV)/bin/rap train --resume $(DEMO_DIR); \

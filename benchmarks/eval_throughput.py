@@ -24,19 +24,18 @@ import time
 
 import gymnasium as gym
 import numpy as np
-import torch
 
 from rap.envs import apply_dynamics, validation_grid
 from rap.envs.robots import get_robot, nominal_model
 from rap.eval import OnnxPolicy, SuiteOptions, run_suite, target_from_onnx
-from rap.nets import PopulationGaussianPolicy, RunningMeanStd
+from rap.nets import PolicySpec, init_population_policy
 from rap.nets.export import export_member_onnx
 
 
 def random_policy(path: str, obs_dim: int, action_dim: int, seed: int) -> str:
-    torch.manual_seed(seed)
-    policy = PopulationGaussianPolicy(1, obs_dim, action_dim, init="xavier", out_gain=0.3)
-    export_member_onnx(policy, RunningMeanStd(1, obs_dim), 0, path, action_bound=1.0)
+    spec = PolicySpec(obs_dim, action_dim)
+    params = init_population_policy(spec, 1, np.random.default_rng(seed), init="xavier", out_gain=0.3)
+    export_member_onnx(spec, params, 0, np.zeros(obs_dim), np.ones(obs_dim), path, action_bound=1.0)
     return path
 
 
@@ -78,7 +77,6 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="physics threads of the batch")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    torch.set_num_threads(1)
 
     robot = get_robot("hopper")
     grid = validation_grid(robot)

@@ -1,14 +1,19 @@
 """Training throughput, updates included, against the physics-only rate of the same batch, in one process.
 
-1. Hopper, RAP with 3 adversaries, `fast` preset: env steps per second of whole training iterations
-   (rollout with the agent and adversary policies, GAE, the agent's and the population's PPO updates), against
-   `mujoco.rollout` stepping the same number of envs on the same threads (benchmarks/physics_baseline.py).
+1. Hopper, RAP with 3 adversaries, `fast` preset (32 envs x 64 steps per iteration): env steps per second of
+   whole training iterations (the compiled rollout step for the agent and the adversaries, GAE, both PPO
+   updates at once), against `mujoco.rollout` stepping the same number of envs on the same threads
+   (benchmarks/physics_baseline.py).
 2. The wall time of n = 11 adversaries against n = 1 for the same number of steps: the population is a tensor
    axis, so RAP-11 should cost about what RAP-1 costs (DESIGN decision 2).
+3. With `--paper`: the same ratio for the `paper` preset (100 envs x 1000 steps = 100k samples per iteration).
+4. With `--full-run`: the wall time of a whole `rap train` of RAP-3 Hopper, `fast` preset, 1M env steps,
+   compilation, checkpoints and export included (`rap.train.start_run` into a temporary folder).
 
-Runs are interleaved and the medians reported, so that load on a shared machine hits every variant alike.
+Runs are interleaved and the medians reported, so that load on a shared machine hits every variant alike; each
+timed trainer first runs one warm-up iteration (compilation, first-touch allocations).
 
-    python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases]
+    python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases] [--paper] [--full-run]
 
 `--phases` also prints where an iteration's time goes for n = 1 and n = 11 (rollout, physics within it, update),
 from the timing columns `Trainer.iterate` writes into metrics.csv.
@@ -18,41 +23,35 @@ from __future__ import annotations
 
 import argparse
 import platform
+import tempfile
 import time
 
+import jax
 import numpy as np
-import torch
 
 from rap.train.config import make_config
 from rap.train.loop import Trainer
+from rap.train.run import start_run
 
 from physics_baseline import time_rollout
 
 
-def time_training(num_adversaries: int, iterations: int) -> tuple[float, float]:
-    """(env steps per second, wall seconds) over `iterations` iterations after one warm-up iteration."""
-    trainer = Trainer(make_config("hopper", num_adversaries=num_adversaries, preset="fast",
-                                  total_steps=10**7, seed=0))
-    trainer.iterate()  # warm-up: first-touch allocations, thread pools
-    start = time.perf_counter()
-    for _ in range(iterations):
-        trainer.iterate()
-    elapsed = time.perf_counter() - start
-    trainer.sim.close()
-    return iterations * trainer.config.samples_per_iteration / elapsed, elapsed
-
-
-def phase_seconds(num_adversaries: int, iterations: int) -> dict[str, float]:
-    """Mean rollout, physics, update and whole-iteration seconds over `iterations` iterations after a warm-up."""
-    trainer = Trainer(make_config("hopper", num_adversaries=num_adversaries, preset="fast",
-                                  total_steps=10**7, seed=0))
+def time_training(num_adversaries: int, iterations: int, preset: str = "fast") -> tuple[float, float, list[dict]]:
+    """(env steps per second, wall seconds, metrics rows) over `iterations` iterations after one warm-up."""
+    trainer = Trainer(make_config("hopper", num_adversaries=num_adversaries, preset=preset, total_steps=10**9,
+                                  seed=0))
     trainer.iterate()
+    start = time.perf_counter()
     rows = [trainer.iterate() for _ in range(iterations)]
-    trainer.sim.close()
-    phases = {name: float(np.mean([row[f"{name}_seconds"] for row in rows]))
-              for name in ("rollout", "physics", "update")}
-    phases["iteration"] = float(np.mean([trainer.config.samples_per_iteration / row["steps_per_second"]
-                                         for row in rows]))
+    elapsed = time.perf_counter() - start
+    trainer.close()
+    return iterations * trainer.config.samples_per_iteration / elapsed, elapsed, rows
+
+
+def phases_of(rows: list[dict], samples_per_iteration: int) -> dict[str, float]:
+    phases = {name: float(np.mean([row[f"{name}_seconds"] for row in rows])) for name in ("rollout", "physics",
+                                                                                          "update")}
+    phases["iteration"] = float(np.mean([samples_per_iteration / row["steps_per_second"] for row in rows]))
     return phases
 
 
@@ -61,30 +60,56 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--phases", action="store_true", help="also print the per-phase breakdown, n = 1 and 11")
+    parser.add_argument("--paper", action="store_true", help="also measure the paper preset (slow: 100k/iteration)")
+    parser.add_argument("--full-run", action="store_true", help="also time a whole 1M-step RAP-3 fast run")
     args = parser.parse_args()
     config = make_config("hopper", num_adversaries=3, preset="fast")
     print(f"# train_throughput: hopper, fast preset: {config.num_envs} envs x {config.rollout_len} steps = "
           f"{config.samples_per_iteration} samples/iteration, {config.agent.epochs} epochs x "
-          f"minibatch {config.agent.minibatch_size}, {config.physics_threads} physics threads, "
-          f"{config.torch_threads} torch thread(s) per learner; {args.iterations} iterations x {args.repeats} "
-          f"interleaved repeats (medians); {platform.machine()}, torch {torch.__version__}")
+          f"minibatch {config.agent.minibatch_size}, {config.physics_threads} physics threads; "
+          f"{args.iterations} iterations x {args.repeats} interleaved repeats (medians); {platform.machine()}, "
+          f"jax {jax.__version__}")
     rates = {"rap3": [], "physics": []}
     walls = {1: [], 11: []}
+    rows = {1: [], 11: []}
     for _ in range(args.repeats):
         rates["rap3"].append(time_training(3, args.iterations)[0])
         rates["physics"].append(time_rollout("hopper", config.num_envs, config.physics_threads, 300))
         for n in (1, 11):
-            walls[n].append(time_training(n, args.iterations)[1])
+            _, wall, n_rows = time_training(n, args.iterations)
+            walls[n].append(wall)
+            rows[n].extend(n_rows)
     rap3, physics = np.median(rates["rap3"]), np.median(rates["physics"])
     wall1, wall11 = np.median(walls[1]), np.median(walls[11])
-    print(f"RAP-3 training: {rap3:,.0f} env steps/s; physics only (mujoco.rollout, same batch): {physics:,.0f}; "
-          f"ratio {rap3 / physics:.2f}")
+    print(f"fast RAP-3 training: {rap3:,.0f} env steps/s; physics only (mujoco.rollout, same batch): "
+          f"{physics:,.0f}; ratio {rap3 / physics:.2f}")
     print(f"wall time for {args.iterations} iterations: n=1 {wall1:.2f} s, n=11 {wall11:.2f} s; "
           f"ratio n=11/n=1 {wall11 / wall1:.2f}")
     if args.phases:
         for n in (1, 11):
-            phases = phase_seconds(n, args.iterations)
+            phases = phases_of(rows[n], config.samples_per_iteration)
             print(f"phases, n={n}: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
+    if args.paper:
+        paper = make_config("hopper", num_adversaries=3, preset="paper")
+        paper_rates, paper_physics, paper_rows = [], [], []
+        for _ in range(args.repeats):
+            rate, _, p_rows = time_training(3, max(1, args.iterations // 2), preset="paper")
+            paper_rates.append(rate)
+            paper_rows.extend(p_rows)
+            paper_physics.append(time_rollout("hopper", paper.num_envs, paper.physics_threads, 100))
+        rate, physics = np.median(paper_rates), np.median(paper_physics)
+        print(f"paper RAP-3 training ({paper.num_envs} envs x {paper.rollout_len} steps): {rate:,.0f} env steps/s; "
+              f"physics only: {physics:,.0f}; ratio {rate / physics:.2f}")
+        phases = phases_of(paper_rows, paper.samples_per_iteration)
+        print("phases, paper n=3: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
+    if args.full_run:
+        run_config = make_config("hopper", num_adversaries=3, preset="fast", total_steps=1_000_000, seed=0)
+        with tempfile.TemporaryDirectory() as folder:
+            start = time.perf_counter()
+            start_run(run_config, f"{folder}/run", progress=False)
+            wall = time.perf_counter() - start
+        print(f"full run: rap train hopper RAP-3 fast, {run_config.num_iterations * run_config.samples_per_iteration:,} "
+              f"env steps: {wall:.1f} s wall, compilation and export included")
 
 
 if __name__ == "__main__":

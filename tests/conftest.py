@@ -1,4 +1,12 @@
 import os
 
-# Tests share two cores with each other's threads: one torch thread keeps timings sane and results repeatable.
+# Tests share two cores with each other's threads: one BLAS thread keeps timings sane and results repeatable.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+# One JAX compilation cache for the whole session (this process and every CLI subprocess it starts): the tests
+# build many tiny trainers of the same shapes. A fresh folder per session, so a run never depends on a cache left
+# by an earlier one.
+if "RAP_JAX_CACHE_DIR" not in os.environ:
+    import tempfile
+
+    os.environ["RAP_JAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="rap-test-jax-cache-")

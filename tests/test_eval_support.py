@@ -5,13 +5,10 @@ import json
 import os
 
 import numpy as np
-import torch
 
 from rap.envs import get_robot
-from rap.nets import PopulationGaussianPolicy, RunningMeanStd
+from rap.nets import PolicySpec, init_population_policy
 from rap.nets.export import export_member_onnx
-
-torch.set_num_threads(1)  # two cores shared with other work (REFERENCE 6: threads compete)
 
 HOPPER_OBS_DIM = 11 + 3  # Hopper-v5's observation and the previous perturbed action
 
@@ -24,16 +21,13 @@ def export_policy(path, obs_dim=HOPPER_OBS_DIM, action_dim=3, *, seed=0, gain=1.
     clip(constant, -action_bound, action_bound) whatever the observation. Otherwise Xavier weights with the
     last layer's gain `gain`, drawn from `seed`.
     """
-    torch.manual_seed(seed)
-    policy = PopulationGaussianPolicy(1, obs_dim, action_dim, init="xavier", out_gain=gain, initial_log_std=log_std)
+    spec = PolicySpec(obs_dim, action_dim, initial_log_std=log_std)
+    params = init_population_policy(spec, 1, np.random.default_rng(seed), init="xavier", out_gain=gain)
     if constant is not None:
-        with torch.no_grad():
-            for weight in policy.net.weights:
-                weight.zero_()
-            for bias in policy.net.biases:
-                bias.zero_()
-            policy.net.biases[-1][0, 0, :] = torch.as_tensor(constant, dtype=torch.float32)
-    export_member_onnx(policy, RunningMeanStd(1, obs_dim), 0, str(path), action_bound=action_bound)
+        params["net"] = {"weights": tuple(np.zeros_like(w) for w in params["net"]["weights"]),
+                         "biases": tuple(np.zeros_like(b) for b in params["net"]["biases"])}
+        params["net"]["biases"][-1][0, :] = np.asarray(constant, dtype=np.float32)
+    export_member_onnx(spec, params, 0, np.zeros(obs_dim), np.ones(obs_dim), str(path), action_bound=action_bound)
     return str(path)
 
 

@@ -260,7 +260,7 @@ def test_tiny_study_on_a_ray_cluster_gives_the_same_results(local_study, ray_clu
 
 # ------------------------------------------------------------------------------------------ interruption
 def test_a_killed_study_rerun_skips_finished_runs_and_completes_the_rest(tmp_path):
-    iterations = 10
+    iterations = 40  # a wide window for the kill: a cached compile makes a tiny iteration ~20 ms
     study_file = write_study(tmp_path / "kill.json", methods=["ppo"], swap_methods=[],
                              total_steps=4 * 16 * iterations, train_overrides={**TINY_TRAINING, "checkpoint_every": 2})
     study_dir = tmp_path / "study"

@@ -27,15 +27,17 @@ ALLOWED = {
     "cli": set(LAYERS),
 }
 FORBIDDEN = {
-    "util": {"torch", "mujoco", "gymnasium"},
-    "envs": {"torch"},
-    "sim": {"torch"},
+    "util": {"jax", "optax", "mujoco", "gymnasium"},
+    "envs": {"jax", "optax"},
+    "sim": {"jax", "optax"},
     "nets": {"gymnasium", "mujoco"},
     "ppo": {"gymnasium", "mujoco"},
     "train": {"ray"},
     "eval": {"ray"},
-    "report": {"torch", "mujoco"},
+    "report": {"jax", "optax", "mujoco"},
 }
+# the learning core is JAX: nothing in the package may need PyTorch (a plain install must not pull CUDA)
+EVERYWHERE = {"torch"}
 # eval may use the training layer's checkpoints and exported policies, never its PPO internals
 FORBIDDEN_MODULES = {"eval": {"rap.ppo"}}
 
@@ -61,7 +63,7 @@ def modules():
 def test_module_respects_layer_rules(layer, path):
     for name in imports_of(path):
         top = name.split(".")[0]
-        assert top not in FORBIDDEN.get(layer, set()), f"{path.name} ({layer}) imports {name}"
+        assert top not in FORBIDDEN.get(layer, set()) | EVERYWHERE, f"{path.name} ({layer}) imports {name}"
         if top == "rap" and name != "rap":
             target = name.split(".")[1]
             assert target in (layer, "util") or target in ALLOWED[layer], f"{path.name} ({layer}) imports {name}"
@@ -74,10 +76,10 @@ def test_every_layer_is_known():
     assert packages == set(LAYERS)
 
 
-def test_import_rap_loads_neither_mujoco_nor_torch():
-    code = "import sys, rap, rap.report; print('mujoco' in sys.modules, 'torch' in sys.modules)"
+def test_import_rap_loads_neither_mujoco_nor_jax():
+    code = "import sys, rap, rap.report; print('mujoco' in sys.modules, 'jax' in sys.modules, 'torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.split() == ["False", "False"]
+    assert out.split() == ["False", "False", "False"]
 
 
 def test_gymnasium_ids_follow_the_robot_table():

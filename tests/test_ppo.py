@@ -1,44 +1,51 @@
-"""PPO pure functions: GAE by hand, time-limit bootstrapping, the clipped loss, per-member clipping and update."""
+"""rap.ppo (JAX): GAE by hand and under a time limit, the per-member loss by hand and against finite differences,
+and the compiled population update: equal to plain per-member Adam steps written out in numpy, members
+independent of each other, each member's minibatch split and shuffle, KL control, no recompilation.
 
-import copy
+(The update's agreement with the previous PyTorch implementation on saved fixtures is tests/ppo_reference_check.py's.)
+"""
+
+import dataclasses
+import json
 import math
+import os
+import subprocess
+import sys
 
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
 import pytest
-import torch
-from torch import nn
+from jax.flatten_util import ravel_pytree
 
-from rap.nets import (
-    PopulationGaussianPolicy,
-    PopulationMLP,
-    PopulationValue,
-    gaussian_entropy,
-    gaussian_kl,
-    gaussian_log_prob,
-)
+from rap.nets import PolicySpec, init_population_policy, init_population_value
 from rap.ppo import (
-    BATCH_KEYS,
-    clip_grad_norm_per_member,
+    DIAGNOSTICS,
+    PPOBatch,
+    PPOHyperParams,
     compute_gae,
-    per_member_grad_norm,
-    ppo_losses,
+    init_ppo_state,
+    member_shuffles,
+    ppo_member_loss,
     ppo_update,
+    ppo_update_with_orders,
     update_kl_coef,
 )
-from rap.ppo.members import PopulationParameters
-from rap.ppo.losses import member_weights, stacked_ppo_loss_gradients, stacked_ppo_losses
-from rap.ppo.update import _minibatch_layout
 
-torch.set_num_threads(1)
+LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+# ---- GAE ----
 
 # Two envs, four steps, gamma 0.5.
 # env 0: truncated at t=1 (final observation's value 10, not the next episode's first value 6), terminated at t=3.
 # env 1: terminated at t=0; the rollout ends mid-episode at t=3 and bootstraps from next_values[3] = 2.
 GAMMA = 0.5
-REWARDS = torch.tensor([[1.0, 1.0], [2.0, 1.0], [3.0, 1.0], [4.0, 1.0]])
-VALUES = torch.tensor([[2.0, 1.0], [4.0, 1.0], [6.0, 1.0], [8.0, 1.0]])
-NEXT_VALUES = torch.tensor([[4.0, 50.0], [10.0, 1.0], [8.0, 1.0], [100.0, 2.0]])
-TERMINATED = torch.tensor([[False, True], [False, False], [False, False], [True, False]])
-TRUNCATED = torch.tensor([[False, False], [True, False], [False, False], [False, False]])
+REWARDS = np.array([[1.0, 1.0], [2.0, 1.0], [3.0, 1.0], [4.0, 1.0]], np.float32)
+VALUES = np.array([[2.0, 1.0], [4.0, 1.0], [6.0, 1.0], [8.0, 1.0]], np.float32)
+NEXT_VALUES = np.array([[4.0, 50.0], [10.0, 1.0], [8.0, 1.0], [100.0, 2.0]], np.float32)
+TERMINATED = np.array([[False, True], [False, False], [False, False], [True, False]])
+TRUNCATED = np.array([[False, False], [True, False], [False, False], [False, False]])
 # deltas, r + 0.5 * (1 - term) * next_value - value:
 #   env 0: 1 + 2 - 2 = 1,  2 + 5 - 4 = 3,  3 + 4 - 6 = 1,  4 + 0 - 8 = -4
 #   env 1: 1 + 0 - 1 = 0,  1 + .5 - 1 = .5,  .5,  1 + 1 - 1 = 1
@@ -54,42 +61,56 @@ EXPECTED_ADVANTAGES = {
 
 @pytest.mark.parametrize("gae_lambda", [0.0, 0.5, 1.0])
 def test_gae_by_hand(gae_lambda):
-    advantages, returns = compute_gae(REWARDS, VALUES, NEXT_VALUES, TERMINATED, TRUNCATED, GAMMA, gae_lambda)
-    expected = torch.tensor(EXPECTED_ADVANTAGES[gae_lambda])
-    torch.testing.assert_close(advantages, expected)
-    torch.testing.assert_close(returns, expected + VALUES)
+    advantages, returns = compute_gae(REWARDS, VALUES, NEXT_VALUES, TERMINATED, TRUNCATED, gamma=GAMMA,
+                                      gae_lambda=gae_lambda)
+    expected = np.array(EXPECTED_ADVANTAGES[gae_lambda], np.float32)
+    assert advantages.dtype == returns.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(advantages), expected, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(returns), expected + VALUES, rtol=1e-6, atol=1e-6)
 
 
 def test_gae_lambda_one_is_the_bootstrapped_discounted_return():
-    _, returns = compute_gae(REWARDS, VALUES, NEXT_VALUES, TERMINATED, TRUNCATED, GAMMA, 1.0)
-    assert returns[0, 0] == 1.0 + 0.5 * 2.0 + 0.25 * 10.0  # truncated at t=1: bootstrap the final value
-    assert returns[1, 1] == 1.0 + 0.5 * 1.0 + 0.25 * 1.0 + 0.125 * 2.0  # rollout end: bootstrap next_values
+    _, returns = compute_gae(REWARDS, VALUES, NEXT_VALUES, TERMINATED, TRUNCATED, gamma=GAMMA, gae_lambda=1.0)
+    assert float(returns[0, 0]) == pytest.approx(1.0 + 0.5 * 2.0 + 0.25 * 10.0)  # truncated at t=1: final value
+    assert float(returns[1, 1]) == pytest.approx(1.0 + 0.5 * 1.0 + 0.25 * 1.0 + 0.125 * 2.0)  # rollout end
+    assert float(returns[0, 1]) == pytest.approx(1.0)  # terminated at t=0: no bootstrap from next_values 50
 
 
 def test_gae_truncation_as_termination_drops_the_bootstrap():
     # The released code's behaviour (REFERENCE 2): pass terminated | truncated as terminated.
-    advantages, _ = compute_gae(REWARDS, VALUES, NEXT_VALUES, TERMINATED | TRUNCATED, TRUNCATED, GAMMA, 0.0)
-    assert advantages[1, 0] == 2.0 - 4.0
+    advantages, _ = compute_gae(REWARDS, VALUES, NEXT_VALUES, TERMINATED | TRUNCATED, TRUNCATED, gamma=GAMMA,
+                                gae_lambda=0.0)
+    assert float(advantages[1, 0]) == pytest.approx(2.0 - 4.0)
+    expected = np.array(EXPECTED_ADVANTAGES[0.0])
+    expected[1, 0] = 2.0 - 4.0
+    np.testing.assert_allclose(np.asarray(advantages), expected, rtol=1e-6)
+
+
+def test_gae_rejects_mismatched_shapes():
+    with pytest.raises(ValueError, match=r"\[T, E\]"):
+        compute_gae(REWARDS, VALUES[:3], NEXT_VALUES, TERMINATED, TRUNCATED, gamma=GAMMA, gae_lambda=0.5)
+    with pytest.raises(ValueError, match=r"\[T, E\]"):
+        compute_gae(REWARDS[:, 0], VALUES[:, 0], NEXT_VALUES[:, 0], TERMINATED[:, 0], TRUNCATED[:, 0], gamma=GAMMA,
+                    gae_lambda=0.5)
 
 
 def fitted_value_under_time_limit(truncation_bootstraps: bool) -> float:
     """Fit V of a single-state, reward-1 problem cut by a 50-step time limit, by iterating GAE returns."""
     gamma, gae_lambda, time_limit, rollout_len, num_envs = 0.9, 0.95, 50, 64, 4
-    episode_step = torch.tensor([0, 13, 26, 39])  # envs out of phase; episodes straddle rollouts
+    episode_step = np.array([0, 13, 26, 39])  # envs out of phase; episodes straddle rollouts
     value = 0.0
     for _ in range(200):
-        truncated = torch.zeros(rollout_len, num_envs, dtype=torch.bool)
+        truncated = np.zeros((rollout_len, num_envs), bool)
         for t in range(rollout_len):
             episode_step = episode_step + 1
             truncated[t] = episode_step == time_limit
-            episode_step = torch.where(truncated[t], 0, episode_step)
+            episode_step = np.where(truncated[t], 0, episode_step)
         # The single state never terminates; the final observation is that state again, with value V.
-        values = torch.full((rollout_len, num_envs), value)
-        terminated = truncated if not truncation_bootstraps else torch.zeros_like(truncated)
-        _, returns = compute_gae(
-            torch.ones(rollout_len, num_envs), values, values, terminated, truncated, gamma, gae_lambda
-        )
-        value = returns.mean().item()
+        values = np.full((rollout_len, num_envs), value, np.float32)
+        terminated = truncated if not truncation_bootstraps else np.zeros_like(truncated)
+        _, returns = compute_gae(np.ones((rollout_len, num_envs), np.float32), values, values, terminated, truncated,
+                                 gamma=gamma, gae_lambda=gae_lambda)
+        value = float(returns.mean())
     return value
 
 
@@ -105,426 +126,567 @@ def test_time_limit_as_termination_stays_at_the_truncated_returns():
     assert value == pytest.approx(truncated_average, rel=0.03)
 
 
-def test_clipped_surrogate_and_value_clipping_by_hand():
-    # Samples 0, 1 belong to member 0; 2, 3 to member 1. clip_coef 0.2.
-    ratios = torch.tensor([1.5, 0.5, 1.1, 0.5])
-    advantages = torch.tensor([1.0, -1.0, 2.0, 1.0])
-    # min(ratio * A, clip(ratio) * A): 1.2 (clipped), -0.8 (clipped), 2.2, 0.5 (unclipped is smaller)
-    new_values = torch.tensor([3.0, 0.5, 1.0, 1.0])
-    old_values = torch.tensor([0.0, 0.0, 1.0, 1.0])
-    returns = torch.tensor([4.0, 0.0, 2.0, 1.0])
-    # vf_clip 1: sample 0 clipped prediction 1 -> max((3-4)^2, (1-4)^2) = 9; sample 1 max(.25, .25) = .25;
-    # samples 2, 3 unchanged: 1, 0.
-    entropy = torch.tensor([1.0, 3.0, 0.5, 0.5])
-    kl = torch.tensor([0.2, 0.4, 0.0, 0.1])
-    old_log_prob = torch.tensor([-1.0, -2.0, -0.5, 0.3])
-    member_index = torch.tensor([0, 0, 1, 1])
-    common = dict(
-        member_index=member_index, num_members=2, clip_coef=0.2, vf_coef=0.5, entropy=entropy, ent_coef=0.01, kl=kl
-    )
-    losses, diagnostics = ppo_losses(
-        old_log_prob + ratios.log(), old_log_prob, advantages, new_values, old_values, returns,
-        vf_clip=1.0, kl_coef=torch.tensor([2.0, 0.0]), **common,
-    )
-    torch.testing.assert_close(diagnostics["policy_loss"], torch.tensor([-(1.2 - 0.8) / 2, -(2.2 + 0.5) / 2]))
-    torch.testing.assert_close(diagnostics["value_loss"], torch.tensor([(9.0 + 0.25) / 2, 0.5]))
-    torch.testing.assert_close(diagnostics["clip_fraction"], torch.tensor([1.0, 0.5]))
-    torch.testing.assert_close(diagnostics["kl"], torch.tensor([0.3, 0.05]))
-    expected = torch.tensor([
-        -0.2 + 0.5 * 4.625 - 0.01 * 2.0 + 2.0 * 0.3,
-        -1.35 + 0.5 * 0.5 - 0.01 * 0.5 + 0.0 * 0.05,
-    ])
-    torch.testing.assert_close(losses, expected)
+# ---- shared set-up: a tiny population and its samples ----
 
-    _, unclipped = ppo_losses(
-        old_log_prob + ratios.log(), old_log_prob, advantages, new_values, old_values, returns,
-        vf_clip=None, kl_coef=None, **common,
-    )
-    torch.testing.assert_close(unclipped["value_loss"], torch.tensor([(1.0 + 0.25) / 2, 0.5]))
+OBS_DIM, ACT_DIM = 3, 2
+SPEC = PolicySpec(OBS_DIM, ACT_DIM, (8, 8))
 
 
-def test_member_without_samples_gets_zero_loss_and_nan_diagnostics():
-    ones = torch.ones(3)
-    losses, diagnostics = ppo_losses(
-        ones, ones, ones, ones, ones, ones, member_index=torch.tensor([0, 0, 2]), num_members=3,
-        clip_coef=0.2, vf_clip=None, vf_coef=1.0, entropy=ones, ent_coef=0.0,
-    )
-    assert losses[1] == 0.0
-    assert math.isnan(diagnostics["policy_loss"][1]) and diagnostics["num_samples"].tolist() == [2, 0, 1]
+def make_params(num_members: int, seed: int, spec: PolicySpec = SPEC) -> dict:
+    rng = np.random.default_rng(seed)
+    return {"policy": init_population_policy(spec, num_members, rng, out_gain=1.0),
+            "value": init_population_value(spec, num_members, rng)}
 
 
-def test_kl_coefficient_rule_per_member():
-    kl_coef = torch.tensor([0.2, 0.2, 0.2, 0.2])
-    kl = torch.tensor([0.03, 0.004, 0.01, float("nan")])  # target 0.01: grow, halve, keep, keep (no samples)
-    torch.testing.assert_close(update_kl_coef(kl_coef, kl, 0.01), torch.tensor([0.3, 0.1, 0.2, 0.2]))
+def member_params(stacked, member: int):
+    return jax.tree_util.tree_map(lambda leaf: leaf[member], stacked)
 
 
-def test_per_member_clipping_matches_clip_grad_norm_on_separate_copies():
-    torch.manual_seed(0)
-    num_members, max_norm = 3, 0.5
-    population = PopulationMLP(num_members, 4, 2, (5,))
-    scales = torch.tensor([10.0, 0.01, 1.0])  # member 1 stays below max_norm and must be left as it is
-    (population(torch.randn(num_members, 6, 4)).pow(2).sum((1, 2)) * scales).sum().backward()
-    copies = []
-    for member in range(num_members):
-        member_params = [nn.Parameter(param[member].detach().clone()) for param in population.parameters()]
-        for member_copy, param in zip(member_params, population.parameters()):
-            member_copy.grad = param.grad[member].clone()
-        copies.append((member_params, nn.utils.clip_grad_norm_(member_params, max_norm)))
-    norms = clip_grad_norm_per_member(population.parameters(), max_norm, num_members)
-    for member, (member_params, expected_norm) in enumerate(copies):
-        torch.testing.assert_close(norms[member], expected_norm)
-        for member_copy, param in zip(member_params, population.parameters()):
-            torch.testing.assert_close(param.grad[member], member_copy.grad)
-    assert norms[1] < max_norm < norms[0]
+def numpy_mlp(net: dict, x: np.ndarray) -> np.ndarray:
+    """One member's tanh MLP (unstacked leaves) in float64 numpy."""
+    for layer, (weight, bias) in enumerate(zip(net["weights"], net["biases"])):
+        x = x @ np.asarray(weight, np.float64) + np.asarray(bias, np.float64)
+        if layer != len(net["weights"]) - 1:
+            x = np.tanh(x)
+    return x
 
 
-OBS_DIM, ACT_DIM, NUM_MEMBERS = 3, 2, 3
+def member_samples(params: dict, member: int, num_samples: int, seed: int, *, off_policy: float = 0.3,
+                   zero_advantages: bool = False, return_scale: float = 1.0) -> dict:
+    """One member's rollout samples (numpy), acted by a behaviour policy ``off_policy`` away from its own."""
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(num_samples, OBS_DIM)).astype(np.float32)
+    policy = member_params(params["policy"], member)
+    mean = numpy_mlp(policy["net"], obs) + off_policy * rng.normal(size=(num_samples, ACT_DIM))
+    log_std = policy["log_std"] + off_policy * rng.normal(size=(num_samples, ACT_DIM))
+    actions = mean + np.exp(log_std) * rng.normal(size=mean.shape)
+    log_probs = (-0.5 * ((actions - mean) / np.exp(log_std)) ** 2 - log_std - LOG_SQRT_2PI).sum(-1)
+    advantages = np.zeros(num_samples) if zero_advantages else rng.normal(size=num_samples)
+    samples = {"obs": obs, "actions": actions, "log_probs": log_probs,
+               "advantages": advantages, "returns": return_scale * rng.normal(size=num_samples),
+               "values": 0.5 * rng.normal(size=num_samples), "mean": mean, "log_std": log_std}
+    samples = {name: np.asarray(value, np.float32) for name, value in samples.items()}
+    return {**samples, "member_index": np.full(num_samples, member, np.int32)}
 
 
-def make_member_data(
-    policy: PopulationGaussianPolicy, member: int, num_samples: int, seed: int, zero_advantages: bool = False
-) -> dict:
-    """One member's rollout samples, acted by ``policy`` itself so the stored behaviour distribution is its own."""
-    generator = torch.Generator().manual_seed(seed)
-    obs = torch.randn(num_samples, OBS_DIM, generator=generator)
-    member_index = torch.full((num_samples,), member, dtype=torch.long)
-    with torch.no_grad():
-        draw = policy.sample(obs, member_index, generator=generator)
-    advantages = torch.randn(num_samples, generator=generator)
-    return {
-        "obs": obs,
-        "actions": draw.actions,
-        "log_probs": draw.log_prob,
-        "advantages": torch.zeros(num_samples) if zero_advantages else advantages,
-        "returns": torch.randn(num_samples, generator=generator),
-        "values": torch.zeros(num_samples),
-        "member_index": member_index,
-        "mean": draw.mean,
-        "log_std": draw.log_std,
-    }
+def make_batch(parts: list[dict], interleave_seed: int | None = None) -> PPOBatch:
+    """The members' samples in one batch; interleaved as a rollout stores them, each member's kept in order."""
+    fields = {name: np.concatenate([part[name] for part in parts]) for name in PPOBatch._fields}
+    if interleave_seed is not None:
+        member_index = fields["member_index"]
+        slot_members = np.random.default_rng(interleave_seed).permutation(member_index)
+        order = np.empty_like(member_index)
+        for member in np.unique(member_index):
+            order[slot_members == member] = np.flatnonzero(member_index == member)
+        fields = {name: value[order] for name, value in fields.items()}
+    return PPOBatch(**fields)
 
 
-def member_adam(policy, value_fn, **adam_kwargs) -> tuple[PopulationParameters, torch.optim.Adam]:
-    """The policy's and value function's parameters in member rows, and an Adam stepping them (as a Learner)."""
-    parameters = PopulationParameters([*policy.parameters(), *value_fn.parameters()], policy.num_members)
-    return parameters, torch.optim.Adam(parameters.members, **adam_kwargs)
+def member_major_orders(member_index: np.ndarray, num_members: int, epochs: int, seed: int) -> np.ndarray:
+    """Epoch orders ``[epochs, N]`` in `member_shuffles`' layout, member p's drawn from (seed, p, epoch) only."""
+    rows = []
+    for epoch in range(epochs):
+        row = []
+        for member in range(num_members):
+            own = np.flatnonzero(member_index == member)
+            row.append(own[np.random.default_rng([seed, member, epoch]).permutation(len(own))])
+        rows.append(np.concatenate(row))
+    return np.asarray(rows, np.int32)
 
 
-def run_update(member_0_samples: int, member_0_seed: int) -> tuple[PopulationGaussianPolicy, PopulationValue, dict]:
-    torch.manual_seed(0)
-    policy = PopulationGaussianPolicy(NUM_MEMBERS, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
-    value_fn = PopulationValue(NUM_MEMBERS, OBS_DIM, (8, 8))
-    parameters, optimizer = member_adam(policy, value_fn, lr=1e-2)
-    # Member 2 has no advantage signal.
-    parts = [
-        make_member_data(policy, 0, member_0_samples, member_0_seed),
-        make_member_data(policy, 1, 20, seed=100),
-        make_member_data(policy, 2, 17, seed=200, zero_advantages=True),
-    ]
-    batch = {key: torch.cat([part[key] for part in parts]) for key in BATCH_KEYS}
-    # Interleave the members, as a rollout stores them, keeping each member's own samples in time order.
-    member_index = batch["member_index"]
-    interleaving = torch.randperm(len(member_index), generator=torch.Generator().manual_seed(member_0_seed))
-    slot_members = member_index[interleaving]
-    order = torch.empty_like(member_index)
-    for member in range(NUM_MEMBERS):
-        order[slot_members == member] = torch.nonzero(member_index == member).squeeze(1)
-    batch = {key: value[order] for key, value in batch.items()}
-    diagnostics = ppo_update(
-        policy, value_fn, parameters, optimizer, batch, num_members=NUM_MEMBERS, epochs=3, minibatch_size=6,
-        clip_coef=0.2, vf_clip=100.0, vf_coef=0.5, ent_coef=0.0,
-        # no KL weight for member 2: the update evaluates the policy in its stacked [P, M] layout, whose float
-        # rounding differs from the draw's by ~1e-7, and Adam's scale invariance would turn that KL noise into
-        # lr-sized steps; with it off, member 2's policy gradient is exactly zero unless another member leaks in
-        kl_coef=torch.tensor([0.2, 0.2, 0.0]),
-        max_grad_norm=0.5, generator=torch.Generator().manual_seed(7),
-    )
-    return policy, value_fn, diagnostics
+def adam_count(state) -> np.ndarray:
+    return np.asarray(optax.tree_utils.tree_get(state.opt_state, "count"))
 
 
-def test_ppo_update_keeps_members_independent():
-    initial_policy, initial_value_fn, _ = run_update(member_0_samples=30, member_0_seed=1)
-    torch.manual_seed(0)
-    untrained_policy = PopulationGaussianPolicy(NUM_MEMBERS, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
-    untrained_value_fn = PopulationValue(NUM_MEMBERS, OBS_DIM, (8, 8))
-    other_policy, other_value_fn, diagnostics = run_update(member_0_samples=30, member_0_seed=2)
-
-    param_triples = [
-        (initial_policy.parameters(), other_policy.parameters(), untrained_policy.parameters()),
-        (initial_value_fn.parameters(), other_value_fn.parameters(), untrained_value_fn.parameters()),
-    ]
-    for first_params, second_params, untrained_params in param_triples:
-        for first, second, untrained in zip(first_params, second_params, untrained_params):
-            assert not torch.equal(first[0], second[0])  # member 0 saw different data
-            assert torch.equal(first[1], second[1])  # member 1 saw the same data: bit-identical weights
-            assert not torch.equal(first[1], untrained[1])
-    # Member 2 had zero advantages (and no entropy bonus): its policy never moves, its value function trains.
-    for trained, untrained in zip(initial_policy.parameters(), untrained_policy.parameters()):
-        assert torch.equal(trained[2], untrained[2])
-    assert not torch.equal(initial_value_fn.net.weights[0][2], untrained_value_fn.net.weights[0][2])
-    assert set(diagnostics) >= {"approx_kl", "kl", "clip_fraction", "value_loss", "entropy", "grad_norm"}
-    assert all(value.shape == (NUM_MEMBERS,) and torch.isfinite(value).all() for value in diagnostics.values())
-    assert diagnostics["kl"][2] == 0.0 and diagnostics["kl"][0] > 0.0
+def leaves(tree) -> list[np.ndarray]:
+    return [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(tree)]
 
 
-def test_ppo_update_member_is_unaffected_by_another_members_sample_count():
-    first_policy, _, _ = run_update(member_0_samples=30, member_0_seed=1)
-    second_policy, _, _ = run_update(member_0_samples=45, member_0_seed=2)
-    # Member 0's count changes the padded minibatch width, so kernels may differ in rounding: compare closely.
-    for first, second in zip(first_policy.parameters(), second_policy.parameters()):
-        torch.testing.assert_close(first[1], second[1], atol=1e-6, rtol=0)
+# ---- the member loss ----
+
+
+def hand_case(num_padding: int = 0, garbage: bool = False):
+    """Four samples of one member with chosen ratios and value offsets, then ``num_padding`` padded slots.
+
+    ratios [1.5, 0.5, 1.1, 0.5], advantages [1, -1, 2, 1], clip 0.2: min(r A, clip(r) A) = [1.2, -0.8, 2.2, 0.5].
+    With V the new values: V_old = V - [3, .5, 0, 0], R = V + [1, -.5, 1, 0]; vf_clip 1 clips sample 0's
+    prediction to V_old + 1 = V - 2, so the errors are max(1, 9) = 9, .25, 1, 0.
+    """
+    rng = np.random.default_rng(0)
+    params = member_params(make_params(1, seed=11), 0)
+    params["policy"]["log_std"] = np.array([0.2, -0.4], np.float32)
+    obs = rng.normal(size=(4, OBS_DIM)).astype(np.float32)
+    mean = numpy_mlp(params["policy"]["net"], obs)
+    log_std = np.broadcast_to(params["policy"]["log_std"].astype(np.float64), mean.shape)
+    actions = mean + np.exp(log_std) * rng.normal(size=mean.shape)
+    new_log_prob = (-0.5 * ((actions - mean) / np.exp(log_std)) ** 2 - log_std - LOG_SQRT_2PI).sum(-1)
+    ratios = np.array([1.5, 0.5, 1.1, 0.5])
+    values = numpy_mlp(params["value"]["net"], obs)[:, 0]
+    old_mean, old_log_std = mean + 0.3 * rng.normal(size=mean.shape), log_std + 0.2 * rng.normal(size=mean.shape)
+    columns = {"obs": obs, "actions": actions, "log_probs": new_log_prob - np.log(ratios),
+               "advantages": np.array([1.0, -1.0, 2.0, 1.0]), "returns": values + np.array([1.0, -0.5, 1.0, 0.0]),
+               "values": values - np.array([3.0, 0.5, 0.0, 0.0]), "mean": old_mean, "log_std": old_log_std,
+               "member_index": np.zeros(4)}
+    fill = 1.0 if garbage else 0.0  # garbage: huge values that would dominate any mean they reached
+    pads = {"obs": 1e3, "actions": -1e3, "log_probs": -1e30, "advantages": 1e6, "returns": 1e4, "values": -1e4,
+            "mean": 1e3, "log_std": 10.0, "member_index": 0.0}
+    columns = {name: np.concatenate([value, np.full((num_padding, *value.shape[1:]), fill * pads[name])])
+               for name, value in columns.items()}
+    minibatch = PPOBatch(**{name: np.asarray(value, np.int32 if name == "member_index" else np.float32)
+                            for name, value in columns.items()})
+    weights = np.concatenate([np.full(4, 0.25), np.zeros(num_padding)]).astype(np.float32)
+    # what the hand-worked loss needs besides the numbers in the docstring
+    entropy = float((log_std[0] + 0.5 + LOG_SQRT_2PI).sum())
+    kl = float((log_std - old_log_std + (np.exp(2 * old_log_std) + (old_mean - mean) ** 2)
+                / (2 * np.exp(2 * log_std)) - 0.5).sum(-1).mean())
+    return params, minibatch, weights, ratios, entropy, kl
+
+
+@pytest.mark.parametrize("vf_clip, kl_penalty", [(1.0, True), (None, False)])
+def test_member_loss_by_hand(vf_clip, kl_penalty):
+    params, minibatch, weights, ratios, entropy, kl = hand_case()
+    hp = PPOHyperParams(clip_coef=0.2, vf_clip=vf_clip, vf_coef=0.5, ent_coef=0.01, kl_penalty=kl_penalty)
+    loss, diagnostics = ppo_member_loss(params, minibatch, weights, 2.0, spec=SPEC, terms=hp.loss_terms)
+    policy_loss = -(1.2 - 0.8 + 2.2 + 0.5) / 4
+    value_loss = (9.0 + 0.25 + 1.0 + 0.0) / 4 if vf_clip is not None else (1.0 + 0.25 + 1.0 + 0.0) / 4
+    expected = {"policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy, "kl": kl,
+                "clip_fraction": 0.75, "approx_kl": float(np.mean(ratios - 1 - np.log(ratios))),
+                "loss": policy_loss + 0.5 * value_loss - 0.01 * entropy + (2.0 * kl if kl_penalty else 0.0)}
+    assert set(diagnostics) == set(DIAGNOSTICS)
+    for name, value in expected.items():
+        assert float(diagnostics[name]) == pytest.approx(value, rel=1e-5, abs=1e-5), name
+    assert float(loss) == pytest.approx(expected["loss"], rel=1e-5, abs=1e-5)
+
+
+def test_member_loss_ignores_padded_slots():
+    hp = PPOHyperParams(clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01, kl_penalty=True)
+
+    @jax.jit
+    def loss_and_grad(params, minibatch, weights):
+        return jax.value_and_grad(ppo_member_loss, has_aux=True)(params, minibatch, weights, 2.0, spec=SPEC,
+                                                                 terms=hp.loss_terms)
+
+    params, plain, plain_weights, *_ = hand_case()
+    (loss, diagnostics), grads = loss_and_grad(params, plain, plain_weights)
+    for garbage in (False, True):
+        _, padded, weights, *_ = hand_case(num_padding=3, garbage=garbage)
+        (padded_loss, padded_diagnostics), padded_grads = loss_and_grad(params, padded, weights)
+        np.testing.assert_allclose(float(padded_loss), float(loss), rtol=1e-6)
+        for name in DIAGNOSTICS:
+            np.testing.assert_allclose(float(padded_diagnostics[name]), float(diagnostics[name]), rtol=1e-6,
+                                       atol=1e-7)
+        for grad, padded_grad in zip(leaves(grads), leaves(padded_grads)):
+            np.testing.assert_allclose(padded_grad, grad, rtol=1e-5, atol=1e-7)
+    # the garbage is large enough to show: given a tiny weight it would swamp the loss
+    leaky = weights + np.array([0, 0, 0, 0, 1e-3, 1e-3, 1e-3], np.float32)
+    (leaky_loss, _), _ = loss_and_grad(params, padded, leaky)
+    assert not np.isfinite(float(leaky_loss)) or abs(float(leaky_loss) - float(loss)) > 1.0
+
+
+# The gradient check runs in float64, in a subprocess: x64 is a process-wide switch this test process must not flip.
+FINITE_DIFFERENCE_SCRIPT = r"""
+import json
+import jax
+import jax.flatten_util
+import numpy as np
+jax.config.update("jax_enable_x64", True)
+from rap.nets import PolicySpec, gaussian_log_prob, init_population_policy, init_population_value, member_distribution
+from rap.nets import member_value
+from rap.ppo import PPOBatch, PPOHyperParams, ppo_member_loss
+
+results = []
+CASES = [("state_independent", None, 0.0, False), ("network", 0.3, 0.01, True), ("state_independent", 0.3, 0.01, True)]
+for case, (log_std_mode, vf_clip, ent_coef, kl_penalty) in enumerate(CASES):
+    rng = np.random.default_rng(case)
+    spec = PolicySpec(3, 2, (8, 5), "tanh", log_std_mode, -0.3)
+    take = lambda tree: jax.tree_util.tree_map(lambda leaf: np.asarray(leaf[0], np.float64), tree)
+    params = {"policy": take(init_population_policy(spec, 1, rng, out_gain=1.0)),
+              "value": take(init_population_value(spec, 1, rng))}
+    real, slots = 6, 8
+    obs = rng.normal(size=(slots, 3))
+    mean, log_std = (np.asarray(x) for x in member_distribution(spec, params["policy"], obs))
+    old_mean, old_log_std = mean + 0.3 * rng.normal(size=mean.shape), log_std + 0.2 * rng.normal(size=mean.shape)
+    actions = old_mean + np.exp(old_log_std) * rng.normal(size=mean.shape)
+    values = np.asarray(member_value(spec, params["value"], obs))
+    minibatch = PPOBatch(obs=obs, actions=actions,
+                         log_probs=np.asarray(gaussian_log_prob(mean, log_std, actions)) + 0.5 * rng.normal(size=slots),
+                         advantages=rng.normal(size=slots), returns=rng.normal(size=slots),
+                         values=values + 0.5 * rng.normal(size=slots), mean=old_mean, log_std=old_log_std,
+                         member_index=np.zeros(slots, np.int32))
+    weights = np.where(np.arange(slots) < real, 1.0 / real, 0.0)
+    terms = PPOHyperParams(clip_coef=0.2, vf_clip=vf_clip, vf_coef=0.5, ent_coef=ent_coef,
+                           kl_penalty=kl_penalty).loss_terms
+    loss = lambda p: ppo_member_loss(p, minibatch, weights, 0.7, spec=spec, terms=terms)[0]
+    flat, unravel = jax.flatten_util.ravel_pytree(params)
+    assert flat.dtype == np.float64
+    grad = np.asarray(jax.flatten_util.ravel_pytree(jax.grad(loss)(params))[0])
+    coordinates = rng.choice(flat.size, size=25, replace=False)
+    step = 1e-6
+    finite = []
+    for i in coordinates:
+        e = np.zeros(flat.size)
+        e[i] = step
+        finite.append((float(loss(unravel(flat + e))) - float(loss(unravel(flat - e)))) / (2 * step))
+    clip_fraction = float(ppo_member_loss(params, minibatch, weights, 0.7, spec=spec, terms=terms)[1]["clip_fraction"])
+    results.append({"grad": grad[coordinates].tolist(), "finite": finite, "clip_fraction": clip_fraction})
+print(json.dumps(results))
+"""
+
+
+def test_member_loss_gradient_equals_finite_differences_in_float64():
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    completed = subprocess.run([sys.executable, "-c", FINITE_DIFFERENCE_SCRIPT], capture_output=True, text=True,
+                               env=env, timeout=300, check=False)
+    assert completed.returncode == 0, completed.stderr
+    for case in json.loads(completed.stdout.strip().splitlines()[-1]):
+        np.testing.assert_allclose(case["grad"], case["finite"], rtol=1e-6, atol=1e-9)
+        assert np.abs(case["grad"]).max() > 1e-3
+        assert 0 < case["clip_fraction"] < 1  # both branches of the clipped surrogate were exercised
+
+
+# ---- the update against plain per-member Adam written out ----
+
+
+def jnp_mlp(net: dict, x):
+    for layer, (weight, bias) in enumerate(zip(net["weights"], net["biases"])):
+        x = x @ weight + bias
+        if layer != len(net["weights"]) - 1:
+            x = jnp.tanh(x)
+    return x
+
+
+def plain_loss(params: dict, data: dict, kl_coef: float, hp: PPOHyperParams):
+    """One member's PPO loss, plain means over its samples, written from the formulas (no rap loss or Gaussian)."""
+    mean = jnp_mlp(params["policy"]["net"], data["obs"])
+    log_std = params["policy"]["log_std"]
+    log_prob = (-0.5 * ((data["actions"] - mean) / jnp.exp(log_std)) ** 2 - log_std - LOG_SQRT_2PI).sum(-1)
+    ratio = jnp.exp(log_prob - data["log_probs"])
+    advantages = data["advantages"]
+    clipped_ratio = jnp.clip(ratio, 1 - hp.clip_coef, 1 + hp.clip_coef)
+    policy_loss = -jnp.minimum(ratio * advantages, clipped_ratio * advantages).mean()
+    values = jnp_mlp(params["value"]["net"], data["obs"])[:, 0]
+    value_error = (values - data["returns"]) ** 2
+    if hp.vf_clip is not None:
+        clipped = data["values"] + jnp.clip(values - data["values"], -hp.vf_clip, hp.vf_clip)
+        value_error = jnp.maximum(value_error, (clipped - data["returns"]) ** 2)
+    value_loss = value_error.mean()
+    entropy = (log_std + 0.5 + LOG_SQRT_2PI).sum()
+    old_log_std = data["log_std"]
+    kl = (log_std - old_log_std + (jnp.exp(2 * old_log_std) + (data["mean"] - mean) ** 2)
+          / (2 * jnp.exp(2 * log_std)) - 0.5).sum(-1).mean()
+    loss = policy_loss + hp.vf_coef * value_loss - hp.ent_coef * entropy + (kl_coef * kl if hp.kl_penalty else 0.0)
+    aux = {"loss": loss, "policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy, "kl": kl,
+           "clip_fraction": (jnp.abs(ratio - 1) > hp.clip_coef).mean(),
+           "approx_kl": (ratio - 1 - jnp.log(ratio)).mean()}
+    return loss, aux
+
+
+plain_value_and_grad = jax.jit(jax.value_and_grad(plain_loss, has_aux=True), static_argnums=3)
+
+
+def reference_update(params: dict, batch: PPOBatch, orders: np.ndarray, learning_rate: float, hp: PPOHyperParams,
+                     kl_coef: np.ndarray):
+    """The update as P separate learners: member p standardises its advantages, then each epoch splits its part of
+    the order with np.array_split into ceil(n_p / M) minibatches, each one step of jax.grad of `plain_loss`,
+    global-norm clipping and Adam (optax's defaults b1 0.9, b2 0.999), written out in float64 numpy."""
+    member_index = np.asarray(batch.member_index)
+    data = {name: np.asarray(getattr(batch, name)) for name in PPOBatch._fields if name != "member_index"}
+    members, diagnostics = [], {name: [] for name in (*DIAGNOSTICS, "grad_norm")}
+    for member in range(len(kl_coef)):
+        rows = member_index == member
+        member_data = dict(data)
+        own = data["advantages"][rows]
+        member_data["advantages"] = (data["advantages"] - own.mean()) / max(own.std(), 1e-4)
+        flat, unravel = ravel_pytree(member_params(params, member))
+        theta = np.asarray(flat, np.float64)
+        first, second, step = np.zeros_like(theta), np.zeros_like(theta), 0
+        totals, norms = {name: 0.0 for name in DIAGNOSTICS}, []
+        for epoch in range(hp.epochs):
+            own_order = [i for i in orders[epoch] if member_index[i] == member]
+            for part in np.array_split(own_order, math.ceil(len(own_order) / hp.minibatch_size)) if own_order else []:
+                (_, aux), grad = plain_value_and_grad(unravel(theta.astype(np.float32)),
+                                                      {k: v[part] for k, v in member_data.items()}, kl_coef[member], hp)
+                grad = np.asarray(ravel_pytree(grad)[0], np.float64)
+                norm = np.sqrt((grad**2).sum())
+                norms.append(norm)
+                if hp.max_grad_norm is not None and norm > hp.max_grad_norm:
+                    grad = grad / norm * hp.max_grad_norm
+                step += 1
+                first = 0.9 * first + 0.1 * grad
+                second = 0.999 * second + 0.001 * grad**2
+                theta = theta - learning_rate * (first / (1 - 0.9**step)) / (
+                    np.sqrt(second / (1 - 0.999**step)) + hp.adam_eps)
+                for name in DIAGNOSTICS:
+                    totals[name] += float(aux[name]) * len(part)
+        members.append(unravel(theta.astype(np.float32)))
+        for name in DIAGNOSTICS:
+            diagnostics[name].append(totals[name] / (hp.epochs * rows.sum()))
+        diagnostics["grad_norm"].append(np.mean(norms))
+    stacked = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *members)
+    return stacked, {name: np.array(values) for name, values in diagnostics.items()}
+
+
+# one epoch, minibatches of 6, Adam's eps large so that a step's size depends on the gradient's (clipping shows)
+ONE_EPOCH = dict(epochs=1, minibatch_size=6, clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01,
+                 kl_penalty=True, adam_eps=0.1)
+CLIPPED_HP = PPOHyperParams(**ONE_EPOCH, max_grad_norm=2.5)
+UNCLIPPED_HP = PPOHyperParams(**ONE_EPOCH, max_grad_norm=None)
+REFERENCE_LR = 0.05
+
+
+def reference_case(counts, member_0_return_scale: float = 1.0):
+    params = make_params(2, seed=3)
+    parts = [member_samples(params, 0, counts[0], seed=30, return_scale=member_0_return_scale),
+             member_samples(params, 1, counts[1], seed=31)]
+    batch = make_batch(parts, interleave_seed=4)
+    return params, batch, member_major_orders(np.asarray(batch.member_index), 2, 1, seed=5)
+
+
+@pytest.mark.parametrize("hp, counts, member_0_return_scale", [
+    (UNCLIPPED_HP, (6, 5), 1.0),  # one minibatch per member: one plain Adam step
+    (CLIPPED_HP, (6, 5), 30.0),  # one step, member 0's huge value gradient clipped, member 1's not
+    (CLIPPED_HP, (8, 3), 30.0),  # member 0: two (clipped) minibatches of 4 (array_split, not 6 + 2); member 1: one
+], ids=["one-step", "one-step-clipped", "uneven-minibatches"])
+def test_update_equals_plain_per_member_adam_steps(hp, counts, member_0_return_scale):
+    params, batch, orders = reference_case(counts, member_0_return_scale)
+    kl_coef = np.array([0.2, 0.5], np.float32)
+    state = init_ppo_state(params, hp)._replace(kl_coef=jnp.asarray(kl_coef))
+    new_state, diagnostics = ppo_update_with_orders(state, batch, orders, REFERENCE_LR, spec=SPEC, hp=hp)
+    expected_params, expected = reference_update(params, batch, orders, REFERENCE_LR, hp, kl_coef)
+
+    for (path, new), reference in zip(jax.tree_util.tree_leaves_with_path(new_state.params), leaves(expected_params)):
+        np.testing.assert_allclose(np.asarray(new), reference, atol=2e-6, rtol=1e-5, err_msg=jax.tree_util.keystr(path))
+    moved = max(np.abs(new - old).max() for new, old in zip(leaves(expected_params), leaves(params)))
+    assert moved > 1e-3  # the comparison is of real steps, not of parameters left in place
+    assert set(diagnostics) == {*DIAGNOSTICS, "grad_norm"}
+    for name, value in expected.items():
+        np.testing.assert_allclose(np.asarray(diagnostics[name]), value, rtol=1e-5, atol=1e-6, err_msg=name)
+    np.testing.assert_array_equal(adam_count(new_state), [math.ceil(count / 6) for count in counts])
+    if member_0_return_scale != 1.0:
+        assert diagnostics["grad_norm"][0] > hp.max_grad_norm > diagnostics["grad_norm"][1]
+
+
+def test_per_member_clipping_does_not_shrink_another_members_step():
+    # member 0's gradient is clipped hard (a global clip over the population would shrink member 1's step too)
+    results = []
+    for scale in (1.0, 30.0):
+        params, batch, orders = reference_case((6, 5), member_0_return_scale=scale)
+        state = init_ppo_state(params, CLIPPED_HP)
+        results.append(ppo_update_with_orders(state, batch, orders, REFERENCE_LR, spec=SPEC, hp=CLIPPED_HP))
+    (calm, calm_diagnostics), (wild, wild_diagnostics) = results
+    assert wild_diagnostics["grad_norm"][0] > 10 * CLIPPED_HP.max_grad_norm
+    assert wild_diagnostics["grad_norm"][1] < CLIPPED_HP.max_grad_norm
+    for calm_leaf, wild_leaf in zip(leaves(calm.params), leaves(wild.params)):
+        np.testing.assert_array_equal(wild_leaf[1], calm_leaf[1])
+        assert not np.array_equal(wild_leaf[0], calm_leaf[0])
+
+
+# ---- members stay independent ----
+
+MAIN_HP = PPOHyperParams(epochs=3, minibatch_size=6, clip_coef=0.2, vf_clip=100.0, vf_coef=0.5, ent_coef=0.0,
+                         kl_penalty=True, max_grad_norm=0.5)
+MAIN_KL_COEF = np.array([0.2, 0.2, 0.0], np.float32)  # member 2: no KL term (with zero advantages, no signal)
+
+
+def independence_batch(other_counts, other_seed: int) -> tuple[dict, PPOBatch]:
+    """Member 0: 30 fixed samples; member 1: ``other_counts[0]`` samples drawn from ``other_seed``; member 2:
+    ``other_counts[1]`` samples with zero advantages; interleaved differently for each ``other_seed``."""
+    params = make_params(3, seed=0)
+    parts = [member_samples(params, 0, 30, seed=1),
+             member_samples(params, 1, other_counts[0], seed=other_seed),
+             member_samples(params, 2, other_counts[1], seed=other_seed + 1, zero_advantages=True)]
+    return params, make_batch(parts, interleave_seed=other_seed)
+
+
+def run_main_update(other_counts, other_seed: int):
+    params, batch = independence_batch(other_counts, other_seed)
+    state = init_ppo_state(params, MAIN_HP)._replace(kl_coef=jnp.asarray(MAIN_KL_COEF))
+    new_state, diagnostics = ppo_update(state, batch, jax.random.PRNGKey(7), 1e-2, spec=SPEC, hp=MAIN_HP)
+    return params, new_state, diagnostics
+
+
+def assert_member_identical(first_state, second_state, member: int) -> None:
+    for first, second in zip(leaves(first_state), leaves(second_state)):  # params, Adam moments and count, kl_coef
+        np.testing.assert_array_equal(first[member], second[member])
+
+
+def test_update_keeps_members_independent():
+    # the same N = 67 split differently between members 1 and 2, with other data: member 0 is bit-identical
+    initial, first, first_diagnostics = run_main_update((20, 17), other_seed=100)
+    _, second, second_diagnostics = run_main_update((27, 10), other_seed=200)
+    assert_member_identical(first, second, member=0)
+    for name in first_diagnostics:
+        assert first_diagnostics[name][0] == second_diagnostics[name][0], name
+    for first_leaf, second_leaf, initial_leaf in zip(leaves(first.params), leaves(second.params), leaves(initial)):
+        assert not np.array_equal(first_leaf[1], second_leaf[1])  # member 1 saw other data
+        assert not np.array_equal(first_leaf[0], initial_leaf[0])  # member 0 trained
+    np.testing.assert_array_equal(adam_count(first), [3 * 5, 3 * 4, 3 * 3])
+
+    # member 2 had zero advantages, no entropy bonus and no KL weight: its policy never moves, its value trains
+    for trained, untrained in zip(leaves(first.params["policy"]), leaves(initial["policy"])):
+        np.testing.assert_array_equal(trained[2], untrained[2])
+    assert not np.array_equal(np.asarray(first.params["value"]["net"]["weights"][0][2]),
+                              initial["value"]["net"]["weights"][0][2])
+    assert all(np.isfinite(np.asarray(value)).all() for value in first_diagnostics.values())
+    assert first_diagnostics["kl"][0] > 0.0
+
+
+def test_update_member_is_unaffected_by_the_other_members_counts():
+    # as test_update_keeps_members_independent, but the others' counts change N: member 0 should not notice
+    _, first, _ = run_main_update((20, 17), other_seed=100)  # N = 67
+    _, second, _ = run_main_update((33, 9), other_seed=200)  # N = 72
+    assert_member_identical(first, second, member=0)
+
+
+def test_update_with_orders_member_is_unaffected_by_the_other_members_counts():
+    # The same, with member 0's relative order fixed by hand: what the update does apart from the shuffle.
+    states = []
+    for other_counts, other_seed in [((20, 17), 100), ((7, 13), 200)]:  # N = 67 and 50
+        params, batch = independence_batch(other_counts, other_seed)
+        orders = member_major_orders(np.asarray(batch.member_index), 3, MAIN_HP.epochs, seed=9)
+        state = init_ppo_state(params, MAIN_HP)._replace(kl_coef=jnp.asarray(MAIN_KL_COEF))
+        states.append(ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=MAIN_HP)[0])
+    assert_member_identical(*states, member=0)
 
 
 def test_member_with_fewer_minibatches_trains_as_its_own_learner():
-    # Member 0 has one minibatch an epoch, member 1 two: member 0 must sit out step 2 (no Adam momentum step),
-    # and end exactly where one learner trained on its samples alone ends.
-    torch.manual_seed(8)
-    policy = PopulationGaussianPolicy(2, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
-    value_fn = PopulationValue(2, OBS_DIM, (8, 8))
-    alone_policy = PopulationGaussianPolicy(1, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
-    alone_value_fn = PopulationValue(1, OBS_DIM, (8, 8))
-    with torch.no_grad():
-        for alone, param in zip([*alone_policy.parameters(), *alone_value_fn.parameters()],
-                                [*policy.parameters(), *value_fn.parameters()]):
-            alone.copy_(param[:1])
-    member_0 = make_member_data(policy, 0, 5, seed=20)
-    member_1 = make_member_data(policy, 1, 12, seed=21)
-    batch = {key: torch.cat([member_0[key], member_1[key]]) for key in BATCH_KEYS}
-    settings = dict(epochs=3, minibatch_size=6, clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01,
-                    max_grad_norm=0.5)
+    # Member 0 has one minibatch an epoch, member 1 two: member 0 must sit out step 2 (no Adam step, no count),
+    # and end exactly where a learner trained on its samples alone ends, given the same shuffle.
+    params = make_params(2, seed=8)
+    member_0, member_1 = member_samples(params, 0, 5, seed=20), member_samples(params, 1, 12, seed=21)
+    batch = make_batch([member_0, member_1], interleave_seed=22)
+    member_index = np.asarray(batch.member_index)
+    orders = member_major_orders(member_index, 2, MAIN_HP.epochs, seed=23)
+    own = np.flatnonzero(member_index == 0)  # the lone learner's batch: member 0's samples in batch order
+    alone_batch = PPOBatch(*(np.asarray(field)[own] for field in batch))
+    alone_orders = np.searchsorted(own, orders[:, :len(own)]).astype(np.int32)  # member 0's part, as own indices
+    assert np.array_equal(own[alone_orders], orders[:, :len(own)])
 
-    diagnostics = ppo_update(policy, value_fn, *member_adam(policy, value_fn, lr=1e-2), batch, num_members=2,
-                             kl_coef=torch.tensor([0.2, 0.2]), generator=torch.Generator().manual_seed(1),
-                             **settings)
-    alone_diagnostics = ppo_update(alone_policy, alone_value_fn, *member_adam(alone_policy, alone_value_fn, lr=1e-2),
-                                   member_0, num_members=1, kl_coef=torch.tensor([0.2]),
-                                   generator=torch.Generator().manual_seed(2), **settings)
+    state = init_ppo_state(params, MAIN_HP, initial_kl_coef=0.2)
+    alone_state = init_ppo_state(jax.tree_util.tree_map(lambda leaf: leaf[:1], params), MAIN_HP, initial_kl_coef=0.2)
+    new_state, diagnostics = ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=MAIN_HP)
+    alone, alone_diagnostics = ppo_update_with_orders(alone_state, alone_batch, alone_orders, 1e-2, spec=SPEC,
+                                                      hp=MAIN_HP)
 
-    for alone, param in zip([*alone_policy.parameters(), *alone_value_fn.parameters()],
-                            [*policy.parameters(), *value_fn.parameters()]):
-        torch.testing.assert_close(param[:1], alone, atol=1e-6, rtol=1e-5)
-        assert not torch.allclose(param[1:], param[:1])
-    for name in ("policy_loss", "value_loss", "kl", "grad_norm"):
-        torch.testing.assert_close(diagnostics[name][:1], alone_diagnostics[name], atol=1e-6, rtol=1e-5)
-
-
-def test_ppo_update_rejects_an_incomplete_batch():
-    policy = PopulationGaussianPolicy(1, OBS_DIM, ACT_DIM)
-    value_fn = PopulationValue(1, OBS_DIM)
-    batch = make_member_data(policy, 0, 8, seed=0)
-    del batch["mean"]
-    with pytest.raises(ValueError, match="missing \\['mean'\\]"):
-        ppo_update(
-            policy, value_fn, *member_adam(policy, value_fn), batch, num_members=1, epochs=1,
-            minibatch_size=4, clip_coef=0.2, vf_clip=None, vf_coef=1.0, ent_coef=0.0, kl_coef=None,
-            max_grad_norm=None, generator=torch.Generator(),
-        )
-
-
-# ---- The stacked layout of the update, pinned against the plain per-sample computation. ----
-
-
-@pytest.mark.parametrize("counts, minibatch_size", [([7, 0, 12], 4), ([5], 5), ([3, 1], 8), ([20, 19, 21], 3)])
-def test_minibatch_layout_holds_the_tensor_split_parts(counts, minibatch_size):
-    positions, mask = _minibatch_layout(torch.tensor(counts), minibatch_size)
-    total = sum(counts)
-    concatenated = torch.randperm(total)
-    shuffled = concatenated.split(counts)
-    num_parts = [math.ceil(count / minibatch_size) for count in counts]
-    steps = positions.shape[0]
-    assert steps == max(num_parts)
-    assert positions.shape[2] <= minibatch_size
-    assert (positions[~mask] == total).all()
-    padded = torch.cat([concatenated, torch.tensor([-1])])
-    for member, rows in enumerate(shuffled):
-        parts = torch.tensor_split(rows, max(num_parts[member], 1))
-        assert all(part.numel() <= minibatch_size for part in parts)
-        for step in range(steps):
-            expected = parts[step] if step < num_parts[member] else rows[:0]
-            assert torch.equal(padded[positions[step, member][mask[step, member]]], expected)
-
-
-def test_stacked_losses_ignore_padded_slots():
-    torch.manual_seed(4)
-    mask = torch.tensor([[True, True, True, False], [True, False, False, False], [False] * 4])
-    weights = member_weights(mask)
-    inputs = [torch.randn(3, 4, requires_grad=True) for _ in range(6)]
-    entropy, kl = torch.rand(3, 4), torch.rand(3, 4)
-    kwargs = dict(clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01, kl_coef=torch.tensor([0.3, 0.2, 0.1]))
-    losses, diagnostics = stacked_ppo_losses(*inputs, weights=weights, entropy=entropy, kl=kl, **kwargs)
-    losses.sum().backward()
-    # Garbage in the padded slots (large, but finite) changes neither the losses nor the real slots' gradients.
-    garbage = [torch.where(mask, value.detach(), 50.0 * torch.randn(3, 4)).requires_grad_() for value in inputs]
-    other_losses, other = stacked_ppo_losses(
-        *garbage, weights=weights, entropy=torch.where(mask, entropy, 7.0), kl=torch.where(mask, kl, 7.0), **kwargs
-    )
-    other_losses.sum().backward()
-    torch.testing.assert_close(other_losses, losses)
+    np.testing.assert_array_equal(adam_count(new_state), [3, 6])
+    for leaf, alone_leaf in zip(leaves(new_state), leaves(alone)):
+        np.testing.assert_allclose(leaf[:1], alone_leaf, atol=1e-7, rtol=1e-6)  # P=2 vs P=1 kernels: rounding
     for name in diagnostics:
-        torch.testing.assert_close(other[name], diagnostics[name])
-    for value, noisy_value in zip(inputs, garbage):
-        torch.testing.assert_close(noisy_value.grad, value.grad)
-        assert (noisy_value.grad[~mask] == 0).all()
-    assert losses[2] == 0 and all(value[2] == 0 for value in diagnostics.values())
-    # Member 0's mean is over its 3 samples: the flat loss on those samples alone agrees.
-    flat_losses, flat = ppo_losses(
-        *(value.detach()[0, :3] for value in inputs), member_index=torch.zeros(3, dtype=torch.long),
-        num_members=1, entropy=entropy[0, :3], kl=kl[0, :3], **{**kwargs, "kl_coef": kwargs["kl_coef"][:1]},
-    )
-    torch.testing.assert_close(flat_losses, losses[:1].detach())
-    torch.testing.assert_close(flat["value_loss"], diagnostics["value_loss"][:1])
+        np.testing.assert_allclose(diagnostics[name][:1], alone_diagnostics[name], atol=1e-7, rtol=1e-6)
+    assert not np.allclose(np.asarray(new_state.params["value"]["net"]["weights"][0][0]),
+                           params["value"]["net"]["weights"][0][0])
 
 
-# autograd (used here as the reference) warns that it accumulates into strided .grad views; the update writes them
-@pytest.mark.filterwarnings("ignore:grad and param do not obey the gradient layout contract")
-@pytest.mark.parametrize("num_members", [1, 3])
-def test_population_parameters_match_the_per_parameter_norms_and_clipping(num_members):
-    torch.manual_seed(5)
-    policy = PopulationGaussianPolicy(num_members, OBS_DIM, ACT_DIM, (8, 6))
-    value_fn = PopulationValue(num_members, OBS_DIM, (8, 6))
-    params = [*policy.parameters(), *value_fn.parameters()]
-    initial = [param.detach().clone() for param in params]
-    parameters = PopulationParameters(params, num_members)
-    obs = torch.randn(num_members, 5, OBS_DIM)
-    scales = torch.tensor([30.0, 0.01, 1.0])[:num_members]
-
-    def backward():
-        parameters.zero_grad()
-        mean, log_std = policy.distribution_params(obs)
-        ((mean.pow(2).sum((1, 2)) + log_std.sum((1, 2)) + value_fn(obs).pow(2).sum(1)) * scales).sum().backward()
-
-    # the values survive the move into the member rows, and every parameter's slice p is a view of row p
-    assert all(torch.equal(param, before) for param, before in zip(params, initial))
-    assert parameters.values.shape == (num_members, sum(param[0].numel() for param in params))
-    with torch.no_grad():
-        parameters.members[-1].add_(1.0)
-    for param, before in zip(params, initial):
-        assert torch.equal(param[:-1], before[:-1]) and torch.equal(param[-1], before[-1] + 1.0)
-    backward()
-    backward()  # the buffer is zeroed, not accumulated into
-    assert parameters.bound()
-    assert all(param.grad.shape == param.shape and param.grad.stride() == param.stride() for param in params)
-    copies = [param.grad.clone() for param in params]
-    for param, saved in zip(params, copies):
-        param.grad = saved
-    assert not parameters.bound()
-    expected_norms = clip_grad_norm_per_member(params, 0.5, num_members)
-    expected = [param.grad.clone() for param in params]
-    parameters = PopulationParameters(params, num_members)  # rebinds .grad to a fresh buffer
-    backward()
-    torch.testing.assert_close(parameters.norms(), per_member_grad_norm(params, num_members))
-    torch.testing.assert_close(parameters.clip_(0.5), expected_norms)
-    for param, grad in zip(params, expected):
-        torch.testing.assert_close(param.grad, grad)
+# ---- shuffles and the minibatch split ----
 
 
-def test_ppo_update_is_one_plain_ppo_step_with_one_minibatch():
-    # One epoch of one minibatch: exactly one step of the per-sample (flat) loss, clipping and Adam.
-    torch.manual_seed(6)
-    policy = PopulationGaussianPolicy(2, OBS_DIM, ACT_DIM, (8, 8), out_gain=1.0)
-    value_fn = PopulationValue(2, OBS_DIM, (8, 8))
-    parts = [make_member_data(policy, 0, 9, seed=10), make_member_data(policy, 1, 6, seed=11)]
-    batch = {key: torch.cat([part[key] for part in parts]) for key in BATCH_KEYS}
-    reference_policy, reference_value_fn = copy.deepcopy(policy), copy.deepcopy(value_fn)
-    kl_coef = torch.tensor([0.2, 0.5])
-    settings = dict(clip_coef=0.2, vf_clip=1.0, vf_coef=0.5, ent_coef=0.01, kl_coef=kl_coef)
-
-    parameters, optimizer = member_adam(policy, value_fn, lr=1e-2, fused=True)
-    diagnostics = ppo_update(policy, value_fn, parameters, optimizer, batch, num_members=2, epochs=1, minibatch_size=9,
-                             max_grad_norm=0.5, generator=torch.Generator().manual_seed(0), **settings)
-
-    member_index = batch["member_index"]
-    advantages = batch["advantages"].clone()
-    for member in range(2):
-        rows = member_index == member
-        centred = advantages[rows] - advantages[rows].mean()
-        advantages[rows] = centred / centred.pow(2).mean().sqrt()
-    mean, log_std = reference_policy.distribution_params(batch["obs"], member_index)
-    losses, expected = ppo_losses(
-        reference_policy.log_prob(batch["obs"], batch["actions"], member_index), batch["log_probs"], advantages,
-        reference_value_fn(batch["obs"], member_index), batch["values"], batch["returns"],
-        member_index=member_index, num_members=2, entropy=gaussian_entropy(log_std),
-        kl=gaussian_kl(batch["mean"], batch["log_std"], mean, log_std), **settings,
-    )
-    reference_params = [*reference_policy.parameters(), *reference_value_fn.parameters()]
-    reference_optimizer = torch.optim.Adam(reference_params, lr=1e-2)
-    losses.sum().backward()
-    grad_norms = clip_grad_norm_per_member(reference_params, 0.5, 2)
-    reference_optimizer.step()
-
-    for param, reference in zip([*policy.parameters(), *value_fn.parameters()], reference_params):
-        torch.testing.assert_close(param, reference, atol=1e-6, rtol=1e-5)
-    for name in ("loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl", "kl"):
-        torch.testing.assert_close(diagnostics[name], expected[name])
-    torch.testing.assert_close(diagnostics["grad_norm"], grad_norms)
+def relative_order(orders: np.ndarray, member_index: np.ndarray, member: int) -> np.ndarray:
+    """Each epoch's order of ``member``'s samples as ranks among its own samples (0 = its first in the batch)."""
+    rank = np.cumsum(member_index == member) - 1
+    return np.array([rank[row[member_index[row] == member]] for row in orders])
 
 
-def test_ppo_update_reports_nan_for_what_it_does_not_compute():
-    torch.manual_seed(7)
-    policy = PopulationGaussianPolicy(2, OBS_DIM, ACT_DIM, (8, 8))
-    value_fn = PopulationValue(2, OBS_DIM, (8, 8))
-    batch = make_member_data(policy, 0, 12, seed=3)  # member 1 has no samples
-    diagnostics = ppo_update(
-        policy, value_fn, *member_adam(policy, value_fn, lr=1e-3), batch, num_members=2, epochs=2, minibatch_size=3, clip_coef=0.2,
-        vf_clip=None, vf_coef=0.5, ent_coef=0.0, kl_coef=None, max_grad_norm=None, generator=torch.Generator(),
-    )
-    assert set(diagnostics) == {"loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl", "kl",
-                                "grad_norm"}
-    assert torch.isnan(diagnostics["kl"]).all() and torch.isnan(diagnostics["grad_norm"]).all()
-    for name in ("loss", "policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl"):
-        assert torch.isfinite(diagnostics[name][0]) and torch.isnan(diagnostics[name][1])
+def shuffles(member_index, epochs: int = 3, seed: int = 0) -> np.ndarray:
+    return np.asarray(member_shuffles(jax.random.PRNGKey(seed), jnp.asarray(member_index, jnp.int32),
+                                      num_members=4, epochs=epochs))
 
 
-# ---- The hand-derived gradients of the update, pinned to autograd. ----
+def test_member_shuffles_are_member_major_permutations():
+    member_index = np.random.default_rng(0).choice([0, 1, 3], size=50, p=[0.2, 0.5, 0.3])  # member 2: none
+    orders = shuffles(member_index)
+    assert orders.shape == (3, 50) and orders.dtype == np.int32
+    for row in orders:
+        np.testing.assert_array_equal(np.sort(row), np.arange(50))
+        assert np.all(np.diff(member_index[row]) >= 0)  # member 0's samples first, then member 1's, ...
+    assert not np.array_equal(orders[0], orders[1])  # each epoch reshuffles
+    assert not np.array_equal(shuffles(member_index, seed=1), orders)  # the key matters
+    assert not np.array_equal(relative_order(orders, member_index, 1)[0], np.arange((member_index == 1).sum()))
+    # each member has its own stream: two members with as many samples are shuffled differently
+    twins = np.array([0, 1] * 12)
+    twin_orders = shuffles(twins)
+    assert not np.array_equal(relative_order(twin_orders, twins, 0), relative_order(twin_orders, twins, 1))
 
 
-@pytest.mark.parametrize("log_std_mode", ["state_independent", "network"])
-@pytest.mark.parametrize("vf_clip, ent_coef, with_kl", [(None, 0.0, False), (0.3, 0.01, True), (100.0, 0.0, True)])
-def test_hand_derived_gradients_equal_autograd(log_std_mode, vf_clip, ent_coef, with_kl):
-    torch.manual_seed(9)
-    num_members, width = 3, 6
-    policy = PopulationGaussianPolicy(num_members, OBS_DIM, ACT_DIM, (8, 5), log_std_mode=log_std_mode,
-                                      out_gain=1.0, init="xavier")
-    value_fn = PopulationValue(num_members, OBS_DIM, (8, 5))
-    obs = torch.randn(num_members, width, OBS_DIM)
-    with torch.no_grad():  # behaviour data near the current policy, so ratios fall on both sides of the clip
-        mean, log_std = policy.distribution_params(obs)
-        old_mean = mean + 0.3 * torch.randn_like(mean)
-        old_log_std = log_std + 0.2 * torch.randn_like(log_std)
-        actions = old_mean + old_log_std.exp() * torch.randn_like(old_mean)
-        old_log_prob = gaussian_log_prob(mean, log_std, actions) + 0.5 * torch.randn(num_members, width)
-        old_values = value_fn(obs) + 0.5 * torch.randn(num_members, width)
-    advantages, returns = torch.randn(num_members, width), torch.randn(num_members, width)
-    mask = torch.tensor([[True] * 6, [True] * 4 + [False] * 2, [True] + [False] * 5])  # member 2: one sample
-    weights = member_weights(mask)
-    kl_coef = torch.tensor([0.2, 0.5, 1.0]) if with_kl else None
-    settings = dict(weights=weights, clip_coef=0.2, vf_clip=vf_clip, vf_coef=0.5, ent_coef=ent_coef, kl_coef=kl_coef)
-    params = [*policy.parameters(), *value_fn.parameters()]
+def test_member_shuffles_relative_order_ignores_how_the_others_split_a_batch():
+    # member 0: 10 samples in both batches; members 1 and 3 split the other 25 differently, N = 35 both times
+    first = np.array([0] * 10 + [1] * 20 + [3] * 5)
+    second = np.random.default_rng(1).permutation(np.array([1] * 7 + [0] * 10 + [3] * 18))
+    np.testing.assert_array_equal(relative_order(shuffles(first), first, 0),
+                                  relative_order(shuffles(second), second, 0))
 
-    # reference: the autograd loss
-    new_mean, new_log_std = policy.distribution_params(obs)
-    new_values = value_fn(obs)
-    losses, diagnostics = stacked_ppo_losses(
-        gaussian_log_prob(new_mean, new_log_std, actions), old_log_prob, advantages, new_values, old_values,
-        returns, entropy=gaussian_entropy(new_log_std),
-        kl=gaussian_kl(old_mean, old_log_std, new_mean, new_log_std) if with_kl else None, **settings)
-    expected = torch.autograd.grad(losses.sum(), params)
 
-    # the update's path: hand-derived loss gradients, hand-written backward
-    with torch.no_grad():
-        new_mean, new_log_std, policy_cache = policy.distribution_params_cached(obs)
-        new_values, value_cache = value_fn.forward_cached(obs)
-        hand_losses, hand_diagnostics, (grad_mean, grad_log_std, grad_values) = stacked_ppo_loss_gradients(
-            new_mean, new_log_std, actions, old_log_prob, advantages, new_values, old_values, returns,
-            old_mean=old_mean, old_log_std=old_log_std, **settings)
-        policy.backward_into_grads(policy_cache, grad_mean, grad_log_std)
-        value_fn.backward_into_grads(value_cache, grad_values)
+def test_member_shuffles_relative_order_ignores_the_other_members_counts():
+    first = np.array([0] * 10 + [1] * 20 + [3] * 5)  # N = 35
+    second = np.array([0] * 10 + [1] * 7 + [3] * 5)  # N = 22
+    np.testing.assert_array_equal(relative_order(shuffles(first), first, 0),
+                                  relative_order(shuffles(second), second, 0))
 
-    torch.testing.assert_close(hand_losses, losses.detach())
+
+def test_each_member_takes_ceil_n_over_m_steps_per_epoch():
+    counts = [0, 5, 64, 65, 130]
+    hp = PPOHyperParams(epochs=2, minibatch_size=64, max_grad_norm=0.5)
+    params = make_params(5, seed=4)
+    batch = make_batch([member_samples(params, member, count, seed=40 + member)
+                        for member, count in enumerate(counts) if count], interleave_seed=41)
+    state = init_ppo_state(params, hp)
+    new_state, diagnostics = ppo_update(state, batch, jax.random.PRNGKey(0), 1e-3, spec=SPEC, hp=hp)
+    np.testing.assert_array_equal(adam_count(new_state), [2 * math.ceil(count / 64) for count in counts])  # 0 2 2 4 6
     for name, value in diagnostics.items():
-        torch.testing.assert_close(hand_diagnostics[name], value)
-    for param, grad in zip(params, expected):
-        torch.testing.assert_close(param.grad, grad, atol=1e-6, rtol=1e-5)
-    clipped_share = (diagnostics["clip_fraction"][:2] * mask[:2].sum(1)).sum() / mask[:2].sum()
-    assert 0 < clipped_share < 1  # both branches of the clipped surrogate were exercised
+        assert np.isnan(value[0]) and np.isfinite(value[1:]).all(), name
+    for new, old in zip(leaves(new_state.params), leaves(params)):
+        np.testing.assert_array_equal(new[0], old[0])  # no samples, no step
+        assert all(not np.array_equal(new[member], old[member]) for member in (1, 2, 3, 4))
+
+
+# ---- KL control, hyperparameters, compilation ----
+
+
+def test_kl_coefficient_rule_per_member():
+    kl_coef = jnp.array([0.2, 0.2, 0.2, 0.2, 0.2])
+    kl = jnp.array([0.03, 0.004, 0.01, float("nan"), 0.0201])  # target 0.01: grow, halve, keep, keep (NaN), grow
+    np.testing.assert_allclose(np.asarray(update_kl_coef(kl_coef, kl, 0.01)), [0.3, 0.1, 0.2, 0.2, 0.3], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(update_kl_coef(kl_coef, jnp.array([0.02, 0.005, 0.0049, 0.019, 1.0]), 0.01)),
+                               [0.2, 0.2, 0.1, 0.2, 0.3], rtol=1e-6)  # the thresholds are strict
+    with pytest.raises(ValueError, match="same shape"):
+        update_kl_coef(kl_coef, kl[:3], 0.01)
+
+
+def test_update_adapts_the_kl_coefficients_with_the_penalty():
+    # small steps: member 0's behaviour policy is far from it (KL above 2 * target), member 1's is its own and it
+    # has nothing to learn (KL ~ 0, below target / 2), member 2 has no samples (KL NaN)
+    params = make_params(3, seed=0)
+    batch = make_batch([member_samples(params, 0, 40, seed=1, off_policy=0.3),
+                        member_samples(params, 1, 27, seed=2, off_policy=0.0, zero_advantages=True)])
+    state = init_ppo_state(params, MAIN_HP, initial_kl_coef=0.2)
+    new_state, diagnostics = ppo_update(state, batch, jax.random.PRNGKey(0), 1e-4, spec=SPEC, hp=MAIN_HP)
+    kl = np.asarray(diagnostics["kl"])
+    assert kl[0] > 2 * MAIN_HP.kl_target and kl[1] < 0.5 * MAIN_HP.kl_target and np.isnan(kl[2])
+    np.testing.assert_allclose(np.asarray(new_state.kl_coef), [0.3, 0.1, 0.2], rtol=1e-6)
+    # without the penalty the coefficients are left alone
+    no_penalty = dataclasses.replace(MAIN_HP, kl_penalty=False)
+    unchanged, _ = ppo_update(init_ppo_state(params, no_penalty, 0.2), batch, jax.random.PRNGKey(0), 1e-4, spec=SPEC,
+                              hp=no_penalty)
+    np.testing.assert_array_equal(np.asarray(unchanged.kl_coef), np.float32(0.2))
+
+
+@pytest.mark.parametrize("bad", [dict(epochs=0), dict(minibatch_size=0), dict(clip_coef=-0.1), dict(clip_coef=0.0),
+                                 dict(vf_clip=0.0), dict(max_grad_norm=-1.0), dict(adam_eps=0.0)])
+def test_hyperparameters_reject_bad_values(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        PPOHyperParams(**bad)
+
+
+def test_no_recompilation_across_member_splits():
+    # one adversary is drawn per episode, so every iteration splits the same N differently between members
+    sizes = []
+    for other_counts, other_seed in [((20, 17), 100), ((27, 10), 200), ((37, 0), 300)]:  # N = 67 each time
+        params, batch = independence_batch(other_counts, other_seed)
+        state = init_ppo_state(params, MAIN_HP)
+        jax.block_until_ready(ppo_update(state, batch, jax.random.PRNGKey(other_seed), 1e-2, spec=SPEC, hp=MAIN_HP))
+        sizes.append(ppo_update._cache_size())
+    assert sizes[0] == sizes[1] == sizes[2]
+    # the probe sees compilations: another N is one more entry
+    params, batch = independence_batch((7, 13), 400)
+    jax.block_until_ready(ppo_update(init_ppo_state(params, MAIN_HP), batch, jax.random.PRNGKey(0), 1e-2, spec=SPEC,
+                                     hp=MAIN_HP))
+    assert ppo_update._cache_size() == sizes[-1] + 1

@@ -1,5 +1,5 @@
 """The report layer on a study directory built by hand: its tables against numbers computed here, the paper's
-numbers beside ours, figures as PNG, and it reads files only (no torch, no MuJoCo)."""
+numbers beside ours, figures as PNG, and it reads files only (no JAX, no MuJoCo)."""
 
 import json
 import subprocess
@@ -175,7 +175,7 @@ def test_figures_are_png_and_stale_ones_are_removed(study):
 def test_rap_report_redraws_the_same_report_reading_files_only(study, tmp_path):
     root, report = study
     code = ("import sys; from rap.report import build_report; build_report(sys.argv[1]); "
-            "print('torch' in sys.modules, 'mujoco' in sys.modules)")
+            "print('jax' in sys.modules, 'mujoco' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code, str(root)], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
     assert (root / "report.md").read_text() == report

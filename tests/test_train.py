@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 import pytest
-import torch
 
 from rap.train.config import PAPER_LAMBDA_LR, config_from_dict, make_config
+from rap.nets import member_distribution
 from rap.train.loop import Trainer
-from rap.train.run import read_metrics, start_run
+from rap.train.run import load_checkpoint, read_metrics, restore, start_run
 
 TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
 TINY = dict(num_envs=4, rollout_len=16, physics_threads=1, checkpoint_every=2)
@@ -65,7 +65,7 @@ def test_paper_preset_follows_reference_2():
 def test_each_env_runs_one_adversary_per_episode_and_adversaries_get_minus_the_reward():
     trainer = Trainer(tiny_config(num_adversaries=3, rollout_len=64))
     agent, adversary, rewards, terminated, truncated, _ = trainer.collect()
-    members = adversary.member_index.numpy()  # [T, E]
+    members = adversary.member_index  # [T, E]
     done = terminated | truncated
     assert done.any(), "the test needs episodes that end inside the rollout"
     for env in range(members.shape[1]):
@@ -73,11 +73,12 @@ def test_each_env_runs_one_adversary_per_episode_and_adversaries_get_minus_the_r
             if not done[t - 1, env]:
                 assert members[t, env] == members[t - 1, env], "an adversary changed within an episode"
     assert set(np.unique(members)) <= {0, 1, 2}
-    np.testing.assert_array_equal(agent.member_index.numpy(), 0)
+    np.testing.assert_array_equal(agent.member_index, 0)
     # the adversaries learn from minus the agent's reward: their GAE inputs are -rewards (see Trainer.iterate)
     batch = trainer._advantages(adversary, -rewards, terminated, truncated, trainer.config.adversary)
     agent_batch = trainer._advantages(agent, rewards, terminated, truncated, trainer.config.agent)
-    assert batch["returns"].shape == agent_batch["returns"].shape == (64 * 4,)
+    assert batch.returns.shape == agent_batch.returns.shape == (64 * 4,)
+    trainer.close()
 
 
 def test_same_seed_gives_identical_metrics(tmp_path):
@@ -101,21 +102,32 @@ def test_exported_onnx_policies_match_the_trained_networks(tmp_path):
     policy = json.loads((run_dir / "policy.json").read_text())
     assert policy["obs_dim"] == 14 and policy["adversaries"] == ["adversary_0.onnx", "adversary_1.onnx"]
     assert policy["observe_previous_action"] and policy["adversary_strength"] == 0.25
-    state = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     trainer = Trainer(config)
-    trainer.agent.load_state_dict(state["agent"])
-    trainer.adversaries.load_state_dict(state["adversaries"])
+    restore(trainer, load_checkpoint(run_dir))
+    trainer.close()
     obs = np.random.default_rng(0).normal(size=(32, 14)) * 2
+
+    def trained_mean(learner, member):  # the network itself, on the filter's float64 normalisation
+        params = {k: v for k, v in jax_member(learner.state.params["policy"], member).items()}
+        normalized = learner.normalizer.normalize(obs, np.full(32, member)).astype(np.float32)
+        return np.asarray(member_distribution(learner.spec, params, normalized)[0])
+
     session = ort.InferenceSession(str(run_dir / "agent.onnx"))
     action, mean, _ = session.run(None, {"obs": obs.astype(np.float32)})
-    expected = trainer.agent.act(torch.from_numpy(obs), torch.zeros(32, dtype=torch.long)).mean.numpy()
+    expected = trained_mean(trainer.agent, 0)
+    assert np.abs(expected).max() > 1e-3, "a policy that outputs ~0 would pass anything"
     np.testing.assert_allclose(mean, expected, atol=1e-5)
     np.testing.assert_allclose(action, np.clip(expected, -1, 1), atol=1e-5)
     adversary = ort.InferenceSession(str(run_dir / "adversary_1.onnx"))
     adv_action, adv_mean, _ = adversary.run(None, {"obs": obs.astype(np.float32)})
-    expected = trainer.adversaries.act(torch.from_numpy(obs), torch.ones(32, dtype=torch.long)).mean.numpy()
-    np.testing.assert_allclose(adv_mean, expected, atol=1e-5)
+    np.testing.assert_allclose(adv_mean, trained_mean(trainer.adversaries, 1), atol=1e-5)
+    assert not np.allclose(adv_mean, trained_mean(trainer.adversaries, 0), atol=1e-5), "members must differ"
     assert np.abs(adv_action).max() <= 0.25 + 1e-6
+
+
+def jax_member(params, member):
+    import jax
+    return jax.tree_util.tree_map(lambda leaf: np.asarray(leaf)[member], params)
 
 
 def rap_cli(*args, **kwargs):
@@ -154,7 +166,7 @@ def test_sigkill_then_resume_gives_complete_metrics_and_valid_files(tmp_path):
     assert json.loads((run_dir / "done.json").read_text())["iterations"] == 14
     for name in ("agent.onnx", "adversary_0.onnx"):
         ort.InferenceSession(str(run_dir / name))
-    assert torch.load(run_dir / "checkpoint.pt", weights_only=True)["iteration"] == 14
+    assert load_checkpoint(run_dir)["meta"]["iteration"] == 14
 
 
 @pytest.mark.parametrize("args,message", [
@@ -166,6 +178,7 @@ def test_sigkill_then_resume_gives_complete_metrics_and_valid_files(tmp_path):
     (["--env", "hopper", "--out", "{dir}/existing"], "already exists"),
     (["--resume", "{dir}/corrupt_checkpoint"], "is corrupt"),
     (["--resume", "{dir}/corrupt_config"], "is not valid JSON"),
+    (["--resume", "{dir}/legacy_checkpoint"], "from an older rap (PyTorch)"),
 ])
 def test_bad_input_is_a_one_line_error_and_touches_nothing(tmp_path, args, message):
     existing = tmp_path / "existing"
@@ -173,15 +186,20 @@ def test_bad_input_is_a_one_line_error_and_touches_nothing(tmp_path, args, messa
     corrupt_checkpoint = tmp_path / "corrupt_checkpoint"
     corrupt_checkpoint.mkdir()
     (corrupt_checkpoint / "config.json").write_text((existing / "config.json").read_text())
-    (corrupt_checkpoint / "checkpoint.pt").write_bytes(b"this is not a checkpoint")
+    (corrupt_checkpoint / "checkpoint.npz").write_bytes(b"this is not a checkpoint")
+    legacy = tmp_path / "legacy_checkpoint"
+    legacy.mkdir()
+    (legacy / "config.json").write_text((existing / "config.json").read_text())
+    (legacy / "checkpoint.pt").write_bytes(b"a torch.save pickle")
     corrupt_config = tmp_path / "corrupt_config"
     corrupt_config.mkdir()
     (corrupt_config / "config.json").write_text("{ not json")
-    before = {d.name: tree_digest(d) for d in (existing, corrupt_checkpoint, corrupt_config)}
+    dirs = (existing, corrupt_checkpoint, corrupt_config, legacy)
+    before = {d.name: tree_digest(d) for d in dirs}
     result = rap_cli("train", *[a.format(dir=tmp_path) for a in args], "--quiet")
     assert result.returncode != 0
     assert message in result.stderr
     error_lines = [line for line in result.stderr.splitlines() if line.startswith(("rap: error", "Error"))]
     assert len(error_lines) == 1 and "Traceback" not in result.stderr
-    assert {d.name: tree_digest(d) for d in (existing, corrupt_checkpoint, corrupt_config)} == before
+    assert {d.name: tree_digest(d) for d in dirs} == before
     assert not (tmp_path / "new").exists()

@@ -1,7 +1,7 @@
 """rap: robust reinforcement learning with adversarial populations (RAP, Vinitsky et al. 2020).
 
 Importing rap registers the Gymnasium ids `rap/Hopper-v5`, `rap/HalfCheetah-v5` and `rap/Ant-v5` (by entry-point
-strings, so that `import rap` loads neither MuJoCo nor torch).
+strings, so that `import rap` loads neither MuJoCo nor JAX).
 """
 
 __version__ = "0.1.0"

@@ -1,4 +1,4 @@
-"""Robots and dynamics changes as data (no torch)."""
+"""Robots and dynamics changes as data (no learning framework)."""
 
 from rap.envs.dynamics import (
     DomainRandomization,

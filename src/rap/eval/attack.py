@@ -10,11 +10,12 @@ frozen-agent mode, `fast` preset), attacking the agent as it is evaluated: deter
 
 from __future__ import annotations
 
+import jax
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from rap.envs.dynamics import DynamicsSetting
+from rap.nets import member_distribution
 from rap.eval.policy import ActionSource
 from rap.eval.suites import Suite, SuiteCase, SuiteOptions, register_suite
 from rap.eval.targets import EvalTarget
@@ -31,18 +32,20 @@ class LearnerAdversary:
     can_sample = True
 
     def __init__(self, learner: Learner, member: int, bound: float, name: str):
-        self.learner, self.member, self.bound, self.name = learner, member, bound, name
+        self.member, self.bound, self.name = member, bound, name
         self.obs_dim = learner.normalizer.dim
-        self.action_dim = learner.policy.act_dim
+        self.action_dim = learner.spec.act_dim
+        self.spec = learner.spec
+        params = jax.device_get(learner.state.params["policy"])
+        self.params = jax.tree_util.tree_map(lambda leaf: leaf[member], params)  # this member's weights
+        mean, inv_std = learner.normalizer.affine()
+        self.obs_mean, self.obs_inv_std = mean[member], inv_std[member]
+        self._distribution = jax.jit(lambda p, obs: member_distribution(self.spec, p, obs))
 
-    @torch.no_grad()
     def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Actions `[B, A]`: the clipped mean, or with `rng` a Gaussian sample (the simulator clips it to eps)."""
-        raw = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float64))
-        members = torch.full((raw.shape[0],), self.member, dtype=torch.long)
-        normalized = self.learner.normalizer.normalize(raw, members).float()
-        mean, log_std = self.learner.policy.distribution_params(normalized, members)
-        mean, log_std = mean.double().numpy(), log_std.double().numpy()
+        normalized = (np.asarray(obs, dtype=np.float32) - self.obs_mean) * self.obs_inv_std
+        mean, log_std = (np.asarray(x, dtype=np.float64) for x in self._distribution(self.params, normalized))
         if rng is None:
             return np.clip(mean, -self.bound, self.bound)
         return mean + np.exp(log_std) * rng.standard_normal(mean.shape)
@@ -68,7 +71,7 @@ def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool =
         while trainer.iteration < config.num_iterations:
             trainer.iterate()
             bar.update(config.samples_per_iteration)
-    trainer.sim.close()
+    trainer.close()
     return LearnerAdversary(trainer.adversaries, 0, target.adversary_strength, f"attack_seed{seed}")
 
 

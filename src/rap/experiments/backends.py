@@ -68,7 +68,7 @@ def _die_with_parent(parent_pid: int) -> None:
 
 class LocalBackend(Backend):
     """Jobs on this machine: in this process one after another (`workers=1`), or `workers` at a time in
-    spawned processes (spawn, not fork: torch and MuJoCo thread pools do not survive a fork)."""
+    spawned processes (spawn, not fork: XLA and MuJoCo thread pools do not survive a fork)."""
 
     def __init__(self, workers: int = 1) -> None:
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:

@@ -92,7 +92,7 @@ def _failure_line(job: Job, error: BaseException) -> str:
 def _run_job(run: RunSpec, study_dir: Path) -> Job:
     config = run.config
     return Job(run.label, run_one, (run, str(study_dir / run.relative_dir)),
-               cpus=max(config.physics_threads, config.torch_threads), run_dir=study_dir / run.relative_dir)
+               cpus=max(config.physics_threads, 2), run_dir=study_dir / run.relative_dir)
 
 
 def _steps_of(run: RunSpec) -> int:

@@ -1,7 +1,13 @@
 """MLPs stacked over a population axis (DESIGN decision 2: the population is a tensor axis).
 
-P members share one set of kernels: every layer's weights are one ``[P, in, out]`` tensor, so one batched
-matrix multiply serves the whole population (RAP with 11 adversaries should cost about what 1 costs).
+A member's MLP is a pytree ``{"weights": (W_0, ..., W_L), "biases": (b_0, ..., b_L)}`` with ``W_l``
+``[in_l, out_l]`` and ``b_l`` ``[out_l]``; a population of P stacks every leaf on a leading axis
+(``[P, in_l, out_l]``, ``[P, out_l]``). The forward pass is written for one member and `jax.vmap` maps it over
+the population, so P members run as one batched matrix product per layer and RAP with 11 adversaries costs
+about what 1 costs.
+
+Initial weights are drawn with numpy from the run's seed, member after member, so that they do not depend on
+JAX's random-number implementation and each member is an independent draw.
 """
 
 from __future__ import annotations
@@ -9,162 +15,65 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
-import torch
-from torch import nn
+import jax.numpy as jnp
+import numpy as np
 
-ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {"tanh": torch.tanh, "relu": torch.relu}
-# d activation / d input from the activation's output, as autograd computes them: grad * (1 - out^2) for tanh,
-# grad * (out > 0) for relu.
-_ACTIVATION_BACKWARDS: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
-    "tanh": torch.ops.aten.tanh_backward,
-    "relu": lambda grad, out: torch.ops.aten.threshold_backward(grad, out, 0),
-}
+__all__ = ["ACTIVATIONS", "INITS", "init_population_mlp", "mlp_forward"]
+
+ACTIVATIONS: dict[str, Callable] = {"tanh": jnp.tanh, "relu": lambda x: jnp.maximum(x, 0.0)}
 INITS = ("orthogonal", "xavier")
 
 
-class PopulationMLP(nn.Module):
-    """P independent MLPs whose layers are stacked along a leading population axis.
+def _orthogonal(rng: np.random.Generator, fan_in: int, fan_out: int, gain: float) -> np.ndarray:
+    """A (semi-)orthogonal ``[fan_in, fan_out]`` matrix times ``gain`` (Saxe et al. 2014; the QR construction
+    with the sign fix that makes the draw uniform over orthogonal matrices)."""
+    rows, cols = max(fan_in, fan_out), min(fan_in, fan_out)
+    q, r = np.linalg.qr(rng.standard_normal((rows, cols)))
+    q = q * np.sign(np.diag(r))
+    return gain * (q if fan_in >= fan_out else q.T)
 
-    Layer ``l`` holds ``weights[l]`` ``[P, in_l, out_l]`` and ``biases[l]`` ``[P, 1, out_l]``. The activation
-    follows every layer except the last.
 
-    Initialisation, each member drawn independently, biases zero:
+def _xavier_uniform(rng: np.random.Generator, fan_in: int, fan_out: int, gain: float) -> np.ndarray:
+    """Glorot-uniform ``[fan_in, fan_out]``: U(-a, a), a = gain * sqrt(6 / (fan_in + fan_out))."""
+    bound = gain * math.sqrt(6.0 / (fan_in + fan_out))
+    return rng.uniform(-bound, bound, size=(fan_in, fan_out))
+
+
+def init_population_mlp(rng: np.random.Generator, num_members: int, in_dim: int, out_dim: int,
+                        hidden_sizes: Sequence[int] = (64, 64), *, init: str = "orthogonal",
+                        out_gain: float = 1.0) -> dict:
+    """P independent MLPs as one stacked pytree of float32 numpy arrays (weights ``[P, in, out]``, biases
+    ``[P, out]``, biases zero).
 
     - ``"orthogonal"`` (fast preset, CleanRL/SB3 style): orthogonal matrices with gain sqrt(2) on hidden layers
-      and ``out_gain`` on the last layer (e.g. 0.01 for a policy mean, 1.0 for a value).
-    - ``"xavier"`` (paper preset, Algorithm 1): Glorot-uniform with gain 1 on hidden layers and ``out_gain`` on
-      the last layer.
+      and ``out_gain`` on the last (0.01 for a policy mean, 1.0 for a value).
+    - ``"xavier"`` (paper preset, Algorithm 1's RLlib models): Glorot-uniform with gain 1 on hidden layers and
+      ``out_gain`` on the last.
     """
-
-    def __init__(
-        self,
-        num_members: int,
-        in_dim: int,
-        out_dim: int,
-        hidden_sizes: Sequence[int] = (64, 64),
-        *,
-        activation: str = "tanh",
-        init: str = "orthogonal",
-        out_gain: float = 1.0,
-    ) -> None:
-        super().__init__()
-        if num_members < 1:
-            raise ValueError(f"num_members must be at least 1, got {num_members}")
-        if in_dim < 1 or out_dim < 1 or any(size < 1 for size in hidden_sizes):
-            raise ValueError(
-                f"layer sizes must be positive, got in_dim={in_dim}, hidden_sizes={tuple(hidden_sizes)}, "
-                f"out_dim={out_dim}"
-            )
-        if activation not in ACTIVATIONS:
-            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
-        if init not in INITS:
-            raise ValueError(f"init must be one of {INITS}, got {init!r}")
-        self.num_members = num_members
-        self.in_dim = in_dim
-        self.out_dim = out_dim
-        self.activation = activation
-        self._activation = ACTIVATIONS[activation]
-        layer_sizes = (in_dim, *hidden_sizes, out_dim)
-        self.weights = nn.ParameterList(
-            nn.Parameter(torch.empty(num_members, fan_in, fan_out))
-            for fan_in, fan_out in zip(layer_sizes[:-1], layer_sizes[1:])
-        )
-        self.biases = nn.ParameterList(
-            nn.Parameter(torch.zeros(num_members, 1, fan_out)) for fan_out in layer_sizes[1:]
-        )
-        self._initialise(init, out_gain)
-
-    @torch.no_grad()
-    def _initialise(self, init: str, out_gain: float) -> None:
-        init_fn = nn.init.orthogonal_ if init == "orthogonal" else nn.init.xavier_uniform_
-        hidden_gain = math.sqrt(2.0) if init == "orthogonal" else 1.0
-        last_layer = len(self.weights) - 1
-        for layer, weight in enumerate(self.weights):
-            gain = out_gain if layer == last_layer else hidden_gain
-            _, fan_in, fan_out = weight.shape
-            for member in range(self.num_members):
-                # nn.init expects nn.Linear's [out, in] layout; a member's slice is its transpose.
-                member_weight = torch.empty(fan_out, fan_in)
-                init_fn(member_weight, gain=gain)
-                weight[member].copy_(member_weight.T)
-
-    def _layers(self) -> list[tuple[nn.Parameter, nn.Parameter]]:
-        """``(weights[l], biases[l])`` for every layer l, first to last.
-
-        Read from the ParameterLists' registries, where they register every item in order: their own iterators
-        cost ~25 us a forward on a slow CPU, which the PPO update's small minibatch steps feel.
-        """
-        return list(zip(self.weights._parameters.values(), self.biases._parameters.values()))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Run member p on row block p: x ``[P, B, in_dim]`` -> ``[P, B, out_dim]``."""
-        if x.dim() != 3 or x.shape[0] != self.num_members or x.shape[2] != self.in_dim:
-            raise ValueError(
-                f"expected x of shape [P={self.num_members}, B, in_dim={self.in_dim}], got {tuple(x.shape)}"
-            )
-        *hidden_layers, (last_weight, last_bias) = self._layers()
-        hidden = x
-        for weight, bias in hidden_layers:
-            hidden = self._activation(torch.baddbmm(bias, hidden, weight))
-        return torch.baddbmm(last_bias, hidden, last_weight)
-
-    def forward_cached(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """``forward(x)`` ``[P, B, out_dim]`` and what ``backward_into_grads`` needs: every layer's input,
-        x ``[P, B, in_dim]`` then each hidden activation ``[P, B, hidden_l]``."""
-        *hidden_layers, (last_weight, last_bias) = self._layers()
-        layer_inputs = [x]
-        for weight, bias in hidden_layers:
-            layer_inputs.append(self._activation(torch.baddbmm(bias, layer_inputs[-1], weight)))
-        return torch.baddbmm(last_bias, layer_inputs[-1], last_weight), layer_inputs
-
-    def backward_into_grads(self, layer_inputs: list[torch.Tensor], grad_out: torch.Tensor) -> None:
-        """Write d loss / d (weights, biases) into every parameter's ``.grad``, replacing what was there.
-
-        ``layer_inputs`` from ``forward_cached``; ``grad_out`` ``[P, B, out_dim]`` is d loss / d output. Member
-        p's gradients come from row block p only (bmm never mixes the leading axis). Hand-derived rather than
-        autograd for the PPO update's small minibatches (64 samples), where autograd's per-node bookkeeping
-        costs more than the arithmetic; ``tests/test_nets.py`` pins it to autograd. Existing ``.grad`` tensors
-        are written in place (``out=``), so gradients bound to a flat buffer stay bound.
-        """
-        layers = self._layers()
-        activation_backward = _ACTIVATION_BACKWARDS[self.activation]
-        grad = grad_out  # d loss / d this layer's pre-activation output
-        for layer in range(len(layers) - 1, -1, -1):
-            weight, bias = layers[layer]
-            layer_input = layer_inputs[layer]
-            _write_grad(weight, torch.bmm, layer_input.transpose(1, 2), grad)
-            _write_grad(bias, torch.sum, grad, dim=1, keepdim=True)
-            if layer > 0:  # the network's input needs no gradient
-                grad = activation_backward(torch.bmm(grad, weight.transpose(1, 2)), layer_input)
-
-    def forward_members(self, x: torch.Tensor, member_index: torch.Tensor) -> torch.Tensor:
-        """Run each row through its own member: x ``[B, in_dim]``, member_index ``[B]`` long -> ``[B, out_dim]``.
-
-        For rollouts, where env b acts with its current adversary ``member_index[b]``: the member weights are
-        gathered per row (``[B, in, out]``) and applied with one batched multiply.
-        """
-        if x.dim() != 2 or x.shape[1] != self.in_dim:
-            raise ValueError(f"expected x of shape [B, in_dim={self.in_dim}], got {tuple(x.shape)}")
-        if member_index.shape != x.shape[:1]:
-            raise ValueError(
-                f"member_index must have shape [B={x.shape[0]}], got {tuple(member_index.shape)}"
-            )
-        *hidden_layers, (last_weight, last_bias) = self._layers()
-        hidden = x.unsqueeze(1)
-        for weight, bias in hidden_layers:
-            hidden = self._activation(torch.baddbmm(bias[member_index], hidden, weight[member_index]))
-        return torch.baddbmm(last_bias[member_index], hidden, last_weight[member_index]).squeeze(1)
+    if num_members < 1:
+        raise ValueError(f"num_members must be at least 1, got {num_members}")
+    if in_dim < 1 or out_dim < 1 or any(size < 1 for size in hidden_sizes):
+        raise ValueError(f"layer sizes must be positive, got in_dim={in_dim}, hidden_sizes={tuple(hidden_sizes)}, "
+                         f"out_dim={out_dim}")
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+    draw = _orthogonal if init == "orthogonal" else _xavier_uniform
+    hidden_gain = math.sqrt(2.0) if init == "orthogonal" else 1.0
+    sizes = [in_dim, *hidden_sizes, out_dim]
+    weights, biases = [], []
+    for layer, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        gain = out_gain if layer == len(sizes) - 2 else hidden_gain
+        weights.append(np.stack([draw(rng, fan_in, fan_out, gain) for _ in range(num_members)]).astype(np.float32))
+        biases.append(np.zeros((num_members, fan_out), dtype=np.float32))
+    return {"weights": tuple(weights), "biases": tuple(biases)}
 
 
-def _write_grad(param: torch.Tensor, op: Callable[..., torch.Tensor], *args, **kwargs) -> None:
-    """``param.grad = op(*args, **kwargs)``, written into the existing ``.grad`` tensor when there is one.
-
-    A contiguous ``.grad`` takes the result directly (``out=``); a strided one (a view of a member-major buffer,
-    ``rap.ppo.PopulationParameters``) by copy, which is 2-3x faster here than ``out=`` on a strided tensor.
-    """
-    if param.grad is None:
-        param.grad = op(*args, **kwargs)
-    elif param.grad.is_contiguous():
-        op(*args, **kwargs, out=param.grad)
-    else:
-        param.grad.copy_(op(*args, **kwargs))
+def mlp_forward(params: dict, x, activation: str = "tanh"):
+    """One member's MLP: x ``[..., in]`` -> ``[..., out]``; the activation follows every layer but the last."""
+    act = ACTIVATIONS[activation]
+    last = len(params["weights"]) - 1
+    for layer, (weight, bias) in enumerate(zip(params["weights"], params["biases"])):
+        x = x @ weight + bias
+        if layer != last:
+            x = act(x)
+    return x

@@ -1,20 +1,23 @@
-"""PPO as pure functions over tensors: GAE, the per-member loss, KL control, per-member clipping, the update."""
+"""PPO as pure functions over arrays: GAE, the per-member loss, KL control, the compiled population update."""
 
 from rap.ppo.gae import compute_gae
-from rap.ppo.members import PopulationParameters, clip_grad_norm_per_member, per_member_grad_norm
 from rap.ppo.kl_control import update_kl_coef
-from rap.ppo.losses import member_mean, ppo_losses, stacked_ppo_loss_gradients
-from rap.ppo.update import BATCH_KEYS, ppo_update
+from rap.ppo.losses import DIAGNOSTICS, LossTerms, ppo_member_loss
+from rap.ppo.update import (PPOBatch, PPOHyperParams, PPOState, init_ppo_state, make_optimizer, member_shuffles,
+                            ppo_update, ppo_update_with_orders)
 
 __all__ = [
-    "BATCH_KEYS",
-    "PopulationParameters",
-    "clip_grad_norm_per_member",
+    "DIAGNOSTICS",
+    "LossTerms",
+    "PPOBatch",
+    "PPOHyperParams",
+    "PPOState",
     "compute_gae",
-    "member_mean",
-    "per_member_grad_norm",
-    "ppo_losses",
+    "init_ppo_state",
+    "make_optimizer",
+    "member_shuffles",
+    "ppo_member_loss",
     "ppo_update",
-    "stacked_ppo_loss_gradients",
+    "ppo_update_with_orders",
     "update_kl_coef",
 ]

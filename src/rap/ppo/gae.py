@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-import torch
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["compute_gae"]
 
 
-def compute_gae(
-    rewards: torch.Tensor,
-    values: torch.Tensor,
-    next_values: torch.Tensor,
-    terminated: torch.Tensor,
-    truncated: torch.Tensor,
-    gamma: float,
-    gae_lambda: float,
-) -> tuple[torch.Tensor, torch.Tensor]:
+@partial(jax.jit, static_argnames=("gamma", "gae_lambda"))
+def compute_gae(rewards, values, next_values, terminated, truncated, gamma: float, gae_lambda: float):
     """Advantages and value targets over a rollout; every input and output is ``[T, E]``.
 
     ``next_values[t]`` is the value of the observation that followed step t in the same episode: when the
@@ -27,20 +25,21 @@ def compute_gae(
     recursion never crosses an episode boundary. The released code treated the time limit as terminal
     (REFERENCE 2); to reproduce it pass ``terminated | truncated`` as ``terminated``.
 
-    Returns ``(advantages, returns)`` with ``returns = advantages + values``.
+    Returns ``(advantages, returns)`` with ``returns = advantages + values``, in ``rewards``' dtype.
     """
-    shape = rewards.shape
-    if rewards.dim() != 2 or any(x.shape != shape for x in (values, next_values, terminated, truncated)):
-        raise ValueError(
-            "rewards, values, next_values, terminated and truncated must all be [T, E]; got "
-            f"{[tuple(x.shape) for x in (rewards, values, next_values, terminated, truncated)]}"
-        )
-    not_terminated = 1.0 - terminated.to(rewards.dtype)
-    not_done = 1.0 - (terminated.bool() | truncated.bool()).to(rewards.dtype)
-    deltas = rewards + gamma * not_terminated * next_values - values
-    advantages = torch.zeros_like(rewards)
-    next_advantage = torch.zeros_like(rewards[0])
-    for t in reversed(range(shape[0])):
-        next_advantage = deltas[t] + gamma * gae_lambda * not_done[t] * next_advantage
-        advantages[t] = next_advantage
-    return advantages, advantages + values
+    shapes = [jnp.shape(x) for x in (rewards, values, next_values, terminated, truncated)]
+    if len(shapes[0]) != 2 or any(shape != shapes[0] for shape in shapes):
+        raise ValueError(f"rewards, values, next_values, terminated and truncated must all be [T, E]; got {shapes}")
+    rewards = jnp.asarray(rewards)
+    dtype = rewards.dtype
+    not_terminated = 1.0 - jnp.asarray(terminated, dtype)
+    not_done = 1.0 - (jnp.asarray(terminated, bool) | jnp.asarray(truncated, bool)).astype(dtype)
+    deltas = rewards + gamma * not_terminated * jnp.asarray(next_values, dtype) - jnp.asarray(values, dtype)
+
+    def backwards(next_advantage, step):
+        delta, carry_on = step
+        advantage = delta + gamma * gae_lambda * carry_on * next_advantage
+        return advantage, advantage
+
+    _, advantages = jax.lax.scan(backwards, jnp.zeros_like(rewards[0]), (deltas, not_done), reverse=True)
+    return advantages, advantages + jnp.asarray(values, dtype)

@@ -1,232 +1,270 @@
-"""The PPO update over a population: epochs of minibatch steps, each member on its own samples.
+"""The PPO update over a population as one compiled call: epochs of minibatch steps, each member on its own samples.
 
-Read top to bottom in phases (PureJaxRL style): check the batch, normalise advantages per member, lay out where
-every minibatch slot reads from, then for every epoch shuffle each member's samples and gather the whole batch
-into the stacked minibatch layout ``[S, P, M, ...]`` at once, and for every minibatch step slice it and run
-forward, loss and gradients, clip, step; last, average the diagnostics.
+Read top to bottom in phases (PureJaxRL style): normalise advantages per member; per epoch, take each member's
+shuffled samples; per minibatch step, gather every member's minibatch into the stacked layout ``[P, M, ...]``,
+take each member's loss gradient (`jax.grad`, mapped over members with `jax.vmap`), clip it per member and step
+Adam per member (optax, also mapped over members), keeping the members without a minibatch at this step as they
+were; last, average the diagnostics and adapt the KL coefficients. `ppo_update` is jitted whole, so Python drives
+iterations, not minibatches (DESIGN decision 8).
 
-Everything that only depends on the members' sample counts (the layout, its masks and mean weights) is built once
-per call, and everything that depends on the shuffle once per epoch, so a minibatch step runs only the networks,
-the loss and the optimizer. At the fast preset's minibatches of 64 the fixed per-step cost dominates, so the
-step builds no autograd graph: the loss gives its gradient with respect to the network outputs by hand
-(``stacked_ppo_loss_gradients``), the networks back-propagate it by hand into ``.grad`` views of one
-member-major gradient matrix (``PopulationParameters``), and one fused Adam call steps every member's row.
+Fixed shapes, variable counts. A compiled function is specialised on its input shapes, and one adversary is
+drawn per episode (REFERENCE 1), so each member's share of an iteration's N samples varies from iteration to
+iteration. Every array here is sized by N and the minibatch size M, never by a member's count: member p splits
+its n_p samples into K_p = ceil(n_p / M) minibatches (sizes differ by at most one, as `numpy.array_split`
+splits them), and the loop runs max_p K_p steps (a `fori_loop` whose trip count is a traced value), each over
+all P rows of M slots with a mask. So the work is about N samples per epoch whatever P is, and no
+iteration recompiles.
 """
 
 from __future__ import annotations
 
-import torch
+import math
+from dataclasses import dataclass
+from functools import partial
+from typing import NamedTuple
 
-from rap.nets import PopulationGaussianPolicy, PopulationValue
-from rap.ppo.members import PopulationParameters
-from rap.ppo.losses import DIAGNOSTICS, member_mean, member_weights, stacked_ppo_loss_gradients
+import jax
+import jax.numpy as jnp
+import optax
 
-BATCH_KEYS = ("obs", "actions", "log_probs", "advantages", "returns", "values", "member_index", "mean", "log_std")
+from rap.nets import PolicySpec
+from rap.ppo.kl_control import update_kl_coef
+from rap.ppo.losses import DIAGNOSTICS, LossTerms, ppo_member_loss
+
+__all__ = ["PPOBatch", "PPOHyperParams", "PPOState", "init_ppo_state", "make_optimizer", "member_shuffles",
+           "ppo_update", "ppo_update_with_orders"]
 
 # RLlib 0.8 standardises advantages with std floored at 1e-4 (REFERENCE 2: the paper ran RLlib 0.8 PPO).
 _ADVANTAGE_STD_FLOOR = 1e-4
 
 
-def _check_batch(batch: dict[str, torch.Tensor], num_members: int) -> None:
-    missing = [key for key in BATCH_KEYS if key not in batch]
-    if missing:
-        raise ValueError(f"batch is missing {missing}; ppo_update needs {list(BATCH_KEYS)}")
-    num_samples = batch["obs"].shape[0]
-    if num_samples == 0:
-        raise ValueError("batch has no samples")
-    wrong = [f"{key} {tuple(batch[key].shape)}" for key in BATCH_KEYS if batch[key].shape[0] != num_samples]
-    if wrong:
-        raise ValueError(f"every batch entry must have N={num_samples} rows (as obs); got {wrong}")
-    member_index = batch["member_index"]
-    if member_index.dtype != torch.long or member_index.min() < 0 or member_index.max() >= num_members:
-        raise ValueError(
-            f"member_index must be long in [0, {num_members}); got {member_index.dtype} in "
-            f"[{int(member_index.min())}, {int(member_index.max())}]"
-        )
+class PPOBatch(NamedTuple):
+    """N flat samples of a learner's P members (a pytree; the rollout's ``[T, E]`` flattened to N = T * E).
+
+    obs          [N, obs_dim]  float  normalised, as the policy saw them
+    actions      [N, A]        float  the sampled actions (before any clipping by the simulator)
+    log_probs    [N]           float  their log-probability under the behaviour policy
+    advantages   [N]           float  GAE advantages (standardised per member by the update)
+    returns      [N]           float  value targets
+    values       [N]           float  the behaviour value function's predictions
+    mean         [N, A]        float  the behaviour distribution, for the KL term
+    log_std      [N, A]        float
+    member_index [N]           int32  the member that produced each sample (all 0 for the agent)
+    """
+
+    obs: jax.Array
+    actions: jax.Array
+    log_probs: jax.Array
+    advantages: jax.Array
+    returns: jax.Array
+    values: jax.Array
+    mean: jax.Array
+    log_std: jax.Array
+    member_index: jax.Array
 
 
-def _check_parameters(policy: PopulationGaussianPolicy, value_fn: PopulationValue,
-                      parameters: PopulationParameters, optimizer: torch.optim.Optimizer) -> None:
-    trainable = {id(param) for param in [*policy.parameters(), *value_fn.parameters()] if param.requires_grad}
-    if trainable != {id(param) for param in parameters.params} or not parameters.bound():
-        raise ValueError("parameters must be PopulationParameters over exactly the policy's and value function's "
-                         "parameters, still bound to its buffers")
-    stepped = {id(param) for group in optimizer.param_groups for param in group["params"]}
-    if stepped != {id(row) for row in parameters.members}:
-        raise ValueError("the optimizer must step exactly parameters.members, the member rows every parameter is a "
-                         "view of")
+@dataclass(frozen=True)
+class PPOHyperParams:
+    """What one PPO update does (hashable: the compiled update is specialised on it).
+
+    Per member: ``epochs`` passes over its own samples in minibatches of at most ``minibatch_size``; the
+    clipped surrogate with ``clip_coef``; value loss weighted ``vf_coef``, clipped around the old value by
+    ``vf_clip`` (None: unclipped); entropy bonus ``ent_coef``; the adaptive KL penalty when ``kl_penalty``
+    (coefficient in `PPOState`, adapted towards ``kl_target`` after each update); each member's gradient
+    clipped to global norm ``max_grad_norm`` (None: unclipped) over policy and value together, as RLlib clips
+    the whole model's gradient (REFERENCE 2); Adam with ``adam_eps``.
+    """
+
+    epochs: int = 10
+    minibatch_size: int = 64
+    clip_coef: float = 0.2
+    vf_clip: float | None = None
+    vf_coef: float = 0.5
+    ent_coef: float = 0.0
+    kl_penalty: bool = False
+    kl_target: float = 0.01
+    max_grad_norm: float | None = 0.5
+    adam_eps: float = 1e-5
+    normalize_advantages: bool = True
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.epochs >= 1, f"epochs must be >= 1, got {self.epochs}"),
+            (self.minibatch_size >= 1, f"minibatch_size must be >= 1, got {self.minibatch_size}"),
+            (self.clip_coef > 0, f"clip_coef must be > 0, got {self.clip_coef}"),
+            (self.vf_clip is None or self.vf_clip > 0, f"vf_clip must be > 0 or None, got {self.vf_clip}"),
+            (self.max_grad_norm is None or self.max_grad_norm > 0,
+             f"max_grad_norm must be > 0 or None, got {self.max_grad_norm}"),
+            (self.adam_eps > 0, f"adam_eps must be > 0, got {self.adam_eps}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+
+    @property
+    def loss_terms(self) -> LossTerms:
+        return LossTerms(self.clip_coef, self.vf_clip, self.vf_coef, self.ent_coef, self.kl_penalty)
 
 
-def _normalize_advantages(advantages: torch.Tensor, member_index: torch.Tensor, num_members: int) -> torch.Tensor:
-    """Standardise each member's advantages ``[N]`` over its own samples of the whole batch."""
-    mean = member_mean(advantages, member_index, num_members)
+class PPOState(NamedTuple):
+    """A learner's trainable state (a pytree, every leaf with the member axis P first).
+
+    params    {"policy": ..., "value": ...}, stacked `rap.nets` pytrees
+    opt_state each member's optax state (clipping and Adam moments, step count [P])
+    kl_coef   [P] the adaptive KL coefficients (unused without the penalty)
+    """
+
+    params: dict
+    opt_state: optax.OptState
+    kl_coef: jax.Array
+
+
+def make_optimizer(hp: PPOHyperParams) -> optax.GradientTransformation:
+    """One member's optimizer without its learning rate: global-norm clipping, then Adam's scaling.
+
+    The learning rate is applied by the update (it is annealed per iteration, an input, not a constant).
+    """
+    adam = optax.scale_by_adam(eps=hp.adam_eps)
+    return adam if hp.max_grad_norm is None else optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), adam)
+
+
+def init_ppo_state(params: dict, hp: PPOHyperParams, initial_kl_coef: float = 0.0) -> PPOState:
+    """The state of a fresh learner: ``params`` stacked ``[P, ...]``, one optimizer state per member."""
+    params = jax.tree_util.tree_map(jnp.asarray, params)
+    num_members = jax.tree_util.tree_leaves(params)[0].shape[0]
+    opt_state = jax.vmap(make_optimizer(hp).init)(params)
+    dtype = jax.tree_util.tree_leaves(params)[0].dtype
+    return PPOState(params, opt_state, jnp.full((num_members,), initial_kl_coef, dtype))
+
+
+@partial(jax.jit, static_argnames=("num_members", "epochs"))
+def member_shuffles(key, member_index, *, num_members: int, epochs: int):
+    """Each epoch's sample order: ``[epochs, N]`` int32 indices into the batch, member-major.
+
+    Row e lists member 0's samples in a random order, then member 1's, and so on. Each sample's sort key is a
+    hash of (key, epoch, its member, its rank among that member's samples), so member p's order depends only on
+    its own sample count, never on the other members' (members stay independent, DESIGN decision 2); a draw of
+    shape ``[epochs, N]`` would not do, as its entries depend on N.
+    """
+    num_samples = member_index.shape[0]
+    member_index = member_index.astype(jnp.int32)
+    one_hot = member_index[:, None] == jnp.arange(num_members)  # [N, P]
+    rank = (jnp.cumsum(one_hot, axis=0) - 1)[jnp.arange(num_samples), member_index]  # [N], within the member
+
+    def sample_key(epoch_key, member, position):
+        return jax.random.bits(jax.random.fold_in(jax.random.fold_in(epoch_key, member), position), (), jnp.uint32)
+
+    def epoch_order(epoch):
+        draws = jax.vmap(sample_key, in_axes=(None, 0, 0))(jax.random.fold_in(key, epoch), member_index, rank)
+        return jnp.lexsort((draws, member_index))
+
+    return jax.vmap(epoch_order)(jnp.arange(epochs)).astype(jnp.int32)
+
+
+def _standardized_advantages(advantages, member_index, counts):
+    """Each member's advantages ``[N]`` standardised over its own samples of the whole batch."""
+    num_members = counts.shape[0]
+    safe = jnp.maximum(counts, 1).astype(advantages.dtype)
+    mean = jax.ops.segment_sum(advantages, member_index, num_members) / safe
     centred = advantages - mean[member_index]
-    std = member_mean(centred**2, member_index, num_members).sqrt().clamp(min=_ADVANTAGE_STD_FLOOR)
-    return centred / std[member_index]
+    std = jnp.sqrt(jax.ops.segment_sum(centred**2, member_index, num_members) / safe)
+    return centred / jnp.maximum(std, _ADVANTAGE_STD_FLOOR)[member_index]
 
 
-def _minibatch_layout(counts: torch.Tensor, minibatch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Where each slot of every minibatch step reads from: positions ``[S, P, M]`` long and mask ``[S, P, M]`` bool.
+def _select_members(active, new, old):
+    """Leaf by leaf: member p's slice from ``new`` where ``active[p]``, else from ``old`` (leaves ``[P, ...]``)."""
+    def pick(a, b):
+        return jnp.where(active.reshape(-1, *([1] * (a.ndim - 1))), a, b)
+    return jax.tree_util.tree_map(pick, new, old)
 
-    ``counts`` ``[P]`` long holds each member's sample count n_p. Member p's shuffled samples are split into
-    K_p = ceil(n_p / minibatch_size) parts as ``torch.tensor_split(rows, K_p)`` splits them (sizes differ by at
-    most one, none above ``minibatch_size``); step j holds part j of every member with K_p > j, in row p of a
-    ``[P, M]`` layout, M the longest part. S = max K_p. The positions index the members' shuffled sample
-    indices concatenated member after member, plus one pad entry at position ``N = sum(counts)``, where padded
-    slots (mask False) point. Member p has samples in steps j < K_p only.
+
+@partial(jax.jit, static_argnames=("spec", "hp"))
+def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_rate, *, spec: PolicySpec,
+                           hp: PPOHyperParams):
+    """`ppo_update` with the epochs' sample orders given (``[epochs, N]``, as `member_shuffles` makes them).
+
+    Returns ``(state, diagnostics)``; diagnostics are each ``[P]``: the sample-weighted means over all steps of
+    the loss's `DIAGNOSTICS`, and ``grad_norm``, the mean norm before clipping over the steps where the member
+    had samples. NaN for a member without samples.
     """
-    num_parts = (counts + minibatch_size - 1) // minibatch_size  # [P], K_p
-    base, extra = counts // num_parts.clamp(min=1), counts % num_parts.clamp(min=1)  # [P]
-    steps = torch.arange(int(num_parts.max()))[:, None]  # [S, 1]
-    part_sizes = torch.where(steps < num_parts, base + (steps < extra).long(), 0)  # [S, P]
-    part_starts = steps * base + torch.minimum(steps, extra)  # [S, P], within the member's shuffled rows
-    slots = torch.arange(int(part_sizes.max()))  # [M]
-    mask = slots < part_sizes[..., None]  # [S, P, M]
-    member_starts = counts.cumsum(0) - counts  # [P], in the concatenation
-    positions = (member_starts + part_starts)[..., None] + slots
-    return torch.where(mask, positions, int(counts.sum())), mask
+    num_members = state.kl_coef.shape[0]
+    num_samples = batch.obs.shape[0]
+    size = hp.minibatch_size
+    max_steps = math.ceil(num_samples / size)  # the most steps an epoch can need (one member holding all)
+    dtype = batch.log_probs.dtype
+    optimizer = make_optimizer(hp)
+    member_index = batch.member_index.astype(jnp.int32)
+
+    # Phase 1: per-member counts, the minibatch split, and advantages standardised per member (RLlib 0.8 does
+    # so per policy); a zero row appended at index N is where padded slots read.
+    counts = jnp.bincount(member_index, length=num_members)  # [P]
+    num_parts = (counts + size - 1) // size  # [P], K_p
+    base, extra = counts // jnp.maximum(num_parts, 1), counts % jnp.maximum(num_parts, 1)
+    member_starts = jnp.cumsum(counts) - counts  # [P], where member p's samples start in an epoch's order
+    advantages = batch.advantages
+    if hp.normalize_advantages:
+        advantages = _standardized_advantages(advantages, member_index, counts)
+    padded = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.zeros_like(x[:1])]),
+                                    batch._replace(advantages=advantages))
+    slots = jnp.arange(size)
+
+    member_grad = jax.vmap(jax.value_and_grad(partial(ppo_member_loss, spec=spec, terms=hp.loss_terms),
+                                              has_aux=True))
+    member_step = jax.vmap(optimizer.update)
+
+    def minibatch_step(step, carry):
+        params, opt_state, totals, norm_total, order = carry
+        # Phase 3: where every slot of this step reads from, and which slots are real (mask [P, M]).
+        sizes = jnp.where(step < num_parts, base + (step < extra), 0)  # [P]
+        starts = member_starts + step * base + jnp.minimum(step, extra)  # [P]
+        mask = slots < sizes[:, None]  # [P, M]
+        positions = jnp.clip(starts[:, None] + slots, 0, num_samples - 1)
+        rows = jnp.where(mask, order[positions], num_samples)  # [P, M]
+        minibatch = jax.tree_util.tree_map(lambda x: x[rows], padded)  # [P, M, ...]
+        weights = mask.astype(dtype) / jnp.maximum(sizes, 1).astype(dtype)[:, None]
+
+        # Phase 4: every member's loss gradient, clipped per member, one Adam step per member that has samples.
+        (_, diagnostics), grads = member_grad(params, minibatch, weights, state.kl_coef)
+        updates, new_opt_state = member_step(grads, opt_state, params)
+        new_params = jax.tree_util.tree_map(lambda p, u: p - learning_rate * u, params, updates)
+        active = sizes > 0
+        params = _select_members(active, new_params, params)
+        opt_state = _select_members(active, new_opt_state, opt_state)
+
+        # Phase 5: sample-weighted running sums of the diagnostics.
+        totals = totals + jnp.stack([diagnostics[name] for name in DIAGNOSTICS]) * sizes.astype(dtype)
+        norm_total = norm_total + jax.vmap(optax.tree.norm)(grads) * active
+        return params, opt_state, totals, norm_total, order
+
+    def epoch(index, carry):
+        params, opt_state, totals, norm_total = carry
+        # Phase 2: this epoch's member-major shuffled order; max_p K_p steps cover every member's minibatches.
+        carry = (params, opt_state, totals, norm_total, orders[index])
+        params, opt_state, totals, norm_total, _ = jax.lax.fori_loop(0, jnp.minimum(num_parts.max(), max_steps),
+                                                                     minibatch_step, carry)
+        return params, opt_state, totals, norm_total
+
+    zeros = (jnp.zeros((len(DIAGNOSTICS), num_members), dtype), jnp.zeros((num_members,), dtype))
+    params, opt_state, totals, norm_total = jax.lax.fori_loop(0, hp.epochs, epoch,
+                                                              (state.params, state.opt_state, *zeros))
+
+    # Phase 6: per-member means (0 / 0 is NaN for a member without samples) and the KL coefficients.
+    diagnostics = dict(zip(DIAGNOSTICS, totals / (hp.epochs * counts.astype(dtype))))
+    diagnostics["grad_norm"] = norm_total / (hp.epochs * num_parts.astype(dtype))
+    kl_coef = update_kl_coef(state.kl_coef, diagnostics["kl"], hp.kl_target) if hp.kl_penalty else state.kl_coef
+    return PPOState(params, opt_state, kl_coef), diagnostics
 
 
-def _shuffled_rows(member_rows: list[torch.Tensor], generator: torch.Generator) -> list[torch.Tensor]:
-    """Each member's sample indices, shuffled.
+@partial(jax.jit, static_argnames=("spec", "hp"))
+def ppo_update(state: PPOState, batch: PPOBatch, key, learning_rate, *, spec: PolicySpec, hp: PPOHyperParams):
+    """One PPO update of a learner's P members on a batch of N samples: shuffle, then `ppo_update_with_orders`.
 
-    Each member shuffles with its own generator, seeded from ``generator`` by a fixed number of draws, so a
-    member's minibatches depend only on its own sample count, never on the other members'.
+    Each member trains as its own PPO learner would, as RLlib 0.8 trains each policy of a multi-agent run on
+    its own batch (REFERENCE 2: SGD minibatch 640): every epoch splits its shuffled samples into
+    ceil(n_p / minibatch_size) minibatches and takes one optimizer step on each; the member losses are summed
+    (DESIGN decision 2) and a member without a minibatch at a step is left out of that step, so a member's
+    weights depend only on its own samples and its own shuffle. ``key`` is a JAX PRNG key; ``learning_rate``
+    a scalar (annealed by the caller). Returns ``(state, diagnostics)`` (see `ppo_update_with_orders`).
     """
-    seeds = torch.randint(0, 2**62, (len(member_rows),), generator=generator)
-    return [
-        rows[torch.randperm(rows.numel(), generator=torch.Generator().manual_seed(seed))]
-        for rows, seed in zip(member_rows, seeds.tolist())
-    ]
-
-
-@torch.no_grad()  # gradients are derived by hand (module docstring): no autograd graph to build
-def ppo_update(
-    policy: PopulationGaussianPolicy,
-    value_fn: PopulationValue,
-    parameters: PopulationParameters,
-    optimizer: torch.optim.Optimizer,
-    batch: dict[str, torch.Tensor],
-    *,
-    num_members: int,
-    epochs: int,
-    minibatch_size: int,
-    clip_coef: float,
-    vf_clip: float | None,
-    vf_coef: float,
-    ent_coef: float,
-    kl_coef: torch.Tensor | None,
-    max_grad_norm: float | None,
-    normalize_advantages: bool = True,
-    generator: torch.Generator,
-) -> dict[str, torch.Tensor]:
-    """Run ``epochs`` passes of minibatch PPO over a batch of N samples from P members; returns diagnostics.
-
-    ``batch`` holds flat tensors over N samples: ``obs`` ``[N, obs_dim]`` (already normalised), ``actions``
-    ``[N, A]``, ``log_probs`` ``[N]``, ``advantages`` ``[N]``, ``returns`` ``[N]``, ``values`` ``[N]``,
-    ``member_index`` ``[N]`` long (the member that produced each sample; all zeros for the agent), and the
-    behaviour distribution ``mean`` ``[N, A]`` and ``log_std`` ``[N, A]`` for the KL term.
-
-    Members may have unequal sample counts (one adversary is drawn uniformly per episode, REFERENCE 1). Each
-    member trains as its own PPO learner would, as RLlib 0.8 trains each policy of a multi-agent run on its own
-    batch (REFERENCE 2: SGD minibatch 640): every epoch splits its shuffled samples into
-    ceil(n_p / minibatch_size) minibatches of at most ``minibatch_size``, and takes one optimizer step on each.
-    Minibatch step j holds minibatch j of every member that has one, laid out stacked ``[P, M, ...]`` (M = the
-    largest) so one batched kernel serves all members; the member losses are summed (DESIGN decision 2), and a
-    member without a minibatch j is left out of step j's optimizer step. So a member's weights depend only on its
-    own samples (and its shuffle), never on how many samples the other members had.
-
-    ``kl_coef`` ``[P]`` (or None for no penalty) weights the KL(old || new) penalty; ``max_grad_norm`` (or None)
-    clips each member's gradient norm over policy and value parameters together, as RLlib clips the whole
-    model's gradient (REFERENCE 2: grad clip). ``parameters`` must hold every parameter of ``policy`` and
-    ``value_fn`` (``PopulationParameters([*policy.parameters(), *value_fn.parameters()], P)``) and the optimizer
-    must step ``parameters.members``; the gradients are left holding the last step's (clipped) gradient.
-
-    Returns per-member diagnostics, each ``[P]``: the sample-weighted means over all steps of the loss'
-    ``loss``, ``policy_loss``, ``value_loss``, ``entropy``, ``clip_fraction``, ``approx_kl`` and ``kl`` (mean
-    analytic KL, what ``update_kl_coef`` takes, as RLlib 0.8's controller; NaN when ``kl_coef`` is None, as it
-    is then never computed), and ``grad_norm`` (mean norm before clipping over the steps where the member had
-    samples; NaN when ``max_grad_norm`` is None, as nothing is clipped: pass ``float("inf")`` for the norms
-    without clipping); NaN for a member without samples.
-    """
-    # Phase 1: check the inputs.
-    if policy.num_members != num_members or value_fn.num_members != num_members:
-        raise ValueError(
-            f"num_members={num_members} but the policy has {policy.num_members} and the value function "
-            f"{value_fn.num_members} members"
-        )
-    if epochs < 1 or minibatch_size < 1:
-        raise ValueError(f"epochs and minibatch_size must be at least 1, got {epochs} and {minibatch_size}")
-    _check_batch(batch, num_members)
-    _check_parameters(policy, value_fn, parameters, optimizer)
-    member_index = batch["member_index"]
-    num_samples = member_index.numel()
-
-    # Phase 2: advantages, standardised per member over the whole batch (RLlib 0.8 standardises per policy).
-    advantages = batch["advantages"]
-    if normalize_advantages:
-        advantages = _normalize_advantages(advantages, member_index, num_members)
-
-    # Phase 3: the stacked minibatch layout, fixed by the member counts: positions, masks, mean weights [S, P, M].
-    member_rows = [torch.nonzero(member_index == member).squeeze(1) for member in range(num_members)]
-    counts = torch.tensor([rows.numel() for rows in member_rows])  # [P]
-    positions, mask = _minibatch_layout(counts, minibatch_size)
-    dtype = batch["log_probs"].dtype
-    weights = member_weights(mask, dtype).unbind(0)  # S x [P, M]: 1 / n on a member's n real slots, else 0
-    step_counts = mask.sum(-1).to(dtype)  # [S, P]
-    step_has_samples = (step_counts > 0).to(dtype)  # [S, P]
-    step_members = (step_counts > 0).tolist()  # S x P bools: who takes an optimizer step at each step
-    # Row N of every batch tensor is a zero pad row, where padded slots read (finite, and masked out).
-    samples = {key: batch[key] for key in ("obs", "actions", "log_probs", "returns", "values", "mean", "log_std")}
-    samples["advantages"] = advantages
-    padded = {key: torch.cat([value, value.new_zeros(1, *value.shape[1:])]) for key, value in samples.items()}
-    pad_row = torch.tensor([num_samples])
-
-    # Phase 4: the running sums of the diagnostics.
-    names = DIAGNOSTICS if kl_coef is not None else tuple(name for name in DIAGNOSTICS if name != "kl")
-    totals = torch.zeros(len(names), num_members, dtype=dtype)  # [D, P], sample-weighted sums
-    grad_norm_total = torch.zeros(num_members)
-
-    for _ in range(epochs):
-        # Phase 5: shuffle each member's samples and gather the whole batch into the layout [S, P, M, ...].
-        rows = torch.cat([*_shuffled_rows(member_rows, generator), pad_row])[positions].view(-1)  # [S * P * M]
-        epoch_batch = {  # S steps of [P, M, ...] each
-            key: value.index_select(0, rows).view(*positions.shape, *value.shape[1:]).unbind(0)
-            for key, value in padded.items()
-        }
-        for step in range(positions.shape[0]):
-            minibatch = {key: value[step] for key, value in epoch_batch.items()}
-
-            # Phase 6: forward every member at once, keeping what the backward pass needs.
-            new_mean, new_log_std, policy_cache = policy.distribution_params_cached(minibatch["obs"])  # [P, M, A]
-            new_values, value_cache = value_fn.forward_cached(minibatch["obs"])  # [P, M]
-
-            # Phase 7: per-member losses and the gradient of their sum with respect to the network outputs; the
-            # sum, as each member's gradient is then its own loss's.
-            _, diagnostics, (grad_mean, grad_log_std, grad_values) = stacked_ppo_loss_gradients(
-                new_mean, new_log_std, minibatch["actions"], minibatch["log_probs"], minibatch["advantages"],
-                new_values, minibatch["values"], minibatch["returns"], weights=weights[step],
-                clip_coef=clip_coef, vf_clip=vf_clip, vf_coef=vf_coef, ent_coef=ent_coef,
-                old_mean=minibatch["mean"], old_log_std=minibatch["log_std"], kl_coef=kl_coef,
-            )
-
-            # Phase 8: backward into the gradient matrix (every .grad is overwritten), per-member clipping,
-            # one optimizer step for the members with samples in this step.
-            policy.backward_into_grads(policy_cache, grad_mean, grad_log_std)
-            value_fn.backward_into_grads(value_cache, grad_values)
-            if max_grad_norm is not None:
-                grad_norm_total.addcmul_(parameters.clip_(max_grad_norm), step_has_samples[step])
-            parameters.step(optimizer, step_members[step])
-
-            # Phase 9: accumulate sample-weighted diagnostics (each a member mean, 0 without samples).
-            totals.addcmul_(torch.stack([diagnostics[name] for name in names]), step_counts[step])
-
-    # Phase 10: per-member means; 0 / 0 leaves NaN for a member that had no samples.
-    results = dict(zip(names, totals / (epochs * counts.to(dtype))))
-    if kl_coef is None:
-        results["kl"] = torch.full((num_members,), torch.nan)
-    if max_grad_norm is not None:
-        results["grad_norm"] = grad_norm_total / (epochs * step_has_samples.sum(0))
-    else:
-        results["grad_norm"] = torch.full((num_members,), torch.nan)
-    return results
+    orders = member_shuffles(key, batch.member_index, num_members=state.kl_coef.shape[0], epochs=hp.epochs)
+    return ppo_update_with_orders(state, batch, orders, learning_rate, spec=spec, hp=hp)

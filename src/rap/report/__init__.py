@@ -3,7 +3,7 @@
     from rap.report import build_report
     build_report("results/hopper-main")   # -> results/hopper-main/report.md, figures/*.png, tables/*.csv
 
-This layer imports nothing else from rap, nor torch or MuJoCo: it reads run configs, metrics.csv, evaluation
+This layer imports nothing else from rap, nor JAX or MuJoCo: it reads run configs, metrics.csv, evaluation
 CSVs and swap matrices (rap.report.data lists them), and the paper's numbers from published.json.
 """
 

@@ -1,4 +1,4 @@
-"""The batched simulator (no torch): N envs of one robot stepped together in C."""
+"""The batched simulator (no learning framework): N envs of one robot stepped together in C."""
 
 from rap.sim.batched import BatchStep, RobotBatch
 from rap.sim.gym_api import RapEnv, RapVectorEnv, register_envs

@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass, field
 
 from rap.envs.robots import get_robot
+from rap.ppo import PPOHyperParams
 
 __all__ = ["PPOConfig", "TrainConfig", "PRESETS", "PAPER_LAMBDA_LR", "config_from_dict", "make_config"]
 
@@ -73,6 +74,15 @@ class PPOConfig:
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
+        self.hyperparams  # validates the update's own constraints
+
+    @property
+    def hyperparams(self) -> PPOHyperParams:
+        """What `rap.ppo.ppo_update` needs of this config (the ppo layer's own type)."""
+        return PPOHyperParams(epochs=self.epochs, minibatch_size=self.minibatch_size, clip_coef=self.clip_coef,
+                              vf_clip=self.vf_clip, vf_coef=self.vf_coef, ent_coef=self.ent_coef,
+                              kl_penalty=self.kl_coef is not None, kl_target=self.kl_target,
+                              max_grad_norm=self.max_grad_norm, adam_eps=self.adam_eps)
 
 
 # REFERENCE 2: (GAE lambda, learning rate) per robot and number of adversaries, selected on the validation set;
@@ -107,7 +117,6 @@ class TrainConfig:
     bootstrap_truncation: bool = True
     max_episode_steps: int = 1000
     physics_threads: int = 2
-    torch_threads: int = 1
     checkpoint_every: int = 10
     return_window: int = 20
 
@@ -123,7 +132,7 @@ class TrainConfig:
             (self.checkpoint_every >= 1, f"checkpoint_every must be >= 1, got {self.checkpoint_every}"),
             (self.adversary_strength is None or self.adversary_strength >= 0,
              f"adversary_strength must be >= 0, got {self.adversary_strength}"),
-            (self.physics_threads >= 1 and self.torch_threads >= 1, "thread counts must be >= 1"),
+            (self.physics_threads >= 1, f"physics_threads must be >= 1, got {self.physics_threads}"),
         ]
         for ok, message in checks:
             if not ok:

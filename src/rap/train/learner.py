@@ -1,30 +1,79 @@
-"""A PPO learner over a population of P members: policy, value function, observation filter, optimizer.
+"""A PPO learner over a population of P members: policies, value functions, observation filters, optimizer state.
 
 The agent is a learner with P = 1; the adversary population is one learner with P = n whose weights are stacked
-(DESIGN decision 2), so one forward serves every env with its current adversary and one update trains all
-members, each on its own samples.
+(DESIGN decision 2), so one compiled forward serves every env with its current adversary and one compiled update
+trains all members, each on its own samples (`rap.ppo.ppo_update`).
 """
 
 from __future__ import annotations
 
-import torch
+from typing import NamedTuple
 
-from rap.nets import PopulationGaussianPolicy, PopulationValue, RunningMeanStd, gaussian_log_prob
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rap.nets import (PolicySpec, RunningMeanStd, gaussian_log_prob, init_population_policy, init_population_value,
+                      population_distribution, population_values)
 from rap.nets.export import export_member_onnx
-from rap.ppo import PopulationParameters, ppo_update, update_kl_coef
+from rap.ppo import PPOBatch, PPOState, init_ppo_state, ppo_update
 from rap.train.config import PPOConfig
 
-__all__ = ["ActResult", "Learner"]
+__all__ = ["ActStep", "Learner", "act_members", "pack_steps", "unpack_steps"]
 
 
-class ActResult:
-    """One batched action draw; every tensor has the env axis first: `[E, ...]`."""
+class ActStep(NamedTuple):
+    """One learner's batched action draw; every array has the env axis first: ``[E, ...]``."""
 
-    __slots__ = ("obs", "actions", "log_probs", "values", "mean", "log_std")
+    obs: jax.Array  # [E, D] normalised by each env's member's filter, as the policy saw it
+    actions: jax.Array  # [E, A]
+    log_probs: jax.Array  # [E]
+    values: jax.Array  # [E]
+    mean: jax.Array  # [E, A]
+    log_std: jax.Array  # [E, A]
+    final_values: jax.Array  # [E] values of the given final observations (see act_members)
 
-    def __init__(self, obs, actions, log_probs, values, mean, log_std):
-        self.obs, self.actions, self.log_probs = obs, actions, log_probs
-        self.values, self.mean, self.log_std = values, mean, log_std
+
+def act_members(spec: PolicySpec, params: dict, obs_mean, obs_inv_std, obs, members, final_obs, final_members,
+                key) -> ActStep:
+    """Sample actions for raw observations ``obs`` ``[E, D]``, env e through member ``members[e]``.
+
+    Every member runs on every env (``[P, E, ...]``) and each env keeps its member's row: for the paper's
+    population sizes (P <= 11) this is cheaper than gathering weights per env, and it is exactly the per-member
+    computation. ``obs_mean``, ``obs_inv_std`` ``[P, D]`` are the members' filters. The same call gives the
+    values of ``final_obs`` ``[E, D]`` under ``final_members`` ``[E]`` (the last observations of the episodes
+    that ended at the previous step, for the truncation bootstrap), so a rollout step is one compiled call.
+    """
+    num_envs = obs.shape[0]
+    envs = jnp.arange(num_envs)
+    # the observations and the final observations go through each member's filter and value net together:
+    # on a CPU, a step this small costs per kernel launched, not per row
+    both = (jnp.concatenate([obs, final_obs])[None] - obs_mean[:, None]) * obs_inv_std[:, None]  # [P, 2E, D]
+    values_all = population_values(spec, params["value"], both)  # [P, 2E]
+    obs_all = both[:, :num_envs]
+    mean_all, log_std_all = population_distribution(spec, params["policy"], obs_all)
+    mean, log_std = mean_all[members, envs], log_std_all[members, envs]
+    actions = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape, mean.dtype)
+    return ActStep(obs_all[members, envs], actions, gaussian_log_prob(mean, log_std, actions),
+                   values_all[members, envs], mean, log_std, values_all[final_members, num_envs + envs])
+
+
+def pack_steps(steps: tuple[ActStep, ...]):
+    """Every field of every step as columns of one ``[E, K]`` array: one transfer to the host, not one per field
+    (each transfer costs as much as a small kernel)."""
+    return jnp.concatenate([field.reshape(field.shape[0], -1) for step in steps for field in step], axis=1)
+
+
+def unpack_steps(packed: np.ndarray, obs_dim: int, action_dim: int, count: int) -> list[ActStep]:
+    """Inverse of `pack_steps` for ``count`` steps of learners with the given sizes (views into ``packed``)."""
+    widths = [obs_dim, action_dim, 1, 1, action_dim, action_dim, 1]
+    bounds = np.cumsum([0] + widths * count)
+    columns = [packed[:, lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
+    steps = []
+    for i in range(count):
+        fields = columns[i * len(widths):(i + 1) * len(widths)]
+        steps.append(ActStep(*(f[:, 0] if w == 1 else f for f, w in zip(fields, widths))))
+    return steps
 
 
 class Learner:
@@ -33,82 +82,65 @@ class Learner:
     def __init__(self, num_members: int, obs_dim: int, action_dim: int, config: PPOConfig, seed: int):
         self.num_members = num_members
         self.config = config
-        torch.manual_seed(seed)  # the initial weights follow the run's seed
-        self.policy = PopulationGaussianPolicy(num_members, obs_dim, action_dim, config.hidden_sizes,
-                                               init=config.init, log_std_mode=config.log_std_mode,
-                                               initial_log_std=config.initial_log_std)
-        self.value = PopulationValue(num_members, obs_dim, config.hidden_sizes, init=config.init)
+        self.spec = PolicySpec(obs_dim, action_dim, config.hidden_sizes, "tanh", config.log_std_mode,
+                               config.initial_log_std)
+        self.hyperparams = config.hyperparams
+        rng = np.random.default_rng(seed)  # the initial weights follow the run's seed
+        params = {"policy": init_population_policy(self.spec, num_members, rng, init=config.init),
+                  "value": init_population_value(self.spec, num_members, rng, init=config.init)}
+        self.state: PPOState = init_ppo_state(params, self.hyperparams, config.kl_coef or 0.0)
         self.normalizer = RunningMeanStd(num_members, obs_dim)
-        # every weight becomes a view of one [P, S] matrix; Adam steps its P member rows, each with its own state
-        self.parameters = PopulationParameters([*self.policy.parameters(), *self.value.parameters()], num_members)
-        self.optimizer = torch.optim.Adam(self.parameters.members, lr=config.learning_rate, eps=config.adam_eps,
-                                          fused=True)
-        self.kl_coef = (torch.full((num_members,), float(config.kl_coef)) if config.kl_coef is not None else None)
-        self.generator = torch.Generator().manual_seed(seed + 1)
-
-    def _normalized_all_members(self, raw_obs: torch.Tensor) -> torch.Tensor:
-        """Raw observations `[E, D]` through every member's filter: `[P, E, D]` float32."""
-        rms = self.normalizer
-        return ((raw_obs[None] - rms.mean[:, None]) / torch.sqrt(rms.var[:, None] + rms.epsilon)).float()
-
-    @torch.no_grad()
-    def act(self, raw_obs: torch.Tensor, member_index: torch.Tensor) -> ActResult:
-        """Sample actions for raw observations `[E, D]` (float64), env e through member `member_index[e]`.
-
-        Every member runs on every env in one stacked forward (`[P, E, ...]`) and each env keeps its own
-        member's row: for the population sizes of the paper (P <= 11) this is cheaper than gathering weights
-        per env, and it is exactly the per-member computation.
-        """
-        envs = torch.arange(raw_obs.shape[0])
-        obs_all = self._normalized_all_members(raw_obs)
-        mean_all, log_std_all = self.policy.distribution_params(obs_all)
-        values = self.value(obs_all)[member_index, envs]
-        obs, mean, log_std = obs_all[member_index, envs], mean_all[member_index, envs], log_std_all[member_index, envs]
-        noise = torch.randn(mean.shape, generator=self.generator)
-        actions = mean + noise * log_std.exp()
-        log_probs = gaussian_log_prob(mean, log_std, actions)
-        return ActResult(obs, actions, log_probs, values, mean, log_std)
-
-    @torch.no_grad()
-    def value_of(self, raw_obs: torch.Tensor, member_index: torch.Tensor) -> torch.Tensor:
-        """Values `[n]` of raw observations `[n, D]` under members `member_index` `[n]` (frozen filters)."""
-        return self.value(self._normalized_all_members(raw_obs))[member_index, torch.arange(raw_obs.shape[0])]
+        self.key = jax.random.PRNGKey(seed + 1)  # the update's shuffles
+        self.learning_rate = config.learning_rate
 
     def set_learning_rate(self, fraction_done: float) -> float:
         """Linear annealing to 0 over the run when the preset asks for it; returns the rate in use."""
-        rate = self.config.learning_rate * (1.0 - fraction_done if self.config.anneal_lr else 1.0)
-        for group in self.optimizer.param_groups:
-            group["lr"] = rate
-        return rate
+        self.learning_rate = self.config.learning_rate * (1.0 - fraction_done if self.config.anneal_lr else 1.0)
+        return self.learning_rate
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """One PPO update on flat samples (see `rap.ppo.ppo_update`); adapts the KL coefficient afterwards."""
-        c = self.config
-        diagnostics = ppo_update(self.policy, self.value, self.parameters, self.optimizer, batch, num_members=self.num_members,
-                                 epochs=c.epochs, minibatch_size=c.minibatch_size, clip_coef=c.clip_coef,
-                                 vf_clip=c.vf_clip, vf_coef=c.vf_coef, ent_coef=c.ent_coef, kl_coef=self.kl_coef,
-                                 max_grad_norm=c.max_grad_norm, generator=self.generator)
-        if self.kl_coef is not None:
-            self.kl_coef = update_kl_coef(self.kl_coef, diagnostics["kl"], c.kl_target)
-        return diagnostics
+    def act_inputs(self) -> tuple:
+        """What `act_members` needs of this learner: (params, obs_mean, obs_inv_std), as device arrays."""
+        mean, inv_std = self.normalizer.affine()
+        return self.state.params, jnp.asarray(mean), jnp.asarray(inv_std)
 
-    def update_filter(self, raw_obs: torch.Tensor, member_index: torch.Tensor) -> None:
-        """Fold a rollout's raw observations `[N, D]` into each member's running filter (RLlib syncs filters
+    def update(self, batch: PPOBatch) -> dict[str, np.ndarray]:
+        """One compiled PPO update on flat samples (`rap.ppo.ppo_update`); per-member diagnostics ``[P]``."""
+        self.key, key = jax.random.split(self.key)
+        self.state, diagnostics = ppo_update(self.state, batch, key, self.learning_rate, spec=self.spec,
+                                             hp=self.hyperparams)
+        return jax.device_get(diagnostics)
+
+    def update_filter(self, raw_obs: np.ndarray, member_index: np.ndarray) -> None:
+        """Fold a rollout's raw observations ``[N, D]`` into each member's running filter (RLlib syncs filters
         between iterations, so actions within one rollout all use the same statistics)."""
         self.normalizer.update(raw_obs, member_index)
 
-    def state_dict(self) -> dict:
-        return {"policy": self.policy.state_dict(), "value": self.value.state_dict(),
-                "normalizer": self.normalizer.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "kl_coef": self.kl_coef, "generator": self.generator.get_state()}
+    # ------------------------------------------------------------------------------------------ state
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Everything needed to continue, as named numpy arrays (for a pickle-free checkpoint)."""
+        arrays = {f"state{jax.tree_util.keystr(path)}": np.asarray(leaf)
+                  for path, leaf in jax.tree_util.tree_flatten_with_path(self.state)[0]}
+        arrays.update({f"normalizer.{name}": value for name, value in self.normalizer.state_dict().items()})
+        arrays["key"] = np.asarray(self.key)
+        return arrays
 
-    def load_state_dict(self, state: dict) -> None:
-        self.policy.load_state_dict(state["policy"])
-        self.value.load_state_dict(state["value"])
-        self.normalizer.load_state_dict(state["normalizer"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.kl_coef = state["kl_coef"]
-        self.generator.set_state(state["generator"])
+    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Inverse of `state_arrays`; raises ValueError when a name is missing or a shape differs."""
+        paths, treedef = jax.tree_util.tree_flatten_with_path(self.state)
+        leaves = []
+        for path, leaf in paths:
+            name = f"state{jax.tree_util.keystr(path)}"
+            if name not in arrays:
+                raise ValueError(f"the checkpoint has no {name}")
+            value = np.asarray(arrays[name])
+            if value.shape != np.shape(leaf):
+                raise ValueError(f"the checkpoint's {name} has shape {value.shape}, expected {np.shape(leaf)}")
+            leaves.append(jnp.asarray(value, dtype=jnp.asarray(leaf).dtype))
+        self.state = jax.tree_util.tree_unflatten(treedef, leaves)
+        self.normalizer.load_state_dict({name: arrays[f"normalizer.{name}"] for name in ("mean", "var", "count")})
+        self.key = jnp.asarray(arrays["key"], dtype=jnp.uint32)
 
     def export(self, member: int, path: str, action_bound: float) -> None:
-        export_member_onnx(self.policy, self.normalizer, member, path, action_bound=action_bound)
+        mean, inv_std = self.normalizer.affine()
+        export_member_onnx(self.spec, jax.device_get(self.state.params["policy"]), member, mean[member],
+                           inv_std[member], path, action_bound=action_bound)

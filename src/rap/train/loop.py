@@ -20,50 +20,72 @@ from __future__ import annotations
 import collections
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 
+import jax
+import jax.numpy as jnp
 import numpy as np
-import torch
 
 from rap.envs.dynamics import DomainRandomization
 from rap.envs.robots import get_robot
-from rap.ppo import compute_gae
+from rap.nets import PolicySpec
+from rap.ppo import PPOBatch, compute_gae
 from rap.sim.batched import RobotBatch
 from rap.train.config import TrainConfig
-from rap.train.learner import Learner
+from rap.train.learner import ActStep, Learner, act_members, pack_steps, unpack_steps
 
-__all__ = ["Rollout", "Trainer"]
+__all__ = ["Rollout", "Trainer", "rollout_step"]
 
 
 @dataclass
 class Rollout:
-    """One learner's share of a rollout; `[T, E, ...]` tensors (T = rollout_len, E = num_envs)."""
+    """One learner's share of a rollout; ``[T, E, ...]`` numpy arrays (T = rollout_len, E = num_envs)."""
 
-    obs: torch.Tensor  # [T, E, D] normalised, as the policy saw them
-    raw_obs: torch.Tensor  # [T, E, D] float64, for the filter update
-    actions: torch.Tensor  # [T, E, A]
-    log_probs: torch.Tensor  # [T, E]
-    values: torch.Tensor  # [T, E]
-    next_values: torch.Tensor  # [T, E] value of the observation after step t in the same episode
-    mean: torch.Tensor  # [T, E, A]
-    log_std: torch.Tensor  # [T, E, A]
-    member_index: torch.Tensor  # [T, E] long
+    obs: np.ndarray  # [T, E, D] float32 normalised, as the policy saw them
+    raw_obs: np.ndarray  # [T, E, D] float64, for the filter update
+    actions: np.ndarray  # [T, E, A]
+    log_probs: np.ndarray  # [T, E]
+    values: np.ndarray  # [T, E]
+    next_values: np.ndarray  # [T, E] value of the observation after step t in the same episode
+    mean: np.ndarray  # [T, E, A]
+    log_std: np.ndarray  # [T, E, A]
+    member_index: np.ndarray  # [T, E] int32
 
     @classmethod
     def empty(cls, steps: int, num_envs: int, obs_dim: int, action_dim: int) -> Rollout:
-        z = torch.zeros
-        return cls(z(steps, num_envs, obs_dim), z(steps, num_envs, obs_dim, dtype=torch.float64),
-                   z(steps, num_envs, action_dim), z(steps, num_envs), z(steps, num_envs), z(steps, num_envs),
-                   z(steps, num_envs, action_dim), z(steps, num_envs, action_dim),
-                   torch.zeros(steps, num_envs, dtype=torch.long))
+        def z(*shape, dtype=np.float32):
+            return np.zeros((steps, num_envs, *shape), dtype=dtype)
+        return cls(z(obs_dim), z(obs_dim, dtype=np.float64), z(action_dim), z(), z(), z(), z(action_dim),
+                   z(action_dim), z(dtype=np.int32))
 
-    def flat_batch(self, advantages: torch.Tensor, returns: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Flatten `[T, E]` into N = T * E samples, the layout `ppo_update` takes."""
+    def store(self, t: int, step: ActStep, raw_obs: np.ndarray, members: np.ndarray) -> None:
+        self.obs[t], self.raw_obs[t], self.actions[t] = step.obs, raw_obs, step.actions
+        self.log_probs[t], self.values[t] = step.log_probs, step.values
+        self.mean[t], self.log_std[t], self.member_index[t] = step.mean, step.log_std, members
+
+    def batch(self, advantages, returns) -> PPOBatch:
+        """Flatten ``[T, E]`` into N = T * E samples, the layout `rap.ppo.ppo_update` takes."""
         def flat(x):
-            return x.reshape(-1, *x.shape[2:])
-        return {"obs": flat(self.obs), "actions": flat(self.actions), "log_probs": flat(self.log_probs),
-                "advantages": flat(advantages), "returns": flat(returns), "values": flat(self.values),
-                "member_index": flat(self.member_index), "mean": flat(self.mean), "log_std": flat(self.log_std)}
+            return jnp.asarray(x).reshape(-1, *x.shape[2:])
+        return PPOBatch(flat(self.obs), flat(self.actions), flat(self.log_probs), flat(advantages), flat(returns),
+                        flat(self.values), flat(self.mean), flat(self.log_std), flat(self.member_index))
+
+
+@partial(jax.jit, static_argnames=("specs",))
+def rollout_step(specs: tuple[PolicySpec, ...], learners: tuple, obs, final_obs, key):
+    """One compiled call per env step for every learning learner (the agent and/or the adversary population).
+
+    ``learners[i]`` is ``(params, obs_mean, obs_inv_std, members [E], final_members [E])`` of learner i, whose
+    network shapes are ``specs[i]``; ``obs`` and ``final_obs`` ``[E, D]`` float32 are shared (each adversary sees
+    exactly the agent's observation, REFERENCE 1). Returns the next key and every learner's `ActStep`, packed
+    (`rap.train.learner.pack_steps`).
+    """
+    key, *keys = jax.random.split(key, len(specs) + 1)
+    steps = tuple(act_members(spec, params, mean, inv_std, obs, members, final_obs, final_members, k)
+                  for spec, (params, mean, inv_std, members, final_members), k in zip(specs, learners, keys))
+    return key, pack_steps(steps)
 
 
 class RewardScaler:
@@ -79,7 +101,7 @@ class RewardScaler:
         self.count, self.mean, self.m2 = 0, 0.0, 0.0
 
     def scale(self, rewards: np.ndarray, dones: np.ndarray) -> np.ndarray:
-        """rewards, dones `[T, E]` -> scaled rewards `[T, E]`; statistics fold in this rollout first."""
+        """rewards, dones ``[T, E]`` -> scaled rewards ``[T, E]``; statistics fold in this rollout first."""
         returns = np.empty_like(rewards)
         for t in range(rewards.shape[0]):
             self.discounted = self.discounted * self.gamma + rewards[t]
@@ -93,12 +115,15 @@ class RewardScaler:
         self.count = total
         return rewards / np.sqrt(self.m2 / self.count + 1e-8)
 
-    def state_dict(self) -> dict:
-        return {"discounted": torch.from_numpy(self.discounted.copy()), "count": int(self.count),
-                "mean": float(self.mean), "m2": float(self.m2)}
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        return {"discounted": self.discounted.copy(), "count": np.array(self.count, np.int64),
+                "mean": np.array(self.mean), "m2": np.array(self.m2)}
 
-    def load_state_dict(self, state: dict) -> None:
-        self.discounted = state["discounted"].numpy().copy()
+    def load_state_arrays(self, state: dict) -> None:
+        discounted = np.asarray(state["discounted"], dtype=np.float64)
+        if discounted.shape != self.discounted.shape:
+            raise ValueError(f"reward scaler state for {discounted.shape} envs, expected {self.discounted.shape}")
+        self.discounted = discounted.copy()
         self.count, self.mean, self.m2 = int(state["count"]), float(state["mean"]), float(state["m2"])
 
 
@@ -113,7 +138,6 @@ class Trainer:
             raise ValueError("a frozen agent is attacked by adversaries: give num_adversaries >= 1")
         self.config = config
         self.frozen_agent = frozen_agent
-        torch.set_num_threads(config.torch_threads)
         robot = get_robot(config.robot)
         dynamics = (DomainRandomization.for_robot(robot, config.friction_range)
                     if config.domain_randomization else None)
@@ -128,6 +152,9 @@ class Trainer:
                                     seed=config.seed + 1000) if config.num_adversaries else None)
         self.reward_scaler = RewardScaler(config.num_envs, config.agent.gamma) if config.normalize_rewards else None
         self.rng = np.random.default_rng(config.seed + 2000)
+        self.key = jax.random.PRNGKey(config.seed + 3000)  # the rollout's action noise
+        # the agent's and the population's updates are compiled calls that release the GIL: they run at once
+        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="rap-update")
         self.iteration = 0
         self.env_steps = 0
         self.wall_seconds = 0.0
@@ -136,74 +163,91 @@ class Trainer:
         self.recent_lengths: collections.deque = collections.deque(maxlen=config.return_window)
         self.restart_episodes(seed=config.seed)
 
+    @property
+    def learning(self) -> list[tuple[str, Learner]]:
+        """The learners that act through the compiled rollout step and learn: the agent unless it is frozen, and
+        the adversaries if any."""
+        out = [] if self.frozen_agent is not None else [("agent", self.agent)]
+        return out + ([("adversaries", self.adversaries)] if self.adversaries is not None else [])
+
     def restart_episodes(self, seed: int) -> None:
         """Reset every env (seeded) and draw each env's adversary for its new episode."""
-        self.obs = torch.from_numpy(self.sim.reset(seed=seed))
+        self.obs = self.sim.reset(seed=seed)
         self.adversary_of_env = self._draw_adversaries(self.config.num_envs)
         if self.reward_scaler is not None:
             self.reward_scaler.discounted[:] = 0.0
 
     def _draw_adversaries(self, count: int) -> np.ndarray:
-        return self.rng.integers(max(self.config.num_adversaries, 1), size=count)
+        return self.rng.integers(max(self.config.num_adversaries, 1), size=count).astype(np.int32)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True)
+        self.sim.close()
 
     # -------------------------------------------------------------------------------------------- collect
-    def collect(self) -> tuple[Rollout, Rollout | None, np.ndarray, np.ndarray, np.ndarray, dict]:
-        """Phase 1: step the batch `rollout_len` times. Returns the agent's and adversaries' rollouts and the
-        raw rewards, terminated and truncated flags `[T, E]`, plus timing."""
+    def collect(self) -> tuple[Rollout | None, Rollout | None, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Phase 1: step the batch `rollout_len` times. Returns the agent's and adversaries' rollouts (None for
+        a frozen agent or no adversary) and the raw rewards, terminated and truncated flags ``[T, E]``, plus
+        timing."""
         c = self.config
         steps, num_envs = c.rollout_len, c.num_envs
-        agent = Rollout.empty(steps, num_envs, self.obs_dim, self.action_dim)
-        adversary = Rollout.empty(steps, num_envs, self.obs_dim, self.action_dim) if self.adversaries else None
+        learning = self.learning
+        specs = tuple(learner.spec for _, learner in learning)
+        inputs = [learner.act_inputs() for _, learner in learning]
+        rollouts = {name: Rollout.empty(steps, num_envs, self.obs_dim, self.action_dim) for name, _ in learning}
         rewards = np.zeros((steps, num_envs))
         terminated = np.zeros((steps, num_envs), dtype=bool)
         truncated = np.zeros((steps, num_envs), dtype=bool)
-        agent_members = torch.zeros(num_envs, dtype=torch.long)
-        final_values: list = []
-        adversary_final_values: list = []
+        agent_members = np.zeros(num_envs, dtype=np.int32)
+        final_obs = self.obs.astype(np.float32)
+        final_members = {"agent": agent_members, "adversaries": self.adversary_of_env.copy()}
+        ended = np.zeros(num_envs, dtype=bool)  # episodes that ended at the previous step
         physics_seconds = 0.0
-        for t in range(steps):
-            members = torch.from_numpy(self.adversary_of_env)
+
+        def act(obs: np.ndarray, members: dict) -> list[ActStep]:
+            self.key, packed = rollout_step(
+                specs, tuple((*inputs[i], members[name], final_members[name]) for i, (name, _) in enumerate(learning)),
+                obs.astype(np.float32), final_obs, self.key)
+            return unpack_steps(np.asarray(packed), self.obs_dim, self.action_dim, len(learning))
+
+        for t in range(steps + 1):
+            members = {"agent": agent_members, "adversaries": self.adversary_of_env}
+            acted = act(self.obs, members) if learning else []
+            if t > 0 and ended.any():
+                # where the episode ended at t - 1, the value after that step is that of its final observation
+                # (the truncation bootstrap), computed by this call; elsewhere it is this step's value
+                for (name, _), step in zip(learning, acted):
+                    rollouts[name].next_values[t - 1, ended] = step.final_values[ended]
+            for (name, _), step in zip(learning, acted):
+                if t > 0:
+                    rollouts[name].next_values[t - 1, ~ended] = step.values[~ended]
+                if t < steps:
+                    rollouts[name].store(t, step, self.obs, members[name])
+            if t == steps:
+                break
+            by_name = dict(zip((name for name, _ in learning), acted))
             if self.frozen_agent is None:
-                agent_step = self.agent.act(self.obs, agent_members)
-                _store(agent, t, agent_step, self.obs, agent_members)
-                agent_action = agent_step.actions.double().numpy()
+                agent_action = np.asarray(by_name["agent"].actions, dtype=np.float64)
             else:
-                agent_action = np.asarray(self.frozen_agent(self.obs.numpy()), dtype=np.float64)
-            adversary_action = None
-            if self.adversaries is not None:
-                # each adversary sees exactly the agent's observation (REFERENCE 1), through its own filter
-                adversary_step = self.adversaries.act(self.obs, members)
-                _store(adversary, t, adversary_step, self.obs, members)
-                adversary_action = adversary_step.actions.double().numpy()
+                agent_action = np.asarray(self.frozen_agent(self.obs), dtype=np.float64)
+            adversary_action = (np.asarray(by_name["adversaries"].actions, dtype=np.float64)
+                                if self.adversaries is not None else None)
             tick = time.perf_counter()
             result = self.sim.step(agent_action, adversary_action)
             physics_seconds += time.perf_counter() - tick
             rewards[t], terminated[t], truncated[t] = result.reward, result.terminated, result.truncated
-            next_obs = torch.from_numpy(result.obs)
-            done = result.done
-            if done.any():
-                # where the episode ended, the value after step t is that of its final observation (for the
-                # truncation bootstrap); elsewhere it is the next step's value, filled in below
-                finished = np.flatnonzero(done)
-                final_obs = torch.from_numpy(result.final_obs[finished])
-                finished_t = torch.from_numpy(finished)
-                if self.frozen_agent is None:
-                    final_values.append((t, finished_t, self.agent.value_of(final_obs,
-                                                                            agent_members[finished_t])))
-                if self.adversaries is not None:
-                    adversary_final_values.append((t, finished_t, self.adversaries.value_of(final_obs,
-                                                                                        members[finished_t])))
+            ended = result.done
+            final_obs = result.final_obs.astype(np.float32)
+            final_members = {"agent": agent_members, "adversaries": self.adversary_of_env.copy()}
+            if ended.any():
+                finished = np.flatnonzero(ended)
                 self.recent_returns.extend(result.episode_return[finished].tolist())
                 self.recent_lengths.extend(result.episode_length[finished].tolist())
                 self.episodes_finished += len(finished)
                 self.adversary_of_env[finished] = self._draw_adversaries(len(finished))
-            self.obs = next_obs
-        if self.frozen_agent is None:
-            _fill_next_values(agent, self.agent.value_of(self.obs, agent_members), final_values)
-        if adversary is not None:
-            last_values = self.adversaries.value_of(self.obs, torch.from_numpy(self.adversary_of_env))
-            _fill_next_values(adversary, last_values, adversary_final_values)
-        return agent, adversary, rewards, terminated, truncated, {"physics_seconds": physics_seconds}
+            self.obs = result.obs
+        return (rollouts.get("agent"), rollouts.get("adversaries"), rewards, terminated, truncated,
+                {"physics_seconds": physics_seconds})
 
     # ------------------------------------------------------------------------------------------ iteration
     def iterate(self) -> dict:
@@ -223,26 +267,24 @@ class Trainer:
         dones = terminated | truncated
         learn_rewards = self.reward_scaler.scale(rewards, dones) if self.reward_scaler else rewards
         cut = terminated if c.bootstrap_truncation else dones  # released code: the time limit was terminal
-        learning_agent = self.frozen_agent is None
-        agent_batch = self._advantages(agent, learn_rewards, cut, truncated, c.agent) if learning_agent else None
-        adversary_batch = (self._advantages(adversary, -learn_rewards, cut, truncated, c.adversary)
-                           if adversary is not None else None)
+        jobs = []
+        if agent is not None:
+            jobs.append((self.agent, self._advantages(agent, learn_rewards, cut, truncated, c.agent)))
+        if adversary is not None:
+            # the adversaries' reward is minus the agent's (REFERENCE 1)
+            jobs.append((self.adversaries, self._advantages(adversary, -learn_rewards, cut, truncated, c.adversary)))
 
-        # phase 3: update
+        # phase 3: update, the agent and the population at the same time (each is one compiled call)
         tick = time.perf_counter()
-        # one after the other: the updates' many small ops each take the GIL, so updating the two learners on
-        # two threads was measured slower than in turn (0.70 s against 0.54 s for both updates of a RAP-3
-        # Hopper iteration, timed in-process when the threaded version was replaced; BENCHMARKS.md)
-        agent_stats = self.agent.update(agent_batch) if learning_agent else None
-        adversary_stats = self.adversaries.update(adversary_batch) if adversary_batch is not None else None
+        stats = [future.result() for future in [self._pool.submit(learner.update, batch) for learner, batch in jobs]]
         update_seconds = time.perf_counter() - tick
+        agent_stats = stats[0] if agent is not None else None
+        adversary_stats = stats[-1] if adversary is not None else None
 
         # phase 4: filters and bookkeeping
-        if learning_agent:
-            self.agent.update_filter(agent.raw_obs.reshape(-1, self.obs_dim), agent.member_index.reshape(-1))
-        if adversary is not None:
-            self.adversaries.update_filter(adversary.raw_obs.reshape(-1, self.obs_dim),
-                                           adversary.member_index.reshape(-1))
+        for rollout, learner in ((agent, self.agent), (adversary, self.adversaries)):
+            if rollout is not None:
+                learner.update_filter(rollout.raw_obs.reshape(-1, self.obs_dim), rollout.member_index.reshape(-1))
         self.iteration += 1
         self.env_steps += c.samples_per_iteration
         elapsed = time.perf_counter() - start
@@ -263,37 +305,16 @@ class Trainer:
             "update_seconds": round(update_seconds, 3),
         }
         if adversary_stats is not None:
-            row["adversary_policy_loss"] = float(np.nanmean(adversary_stats["policy_loss"].numpy()))
-            row["adversary_value_loss"] = float(np.nanmean(adversary_stats["value_loss"].numpy()))
-            row["adversary_approx_kl"] = float(np.nanmean(adversary_stats["approx_kl"].numpy()))
+            for name in ("policy_loss", "value_loss", "approx_kl"):
+                values = np.asarray(adversary_stats[name], dtype=np.float64)
+                row[f"adversary_{name}"] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
         return row
 
     def _advantages(self, rollout: Rollout, rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
-                    ppo) -> dict[str, torch.Tensor]:
-        advantages, returns = compute_gae(torch.from_numpy(rewards).float(), rollout.values, rollout.next_values,
-                                          torch.from_numpy(terminated), torch.from_numpy(truncated),
-                                          ppo.gamma, ppo.gae_lambda)
-        return rollout.flat_batch(advantages, returns)
-
-
-def _store(rollout: Rollout, t: int, step, raw_obs: torch.Tensor, members: torch.Tensor) -> None:
-    rollout.obs[t] = step.obs
-    rollout.raw_obs[t] = raw_obs
-    rollout.actions[t] = step.actions
-    rollout.log_probs[t] = step.log_probs
-    rollout.values[t] = step.values
-    rollout.mean[t] = step.mean
-    rollout.log_std[t] = step.log_std
-    rollout.member_index[t] = members
-
-
-def _fill_next_values(rollout: Rollout, last_values: torch.Tensor, final_values: list) -> None:
-    """next_values[t] = values[t + 1] within an episode, the value after the rollout's last step at T - 1, and
-    the final observation's value where an episode ended at t (`final_values`: (t, env ids, values))."""
-    rollout.next_values[:-1] = rollout.values[1:]
-    rollout.next_values[-1] = last_values
-    for t, envs, values in final_values:
-        rollout.next_values[t, envs] = values
+                    ppo) -> PPOBatch:
+        advantages, returns = compute_gae(rewards.astype(np.float32), rollout.values, rollout.next_values,
+                                          terminated, truncated, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda)
+        return rollout.batch(advantages, returns)
 
 
 def _mean(values) -> float:

@@ -14,23 +14,23 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import os
 import time
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from rap.envs.robots import get_robot
 from rap.train.config import TrainConfig, config_from_dict
 from rap.train.loop import Trainer
 from rap.util.files import atomic_write_bytes, atomic_write_text
+from rap.util.tensorboard import ScalarWriter
 
 __all__ = ["export_policies", "resume_run", "start_run"]
 
-CHECKPOINT_FORMAT = "rap-checkpoint/1"
+CHECKPOINT_FORMAT = "rap-checkpoint/2"  # /1 was a torch.save pickle (before the compiled core)
+CHECKPOINT = "checkpoint.npz"
 POLICY_FORMAT = "rap-policy/1"
 
 
@@ -57,25 +57,30 @@ def append_metrics_row(path: Path, row: dict, write_header: bool) -> None:
 
 # ------------------------------------------------------------------------------------------ checkpoints
 def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
-    """Everything needed to continue, as tensors and plain values (loadable with `weights_only=True`)."""
-    state = {
+    """Everything needed to continue, in one `.npz`: named arrays plus one JSON string, so loading it runs no
+    pickle (`numpy.load(..., allow_pickle=False)`)."""
+    arrays = {f"agent/{name}": value for name, value in trainer.agent.state_arrays().items()}
+    if trainer.adversaries is not None:
+        arrays.update({f"adversaries/{name}": value for name, value in trainer.adversaries.state_arrays().items()})
+    if trainer.reward_scaler is not None:
+        arrays.update({f"reward_scaler/{name}": value
+                       for name, value in trainer.reward_scaler.state_arrays().items()})
+    arrays["rollout_key"] = np.asarray(trainer.key)
+    meta = {
         "format": CHECKPOINT_FORMAT,
         "iteration": trainer.iteration,
         "env_steps": trainer.env_steps,
         "wall_seconds": trainer.wall_seconds,
         "episodes_finished": trainer.episodes_finished,
-        "agent": trainer.agent.state_dict(),
-        "adversaries": trainer.adversaries.state_dict() if trainer.adversaries is not None else None,
-        "reward_scaler": trainer.reward_scaler.state_dict() if trainer.reward_scaler is not None else None,
         "rng": trainer.rng.bit_generator.state,
         "recent_returns": list(trainer.recent_returns),
         "recent_lengths": list(trainer.recent_lengths),
-        # plain Python numbers only: numpy scalars are not among the types weights_only loading accepts
         "metrics": [{key: _plain(value) for key, value in row.items()} for row in rows],
     }
+    arrays["meta"] = np.array(json.dumps(meta))
     buffer = io.BytesIO()
-    torch.save(state, buffer)
-    atomic_write_bytes(run_dir / "checkpoint.pt", buffer.getvalue())
+    np.savez(buffer, **arrays)
+    atomic_write_bytes(run_dir / CHECKPOINT, buffer.getvalue())
     atomic_write_text(run_dir / "checkpoint.json", json.dumps(
         {"iteration": trainer.iteration, "env_steps": trainer.env_steps, "saved_at": time.time()}, indent=2))
 
@@ -85,36 +90,53 @@ def _plain(value):
 
 
 def load_checkpoint(run_dir: Path) -> dict | None:
-    path = run_dir / "checkpoint.pt"
+    """The checkpoint's arrays and its `meta` (decoded), or None when the run has none yet."""
+    path = run_dir / CHECKPOINT
     if not path.exists():
+        if (run_dir / "checkpoint.pt").exists():
+            raise ValueError(f"{run_dir} holds a checkpoint.pt from an older rap (PyTorch); this version cannot "
+                             "resume it. Evaluate its exported policies, or retrain with another --out")
         return None
     try:
-        state = torch.load(path, weights_only=True)
-    except Exception as error:  # a damaged file can make the unpickler raise almost anything
+        with np.load(path, allow_pickle=False) as archive:
+            state = {name: archive[name] for name in archive.files}
+        meta = json.loads(str(state.pop("meta")))
+    except Exception as error:  # a damaged archive can fail in zipfile, numpy or json with many error types
         raise ValueError(f"{path} is corrupt ({type(error).__name__}); it cannot be resumed. Start a new run "
                          "with another --out, or restore the file") from error
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a rap checkpoint (format {CHECKPOINT_FORMAT} expected)")
+    state["meta"] = meta
     return state
+
+
+def _prefixed(state: dict, prefix: str) -> dict:
+    return {name[len(prefix) + 1:]: value for name, value in state.items() if name.startswith(prefix + "/")}
 
 
 def restore(trainer: Trainer, state: dict) -> list[dict]:
     """Load a checkpoint into a freshly built trainer; returns the metrics rows it covers."""
-    trainer.agent.load_state_dict(state["agent"])
-    if trainer.adversaries is not None:
-        trainer.adversaries.load_state_dict(state["adversaries"])
-    if trainer.reward_scaler is not None:
-        trainer.reward_scaler.load_state_dict(state["reward_scaler"])
-    trainer.iteration = int(state["iteration"])
-    trainer.env_steps = int(state["env_steps"])
-    trainer.wall_seconds = float(state["wall_seconds"])
-    trainer.episodes_finished = int(state["episodes_finished"])
-    trainer.recent_returns.extend(state["recent_returns"])
-    trainer.recent_lengths.extend(state["recent_lengths"])
-    trainer.rng.bit_generator.state = state["rng"]
+    meta = state["meta"]
+    try:
+        trainer.agent.load_state_arrays(_prefixed(state, "agent"))
+        if trainer.adversaries is not None:
+            trainer.adversaries.load_state_arrays(_prefixed(state, "adversaries"))
+        if trainer.reward_scaler is not None:
+            trainer.reward_scaler.load_state_arrays(_prefixed(state, "reward_scaler"))
+        trainer.key = np.asarray(state["rollout_key"], dtype=np.uint32)
+        trainer.rng.bit_generator.state = meta["rng"]
+    except (KeyError, ValueError) as error:
+        raise ValueError(f"the checkpoint does not fit this run's config ({error}); was config.json edited?") \
+            from error
+    trainer.iteration = int(meta["iteration"])
+    trainer.env_steps = int(meta["env_steps"])
+    trainer.wall_seconds = float(meta["wall_seconds"])
+    trainer.episodes_finished = int(meta["episodes_finished"])
+    trainer.recent_returns.extend(meta["recent_returns"])
+    trainer.recent_lengths.extend(meta["recent_lengths"])
     # new episodes, seeded by the run's seed and the iteration, so that a resume is itself repeatable
     trainer.restart_episodes(seed=trainer.config.seed + 7919 * trainer.iteration)
-    return list(state["metrics"])
+    return list(meta["metrics"])
 
 
 # ----------------------------------------------------------------------------------------------- export
@@ -145,19 +167,12 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
 
 
 # -------------------------------------------------------------------------------------------------- runs
-def _tensorboard(run_dir: Path):
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError:  # tensorboard is optional
-        return None
-    return SummaryWriter(str(run_dir / "tensorboard"))
-
-
 def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool) -> Path:
     config = trainer.config
     metrics_path = run_dir / "metrics.csv"
     atomic_write_text(metrics_path, metrics_csv(rows))
-    writer = _tensorboard(run_dir)
+    # TensorBoard scalars (docs/RUN_DIR.md): `tensorboard --logdir <run or study dir>` plots them
+    writer = ScalarWriter(run_dir / "tensorboard")
     bar = tqdm(total=config.num_iterations * config.samples_per_iteration, initial=trainer.env_steps,
                unit="step", unit_scale=True, dynamic_ncols=True, disable=not progress,
                desc=f"{config.robot} {config.method}{config.num_adversaries if config.method == 'rap' else ''}")
@@ -166,18 +181,17 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool) ->
             row = trainer.iterate()
             rows.append(row)
             append_metrics_row(metrics_path, row, write_header=len(rows) == 1)
-            if writer is not None:
-                for key, value in row.items():
-                    if key != "iteration" and isinstance(value, (int, float)) and math.isfinite(value):
-                        writer.add_scalar(key, value, row["env_steps"])
+            writer.add_scalars(row["env_steps"], {key: value for key, value in row.items()
+                                                  if key not in ("iteration", "env_steps")})
             if trainer.iteration % config.checkpoint_every == 0 or trainer.iteration == config.num_iterations:
                 save_checkpoint(trainer, run_dir, rows)
+                export_policies(trainer, run_dir)  # an interrupted run can still be evaluated (docs/RUN_DIR.md)
             bar.update(config.samples_per_iteration)
             bar.set_postfix(sps=f"{row['steps_per_second']:.0f}", ret=f"{row['episode_return_mean']:.0f}")
     finally:
         bar.close()
-        if writer is not None:
-            writer.close()
+        writer.close()
+        trainer.close()
     export_policies(trainer, run_dir)
     atomic_write_text(run_dir / "done.json", json.dumps(
         {"iterations": trainer.iteration, "env_steps": trainer.env_steps,
@@ -217,10 +231,12 @@ def resume_run(run_dir: str | os.PathLike, progress: bool = True) -> Path:
     run_dir = Path(run_dir)
     config = read_config(run_dir)
     state = load_checkpoint(run_dir)  # fails before anything is touched when the checkpoint is corrupt
-    if (run_dir / "done.json").exists() and state is not None and state["iteration"] >= config.num_iterations:
+    finished = state is not None and state["meta"]["iteration"] >= config.num_iterations
+    if (run_dir / "done.json").exists() and finished:
         if not (run_dir / "agent.onnx").exists() or not (run_dir / "policy.json").exists():
             trainer = Trainer(config)
             restore(trainer, state)
+            trainer.close()
             export_policies(trainer, run_dir)
         return run_dir
     trainer = Trainer(config)
