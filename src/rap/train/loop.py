@@ -74,16 +74,17 @@ class Rollout:
 
 
 @partial(jax.jit, static_argnames=("specs",))
-def rollout_step(specs: tuple[PolicySpec, ...], learners: tuple, obs, final_obs, key):
+def rollout_step(specs: tuple[PolicySpec, ...], learners: tuple, obs, final_obs, any_ended, key):
     """One compiled call per env step for every learning learner (the agent and/or the adversary population).
 
     ``learners[i]`` is ``(params, obs_mean, obs_inv_std, members [E], final_members [E])`` of learner i, whose
     network shapes are ``specs[i]``; ``obs`` and ``final_obs`` ``[E, D]`` float32 are shared (each adversary sees
-    exactly the agent's observation, REFERENCE 1). Returns the next key and every learner's `ActStep`, packed
+    exactly the agent's observation, REFERENCE 1); ``any_ended`` says whether any episode ended at the previous
+    step (else the final observations' values are not computed). Returns the next key and every learner's `ActStep`, packed
     (`rap.train.learner.pack_steps`).
     """
     key, *keys = jax.random.split(key, len(specs) + 1)
-    steps = tuple(act_members(spec, params, mean, inv_std, obs, members, final_obs, final_members, k)
+    steps = tuple(act_members(spec, params, mean, inv_std, obs, members, final_obs, final_members, any_ended, k)
                   for spec, (params, mean, inv_std, members, final_members), k in zip(specs, learners, keys))
     return key, pack_steps(steps)
 
@@ -207,7 +208,7 @@ class Trainer:
         def act(obs: np.ndarray, members: dict) -> list[ActStep]:
             self.key, packed = rollout_step(
                 specs, tuple((*inputs[i], members[name], final_members[name]) for i, (name, _) in enumerate(learning)),
-                obs.astype(np.float32), final_obs, self.key)
+                obs.astype(np.float32), final_obs, np.bool_(ended.any()), self.key)
             return unpack_steps(np.asarray(packed), self.obs_dim, self.action_dim, len(learning))
 
         for t in range(steps + 1):
