@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test test-slow bench clean
 
 setup: $(STAMP)
 
@@ -21,8 +21,13 @@ demo: setup
 	if [ -d $(DEMO_DIR) ]; then $(VENV)/bin/rap train --resume $(DEMO_DIR); \
 	else $(VENV)/bin/rap train --env hopper --num-adversaries 3 --total-steps 200000 --seed 0 --out $(DEMO_DIR); fi
 
+# the fast tier (pyproject.toml's addopts deselect the tests marked slow); test-slow runs those: a real Ray
+# cluster, kill-and-resume, and anything above about 5 s
 test: setup
 	$(PY) -m pytest
+
+test-slow: setup
+	$(PY) -m pytest -m slow
 
 bench: setup
 	$(PY) benchmarks/sim_throughput.py

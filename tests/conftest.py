@@ -10,3 +10,9 @@ if "RAP_JAX_CACHE_DIR" not in os.environ:
     import tempfile
 
     os.environ["RAP_JAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="rap-test-jax-cache-")
+
+# `rap render` tests also draw in this process: without a display MuJoCo needs EGL or OSMesa, and it must be
+# chosen before anything imports mujoco (rap.util.gl keeps a MUJOCO_GL the user set)
+from rap.util.gl import choose_gl_backend  # noqa: E402
+
+choose_gl_backend()

@@ -27,7 +27,7 @@ from rap.eval import (
     write_suite_result,
     write_swap_result,
 )
-from test_eval_support import export_policy, make_run_dir, standard_error
+from eval_helpers import export_policy, make_run_dir, standard_error
 
 
 def resolved(case, robot):

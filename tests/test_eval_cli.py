@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from rap.cli.main import cli
-from test_eval_support import export_policy, make_run_dir
+from eval_helpers import export_policy, make_run_dir
 
 
 def invoke(*args):
@@ -23,7 +23,7 @@ def test_eval_run_dir_writes_into_its_eval_folder(tmp_path):
     run = make_run_dir(tmp_path, agent_constant=0.0)
     result = invoke("eval", run, "--suite", "adversaries", "--episodes", 3, "--seed", 1)
     assert result.exit_code == 0, result.output
-    assert "adversaries: 6 episodes over 2 settings" in result.stdout
+    assert "adversaries (deterministic actions): 6 episodes over 2 settings" in result.stdout
     table = pd.read_csv(tmp_path / "run" / "eval" / "adversaries.csv", dtype={"adversary": str})
     assert table["adversary"].tolist() == ["0"] * 3 + ["1"] * 3
     summary = json.loads((tmp_path / "run" / "eval" / "adversaries.json").read_text())
@@ -72,7 +72,7 @@ def test_dir_and_policy_are_exclusive(tmp_path):
 
 BAD_EVAL = {
     "missing run dir": (lambda tmp: [tmp / "no_such_run", "--suite", "nominal"], "run directory .* does not exist"),
-    "unknown suite": (lambda tmp: [make_run_dir(tmp), "--suite", "gird"], "unknown suite 'gird'; choose one of"),
+    "unknown suite": (lambda tmp: [make_run_dir(tmp), "--suite", "gird"], "Invalid value for '--suite': 'gird' is not one of 'nominal', 'grid'"),
     "zero episodes": (lambda tmp: [make_run_dir(tmp), "--suite", "nominal", "--episodes", 0], "positive integer"),
     "negative episodes": (lambda tmp: [make_run_dir(tmp), "--suite", "grid", "--episodes", -3], "positive integer"),
     "policy of the wrong size": (
@@ -83,7 +83,7 @@ BAD_EVAL = {
         "--policy needs --env"),
     "unknown robot": (
         lambda tmp: ["--policy", export_policy(tmp / "p.onnx"), "--env", "walker", "--suite", "nominal",
-                     "--out", tmp / "run"], "unknown robot 'walker'"),
+                     "--out", tmp / "run"], "Invalid value for '--env': 'walker' is not one of 'hopper', 'halfcheetah', 'ant'"),
     "hopper has no good range": (
         lambda tmp: [make_run_dir(tmp), "--suite", "grid", "--friction-range", "good"], "unknown friction range"),
     "lone policy has no adversaries": (
@@ -91,7 +91,18 @@ BAD_EVAL = {
                      "--out", tmp / "run"], "has no adversaries"),
     "all with a bad suite option fails before the first suite": (
         lambda tmp: [make_run_dir(tmp), "--suite", "all", "--friction-range", "bad"], "unknown friction range"),
+    "--out is an existing file": (
+        lambda tmp: [make_run_dir(tmp), "--suite", "nominal", "--out", a_file(tmp / "taken.csv")],
+        r"^rap: error: --out .*taken.csv is a file, not a folder; choose another --out$"),
+    "--out lies under a file": (
+        lambda tmp: ["--policy", export_policy(tmp / "p.onnx"), "--env", "hopper", "--suite", "nominal",
+                     "--out", tmp / "p.onnx" / "results"], r"--out .*results cannot be created: .*p.onnx is a file"),
 }
+
+
+def a_file(path):
+    path.write_text("taken")
+    return path
 
 
 @pytest.mark.parametrize("case", list(BAD_EVAL))
@@ -108,6 +119,15 @@ def test_bad_eval_input_gives_one_line_error_and_writes_nothing(tmp_path, case):
     assert not (tmp_path / "run" / "eval").exists()
 
 
+def test_swap_into_an_existing_file_gives_one_line_error(tmp_path):
+    runs = [make_run_dir(tmp_path, "a"), make_run_dir(tmp_path, "b")]
+    taken = a_file(tmp_path / "swap")
+    result = invoke("swap", *runs, "--out", taken, "--episodes", 1)
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip() == f"rap: error: --out {taken} is a file, not a folder; choose another --out"
+    assert taken.read_text() == "taken"
+
+
 def test_bad_swap_input_gives_one_line_error_and_writes_nothing(tmp_path):
     runs = [make_run_dir(tmp_path, "a"), make_run_dir(tmp_path, "b", adversary_constants=())]
     for args, message in ((runs, "run b has no adversaries"), ([runs[0], tmp_path / "gone"], "does not exist"),
@@ -117,3 +137,32 @@ def test_bad_swap_input_gives_one_line_error_and_writes_nothing(tmp_path):
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and message in lines[0], result.stderr
         assert not (tmp_path / "swap").exists()
+
+
+def test_summary_lines_say_how_actions_were_chosen(tmp_path):
+    run = make_run_dir(tmp_path, agent_constant=0.0)
+    sampled = invoke("eval", run, "--suite", "nominal", "--episodes", 2, "--stochastic", "--quiet")
+    assert sampled.exit_code == 0, sampled.output
+    assert sampled.stdout.startswith("nominal (sampled actions): ")
+    swapped = invoke("swap", run, "--out", tmp_path / "swap", "--episodes", 1, "--quiet")
+    assert swapped.exit_code == 0, swapped.output
+    assert swapped.stdout.startswith("swap (deterministic actions): ")
+
+
+@pytest.mark.parametrize("command", [["eval", "RUN", "--suite", "nominal"], ["swap", "RUN", "--out", "OUT"],
+                                     ["render", "RUN", "--out", "OUT.gif"]])
+def test_shared_options_have_one_name_and_one_choice_list(tmp_path, command):
+    """--physics-threads, --friction-range, --env, --seed and --quiet mean the same in every command."""
+    run = make_run_dir(tmp_path, agent_constant=0.0)
+    args = [str(run) if a == "RUN" else str(tmp_path / a) if a.startswith("OUT") else a for a in command]
+    help_text = invoke(command[0], "--help").stdout
+    shared = ["--seed", "--quiet", "--stochastic"] + ([] if command[0] == "render" else ["--physics-threads"])
+    for option in shared:  # render steps one env: no thread option
+        assert option in help_text, (command[0], option)
+    assert "--threads " not in help_text
+    if command[0] == "swap":  # a swap's runs carry their robot and range
+        return
+    bad_range = invoke(*args, "--friction-range", "medium")
+    assert bad_range.exit_code == 2 and "'medium' is not one of 'good', 'bad'" in bad_range.output
+    bad_robot = invoke(args[0], "--policy", f"{run}/agent.onnx", "--env", "walker", *args[2:])
+    assert bad_robot.exit_code == 2 and "'walker' is not one of 'hopper', 'halfcheetah', 'ant'" in bad_robot.output

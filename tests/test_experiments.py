@@ -138,13 +138,15 @@ def test_local_backend_never_imports_ray():
 # ------------------------------------------------------------------------------------------- end to end
 @pytest.fixture(scope="module")
 def local_study(tmp_path_factory):
-    """The tiny study through the CLI on the local backend, two runs at a time in worker processes."""
+    """The tiny study through the CLI on the local backend, two runs at a time in worker processes (each worker
+    compiles its own trainer: the tests that use it are slow)."""
     folder = tmp_path_factory.mktemp("local")
     result = rap_cli("experiment", write_study(folder / "tiny.json"), "--out", folder / "study", "--workers", 2)
     assert result.returncode == 0, result.stderr
     return folder / "study", result
 
 
+@pytest.mark.slow
 def test_tiny_study_end_to_end_on_the_local_backend(local_study):
     study_dir, result = local_study
     assert "study tiny: 4 runs (4 trained now, 0 already finished), 1 swap matrices computed" in result.stdout
@@ -165,6 +167,7 @@ def test_tiny_study_end_to_end_on_the_local_backend(local_study):
     assert (study_dir / "figures" / "hopper_swap_rap2.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_seeds_give_the_same_results_in_this_process_as_in_worker_processes(local_study, tmp_path):
     study_dir, _ = local_study
     result = rap_cli("experiment", write_study(tmp_path / "tiny.json"), "--out", tmp_path / "study", "--quiet")
@@ -172,6 +175,7 @@ def test_seeds_give_the_same_results_in_this_process_as_in_worker_processes(loca
     assert_same_results(study_dir, tmp_path / "study")
 
 
+@pytest.mark.slow
 def test_a_failing_run_is_named_and_the_study_exits_1(local_study, tmp_path):
     study_dir = tmp_path / "study"
     shutil.copytree(local_study[0], study_dir)
@@ -183,7 +187,21 @@ def test_a_failing_run_is_named_and_the_study_exits_1(local_study, tmp_path):
     assert result.exit_code == 1, result.output
     lines = result.stderr.strip().splitlines()
     assert lines[0].startswith("rap: error: 1 runs failed in ") and "re-run the same command" in lines[0]
-    assert lines[1].startswith("runs/hopper/ppo/seed0: ValueError: ") and "another config (seed differ)" in lines[1]
+    assert lines[1].startswith("runs/hopper/ppo/seed0: ") and "another config (seed differ)" in lines[1]
+    assert "Error" not in lines[1], "a user error is named by its message, not its type"
+
+
+def wait_until_stopped(process: subprocess.Popen, timeout: float = 300) -> None:
+    """Block until `process` has stopped itself (the RAP_TEST_PAUSE_AFTER_ITERATION hook, docs/RUN_DIR.md)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pid, status = os.waitpid(process.pid, os.WNOHANG | os.WUNTRACED)
+        if pid:
+            assert os.WIFSTOPPED(status), f"the process ended (status {status}) instead of pausing"
+            return
+        time.sleep(0.05)  # polling a state that, once reached, stays: no race
+    process.kill()
+    raise AssertionError("the process did not reach its pause point")
 
 
 def _free_port() -> int:
@@ -248,6 +266,7 @@ def ray_cluster():
         shutil.rmtree(temp_dir, ignore_errors=True)
 
 
+@pytest.mark.slow
 def test_tiny_study_on_a_ray_cluster_gives_the_same_results(local_study, ray_cluster, tmp_path):
     env, address = ray_cluster
     study_dir, _ = local_study
@@ -259,22 +278,23 @@ def test_tiny_study_on_a_ray_cluster_gives_the_same_results(local_study, ray_clu
 
 
 # ------------------------------------------------------------------------------------------ interruption
+@pytest.mark.slow
 def test_a_killed_study_rerun_skips_finished_runs_and_completes_the_rest(tmp_path):
-    iterations = 40  # a wide window for the kill: a cached compile makes a tiny iteration ~20 ms
+    iterations = 6
     study_file = write_study(tmp_path / "kill.json", methods=["ppo"], swap_methods=[],
                              total_steps=4 * 16 * iterations, train_overrides={**TINY_TRAINING, "checkpoint_every": 2})
     study_dir = tmp_path / "study"
     first, second = study_dir / "runs/hopper/ppo/seed0", study_dir / "runs/hopper/ppo/seed1"
+    # the runs train one after another in this process; seed1 stops it after its iteration 3 (checkpoint at 2),
+    # once seed0 is trained and evaluated (docs/RUN_DIR.md, RAP_TEST_PAUSE_AFTER_ITERATION)
     process = subprocess.Popen([sys.executable, "-m", "rap.cli.main", "experiment", str(study_file), "--out",
-                                str(study_dir), "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    while time.time() < deadline:  # kill once seed0 is complete and seed1 is a few iterations in
-        if (first / "eval" / "holdout.json").exists() and (second / "metrics.csv").exists() and \
-                len((second / "metrics.csv").read_text().splitlines()) >= 1 + 3:
-            break
-        time.sleep(0.05)
+                                str(study_dir), "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               env={**os.environ, "RAP_TEST_PAUSE_AFTER_ITERATION": "3:runs/hopper/ppo/seed1"})
+    wait_until_stopped(process)
     process.send_signal(signal.SIGKILL)
     process.wait()
+    assert (first / "eval" / "holdout.json").exists() and (first / "done.json").exists()
+    assert [row["iteration"] for row in read_metrics(second)] == [1, 2, 3]
     assert not (second / "done.json").exists(), "the study must be killed while seed1 trains"
     finished = {p.relative_to(first): digest(p) for p in first.rglob("*") if p.is_file()}
     study_record = digest(study_dir / "study.json")
@@ -300,9 +320,9 @@ def test_a_killed_study_rerun_skips_finished_runs_and_completes_the_rest(tmp_pat
      "no Ray cluster answers at 127.0.0.1:"),
     (["{dir}/tiny.json", "--out", "{dir}/new", "--backend", "ray", "--address", "somewhere"], "is not HOST:PORT"),
     (["{dir}/tiny.json", "--out", "{dir}/new", "--backend", "ray"], "needs --address"),
-    (["{dir}/tiny.json", "--out", "{dir}/new", "--backend", "slurm"], "unknown backend 'slurm'"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--backend", "slurm"], "Invalid value for '--backend': 'slurm' is not one of 'local', 'ray'"),
     (["{dir}/tiny.json", "--out", "{dir}/new", "--workers", "0"], "--workers must be a positive integer"),
-    (["{dir}/tiny.json", "--out", "{dir}/new", "--preset", "huge"], "unknown preset 'huge'"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--preset", "huge"], "Invalid value for '--preset': 'huge' is not one of 'fast', 'paper'"),
     (["{dir}/missing.json", "--out", "{dir}/new"], "no study file"),
     (["{dir}/tiny.json", "--out", "{dir}/existing", "--seeds", "0-2"], "holds another study (seeds: [0, 1] there"),
 ])
@@ -319,3 +339,23 @@ def test_bad_input_is_a_one_line_error_and_writes_nothing(tmp_path, args, messag
     assert len(lines) == 1 and lines[0].startswith("rap: error: ") and message in lines[0], result.stderr
     assert not (tmp_path / "new").exists()
     assert sorted(p.name for p in existing.iterdir()) == ["study.json"]
+
+
+@pytest.mark.parametrize("contents", [
+    {"config.json": "{}", "metrics.csv": "iteration,env_steps\n1,64\n"},  # a run directory
+    {"notes.txt": "my own files"},
+    {"study.txt": "{}", "runs/hopper/ppo/seed0/config.json": "{}"},
+], ids=["a run directory", "any folder", "a study without study.json"])
+def test_a_non_empty_directory_without_this_study_is_refused(tmp_path, contents):
+    study_file = write_study(tmp_path / "one.json", methods=["ppo"], seeds=[0], suites=["nominal"], swap_methods=[])
+    taken = tmp_path / "taken"
+    for name, text in contents.items():
+        (taken / name).parent.mkdir(parents=True, exist_ok=True)
+        (taken / name).write_text(text)
+    before = {p.relative_to(taken): digest(p) for p in taken.rglob("*") if p.is_file()}
+    result = invoke("experiment", study_file, "--out", taken, "--quiet")
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rap: error: ") and "not empty" in lines[0], result.stderr
+    assert "study.json" in lines[0] and "--out" in lines[0]
+    assert {p.relative_to(taken): digest(p) for p in taken.rglob("*") if p.is_file()} == before

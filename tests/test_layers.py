@@ -1,4 +1,4 @@
-"""The layer rules of docs/ARCHITECTURE.md, checked by walking every module's imports (DESIGN.md's table)."""
+"""The layer rules of docs/ARCHITECTURE.md, checked by walking every module's imports (docs/DESIGN.md's table)."""
 
 import ast
 import pathlib

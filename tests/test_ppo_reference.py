@@ -25,6 +25,7 @@ def reference_errors():
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow  # a float64 subprocess compiles its own update: about 9 s on an idle 2-core machine
 @pytest.mark.parametrize("case", ["fast_agent", "population"])
 def test_compiled_update_equals_the_previous_implementation(reference_errors, case):
     result = reference_errors[case]

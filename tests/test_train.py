@@ -3,6 +3,8 @@
 import csv
 import hashlib
 import json
+import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,10 +15,14 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 
-from rap.train.config import PAPER_LAMBDA_LR, config_from_dict, make_config
+from click.testing import CliRunner
+
+from rap.cli.main import cli
 from rap.nets import member_distribution
+from rap.train.config import PAPER_LAMBDA_LR, config_from_dict, make_config
 from rap.train.loop import Trainer
 from rap.train.run import load_checkpoint, read_metrics, restore, start_run
+from rap.util.errors import UserError
 
 TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
 TINY = dict(num_envs=4, rollout_len=16, physics_threads=1, checkpoint_every=2)
@@ -62,23 +68,75 @@ def test_paper_preset_follows_reference_2():
     assert make_config("ant", num_adversaries=3, preset="paper").resolved_adversary_strength == 0.15
 
 
+def numpy_gae(rewards, values, next_values, terminated, truncated, gamma, gae_lambda):
+    """GAE written out step by step in float64, independent of rap.ppo.compute_gae (docs: DESIGN decision 3)."""
+    advantages = np.zeros_like(rewards, dtype=np.float64)
+    following = np.zeros(rewards.shape[1])
+    for t in reversed(range(rewards.shape[0])):
+        delta = rewards[t] + gamma * (1.0 - terminated[t]) * next_values[t] - values[t]
+        following = delta + gamma * gae_lambda * (1.0 - (terminated[t] | truncated[t])) * following
+        advantages[t] = following
+    return advantages, advantages + values
+
+
 def test_each_env_runs_one_adversary_per_episode_and_adversaries_get_minus_the_reward():
-    trainer = Trainer(tiny_config(num_adversaries=3, rollout_len=64))
-    agent, adversary, rewards, terminated, truncated, _ = trainer.collect()
-    members = adversary.member_index  # [T, E]
-    done = terminated | truncated
+    """Spies on one real `Trainer.iterate()`: what the rollout produced, the rewards the learners were given after
+    scaling, and the batches handed to each learner's update. The adversaries' advantages must be GAE of minus the
+    (scaled) rewards of their own rollout, the agent's of plus them."""
+    trainer = Trainer(tiny_config(num_adversaries=2))  # the shapes of the other tiny runs: compiled once
+    seen = {}
+    collect, scale = trainer.collect, trainer.reward_scaler.scale
+
+    def spy_collect():
+        seen["collected"] = collect()
+        return seen["collected"]
+
+    def spy_scale(rewards, dones):
+        seen["scaled"] = scale(rewards, dones)
+        return seen["scaled"]
+
+    def spy_update(name, update):
+        def wrapped(batch):
+            seen[name] = batch
+            return update(batch)
+        return wrapped
+
+    trainer.collect, trainer.reward_scaler.scale = spy_collect, spy_scale
+    trainer.agent.update = spy_update("agent_batch", trainer.agent.update)
+    trainer.adversaries.update = spy_update("adversary_batch", trainer.adversaries.update)
+    for _ in range(10):  # until a rollout holds episodes that end inside it (an untrained Hopper falls soon)
+        trainer.iterate()
+        agent, adversary, rewards, terminated, truncated, _ = seen["collected"]
+        done = terminated | truncated
+        if done.any():
+            break
+    trainer.close()
     assert done.any(), "the test needs episodes that end inside the rollout"
+
+    members = adversary.member_index  # [T, E]
     for env in range(members.shape[1]):
         for t in range(1, members.shape[0]):
             if not done[t - 1, env]:
                 assert members[t, env] == members[t - 1, env], "an adversary changed within an episode"
-    assert set(np.unique(members)) <= {0, 1, 2}
+    assert set(np.unique(members)) <= {0, 1}
     np.testing.assert_array_equal(agent.member_index, 0)
-    # the adversaries learn from minus the agent's reward: their GAE inputs are -rewards (see Trainer.iterate)
-    batch = trainer._advantages(adversary, -rewards, terminated, truncated, trainer.config.adversary)
-    agent_batch = trainer._advantages(agent, rewards, terminated, truncated, trainer.config.agent)
-    assert batch.returns.shape == agent_batch.returns.shape == (64 * 4,)
-    trainer.close()
+
+    scaled = seen["scaled"]
+    assert np.all(np.sign(scaled) == np.sign(rewards)), "the scale must be a positive factor"
+    assert trainer.config.bootstrap_truncation
+    for rollout, sign, batch, ppo in ((agent, 1.0, seen["agent_batch"], trainer.config.agent),
+                                      (adversary, -1.0, seen["adversary_batch"], trainer.config.adversary)):
+        advantages, returns = numpy_gae(sign * scaled, rollout.values.astype(np.float64),
+                                        rollout.next_values.astype(np.float64), terminated, truncated,
+                                        ppo.gamma, ppo.gae_lambda)
+        assert np.asarray(batch.advantages).shape == (16 * 4,)
+        np.testing.assert_allclose(np.asarray(batch.advantages), advantages.reshape(-1), rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(np.asarray(batch.returns), returns.reshape(-1), rtol=1e-4, atol=1e-4)
+        np.testing.assert_array_equal(np.asarray(batch.member_index), rollout.member_index.reshape(-1))
+    flipped, _ = numpy_gae(scaled, adversary.values, adversary.next_values, terminated, truncated,
+                           trainer.config.adversary.gamma, trainer.config.adversary.gae_lambda)
+    assert not np.allclose(np.asarray(seen["adversary_batch"].advantages), flipped.reshape(-1), atol=1e-2), \
+        "the test cannot tell the signs apart"
 
 
 def test_same_seed_gives_identical_metrics(tmp_path):
@@ -139,22 +197,34 @@ def tree_digest(path: Path) -> dict:
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(path.iterdir()) if p.is_file()}
 
 
+def wait_until_stopped(process: subprocess.Popen, timeout: float = 300) -> None:
+    """Block until `process` has stopped itself (the RAP_TEST_PAUSE_AFTER_ITERATION hook, docs/RUN_DIR.md)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pid, status = os.waitpid(process.pid, os.WNOHANG | os.WUNTRACED)
+        if pid:
+            assert os.WIFSTOPPED(status), f"the process ended (status {status}) instead of pausing"
+            return
+        time.sleep(0.05)  # polling a state that, once reached, stays: no race
+    process.kill()
+    raise AssertionError("the process did not reach its pause point")
+
+
+@pytest.mark.slow
 def test_sigkill_then_resume_gives_complete_metrics_and_valid_files(tmp_path):
     run_dir = tmp_path / "run"
     args = ["train", "--env", "hopper", "--num-adversaries", "1", "--total-steps", 4 * 16 * 14, "--out", run_dir,
             "--num-envs", 4, "--rollout-len", 16, "--physics-threads", 1, "--checkpoint-every", 3, "--quiet"]
+    # the run stops itself after iteration 7 (checkpoint at 6): the kill lands between iterations 7 and 8
     process = subprocess.Popen([sys.executable, "-m", "rap.cli.main", *map(str, args)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    metrics = run_dir / "metrics.csv"
-    deadline = time.time() + 120
-    while time.time() < deadline:  # kill after iteration 7: checkpoint at 6, rows past it must be redone
-        if metrics.exists() and len(metrics.read_text().splitlines()) >= 1 + 7:
-            break
-        time.sleep(0.05)
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               env={**os.environ, "RAP_TEST_PAUSE_AFTER_ITERATION": "7"})
+    wait_until_stopped(process)
     process.send_signal(signal.SIGKILL)
     process.wait()
-    rows_at_kill = len(metrics.read_text().splitlines()) - 1
-    assert 7 <= rows_at_kill < 14, "the run must be killed mid-way"
+    metrics = run_dir / "metrics.csv"
+    assert len(metrics.read_text().splitlines()) - 1 == 7
+    assert load_checkpoint(run_dir)["meta"]["iteration"] == 6, "rows past the checkpoint must be redone"
     assert not (run_dir / "done.json").exists()
     result = rap_cli("train", "--resume", run_dir, "--quiet")
     assert result.returncode == 0, result.stderr
@@ -173,7 +243,8 @@ def test_sigkill_then_resume_gives_complete_metrics_and_valid_files(tmp_path):
     (["--env", "walker", "--out", "{dir}/new"], "Invalid value for '--env'"),
     (["--env", "hopper", "--num-adversaries", "-2", "--out", "{dir}/new"], "number of adversaries must be"),
     (["--env", "hopper", "--total-steps", "0", "--out", "{dir}/new"], "total steps must be > 0"),
-    (["--env", "hopper", "--preset", "huge", "--out", "{dir}/new"], "unknown preset 'huge'"),
+    (["--env", "hopper", "--seed", "-1", "--out", "{dir}/new"], "seed must be an integer >= 0"),
+    (["--env", "hopper", "--preset", "huge", "--out", "{dir}/new"], "Invalid value for '--preset': 'huge' is not one of 'fast', 'paper'"),
     (["--resume", "{dir}/missing"], "no run directory"),
     (["--env", "hopper", "--out", "{dir}/existing"], "already exists"),
     (["--resume", "{dir}/corrupt_checkpoint"], "is corrupt"),
@@ -203,3 +274,116 @@ def test_bad_input_is_a_one_line_error_and_touches_nothing(tmp_path, args, messa
     assert len(error_lines) == 1 and "Traceback" not in result.stderr
     assert {d.name: tree_digest(d) for d in dirs} == before
     assert not (tmp_path / "new").exists()
+
+
+# ------------------------------------------------------------------------------------ resuming and extending
+TINY_ARGS = ["--num-envs", 4, "--rollout-len", 16, "--physics-threads", 1, "--checkpoint-every", 2]
+
+
+def invoke(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def one_line_error(result) -> str:
+    assert result.exit_code == 2, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rap: error: "), result.stderr
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A finished tiny run (3 iterations of 64 env steps, checkpoints at 2 and 3) that the tests leave as it is."""
+    return start_run(tiny_config(num_adversaries=1), tmp_path_factory.mktemp("finished") / "run", progress=False)
+
+
+def test_a_negative_seed_is_refused_by_the_config():
+    with pytest.raises(UserError, match=r"seed must be an integer >= 0 and < 2\*\*31, got -1"):
+        tiny_config(seed=-1)
+    with pytest.raises(UserError, match="seed must be an integer, got '1'"):
+        tiny_config(seed="1")
+
+
+def test_resume_refuses_a_run_whose_checkpoint_is_missing_and_keeps_its_metrics(tmp_path):
+    run_dir = start_run(tiny_config(num_adversaries=0), tmp_path / "run", progress=False)
+    (run_dir / "checkpoint.npz").unlink()
+    before = tree_digest(run_dir)
+    line = one_line_error(invoke("train", "--resume", run_dir, "--quiet"))
+    assert "checkpoint.npz is missing" in line and "delete" in line and "--out" in line, line
+    assert tree_digest(run_dir) == before
+
+
+@pytest.mark.parametrize("metrics_lines", [None, 0, 2], ids=["no metrics.csv", "empty metrics.csv", "one row"])
+def test_a_run_killed_before_its_first_checkpoint_restarts_from_zero(finished_run, tmp_path, metrics_lines):
+    """Killed in iteration 1 (metrics.csv absent or empty) or after iteration 1 with the first checkpoint due at 2:
+    nothing to continue from, so the run starts over and comes out as if it had never stopped."""
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "config.json").write_text((finished_run / "config.json").read_text())
+    reference = (finished_run / "metrics.csv").read_text().splitlines()
+    if metrics_lines is not None:
+        (run_dir / "metrics.csv").write_text("".join(line + "\n" for line in reference[:metrics_lines]))
+    result = invoke("train", "--resume", run_dir, "--quiet")
+    assert result.exit_code == 0, (result.output, result.exception)
+    rows, expected = read_metrics(run_dir), read_metrics(finished_run)
+    assert [row["iteration"] for row in rows] == [1, 2, 3]
+    for row, want in zip(rows, expected):
+        assert all(row[k] == want[k] or (np.isnan(row[k]) and np.isnan(want[k])) for k in row if k not in TIMING)
+
+
+def test_resume_with_more_total_steps_extends_a_finished_run(finished_run, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished_run, run_dir)
+    metrics_before = (run_dir / "metrics.csv").read_text().splitlines()
+    result = invoke("train", "--resume", run_dir, "--total-steps", 64 * 5 - 10)
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert result.stdout.splitlines()[0] == ("training 320 env steps (310 rounded up to 5 iterations of 64), "
+                                             "continuing after iteration 3")
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["total_steps"] == 310 and config["num_iterations"] == 5
+    lines = (run_dir / "metrics.csv").read_text().splitlines()
+    assert lines[:4] == metrics_before, "the rows already trained stay as they were"
+    assert [row["iteration"] for row in read_metrics(run_dir)] == [1, 2, 3, 4, 5]
+    assert json.loads((run_dir / "done.json").read_text())["iterations"] == 5
+    assert json.loads((run_dir / "policy.json").read_text())["env_steps"] == 320
+    assert load_checkpoint(run_dir)["meta"]["iteration"] == 5
+    assert not list(run_dir.glob(".*.tmp"))
+
+
+def test_resume_with_fewer_total_steps_than_trained_is_refused(finished_run):
+    before = tree_digest(finished_run)
+    line = one_line_error(invoke("train", "--resume", finished_run, "--total-steps", 100, "--quiet"))
+    assert "192 env steps" in line and "--total-steps" in line, line
+    assert tree_digest(finished_run) == before
+
+
+@pytest.mark.parametrize("extra", [[], ["--total-steps", 192], ["--total-steps", 150 + 42]])
+def test_resuming_a_finished_run_says_already_finished_and_touches_nothing(finished_run, extra):
+    before = tree_digest(finished_run)
+    result = invoke("train", "--resume", finished_run, *extra, "--quiet")
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert "already finished" in result.stdout and "192 env steps" in result.stdout
+    assert tree_digest(finished_run) == before
+
+
+@pytest.mark.parametrize("option", [
+    ["--env", "hopper"], ["--out", "elsewhere"], ["--num-adversaries", 2], ["--preset", "paper"], ["--seed", 3],
+    ["--num-envs", 8], ["--rollout-len", 8], ["--physics-threads", 2], ["--checkpoint-every", 5],
+    ["--domain-randomization"], ["--friction-range", "bad"], ["--no-bootstrap-truncation"],
+], ids=lambda option: option[0])
+def test_resume_refuses_every_option_it_cannot_change(finished_run, option):
+    before = tree_digest(finished_run)
+    line = one_line_error(invoke("train", "--resume", finished_run, *option, "--quiet"))
+    assert option[0] in line and "--total-steps" in line, line
+    assert tree_digest(finished_run) == before
+
+
+def test_total_steps_rounding_is_said_in_the_help_and_the_first_line(tmp_path):
+    assert "rounded up to whole iterations" in " ".join(invoke("train", "--help").output.split())
+    result = invoke("train", "--env", "hopper", "--total-steps", 150, "--out", tmp_path / "a", *TINY_ARGS)
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert result.stdout.splitlines()[0] == "training 192 env steps (150 rounded up to 3 iterations of 64)"
+    result = invoke("train", "--env", "hopper", "--total-steps", 128, "--out", tmp_path / "b", *TINY_ARGS)
+    assert result.stdout.splitlines()[0] == "training 128 env steps (2 iterations of 64)"
+    quiet = invoke("train", "--env", "hopper", "--total-steps", 150, "--out", tmp_path / "c", *TINY_ARGS, "--quiet")
+    assert quiet.exit_code == 0 and "training" not in quiet.stdout

@@ -6,18 +6,68 @@ import sys
 
 import click
 
+from rap.util.errors import UserError
+from rap.util.names import SUITE_NAMES
+
 ROBOT_CHOICES = ("hopper", "halfcheetah", "ant")
+PRESET_CHOICES = ("fast", "paper")  # rap.train.config.PRESETS (a test keeps them equal)
+FRICTION_RANGES = ("good", "bad")  # HalfCheetah's named ranges (REFERENCE 3)
+BACKENDS = ("local", "ray")
+RESUME_OPTIONS = {"resume_dir", "total_steps", "quiet"}  # the only `rap train` options that go with --resume
+DEFAULTS = (None, click.core.ParameterSource.DEFAULT, click.core.ParameterSource.DEFAULT_MAP)
 
 
 class RapGroup(click.Group):
-    """Turns the library's ValueErrors into a one-line error and exit code 2, never a traceback."""
+    """Turns a user's mistake into a one-line error and exit code 2: a bad option (click's usage errors, which
+    click itself prints as a usage block), a `UserError`, or a missing, existing or
+    non-directory path that our own checks name (raised with a message, no errno). Anything else, a plain
+    ValueError from numpy or JAX or an OSError with an errno, is a bug (or a check we lack) and keeps its
+    traceback."""
 
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
-        except (ValueError, FileNotFoundError, FileExistsError) as error:
+        except click.UsageError as error:  # a bad option value or a missing argument: one line, as for the rest
+            where = f"; see `{error.ctx.command_path} --help`" if error.ctx is not None else ""
+            click.echo(f"rap: error: {error.format_message().rstrip('.')}{where}", err=True)
+            sys.exit(2)
+        except UserError as error:
             click.echo(f"rap: error: {error}", err=True)
             sys.exit(2)
+        except (FileNotFoundError, FileExistsError, NotADirectoryError) as error:
+            if error.errno is not None:
+                raise
+            click.echo(f"rap: error: {error}", err=True)
+            sys.exit(2)
+
+
+# The options several commands share, defined once so that they have one name, type, choice list and help text.
+def env_option(help_text: str, **kwargs):
+    return click.option("--env", "robot", type=click.Choice(ROBOT_CHOICES), help=help_text, **kwargs)
+
+
+def seed_option(help_text: str):
+    # a plain int: the layer below checks the range, with the same message from the CLI and the Python API
+    return click.option("--seed", type=int, default=0, show_default=True, help=help_text)
+
+
+def physics_threads_option(default_text: str = "all cores, at most 8"):
+    return click.option("--physics-threads", "physics_threads", type=click.IntRange(min=1), default=None,
+                        help=f"MuJoCo threads [default: {default_text}]")
+
+
+def friction_range_option(help_text: str):
+    return click.option("--friction-range", type=click.Choice(FRICTION_RANGES), default=None, help=help_text)
+
+
+def quiet_option():
+    return click.option("--quiet", is_flag=True, help="no progress bars")
+
+
+def stochastic_option():
+    return click.option("--stochastic", is_flag=True,
+                        help="sample a ~ N(mean, exp(log_std)) each step, as the paper's rollouts did [default: the "
+                             "deterministic mean action; every summary line says which]")
 
 
 @click.group(cls=RapGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -27,57 +77,70 @@ def cli() -> None:
 
 
 @cli.command()
-@click.option("--env", "robot", type=click.Choice(ROBOT_CHOICES), default="hopper", show_default=True)
+@env_option("the robot to step", default="hopper", show_default=True)
 @click.option("--num-envs", type=int, default=64, show_default=True)
 @click.option("--steps", type=int, default=500, show_default=True, help="agent steps per env")
-@click.option("--threads", type=int, default=None, help="physics threads (default: all cores, at most 8)")
+@physics_threads_option()
 @click.option("--adversary/--no-adversary", default=True, show_default=True,
               help="add a random adversary action of the robot's strength")
-@click.option("--seed", type=int, default=0, show_default=True)
-def simulate(robot: str, num_envs: int, steps: int, threads: int | None, adversary: bool, seed: int) -> None:
+@seed_option("seeds the initial states and the random actions")
+def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None, adversary: bool, seed: int) -> None:
     """Step the batched simulator with random actions and report env steps per second."""
     from rap.sim.run import simulate_random
 
-    report = simulate_random(robot, num_envs=num_envs, steps=steps, num_threads=threads, adversary=adversary,
+    report = simulate_random(robot, num_envs=num_envs, steps=steps, num_threads=physics_threads, adversary=adversary,
                              seed=seed)
     click.echo(report)
 
 
 @cli.command()
-@click.option("--env", "robot", type=click.Choice(ROBOT_CHOICES), help="the robot to train")
+@env_option("the robot to train")
 @click.option("--num-adversaries", type=int, default=0, show_default=True,
               help="0: plain PPO; 1: one adversary; n >= 2: RAP with a population of n")
-@click.option("--total-steps", type=int, default=1_000_000, show_default=True, help="env steps to train for")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--total-steps", type=int, default=1_000_000, show_default=True,
+              help="env steps to train for, rounded up to whole iterations (num_envs x rollout_len env steps each; "
+                   "training starts by saying how many). With --resume: extend the run to this many")
+@seed_option("seeds the initial weights, the env resets, the adversary draws and the action noise")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), help="the run directory (must not exist)")
-@click.option("--preset", default="fast", show_default=True,
+@click.option("--preset", type=click.Choice(PRESET_CHOICES), default="fast", show_default=True,
               help="fast (small budgets on a laptop) or paper (REFERENCE 2 exactly)")
 @click.option("--domain-randomization", is_flag=True, help="the DR baseline: a grid cell per episode, no adversary")
-@click.option("--friction-range", type=click.Choice(["good", "bad"]), default=None,
-              help="HalfCheetah's friction range for DR and evaluation (default: bad, as released)")
+@friction_range_option("HalfCheetah's friction range for DR and evaluation [default: bad, as released]")
 @click.option("--num-envs", type=int, default=None, help="override the preset's number of envs")
 @click.option("--rollout-len", type=int, default=None, help="override the preset's steps per env per iteration")
-@click.option("--physics-threads", type=int, default=None, help="MuJoCo threads (default 2)")
+@physics_threads_option("the preset's, 2")
 @click.option("--checkpoint-every", type=int, default=None, help="iterations between checkpoints")
 @click.option("--no-bootstrap-truncation", is_flag=True,
               help="treat the time limit as terminal, as the released code did")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
-              help="continue the run in this directory from its last checkpoint")
-@click.option("--quiet", is_flag=True, help="no progress bar")
-def train(robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
+              help="continue the run in this directory from its last checkpoint (with its own config; only "
+                   "--total-steps and --quiet may go with it)")
+@quiet_option()
+@click.pass_context
+def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
           num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation, resume_dir,
           quiet) -> None:
     """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies."""
     from rap.train.config import make_config
-    from rap.train.run import resume_run, start_run
+    from rap.train.run import finished_env_steps, resume_run, start_run
 
+    log = None if quiet else click.echo
     if resume_dir is not None:
-        if robot is not None or out_dir is not None:
-            raise ValueError("--resume DIR continues a run with its own config; give no --env or --out with it")
-        run_dir = resume_run(resume_dir, progress=not quiet)
+        given = [param.opts[0] for param in ctx.command.params
+                 if param.name not in RESUME_OPTIONS and ctx.get_parameter_source(param.name) not in DEFAULTS]
+        if given:
+            raise UserError(f"--resume DIR continues a run with the config it was started with; only --total-steps "
+                            f"(to extend it) and --quiet go with it, not {', '.join(given)}")
+        extend_to = total_steps if ctx.get_parameter_source("total_steps") not in DEFAULTS else None
+        finished = finished_env_steps(resume_dir, extend_to)
+        run_dir = resume_run(resume_dir, progress=not quiet, total_steps=extend_to, log=log)
+        if finished is not None:
+            click.echo(f"already finished: {run_dir} has trained {finished:,} env steps; give --total-steps more "
+                       "than that to train it further")
+            return
     else:
         if robot is None or out_dir is None:
-            raise ValueError("give --env ROBOT and --out DIR (or --resume DIR to continue a run)")
+            raise UserError("give --env ROBOT and --out DIR (or --resume DIR to continue a run)")
         overrides = {key: value for key, value in dict(num_envs=num_envs, rollout_len=rollout_len,
                                                        physics_threads=physics_threads,
                                                        checkpoint_every=checkpoint_every).items()
@@ -87,7 +150,7 @@ def train(robot, num_adversaries, total_steps, seed, out_dir, preset, domain_ran
         config = make_config(robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed,
                              preset=preset, domain_randomization=domain_randomization,
                              friction_range=friction_range, **overrides)
-        run_dir = start_run(config, out_dir, progress=not quiet)
+        run_dir = start_run(config, out_dir, progress=not quiet, log=log)
     click.echo(f"run finished: {run_dir} (agent.onnx, policy.json, metrics.csv)")
 
 
@@ -104,30 +167,32 @@ def robots() -> None:
 
 @cli.command("eval")
 @click.argument("run_dir", required=False)
-@click.option("--suite", required=True,
+@click.option("--suite", required=True, type=click.Choice([*SUITE_NAMES, "all"]),
               help="nominal, grid, holdout, adversaries (the run's own, each in turn), all (those four), or attack "
                    "(fresh adversaries trained against the frozen agent)")
 @click.option("--episodes", type=int, default=None, help="episodes per setting (per adversary) [default: 20]")
-@click.option("--stochastic", is_flag=True, help="sample a ~ N(mean, exp(log_std)) each step (the paper's rollouts)")
-@click.option("--friction-range", default=None, help="named friction range: good or bad (HalfCheetah)")
-@click.option("--seed", type=int, default=0, show_default=True, help="seeds reset noise and action noise")
+@stochastic_option()
+@friction_range_option("HalfCheetah's named friction range for the grid and holdouts [default: the run's, else bad]")
+@seed_option("seeds the episodes' initial states (reset noise) and, with --stochastic, the action noise")
 @click.option("--policy", default=None, help="evaluate this ONNX policy (agent.onnx contract) instead of a run")
-@click.option("--env", "robot", default=None, help="the robot a --policy acts on: hopper, halfcheetah or ant")
+@env_option("the robot a --policy acts on")
 @click.option("--out", default=None, help="results folder [default: RUN_DIR/eval; required with --policy]")
-@click.option("--threads", type=int, default=None, help="physics threads (default: all cores, at most 8)")
+@physics_threads_option()
 @click.option("--attack-steps", type=int, default=200_000, show_default=True,
               help="attack suite: env steps each fresh adversary trains for")
 @click.option("--attack-seeds", type=int, default=3, show_default=True,
               help="attack suite: number of fresh adversaries (seeds)")
+@quiet_option()
 def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: bool, friction_range: str | None,
-          seed: int, policy: str | None, robot: str | None, out: str | None, threads: int | None,
-          attack_steps: int, attack_seeds: int) -> None:
+          seed: int, policy: str | None, robot: str | None, out: str | None, physics_threads: int | None,
+          attack_steps: int, attack_seeds: int, quiet: bool) -> None:
     """Evaluate a run (or an ONNX policy) on robustness suites; writes <suite>.csv, <suite>.json (and grid.png)."""
     from rap.eval.commands import eval_command
 
     for line in eval_command(run_dir, suite=suite, policy=policy, robot=robot, out=out, episodes=episodes,
-                             stochastic=stochastic, friction_range=friction_range, seed=seed, num_threads=threads,
-                             attack_steps=attack_steps, attack_seeds=attack_seeds):
+                             stochastic=stochastic, friction_range=friction_range, seed=seed,
+                             num_threads=physics_threads, attack_steps=attack_steps, attack_seeds=attack_seeds,
+                             progress=not quiet):
         click.echo(line)
 
 
@@ -135,16 +200,56 @@ def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: boo
 @click.argument("run_dirs", nargs=-1, required=True)
 @click.option("--out", required=True, help="folder for swap.csv, swap_long.csv, swap.png")
 @click.option("--episodes", type=int, default=None, help="episodes per adversary [default: 20]")
-@click.option("--stochastic", is_flag=True, help="sample actions instead of taking the mean")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--threads", type=int, default=None, help="physics threads (default: all cores, at most 8)")
+@stochastic_option()
+@seed_option("seeds the episodes' initial states (reset noise) and, with --stochastic, the action noise")
+@physics_threads_option()
+@quiet_option()
 def swap(run_dirs: tuple[str, ...], out: str, episodes: int | None, stochastic: bool, seed: int,
-         threads: int | None) -> None:
+         physics_threads: int | None, quiet: bool) -> None:
     """Swap matrix: the agent of each run against the adversaries of every run (rows agent, columns adversary)."""
     from rap.eval.commands import swap_command
 
     for line in swap_command(list(run_dirs), out=out, episodes=episodes, stochastic=stochastic, seed=seed,
-                             num_threads=threads):
+                             num_threads=physics_threads, progress=not quiet):
+        click.echo(line)
+
+
+@cli.command()
+@click.argument("run_dir", required=False)
+@click.option("--out", required=True, help="the video: FILE.gif (always works) or FILE.mp4 (needs rap-rl[video])")
+@click.option("--policy", default=None, help="show this ONNX policy (agent.onnx contract) instead of a run's agent")
+@env_option("the robot a --policy acts on")
+@click.option("--setting", default=None,
+              help="dynamics: friction=F,torso_mass=M (scales; either or both), a grid cell (m1.20_f0.80), a "
+                   "holdout test A-H, or nominal [default]")
+@click.option("--adversary", type=int, default=None, metavar="K", help="RUN_DIR/adversary_K.onnx acts every step")
+@click.option("--compare-setting", default=None,
+              help="side by side: the same agent under --setting (default nominal) and under this setting")
+@click.option("--compare-run", default=None,
+              help="side by side: this run's agent next to RUN_DIR's, same setting and adversary (PPO next to RAP)")
+@seed_option("the episode's initial state (and, with --stochastic, action noise), as `rap eval --episodes 1 "
+             "--seed S` runs it")
+@click.option("--steps", type=int, default=None, help="agent steps at most [default: the time limit, 1000]")
+@friction_range_option("HalfCheetah's named friction range for holdout settings [default: the run's, else bad]")
+@click.option("--width", type=int, default=480, show_default=True, help="pixels per panel")
+@click.option("--height", type=int, default=360, show_default=True, help="pixels per panel")
+@stochastic_option()
+@click.option("--no-caption", is_flag=True, help="no label, time and return drawn on the frames")
+@quiet_option()
+def render(run_dir, out, policy, robot, setting, adversary, compare_setting, compare_run, seed, steps,
+           friction_range, width, height, stochastic, no_caption, quiet) -> None:
+    """Record one episode of an agent as a video, headless: optionally under a dynamics setting, with one of the
+    run's adversaries, or side by side with another setting or run."""
+    from rap.util.gl import choose_gl_backend
+
+    choose_gl_backend()  # before MuJoCo loads: EGL or OSMesa where there is no display
+    from rap.eval.render import render_command
+
+    lines = render_command(run_dir, out=out, policy=policy, robot=robot, setting=setting, adversary=adversary,
+                           seed=seed, steps=steps, compare_setting=compare_setting, compare_run=compare_run,
+                           friction_range=friction_range, width=width, height=height, stochastic=stochastic,
+                           caption=not no_caption)
+    for line in [] if quiet else lines:
         click.echo(line)
 
 
@@ -155,15 +260,16 @@ def swap(run_dirs: tuple[str, ...], out: str, episodes: int | None, stochastic: 
 @click.option("--seeds", default=None, help="0,1,2 or 0-4 [default: the study's, 0-9 as in the paper]")
 @click.option("--total-steps", type=int, default=None,
               help="env steps per run [default: the study file's, else 1M with fast and 70M with paper]")
-@click.option("--preset", default=None, help="fast or paper [default: the study file's, else fast]")
+@click.option("--preset", type=click.Choice(PRESET_CHOICES), default=None,
+              help="fast or paper [default: the study file's, else fast]")
 @click.option("--select-hparams", is_flag=True, default=None,
               help="first choose (GAE lambda, lr) per method on the validation grid (REFERENCE 2 grids, seed 0)")
 @click.option("--episodes", type=int, default=None, help="evaluation episodes per setting [default: 20]")
-@click.option("--backend", default="local", show_default=True,
+@click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True,
               help="local (this machine) or ray (tasks on an existing cluster, see --address)")
 @click.option("--address", default=None, help="the Ray cluster's HOST:PORT (with --backend ray)")
 @click.option("--workers", type=int, default=None, help="local backend: runs at a time, in subprocesses [default 1]")
-@click.option("--quiet", is_flag=True, help="no progress bars or per-run lines")
+@click.option("--quiet", is_flag=True, help="no progress bars and no per-run lines")
 def experiment(study, out_dir, seeds, total_steps, preset, select_hparams, episodes, backend, address, workers,
                quiet) -> None:
     """Run a STUDY (paper-main, hopper-main, adversary-sweep, cheetah-dr-ranges, or a study JSON file) into

@@ -8,6 +8,7 @@ from rap.envs.dynamics import (
     apply_dynamics,
     grid_values,
     holdout_settings,
+    parse_setting,
     validation_grid,
 )
 from rap.envs.robots import ROBOTS, RobotSpec, get_robot
@@ -23,5 +24,6 @@ __all__ = [
     "get_robot",
     "grid_values",
     "holdout_settings",
+    "parse_setting",
     "validation_grid",
 ]

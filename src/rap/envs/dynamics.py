@@ -16,6 +16,8 @@ samplers of such values, and evaluation runs many of them in one batch.
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
@@ -24,6 +26,7 @@ import mujoco
 import numpy as np
 
 from rap.envs.robots import HOLDOUT_NAMES, RobotSpec, get_robot, nominal_model
+from rap.util.errors import UserError
 
 __all__ = [
     "DomainRandomization",
@@ -33,6 +36,7 @@ __all__ = [
     "apply_dynamics",
     "grid_values",
     "holdout_settings",
+    "parse_setting",
     "validation_grid",
 ]
 
@@ -64,7 +68,7 @@ class DynamicsSetting:
         scales += [(f"mass scale of body {k!r}", v) for k, v in self.body_mass_scales]
         for what, value in scales:
             if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"{what} must be a positive finite number, got {value!r}")
+                raise UserError(f"{what} must be a positive finite number, got {value!r}")
         # tuples, so that settings hash and compare by value
         object.__setattr__(self, "geom_friction_scales", tuple(map(tuple, self.geom_friction_scales)))
         object.__setattr__(self, "body_mass_scales", tuple(map(tuple, self.body_mass_scales)))
@@ -117,7 +121,7 @@ def _object_id(model: mujoco.MjModel, kind: mujoco.mjtObj, key: GeomKey, robot_n
     elif isinstance(key, str) and key in names:
         return names.index(key)
     valid = ", ".join(f"{i}={n}" for i, n in enumerate(names))
-    raise ValueError(f"unknown {what} {key!r} for {robot_name}; valid {what}s (index=name): {valid}")
+    raise UserError(f"unknown {what} {key!r} for {robot_name}; valid {what}s (index=name): {valid}")
 
 
 def apply_dynamics(model: mujoco.MjModel, nominal: mujoco.MjModel, friction_scale: np.ndarray,
@@ -133,7 +137,7 @@ def apply_dynamics(model: mujoco.MjModel, nominal: mujoco.MjModel, friction_scal
 
 def _check_range(lo: float, hi: float, what: str) -> None:
     if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0 or hi < lo:
-        raise ValueError(f"{what} range ({lo}, {hi}) is impossible: it needs 0 < low <= high")
+        raise UserError(f"{what} range ({lo}, {hi}) is impossible: it needs 0 < low <= high")
 
 
 def grid_values(value_range: tuple[float, float], num_values: int = 11) -> np.ndarray:
@@ -141,7 +145,7 @@ def grid_values(value_range: tuple[float, float], num_values: int = 11) -> np.nd
     lo, hi = value_range
     _check_range(lo, hi, "scale")
     if num_values < 1:
-        raise ValueError(f"a grid needs at least one value per axis, got {num_values}")
+        raise UserError(f"a grid needs at least one value per axis, got {num_values}")
     return np.linspace(lo, hi, num_values)
 
 
@@ -163,6 +167,56 @@ def holdout_settings(robot: RobotSpec | str, friction_range_name: str | None = N
     return [DynamicsSetting(name=test, friction_scale=lo,
                             geom_friction_scales=tuple((g, hi) for g in robot.holdout_geoms(test)))
             for test in HOLDOUT_NAMES]
+
+
+SETTING_FORMS = ("nominal; friction=F and/or torso_mass=M, comma-separated (friction=0.8,torso_mass=1.2); a grid "
+                 "cell as tables name it (m1.20_f0.80); or a holdout test A-H")
+_SETTING_KEYS = ("friction", "torso_mass")
+
+
+def parse_setting(text: str, robot: RobotSpec | str, friction_range_name: str | None = None) -> DynamicsSetting:
+    """A setting from its command-line form (`SETTING_FORMS`); UserError naming the forms otherwise.
+
+    Scales are relative to the nominal model: `friction=F` scales every geom's friction (the floor's too, as
+    the grid does), `torso_mass=M` the torso's mass. A holdout test takes the range's extremes, as
+    `holdout_settings` does.
+
+        >>> setting = parse_setting("friction=0.8,torso_mass=1.2", "hopper")
+        >>> setting.name, setting.friction_scale, setting.body_mass_scales
+        ('m1.20_f0.80', 0.8, (('torso', 1.2),))
+        >>> parse_setting("m0.70_f1.30", "hopper") == parse_setting("torso_mass=0.7,friction=1.3", "hopper")
+        True
+        >>> parse_setting("B", "hopper").geom_friction_scales
+        ((0, 1.3), (2, 1.3))
+    """
+    robot = get_robot(robot)
+    text = str(text).strip()
+    if text == "nominal":
+        return NOMINAL
+    if text in HOLDOUT_NAMES:
+        return holdout_settings(robot, friction_range_name)[HOLDOUT_NAMES.index(text)]
+    values: dict[str, float] = {}
+    cell = re.fullmatch(r"m([0-9.]+)_f([0-9.]+)", text)
+    if cell is not None:
+        values = {"torso_mass": cell.group(1), "friction": cell.group(2)}
+    else:
+        for part in text.split(","):
+            key, sep, value = (piece.strip() for piece in part.partition("="))
+            if not sep or key not in _SETTING_KEYS:
+                raise UserError(f"setting {text!r} does not parse: give {SETTING_FORMS}")
+            if key in values:
+                raise UserError(f"setting {text!r} gives {key} twice; give it once")
+            values[key] = value
+    scales = {}
+    for key, value in values.items():
+        try:
+            scales[key] = float(value)
+        except ValueError:
+            raise UserError(f"setting {text!r}: {key}={value!r} is not a number") from None
+        if not math.isfinite(scales[key]) or scales[key] <= 0:
+            raise UserError(f"setting {text!r}: {key} must be a positive scale (1 is nominal), got {value}")
+    return DynamicsSetting.scaled(friction=scales.get("friction", 1.0), torso_mass=scales.get("torso_mass", 1.0),
+                                  torso_body=robot.torso_body)
 
 
 @runtime_checkable
@@ -193,10 +247,10 @@ class DomainRandomization:
 
     def __post_init__(self) -> None:
         if not self.friction_values or not self.mass_values:
-            raise ValueError("domain randomization needs at least one friction value and one mass value")
+            raise UserError("domain randomization needs at least one friction value and one mass value")
         for v in (*self.friction_values, *self.mass_values):
             if not np.isfinite(v) or v <= 0:
-                raise ValueError(f"domain-randomization scales must be positive, got {v!r}")
+                raise UserError(f"domain-randomization scales must be positive, got {v!r}")
 
     @classmethod
     def for_robot(cls, robot: RobotSpec | str, friction_range_name: str | None = None,
@@ -228,8 +282,8 @@ def per_env_samplers(dynamics: DynamicsSetting | DynamicsSampler | Sequence | No
     """One sampler per env: a single setting/sampler is shared, a sequence gives each env its own."""
     if isinstance(dynamics, Sequence) and not isinstance(dynamics, str):
         if len(dynamics) != num_envs:
-            raise ValueError(f"got {len(dynamics)} dynamics settings for {num_envs} envs; give one per env "
-                             "or a single setting/sampler for all")
+            raise UserError(f"got {len(dynamics)} dynamics settings for {num_envs} envs; give one per env "
+                            "or a single setting/sampler for all")
         return [as_sampler(d) for d in dynamics]
     sampler = as_sampler(dynamics)
     return [sampler] * num_envs

@@ -1,6 +1,6 @@
 """The robots as data: one frozen description per robot, no per-robot environment code.
 
-Every number here is a fact from REFERENCE.md: section 4 (Gymnasium v5 constants), section 1 (adversary
+Every number here is a fact from docs/REFERENCE.md: section 4 (Gymnasium v5 constants), section 1 (adversary
 strength per robot) and section 3 (validation ranges and holdout tables, by geom index).  The simulator
 (`rap.sim`) reads these descriptions; nothing else in the project spells a robot constant again.
 """
@@ -12,6 +12,8 @@ import os
 from dataclasses import dataclass
 
 import mujoco
+
+from rap.util.errors import UserError
 
 __all__ = [
     "HOLDOUT_NAMES",
@@ -112,7 +114,7 @@ class RobotSpec:
     def holdout_geoms(self, test: str) -> tuple[int, ...]:
         table = dict(self.holdouts)
         if test not in table:
-            raise ValueError(f"unknown holdout test {test!r} for {self.name}; choose one of {', '.join(table)}")
+            raise UserError(f"unknown holdout test {test!r} for {self.name}; choose one of {', '.join(table)}")
         return table[test]
 
     def named_friction_range(self, range_name: str | None) -> tuple[float, float]:
@@ -122,12 +124,28 @@ class RobotSpec:
         table = dict(self.friction_ranges)
         if range_name not in table:
             choices = ", ".join(table) or "none (this robot has a single friction range)"
-            raise ValueError(f"unknown friction range {range_name!r} for {self.name}; choose one of {choices}")
+            raise UserError(f"unknown friction range {range_name!r} for {self.name}; choose one of {choices}")
         return table[range_name]
 
     def load_model(self) -> mujoco.MjModel:
-        """The nominal model, compiled fresh from Gymnasium's asset (the caller may change it)."""
-        return mujoco.MjModel.from_xml_path(self.xml_path)
+        """The nominal model, compiled fresh from Gymnasium's asset (the caller may change it).
+
+        HalfCheetah's asset sets `<compiler settotalmass="14"/>`, which MuJoCo 4 deprecates (compiling it prints a
+        warning and writes MUJOCO_LOG.TXT into the working directory). The same model, bit for bit, comes from
+        compiling without it and then scaling the compiled model as MuJoCo advises: `mj_setTotalmass`, then
+        `mj_setConst`, and the two statistics the compiler derives from the masses (mj_setConst leaves them).
+        """
+        spec = mujoco.MjSpec.from_file(self.xml_path)
+        total_mass = spec.compiler.settotalmass
+        if total_mass <= 0:  # -1: not set
+            return spec.compile()
+        spec.compiler.settotalmass = -1
+        model = spec.compile()
+        mujoco.mj_setTotalmass(model, total_mass)
+        mujoco.mj_setConst(model, mujoco.MjData(model))
+        model.stat.meanmass = float(model.body_mass[1:].mean())  # the world body (0) has no mass
+        model.stat.meaninertia = float(model.dof_M0.mean())
+        return model
 
 
 def gymnasium_asset_path(xml_file: str) -> str:
@@ -229,7 +247,7 @@ def get_robot(name: str | RobotSpec) -> RobotSpec:
     for robot in ROBOTS.values():
         if key in (robot.name, robot.gymnasium_id.lower(), f"rap/{robot.gymnasium_id.lower()}"):
             return robot
-    raise ValueError(f"unknown robot {name!r}; choose one of {', '.join(ROBOTS)}")
+    raise UserError(f"unknown robot {name!r}; choose one of {', '.join(ROBOTS)}")
 
 
 @functools.lru_cache(maxsize=None)

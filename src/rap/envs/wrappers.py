@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 from rap.envs.dynamics import DynamicsSampler, DynamicsSetting, apply_dynamics, as_sampler
+from rap.util.errors import UserError
 
 __all__ = ["RobustnessWrapper"]
 
@@ -45,14 +46,14 @@ class RobustnessWrapper(gym.Wrapper):
         super().__init__(env)
         model = getattr(env.unwrapped, "model", None)
         if model is None or not hasattr(model, "geom_friction"):
-            raise ValueError(f"{env.spec.id if env.spec else env} has no MuJoCo model (env.unwrapped.model); "
-                             "RobustnessWrapper needs a MuJoCo environment")
+            raise UserError(f"{env.spec.id if env.spec else env} has no MuJoCo model (env.unwrapped.model); "
+                            "RobustnessWrapper needs a MuJoCo environment")
         if not isinstance(env.action_space, gym.spaces.Box):
-            raise ValueError("RobustnessWrapper needs a continuous (Box) action space")
+            raise UserError("RobustnessWrapper needs a continuous (Box) action space")
         if adversary is not None and adversary_strength is None:
-            raise ValueError("give adversary_strength (the bound eps on the adversary's action) with an adversary")
+            raise UserError("give adversary_strength (the bound eps on the adversary's action) with an adversary")
         if adversary_strength is not None and (not np.isfinite(adversary_strength) or adversary_strength < 0):
-            raise ValueError(f"adversary_strength must be >= 0, got {adversary_strength!r}")
+            raise UserError(f"adversary_strength must be >= 0, got {adversary_strength!r}")
         self._nominal = copy.copy(model)
         self._sampler = as_sampler(dynamics)
         for setting in self._sampler.sample(np.random.default_rng(0), 1):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import jax
 import numpy as np
-from tqdm import tqdm
 
 from rap.envs.dynamics import DynamicsSetting
 from rap.nets import member_distribution
@@ -22,6 +21,8 @@ from rap.eval.targets import EvalTarget
 from rap.train.config import make_config
 from rap.train.learner import Learner
 from rap.train.loop import Trainer
+from rap.util.errors import UserError
+from rap.util.progress import progress_bar
 
 __all__ = ["LearnerAdversary", "train_attacker"]
 
@@ -55,7 +56,7 @@ def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool =
                    progress: bool = True) -> LearnerAdversary:
     """Train one fresh adversary against `target`'s frozen agent for `steps` env steps."""
     if steps <= 0:
-        raise ValueError(f"attack steps must be > 0, got {steps}")
+        raise UserError(f"attack steps must be > 0, got {steps}")
     config = make_config(target.robot.name, num_adversaries=1, total_steps=steps, seed=seed, preset="fast",
                          adversary_strength=target.adversary_strength,
                          observe_previous_action=target.observe_previous_action)
@@ -66,8 +67,8 @@ def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool =
         return agent.act(obs, rng if stochastic else None)
 
     trainer = Trainer(config, frozen_agent=frozen_agent)
-    with tqdm(total=config.num_iterations * config.samples_per_iteration, unit="step", unit_scale=True,
-              desc=f"attack seed {seed}", disable=not progress, leave=False) as bar:
+    with progress_bar(total=config.num_iterations * config.samples_per_iteration, unit="step", unit_scale=True,
+                      desc=f"attack seed {seed}", disable=not progress, leave=False) as bar:
         while trainer.iteration < config.num_iterations:
             trainer.iterate()
             bar.update(config.samples_per_iteration)
@@ -77,11 +78,11 @@ def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool =
 
 def _attack_cases(target: EvalTarget, options: SuiteOptions) -> list[SuiteCase]:
     if options.attack_seeds < 1:
-        raise ValueError(f"the attack suite needs at least one attacker seed, got {options.attack_seeds}")
+        raise UserError(f"the attack suite needs at least one attacker seed, got {options.attack_seeds}")
     cases = [SuiteCase(DynamicsSetting())]  # the agent's own nominal return, beside the attacked ones
     for k in range(options.attack_seeds):
         attacker: ActionSource = train_attacker(target, options.attack_steps, seed=options.seed + k,
-                                                stochastic=options.stochastic)
+                                                stochastic=options.stochastic, progress=options.progress)
         cases.append(SuiteCase(DynamicsSetting(), attacker, attacker.name))
     return cases
 

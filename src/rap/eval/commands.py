@@ -13,6 +13,8 @@ from rap.eval.suites import SuiteOptions, suites_for
 from rap.eval.swap import swap_matrix, write_swap_result
 from rap.eval.tables import write_suite_result
 from rap.eval.targets import load_run, target_from_onnx
+from rap.util.errors import UserError
+from rap.util.files import check_output_dir
 
 __all__ = ["eval_command", "swap_command"]
 
@@ -20,47 +22,51 @@ __all__ = ["eval_command", "swap_command"]
 def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, robot: str | None = None,
                  out: str | None = None, episodes: int | None = None, stochastic: bool = False,
                  friction_range: str | None = None, seed: int = 0, num_threads: int | None = None,
-                 attack_steps: int = SuiteOptions.attack_steps, attack_seeds: int = SuiteOptions.attack_seeds
-                 ) -> list[str]:
+                 attack_steps: int = SuiteOptions.attack_steps, attack_seeds: int = SuiteOptions.attack_seeds,
+                 progress: bool = True) -> list[str]:
     """Evaluate a run directory (results in RUN_DIR/eval unless `out`) or a lone ONNX policy on `robot`
-    (results in `out`); returns one summary line per suite."""
+    (results in `out`); returns one summary line per suite, each saying how actions were chosen."""
     if (run_dir is None) == (policy is None):
-        raise ValueError("give a run directory (rap eval DIR) or a policy file (rap eval --policy FILE.onnx "
-                         "--env ROBOT --out OUTDIR), not both and not neither")
+        raise UserError("give a run directory (rap eval DIR) or a policy file (rap eval --policy FILE.onnx "
+                        "--env ROBOT --out OUTDIR), not both and not neither")
     if policy is not None:
         if robot is None or out is None:
-            raise ValueError("--policy needs --env ROBOT (the robot it acts on) and --out OUTDIR (where results go)")
+            raise UserError("--policy needs --env ROBOT (the robot it acts on) and --out OUTDIR (where results go)")
         target = target_from_onnx(policy, robot)
     else:
         if robot is not None:
-            raise ValueError("--env is for --policy only; a run directory names its robot in policy.json")
+            raise UserError("--env is for --policy only; a run directory names its robot in policy.json")
         target = load_run(run_dir)
         out = out if out is not None else os.path.join(run_dir, "eval")
+    check_output_dir(out)
     options = SuiteOptions(episodes=episodes, friction_range=friction_range, stochastic=stochastic, seed=seed,
-                           attack_steps=attack_steps, attack_seeds=attack_seeds)
+                           attack_steps=attack_steps, attack_seeds=attack_seeds, progress=progress)
     plans = [plan_suite(target, s, options) for s in suites_for(suite, target)]
     lines = []
     for plan in plans:
-        result = run_plan(plan, num_threads=num_threads)
+        result = run_plan(plan, num_threads=num_threads, progress=progress)
         paths = write_suite_result(result, out)
         cases = result.per_case()
         worst = cases.loc[cases["mean"].idxmin()]
         worst_name = worst["setting"] + (f" adversary {worst['adversary']}" if worst["adversary"] else "")
-        lines.append(f"{plan.suite.name}: {len(result.episodes)} episodes over {len(cases)} settings, mean return "
+        lines.append(f"{plan.suite.name} ({options.action_mode}): {len(result.episodes)} episodes over "
+                     f"{len(cases)} settings, mean return "
                      f"{result.episodes['return'].mean():.1f}, worst setting {worst_name} {worst['mean']:.1f} -> "
                      f"{', '.join(paths)}")
     return lines
 
 
 def swap_command(run_dirs: list[str], *, out: str, episodes: int | None = None, stochastic: bool = False,
-                 seed: int = 0, num_threads: int | None = None) -> list[str]:
-    """The swap matrix of `run_dirs` written to `out`; returns summary lines."""
+                 seed: int = 0, num_threads: int | None = None, progress: bool = True) -> list[str]:
+    """The swap matrix of `run_dirs` written to `out`; returns summary lines (saying how actions were chosen)."""
+    check_output_dir(out)
     result = swap_matrix(list(run_dirs), episodes=episodes, stochastic=stochastic, seed=seed,
-                         num_threads=num_threads)
+                         num_threads=num_threads, progress=progress)
     paths = write_swap_result(result, out)
     matrix = result.matrix.to_numpy()
     diagonal = matrix.diagonal().mean()
-    lines = [f"swap: {len(matrix)} runs, diagonal mean {diagonal:.1f}"]
+    mode = SuiteOptions(stochastic=stochastic).action_mode
+    lines = [f"swap ({mode}): {len(matrix)} runs, diagonal mean {diagonal:.1f}"]
     if len(matrix) > 1:
         off_diagonal = (matrix.sum() - matrix.trace()) / (matrix.size - len(matrix))
         lines[0] += f", off-diagonal mean {off_diagonal:.1f}"

@@ -16,6 +16,7 @@ import onnxruntime as ort
 
 from rap.envs.robots import RobotSpec
 from rap.sim.batched import RobotBatch
+from rap.util.errors import UserError
 
 __all__ = ["ActionSource", "OnnxPolicy", "observe_previous_action_for", "require_sampling", "robot_sizes"]
 
@@ -46,7 +47,8 @@ class OnnxPolicy:
     Raises FileNotFoundError for a missing file and ValueError for a graph that breaks the contract.
     """
 
-    def __init__(self, path: str, name: str | None = None):
+    def __init__(self, path: str | os.PathLike, name: str | None = None):
+        path = os.fspath(path)
         if not os.path.isfile(path):
             raise FileNotFoundError(f"policy file {path} does not exist")
         self.path = path
@@ -60,19 +62,19 @@ class OnnxPolicy:
         try:
             self._session = ort.InferenceSession(path, sess_options=options, providers=["CPUExecutionProvider"])
         except Exception as error:  # onnxruntime raises its own exception types for unreadable graphs
-            raise ValueError(f"{path} is not a readable ONNX model ({type(error).__name__}: "
-                             f"{str(error).splitlines()[0]})") from error
+            raise UserError(f"{path} is not a readable ONNX model ({type(error).__name__}: "
+                            f"{str(error).splitlines()[0]})") from error
         inputs = {i.name: i for i in self._session.get_inputs()}
         outputs = {o.name: o for o in self._session.get_outputs()}
         if list(inputs) != ["obs"] or "action" not in outputs:
-            raise ValueError(f"{path} does not follow the policy contract: it needs one input 'obs' and an output "
-                             f"'action', but has inputs {list(inputs)} and outputs {list(outputs)}")
+            raise UserError(f"{path} does not follow the policy contract: it needs one input 'obs' and an output "
+                            f"'action', but has inputs {list(inputs)} and outputs {list(outputs)}")
         obs_shape, action_shape = inputs["obs"].shape, outputs["action"].shape
         if inputs["obs"].type != "tensor(float)" or len(obs_shape) != 2 or not isinstance(obs_shape[1], int):
-            raise ValueError(f"{path}: input 'obs' must be float32 [B, obs_dim] with a fixed obs_dim, got "
-                             f"{inputs['obs'].type} {obs_shape}")
+            raise UserError(f"{path}: input 'obs' must be float32 [B, obs_dim] with a fixed obs_dim, got "
+                            f"{inputs['obs'].type} {obs_shape}")
         if len(action_shape) != 2 or not isinstance(action_shape[1], int):
-            raise ValueError(f"{path}: output 'action' must be [B, A] with a fixed A, got {action_shape}")
+            raise UserError(f"{path}: output 'action' must be [B, A] with a fixed A, got {action_shape}")
         self.obs_dim = int(obs_shape[1])
         self.action_dim = int(action_shape[1])
         self.can_sample = {"mean", "log_std"} <= set(outputs)
@@ -91,8 +93,8 @@ class OnnxPolicy:
 def require_sampling(source: ActionSource) -> None:
     """ValueError unless `source` can sample (an ONNX policy needs the `mean` and `log_std` outputs)."""
     if not source.can_sample:
-        raise ValueError(f"{source.name} has no 'mean' and 'log_std' outputs, which --stochastic samples from; "
-                         "evaluate it deterministically (leave out --stochastic) or re-export it with them")
+        raise UserError(f"{source.name} has no 'mean' and 'log_std' outputs, which --stochastic samples from; "
+                        "evaluate it deterministically (leave out --stochastic) or re-export it with them")
 
 
 def robot_sizes(robot: RobotSpec) -> tuple[int, int, int]:
@@ -111,9 +113,9 @@ def observe_previous_action_for(robot: RobotSpec, policy: ActionSource) -> bool:
     """
     without_action, with_action, action_dim = robot_sizes(robot)
     if policy.obs_dim not in (without_action, with_action):
-        raise ValueError(f"{policy.name} takes observations of size {policy.obs_dim}, but {robot.name} gives "
-                         f"{without_action} ({robot.gymnasium_id}'s observation) or {with_action} (with the "
-                         f"previous action); use a policy exported for {robot.name} or the robot it was trained on")
+        raise UserError(f"{policy.name} takes observations of size {policy.obs_dim}, but {robot.name} gives "
+                        f"{without_action} ({robot.gymnasium_id}'s observation) or {with_action} (with the "
+                        f"previous action); use a policy exported for {robot.name} or the robot it was trained on")
     if policy.action_dim != action_dim:
-        raise ValueError(f"{policy.name} outputs {policy.action_dim} actions, but {robot.name} takes {action_dim}")
+        raise UserError(f"{policy.name} outputs {policy.action_dim} actions, but {robot.name} takes {action_dim}")
     return policy.obs_dim == with_action

@@ -14,23 +14,24 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from rap.envs.robots import RobotSpec
 from rap.eval.policy import ActionSource, require_sampling
 from rap.eval.suites import Suite, SuiteCase, SuiteOptions, get_suite
 from rap.eval.targets import EvalTarget
 from rap.sim.batched import RobotBatch
+from rap.util.errors import UserError
+from rap.util.names import RESULT_COLUMNS
+from rap.util.progress import progress_bar
 
 __all__ = ["RESULT_COLUMNS", "SuitePlan", "SuiteResult", "evaluate_cases", "plan_suite", "run_plan", "run_suite"]
 
-# one row per episode (issue 4); `adversary` is "" for none, `friction_scale` empty where geoms differ (holdouts)
-RESULT_COLUMNS = ["suite", "setting", "mass_scale", "friction_scale", "adversary", "episode", "return", "length"]
+# one row per episode: RESULT_COLUMNS (rap.util.names), the columns of eval/<suite>.csv that the report reads
 
 
 def check_episodes(episodes: int) -> int:
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes per setting must be a positive integer, got {episodes!r} (--episodes N, N >= 1)")
+        raise UserError(f"episodes per setting must be a positive integer, got {episodes!r} (--episodes N, N >= 1)")
     return int(episodes)
 
 
@@ -40,6 +41,12 @@ def check_sampling(target: EvalTarget, cases: list[SuiteCase]) -> None:
     for case in cases:
         if case.adversary is not None:
             require_sampling(case.adversary)
+
+
+def episode_seeds(seed: int) -> tuple[int, int]:
+    """Independent seeds for the initial states and for the action noise, both from the one evaluation seed."""
+    initial_seed, action_seed = (int(child.generate_state(1)[0]) for child in np.random.SeedSequence(seed).spawn(2))
+    return initial_seed, action_seed
 
 
 def initial_states(robot: RobotSpec, num_episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -61,14 +68,13 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
     """
     episodes_per_case = check_episodes(episodes_per_case)
     if not cases:
-        raise ValueError("a suite needs at least one case to evaluate")
+        raise UserError("a suite needs at least one case to evaluate")
     if stochastic:
         check_sampling(target, cases)
     num_envs = len(cases) * episodes_per_case
     case_of_env = np.repeat(np.arange(len(cases)), episodes_per_case)  # [N]
     episode_of_env = np.tile(np.arange(episodes_per_case), len(cases))  # [N]
-    # independent streams for the initial states and the action noise, both from the one seed
-    initial_seed, action_seed = (int(child.generate_state(1)[0]) for child in np.random.SeedSequence(seed).spawn(2))
+    initial_seed, action_seed = episode_seeds(seed)
 
     sim = RobotBatch(target.robot, num_envs, dynamics=[cases[c].setting for c in case_of_env],
                      adversary_strength=target.adversary_strength,
@@ -94,8 +100,8 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
     agent_action = np.zeros((num_envs, sim.action_dim))
     adversary_action = np.zeros((num_envs, sim.action_dim)) if adversary_groups else None
     try:
-        with tqdm(total=num_envs * sim.max_episode_steps, unit="step", unit_scale=True, desc=desc,
-                  disable=not progress) as bar:
+        with progress_bar(total=num_envs * sim.max_episode_steps, unit="step", unit_scale=True, desc=desc,
+                          disable=not progress) as bar:
             while active.any():
                 rows = np.flatnonzero(active)
                 agent_action[rows] = target.agent.act(obs[rows], action_rng)

@@ -23,6 +23,7 @@ from rap.envs.dynamics import DynamicsSetting, holdout_settings, validation_grid
 from rap.eval.figures import grid_heatmap
 from rap.eval.policy import ActionSource
 from rap.eval.targets import EvalTarget
+from rap.util.errors import UserError
 
 __all__ = ["SUITES", "Suite", "SuiteCase", "SuiteOptions", "get_suite", "register_suite", "suites_for"]
 
@@ -54,6 +55,7 @@ class SuiteOptions:
         seed: seeds the episodes' initial states (reset noise) and, with `stochastic`, the action noise.
         attack_steps: env steps each fresh adversary of the `attack` suite trains for.
         attack_seeds: how many fresh adversaries (training seeds) the `attack` suite trains.
+        progress: show progress bars (the attack's training); not a property of the result, never written.
     """
 
     episodes: int | None = None
@@ -62,6 +64,12 @@ class SuiteOptions:
     seed: int = 0
     attack_steps: int = 200_000
     attack_seeds: int = 3
+    progress: bool = True
+
+    @property
+    def action_mode(self) -> str:
+        """How actions were chosen, as every summary line says it."""
+        return "sampled actions" if self.stochastic else "deterministic actions"
 
 
 @dataclass(frozen=True)
@@ -94,14 +102,14 @@ SUITES: dict[str, Suite] = {}
 def register_suite(suite: Suite) -> Suite:
     """Add a suite to the registry (`rap eval --suite NAME` then finds it); names are unique."""
     if suite.name in SUITES or suite.name == "all":
-        raise ValueError(f"a suite called {suite.name!r} is already registered; give the new one another name")
+        raise UserError(f"a suite called {suite.name!r} is already registered; give the new one another name")
     SUITES[suite.name] = suite
     return suite
 
 
 def get_suite(name: str) -> Suite:
     if name not in SUITES:
-        raise ValueError(f"unknown suite {name!r}; choose one of {', '.join([*SUITES, 'all'])}")
+        raise UserError(f"unknown suite {name!r}; choose one of {', '.join([*SUITES, 'all'])}")
     return SUITES[name]
 
 
@@ -126,8 +134,8 @@ def _holdout_cases(target: EvalTarget, options: SuiteOptions) -> list[SuiteCase]
 
 def _adversary_cases(target: EvalTarget, options: SuiteOptions) -> list[SuiteCase]:
     if not target.adversaries:
-        raise ValueError(f"{target.label} has no adversaries (policy.json lists none); the adversaries suite "
-                         "needs a run trained with adversaries")
+        raise UserError(f"{target.label} has no adversaries (policy.json lists none); the adversaries suite "
+                        "needs a run trained with adversaries")
     return [SuiteCase(DynamicsSetting(), adversary, str(k)) for k, adversary in enumerate(target.adversaries)]
 
 

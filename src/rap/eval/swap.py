@@ -18,6 +18,7 @@ from rap.eval.runner import check_episodes, check_sampling, evaluate_cases
 from rap.eval.suites import DEFAULT_EPISODES, SuiteCase
 from rap.eval.tables import write_csv, write_figure
 from rap.eval.targets import EvalTarget, load_run
+from rap.util.errors import UserError
 from rap.util.files import atomic_write
 from rap.util.heatmap import swap_matrix_heatmap
 
@@ -29,7 +30,7 @@ CORNER = "agent_run \\ adversary_run"  # the matrix's header cell says which axi
 def load_swap_runs(run_dirs: list[str]) -> list[EvalTarget]:
     """The runs, checked to share a robot, an observation and eps, each with adversaries; sorted by name."""
     if not run_dirs:
-        raise ValueError("rap swap needs at least one run directory")
+        raise UserError("rap swap needs at least one run directory")
     targets = [load_run(d) for d in run_dirs]
     labels = [t.label for t in targets]
     if len(set(labels)) != len(labels):
@@ -37,17 +38,17 @@ def load_swap_runs(run_dirs: list[str]) -> list[EvalTarget]:
         targets = [replace(t, label=os.path.normpath(t.source)) for t in targets]
         labels = [t.label for t in targets]
         if len(set(labels)) != len(labels):
-            raise ValueError(f"a run directory is listed twice among {run_dirs}; list each run once")
+            raise UserError(f"a run directory is listed twice among {run_dirs}; list each run once")
     first = targets[0]
     for target in targets:
         if not target.adversaries:
-            raise ValueError(f"run {target.label} has no adversaries; every run of a swap matrix brings its "
-                             "adversaries (train it with adversaries, or leave it out)")
+            raise UserError(f"run {target.label} has no adversaries; every run of a swap matrix brings its "
+                            "adversaries (train it with adversaries, or leave it out)")
         facts = (target.robot.name, target.agent.obs_dim, target.adversary_strength)
         expected = (first.robot.name, first.agent.obs_dim, first.adversary_strength)
         if facts != expected:
-            raise ValueError(f"runs {first.label} and {target.label} differ in (robot, observation size, "
-                             f"adversary strength): {expected} against {facts}; swap runs of one configuration")
+            raise UserError(f"runs {first.label} and {target.label} differ in (robot, observation size, "
+                            f"adversary strength): {expected} against {facts}; swap runs of one configuration")
     return sorted(targets, key=lambda t: t.label)
 
 

@@ -3,6 +3,7 @@ so that a crash never leaves a damaged table (docs/RUN_DIR.md: `eval/<suite>.csv
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -10,27 +11,38 @@ import os
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rap.eval.runner import RESULT_COLUMNS, SuiteResult
-from rap.util.files import atomic_write
+from rap.eval.runner import SuiteResult
+from rap.util.files import atomic_write_bytes, atomic_write_group
+from rap.util.names import RESULT_COLUMNS
 
-__all__ = ["suite_summary", "write_csv", "write_figure", "write_json", "write_suite_result"]
-
-
-def write_csv(table: pd.DataFrame, path: str, *, index: bool = False) -> None:
-    atomic_write(path, lambda tmp: table.to_csv(tmp, index=index))
+__all__ = ["csv_bytes", "json_bytes", "png_bytes", "suite_summary", "write_csv", "write_figure", "write_json",
+           "write_suite_result"]
 
 
-def write_json(content: dict, path: str) -> None:
-    def write(tmp: str) -> None:
-        with open(tmp, "w") as file:
-            json.dump(content, file, indent=2, allow_nan=False)
-            file.write("\n")
-
-    atomic_write(path, write)
+def csv_bytes(table: pd.DataFrame, *, index: bool = False) -> bytes:
+    return table.to_csv(index=index).encode()
 
 
-def write_figure(fig: Figure, path: str) -> None:
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
+def json_bytes(content: dict) -> bytes:
+    return (json.dumps(content, indent=2, allow_nan=False) + "\n").encode()
+
+
+def png_bytes(fig: Figure) -> bytes:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120)
+    return buffer.getvalue()
+
+
+def write_csv(table: pd.DataFrame, path: str | os.PathLike, *, index: bool = False) -> None:
+    atomic_write_bytes(path, csv_bytes(table, index=index))
+
+
+def write_json(content: dict, path: str | os.PathLike) -> None:
+    atomic_write_bytes(path, json_bytes(content))
+
+
+def write_figure(fig: Figure, path: str | os.PathLike) -> None:
+    atomic_write_bytes(path, png_bytes(fig))
 
 
 def _number(value) -> float | None:
@@ -85,14 +97,19 @@ def suite_summary(result: SuiteResult) -> dict:
     }
 
 
-def write_suite_result(result: SuiteResult, out_dir: str) -> list[str]:
+def write_suite_result(result: SuiteResult, out_dir: str | os.PathLike) -> list[str]:
     """Write `<suite>.csv` (one row per episode), `<suite>.json` and the suite's figure if it draws one;
-    returns the paths written."""
-    stem = os.path.join(out_dir, result.name)
-    paths = [f"{stem}.csv", f"{stem}.json"]
-    write_csv(result.episodes[RESULT_COLUMNS], paths[0])
-    write_json(suite_summary(result), paths[1])
+    returns the paths written (csv, json, png).
+
+    All contents are made before any file is touched, and `<suite>.json` (what `rap experiment` checks to
+    skip a finished evaluation) is moved into place last, so an error leaves the old files as they were and a
+    kill leaves no summary beside a table it does not describe (`rap.util.files.atomic_write_group`).
+    """
+    stem = os.path.join(os.fspath(out_dir), result.name)
+    csv_file, json_file, png_file = f"{stem}.csv", f"{stem}.json", f"{stem}.png"
+    files = [(csv_file, csv_bytes(result.episodes[RESULT_COLUMNS]))]
     if result.plan.suite.draw is not None:
-        paths.append(f"{stem}.png")
-        write_figure(result.plan.suite.draw(result), paths[2])
-    return paths
+        files.append((png_file, png_bytes(result.plan.suite.draw(result))))
+    files.append((json_file, json_bytes(suite_summary(result))))
+    atomic_write_group(files)
+    return [csv_file, json_file] + ([png_file] if result.plan.suite.draw is not None else [])

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 from rap.envs.robots import RobotSpec, get_robot
 from rap.eval.policy import ActionSource, OnnxPolicy, observe_previous_action_for
+from rap.util.errors import UserError
+from rap.util.names import POLICY_FORMAT
 
 __all__ = ["POLICY_FORMAT", "EvalTarget", "load_run", "target_from_onnx"]
-
-POLICY_FORMAT = "rap-policy/1"
 
 
 @dataclass(frozen=True)
@@ -54,33 +54,34 @@ def _read_policy_json(run_dir: str) -> dict:
         with open(path) as file:
             meta = json.load(file)
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON ({error}); rewrite it or re-export the run") from error
+        raise UserError(f"{path} is not valid JSON ({error}); rewrite it or re-export the run") from error
     if not isinstance(meta, dict) or meta.get("format") != POLICY_FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
-        raise ValueError(f"{path} has format {found!r}; rap reads {POLICY_FORMAT!r} (docs/RUN_DIR.md)")
+        raise UserError(f"{path} has format {found!r}; rap reads {POLICY_FORMAT!r} (docs/RUN_DIR.md)")
     for key in ("robot", "agent"):
         if key not in meta:
-            raise ValueError(f"{path} lacks the key {key!r} (docs/RUN_DIR.md lists the contract)")
+            raise UserError(f"{path} lacks the key {key!r} (docs/RUN_DIR.md lists the contract)")
     return meta
 
 
-def load_run(run_dir: str) -> EvalTarget:
+def load_run(run_dir: str | os.PathLike) -> EvalTarget:
     """The agent and adversaries of a run directory, checked against its robot and its policy.json."""
+    run_dir = os.fspath(run_dir)  # a str in the target (its `source` goes into JSON result files)
     meta = _read_policy_json(run_dir)
     robot = get_robot(meta["robot"])
     agent = OnnxPolicy(os.path.join(run_dir, meta["agent"]), name=f"{run_dir}/{meta['agent']}")
     observe_previous_action = observe_previous_action_for(robot, agent)
     declared = meta.get("observe_previous_action")
     if declared is not None and bool(declared) != observe_previous_action:
-        raise ValueError(f"{run_dir}/policy.json says observe_previous_action={declared}, but the agent's input "
-                         f"size {agent.obs_dim} says {observe_previous_action}; re-export the run")
+        raise UserError(f"{run_dir}/policy.json says observe_previous_action={declared}, but the agent's input "
+                        f"size {agent.obs_dim} says {observe_previous_action}; re-export the run")
     adversaries = []
     for file_name in meta.get("adversaries", []):
         adversary = OnnxPolicy(os.path.join(run_dir, file_name), name=f"{run_dir}/{file_name}")
         if (adversary.obs_dim, adversary.action_dim) != (agent.obs_dim, agent.action_dim):
-            raise ValueError(f"{adversary.name} maps {adversary.obs_dim} -> {adversary.action_dim}, but the agent "
-                             f"maps {agent.obs_dim} -> {agent.action_dim}; an adversary sees the agent's "
-                             "observation and acts in its action space (REFERENCE 1)")
+            raise UserError(f"{adversary.name} maps {adversary.obs_dim} -> {adversary.action_dim}, but the agent "
+                            f"maps {agent.obs_dim} -> {agent.action_dim}; an adversary sees the agent's "
+                            "observation and acts in its action space (REFERENCE 1)")
         adversaries.append(adversary)
     strength = float(meta.get("adversary_strength", robot.adversary_strength))
     label = os.path.basename(os.path.normpath(run_dir))
@@ -88,8 +89,9 @@ def load_run(run_dir: str) -> EvalTarget:
                       observe_previous_action=observe_previous_action, adversary_strength=strength)
 
 
-def target_from_onnx(policy_path: str, robot: str | RobotSpec) -> EvalTarget:
+def target_from_onnx(policy_path: str | os.PathLike, robot: str | RobotSpec) -> EvalTarget:
     """A lone ONNX policy on `robot`; whether it observes the previous action is read from its input size."""
+    policy_path = os.fspath(policy_path)
     robot = get_robot(robot)
     agent = OnnxPolicy(policy_path)
     observe_previous_action = observe_previous_action_for(robot, agent)

@@ -23,6 +23,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
+from rap.util.errors import UserError
+
 __all__ = ["BACKENDS", "Backend", "Job", "LocalBackend", "RayBackend", "make_backend"]
 
 BACKENDS = ("local", "ray")
@@ -72,7 +74,7 @@ class LocalBackend(Backend):
 
     def __init__(self, workers: int = 1) -> None:
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"--workers must be a positive integer, got {workers!r}")
+            raise UserError(f"--workers must be a positive integer, got {workers!r}")
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
 
@@ -107,15 +109,15 @@ def _probe(address: str) -> None:
     """ValueError unless something listens at HOST:PORT (ray.init itself would retry for minutes)."""
     host, _, port = address.rpartition(":")
     if not host or not port.isdigit():
-        raise ValueError(f"Ray address {address!r} is not HOST:PORT; give the head node's address, e.g. "
-                         "--address 127.0.0.1:6379")
+        raise UserError(f"Ray address {address!r} is not HOST:PORT; give the head node's address, e.g. "
+                        "--address 127.0.0.1:6379")
     try:
         with socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_SECONDS):
             pass
     except OSError as error:
         reason = error.strerror or type(error).__name__
-        raise ValueError(f"no Ray cluster answers at {address} ({reason}); start one with `ray start --head "
-                         f"--port {port}` (REFERENCE 8) or give the right --address") from None
+        raise UserError(f"no Ray cluster answers at {address} ({reason}); start one with `ray start --head "
+                        f"--port {port}` (REFERENCE 8) or give the right --address") from None
 
 
 def _ray_call(job: Job, study_dir: str) -> dict:
@@ -139,8 +141,8 @@ class RayBackend(Backend):
         try:
             import ray
         except ImportError:
-            raise ValueError("the Ray backend needs the ray package: pip install 'ray>=2.9' (or the project's "
-                             "ray extra), or use --backend local") from None
+            raise UserError("the Ray backend needs the ray package: pip install 'ray>=2.9' (or the project's "
+                            "ray extra), or use --backend local") from None
         self._ray = ray
         self.study_dir = study_dir
         try:
@@ -148,7 +150,7 @@ class RayBackend(Backend):
         except (ConnectionError, RuntimeError, ValueError) as error:
             first_line = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
             hint = " (set RAY_AUTH_TOKEN to the cluster's token, REFERENCE 8)" if "token" in first_line.lower() else ""
-            raise ValueError(f"cannot connect to the Ray cluster at {address}: {first_line}{hint}") from None
+            raise UserError(f"cannot connect to the Ray cluster at {address}: {first_line}{hint}") from None
         self._remote = ray.remote(_ray_call)
 
     def execute(self, jobs: list[Job], on_finish: OnFinish) -> None:
@@ -158,8 +160,8 @@ class RayBackend(Backend):
         cluster_cpus = ray.cluster_resources().get("CPU", 0)
         largest = max(job.cpus for job in jobs)
         if largest > cluster_cpus:
-            raise ValueError(f"a job asks for {largest} CPUs but the Ray cluster has {cluster_cpus:g} in all; lower "
-                             "physics_threads (train_overrides) or add nodes")
+            raise UserError(f"a job asks for {largest} CPUs but the Ray cluster has {cluster_cpus:g} in all; lower "
+                            "physics_threads (train_overrides) or add nodes")
         pending = {self._remote.options(num_cpus=job.cpus, name=job.label).remote(job, self.study_dir): job
                    for job in jobs}
         while pending:
@@ -181,14 +183,14 @@ class RayBackend(Backend):
 def make_backend(name: str, *, address: str | None, workers: int | None, study_dir: str) -> Backend:
     """The backend called `name`, with its options checked (before anything is written)."""
     if name not in BACKENDS:
-        raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
+        raise UserError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
     if name == "local":
         if address is not None:
-            raise ValueError("--address is for --backend ray; the local backend runs on this machine")
+            raise UserError("--address is for --backend ray; the local backend runs on this machine")
         return LocalBackend(1 if workers is None else workers)
     if workers is not None:
-        raise ValueError("--workers is for the local backend; on Ray each run asks for its CPUs and the cluster "
-                         "runs as many at once as it has CPUs for")
+        raise UserError("--workers is for the local backend; on Ray each run asks for its CPUs and the cluster "
+                        "runs as many at once as it has CPUs for")
     if address is None:
-        raise ValueError("--backend ray needs --address HOST:PORT of a running cluster (`ray start --head`)")
+        raise UserError("--backend ray needs --address HOST:PORT of a running cluster (`ray start --head`)")
     return RayBackend(address, study_dir)

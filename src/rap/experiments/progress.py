@@ -10,9 +10,8 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
-from tqdm import tqdm
-
 from rap.experiments.runs import trained_steps
+from rap.util.progress import progress_bar
 
 __all__ = ["StudyProgress"]
 
@@ -29,10 +28,10 @@ class StudyProgress:
         self.totals = dict(runs)
         self.finished = set(finished)
         self.disable = disable
-        self.runs_bar = tqdm(total=len(runs), initial=len(self.finished), desc=f"{desc} runs", unit="run",
-                             position=0, dynamic_ncols=True, disable=disable)
-        self.steps_bar = tqdm(total=sum(runs.values()), desc=f"{desc} env steps", unit="step", unit_scale=True,
-                              position=1, dynamic_ncols=True, disable=disable)
+        self.runs_bar = progress_bar(total=len(runs), initial=len(self.finished), desc=f"{desc} runs", unit="run",
+                                     position=0, dynamic_ncols=True, disable=disable)
+        self.steps_bar = progress_bar(total=sum(runs.values()), desc=f"{desc} env steps", unit="step",
+                                      unit_scale=True, position=1, dynamic_ncols=True, disable=disable)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, name="study-progress", daemon=True)

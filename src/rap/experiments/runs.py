@@ -26,7 +26,9 @@ from rap.eval.tables import write_suite_result
 from rap.eval.targets import load_run
 from rap.experiments.spec import RunSpec
 from rap.train.run import resume_run, start_run
+from rap.util.errors import UserError
 from rap.util.files import atomic_write_text
+from rap.util.names import ENV_STEPS
 
 __all__ = ["SWAP_RUNS_FILE", "SwapSpec", "eval_is_current", "run_is_finished", "run_lock", "run_one", "run_swap",
            "swap_is_current", "trained_steps"]
@@ -48,8 +50,8 @@ def run_lock(run_dir: Path, wait_seconds: float = LOCK_WAIT_SECONDS):
                 break
             except BlockingIOError:
                 if time.monotonic() > deadline:
-                    raise ValueError(f"run {run_dir} is locked by another process ({path}); wait for the other "
-                                     "`rap experiment` to finish or stop it") from None
+                    raise UserError(f"run {run_dir} is locked by another process ({path}); wait for the other "
+                                    "`rap experiment` to finish or stop it") from None
                 time.sleep(0.2)
         try:
             yield
@@ -96,7 +98,7 @@ def trained_steps(run_dir: Path) -> int:
         values = line.split(",")
         if len(values) == len(header):
             try:
-                return int(float(values[header.index("env_steps")]))
+                return int(float(values[header.index(ENV_STEPS)]))
             except (ValueError, IndexError):
                 continue
     return 0
@@ -106,13 +108,13 @@ def _check_config(spec: RunSpec, run_dir: Path) -> None:
     """ValueError if the run directory holds a run of another config (the code's defaults changed, say)."""
     stored = _read_json(run_dir / "config.json")
     if stored is None:
-        raise ValueError(f"{run_dir} exists but its config.json is missing or damaged; remove the directory to "
-                         "retrain that run")
+        raise UserError(f"{run_dir} exists but its config.json is missing or damaged; remove the directory to "
+                        "retrain that run")
     wanted = json.loads(spec.config.to_json())
     differing = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
     if differing:
-        raise ValueError(f"{run_dir} holds a run with another config ({', '.join(differing)} differ); remove it "
-                         "to retrain, or use another --out")
+        raise UserError(f"{run_dir} holds a run with another config ({', '.join(differing)} differ); remove it "
+                        "to retrain, or use another --out")
 
 
 def run_one(spec: RunSpec, run_dir: str | os.PathLike) -> dict:

@@ -24,6 +24,8 @@ from pathlib import Path
 from rap.envs.robots import ROBOTS, get_robot
 from rap.eval.suites import DEFAULT_EPISODES, SUITES
 from rap.train.config import PRESETS, TrainConfig, make_config
+from rap.util.errors import UserError
+from rap.util.names import ADVERSARY, DR, PPO, method_dir_name, method_name, parse_method_name
 
 __all__ = [
     "DEFAULT_TOTAL_STEPS",
@@ -72,23 +74,13 @@ class Method:
     @property
     def dir_name(self) -> str:
         """The run-directory component: `ppo`, `adversary`, `rap3`, `dr`."""
-        return self.name.replace("-", "")
+        return method_dir_name(self.name)
 
 
 def parse_method(text: str) -> Method:
-    """`ppo`, `adversary`, `rap-N` (N >= 2) or `dr`; ValueError naming the accepted forms otherwise."""
-    fixed = {"ppo": Method("ppo", 0, False), "adversary": Method("adversary", 1, False),
-             "dr": Method("dr", 0, True)}
-    if text in fixed:
-        return fixed[text]
-    match = re.fullmatch(r"rap-(\d+)", str(text))
-    if match is None:
-        raise ValueError(f"unknown method {text!r}; choose ppo, adversary, rap-N (N >= 2 adversaries) or dr")
-    count = int(match.group(1))
-    if count < 2:
-        raise ValueError(f"method {text!r}: rap-N needs N >= 2 (one adversary is the method `adversary`, "
-                         "none is `ppo`)")
-    return Method(f"rap-{count}", count, False)
+    """`ppo`, `adversary`, `rap-N` (N >= 2) or `dr`; UserError naming the accepted forms otherwise."""
+    num_adversaries, domain_randomization = parse_method_name(text)
+    return Method(method_name(num_adversaries, domain_randomization), num_adversaries, domain_randomization)
 
 
 @dataclass(frozen=True)
@@ -108,8 +100,8 @@ def parse_environment(text: str) -> Environment:
     """`ROBOT` or `ROBOT-RANGE` (a named friction range of that robot, e.g. `halfcheetah-good`)."""
     robot, _, range_name = str(text).partition("-")
     if robot not in ROBOTS:
-        raise ValueError(f"unknown environment {text!r}; choose a robot ({', '.join(ROBOTS)}), optionally with a "
-                         "named friction range such as halfcheetah-good")
+        raise UserError(f"unknown environment {text!r}; choose a robot ({', '.join(ROBOTS)}), optionally with a "
+                        "named friction range such as halfcheetah-good")
     get_robot(robot).named_friction_range(range_name or None)  # ValueError naming the robot's ranges
     return Environment(robot, range_name or None)
 
@@ -120,15 +112,15 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     for part in str(text).split(","):
         match = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
         if match is None:
-            raise ValueError(f"seeds {text!r} do not parse; give integers >= 0 separated by commas, or ranges like "
-                             "0-4 (--seeds 0,1,2 or --seeds 0-4)")
+            raise UserError(f"seeds {text!r} do not parse; give integers >= 0 separated by commas, or ranges like "
+                            "0-4 (--seeds 0,1,2 or --seeds 0-4)")
         first = int(match.group(1))
         last = int(match.group(2)) if match.group(2) is not None else first
         if last < first:
-            raise ValueError(f"seed range {part.strip()!r} runs backwards; write it low-high, e.g. 0-4")
+            raise UserError(f"seed range {part.strip()!r} runs backwards; write it low-high, e.g. 0-4")
         seeds.extend(range(first, last + 1))
     if len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds {text!r} name a seed twice; list each seed once")
+        raise UserError(f"seeds {text!r} name a seed twice; list each seed once")
     return tuple(seeds)
 
 
@@ -174,7 +166,7 @@ class StudySpec:
         for name in ("environments", "methods", "seeds", "suites", "swap_methods"):
             value = getattr(self, name)
             if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-                raise ValueError(f"study field {name} must be a list, got {value!r}")
+                raise UserError(f"study field {name} must be a list, got {value!r}")
             object.__setattr__(self, name, tuple(value))
         object.__setattr__(self, "environments", tuple(parse_environment(e).label for e in self.environments))
         object.__setattr__(self, "methods", tuple(parse_method(m).name for m in self.methods))
@@ -182,35 +174,35 @@ class StudySpec:
         object.__setattr__(self, "train_overrides", dict(self.train_overrides))
         for seed in self.seeds:
             if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-                raise ValueError(f"seeds must be integers >= 0, got {seed!r}")
+                raise UserError(f"seeds must be integers >= 0, got {seed!r}")
         for what, values in (("environment", self.environments), ("method", self.methods),
                              ("seed", self.seeds), ("suite", self.suites)):
             if not values:
-                raise ValueError(f"a study needs at least one {what}")
+                raise UserError(f"a study needs at least one {what}")
             if len(set(values)) != len(values):
-                raise ValueError(f"the study lists a {what} twice ({list(values)}); list each once")
+                raise UserError(f"the study lists a {what} twice ({list(values)}); list each once")
         for suite in self.suites:
             if not isinstance(suite, str) or suite not in SUITES:
-                raise ValueError(f"unknown suite {suite!r}; choose among {', '.join(SUITES)}")
+                raise UserError(f"unknown suite {suite!r}; choose among {', '.join(SUITES)}")
         for method in self.swap_methods:
             if method not in self.methods:
-                raise ValueError(f"swap method {method!r} is not among the study's methods {list(self.methods)}")
+                raise UserError(f"swap method {method!r} is not among the study's methods {list(self.methods)}")
             if parse_method(method).num_adversaries == 0:
-                raise ValueError(f"swap method {method!r} trains no adversaries; swap matrices need adversaries")
+                raise UserError(f"swap method {method!r} trains no adversaries; swap matrices need adversaries")
         if self.preset not in PRESETS:
-            raise ValueError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
+            raise UserError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
         if isinstance(self.total_steps, bool) or not isinstance(self.total_steps, int) or self.total_steps < 1:
-            raise ValueError(f"total steps must be a positive integer, got {self.total_steps!r}")
+            raise UserError(f"total steps must be a positive integer, got {self.total_steps!r}")
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
-            raise ValueError(f"episodes per setting must be a positive integer, got {self.episodes!r}")
+            raise UserError(f"episodes per setting must be a positive integer, got {self.episodes!r}")
         if not isinstance(self.stochastic, bool) or not isinstance(self.select_hparams, bool):
-            raise ValueError("study fields stochastic and select_hparams must be true or false")
+            raise UserError("study fields stochastic and select_hparams must be true or false")
         known = {f.name for f in dataclasses.fields(TrainConfig)}
         for key in self.train_overrides:
             if key in STUDY_FIELDS or key in PPO_FIELDS or key not in known:
                 settable = sorted(known - STUDY_FIELDS - PPO_FIELDS)
-                raise ValueError(f"train_overrides cannot set {key!r}; it may set {', '.join(settable)} (the study "
-                                 "sets robot, method, budget, seed and preset; PPO settings come from the preset)")
+                raise UserError(f"train_overrides cannot set {key!r}; it may set {', '.join(settable)} (the study "
+                                "sets robot, method, budget, seed and preset; PPO settings come from the preset)")
         plan_runs(self)  # every run's config is built once here, so a bad combination fails before any run
 
     def to_dict(self) -> dict:
@@ -229,15 +221,15 @@ def _study(name: str, **fields) -> StudySpec:
 
 
 # REFERENCE 5: the paper's main comparison per robot, its adversary-number sweep, and HalfCheetah's DR ranges
-_MAIN = dict(methods=("ppo", "adversary", "rap-3", "rap-5", "dr"), suites=("nominal", "grid", "holdout"),
-             swap_methods=("adversary", "rap-3"))
+_MAIN = dict(methods=(PPO, ADVERSARY, method_name(3), method_name(5), DR), suites=("nominal", "grid", "holdout"),
+             swap_methods=(ADVERSARY, method_name(3)))
 STUDIES: dict[str, dict] = {
     "paper-main": dict(environments=("hopper", "halfcheetah", "ant"), **_MAIN),
     "hopper-main": dict(environments=("hopper",), **_MAIN),
     "adversary-sweep": dict(environments=("hopper",),
-                            methods=("adversary", "rap-2", "rap-3", "rap-5", "rap-7", "rap-9", "rap-11"),
+                            methods=(ADVERSARY, *(method_name(n) for n in (2, 3, 5, 7, 9, 11))),
                             suites=("grid", "holdout")),
-    "cheetah-dr-ranges": dict(environments=("halfcheetah-bad", "halfcheetah-good"), methods=("ppo", "dr"),
+    "cheetah-dr-ranges": dict(environments=("halfcheetah-bad", "halfcheetah-good"), methods=(PPO, DR),
                               suites=("nominal", "grid", "holdout")),
 }
 
@@ -246,16 +238,16 @@ def _read_study_file(path: Path) -> dict:
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"study file {path} is not valid JSON ({error.msg} at line {error.lineno})") from error
+        raise UserError(f"study file {path} is not valid JSON ({error.msg} at line {error.lineno})") from error
     if not isinstance(data, dict):
-        raise ValueError(f"study file {path} must hold a JSON object with the study's fields")
+        raise UserError(f"study file {path} must hold a JSON object with the study's fields")
     known = {f.name for f in dataclasses.fields(StudySpec)}
     unknown = sorted(set(data) - known)
     if unknown:
-        raise ValueError(f"study file {path} has unknown fields {unknown}; known fields: {', '.join(sorted(known))}")
+        raise UserError(f"study file {path} has unknown fields {unknown}; known fields: {', '.join(sorted(known))}")
     for required in ("environments", "methods"):
         if required not in data:
-            raise ValueError(f"study file {path} lacks {required!r}; a study names its environments and methods")
+            raise UserError(f"study file {path} lacks {required!r}; a study names its environments and methods")
     data.setdefault("name", path.stem)
     if isinstance(data.get("seeds"), str):  # "0-4" reads as on the command line
         data["seeds"] = parse_seeds(data["seeds"])
@@ -276,12 +268,12 @@ def load_study(study: str, *, seeds: str | None = None, total_steps: int | None 
             raise FileNotFoundError(f"no study file at {study}")
         fields = _read_study_file(path)
     else:
-        raise ValueError(f"unknown study {study!r}; choose one of {', '.join(STUDIES)}, or give a study JSON file")
+        raise UserError(f"unknown study {study!r}; choose one of {', '.join(STUDIES)}, or give a study JSON file")
     if preset is not None:
         fields["preset"] = preset
     fields.setdefault("preset", "fast")
     if fields["preset"] not in PRESETS:
-        raise ValueError(f"unknown preset {fields['preset']!r}; choose one of {', '.join(PRESETS)}")
+        raise UserError(f"unknown preset {fields['preset']!r}; choose one of {', '.join(PRESETS)}")
     if total_steps is not None:
         fields["total_steps"] = total_steps
     fields.setdefault("total_steps", DEFAULT_TOTAL_STEPS[fields["preset"]])

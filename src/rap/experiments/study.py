@@ -2,7 +2,8 @@
 
 Re-running the same command continues where an interrupted one stopped: finished runs are skipped (their files
 stay untouched), unfinished ones resume from their last checkpoint, missing evaluations and swaps are made.
-A different study in the same directory is refused, naming what differs.
+A different study in the same directory is refused, naming what differs, and so is a non-empty directory that
+holds no study.json (a run directory, say): a study is never mixed into other files.
 """
 
 from __future__ import annotations
@@ -23,12 +24,13 @@ from rap.experiments.progress import StudyProgress
 from rap.experiments.runs import SwapSpec, run_is_finished, run_one, run_swap, swap_is_current
 from rap.experiments.spec import RunSpec, StudySpec, parse_method, plan_hparam_trials, plan_runs
 from rap.report import build_report
-from rap.util.files import atomic_write_text
+from rap.util.errors import UserError
+from rap.util.files import atomic_write_text, check_output_dir
+from rap.util.names import STUDY_FORMAT
 
 __all__ = ["STUDY_FILE", "StudyFailed", "StudyOutcome", "run_study", "select_hparams"]
 
 STUDY_FILE = "study.json"
-STUDY_FORMAT = "rap-study/1"
 
 
 class StudyFailed(RuntimeError):
@@ -55,8 +57,8 @@ def _study_lock(study_dir: Path):
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise ValueError(f"another `rap experiment` is running on {study_dir}; wait for it to end, or use "
-                             "another --out") from None
+            raise UserError(f"another `rap experiment` is running on {study_dir}; wait for it to end, or use "
+                            "another --out") from None
         try:
             yield
         finally:
@@ -68,13 +70,31 @@ def _check_study_file(study: StudySpec, path: Path) -> None:
     try:
         stored = json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON ({error.msg}); restore it or use another --out") from None
+        raise UserError(f"{path} is not valid JSON ({error.msg}); restore it or use another --out") from None
     if not isinstance(stored, dict) or stored.get("format") != STUDY_FORMAT:
-        raise ValueError(f"{path} is not a rap study file ({STUDY_FORMAT}); use another --out")
+        raise UserError(f"{path} is not a rap study file ({STUDY_FORMAT}); use another --out")
     differences = study.differences(stored.get("study", {}))
     if differences:
-        raise ValueError(f"{path.parent} holds another study ({'; '.join(differences)}); repeat the original "
-                         "command to continue it, or use another --out")
+        raise UserError(f"{path.parent} holds another study ({'; '.join(differences)}); repeat the original "
+                        "command to continue it, or use another --out")
+
+
+def _check_study_dir(study: StudySpec, study_dir: Path) -> bool:
+    """Whether `study_dir` holds this study already (True) or is new or empty (False); UserError when it holds
+    another study, or anything else (a run directory, other files), which a study must not be mixed into."""
+    study_file = study_dir / STUDY_FILE
+    if study_file.exists():
+        _check_study_file(study, study_file)
+        return True
+    if study_dir.is_dir():
+        # a lock file alone is what a study killed before writing study.json leaves
+        others = sorted(p.name for p in study_dir.iterdir() if p.name != ".study.lock")
+        if others:
+            shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+            raise UserError(f"{study_dir} is not empty ({shown}) and holds no {STUDY_FILE}, so it is not this "
+                            "study's directory; give a new or empty directory as --out, or the one of this study "
+                            "to continue it")
+    return False
 
 
 def _write_study_file(study: StudySpec, path: Path) -> None:
@@ -84,9 +104,18 @@ def _write_study_file(study: StudySpec, path: Path) -> None:
 
 
 def _failure_line(job: Job, error: BaseException) -> str:
-    """`label: ErrorType: first line of the message`."""
+    """`label: first line of the message` for a UserError (its message says it all), else
+    `label: ErrorType: first line of the message`."""
     message = str(error).strip()
-    return f"{job.label}: {type(error).__name__}" + (f": {message.splitlines()[0]}" if message else "")
+    first = message.splitlines()[0] if message else ""
+    if isinstance(error, UserError) and first:
+        return f"{job.label}: {first}"
+    return f"{job.label}: {type(error).__name__}" + (f": {first}" if first else "")
+
+
+def _action_mode(stochastic: bool) -> str:
+    """How the study's evaluation chooses actions, as `rap eval`'s summary lines say it."""
+    return "sampled actions" if stochastic else "deterministic actions"
 
 
 def _run_job(run: RunSpec, study_dir: Path) -> Job:
@@ -121,7 +150,8 @@ def _execute_runs(backend: Backend, runs: list[RunSpec], study_dir: Path, outcom
             bars.finish(job.run_dir)
             outcome.trained += int(result["trained"])
             done = "trained" if result["trained"] else "already trained"
-            evaluated = f", evaluated {', '.join(result['evaluated'])}" if result["evaluated"] else ""
+            evaluated = (f", evaluated {', '.join(result['evaluated'])} ({_action_mode(runs[0].stochastic)})"
+                         if result["evaluated"] else "")
             log(f"{job.label}: {done} ({result['env_steps']} env steps){evaluated}")
 
         backend.execute(jobs, on_finish)
@@ -171,7 +201,7 @@ def _execute_swaps(backend: Backend, swaps: list[SwapSpec], study_dir: Path, out
             log(f"failed {failures[-1]}")
             return
         outcome.swaps += int(result["computed"])
-        log(f"{job.label}: swap matrix written")
+        log(f"{job.label}: swap matrix written ({_action_mode(swaps[0].stochastic)})")
 
     backend.execute(jobs, on_finish)
     return failures
@@ -196,17 +226,16 @@ def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "l
     study_dir = Path(out_dir).resolve()
     if study_dir.exists() and not study_dir.is_dir():
         raise FileExistsError(f"{study_dir} exists and is not a directory; choose another --out")
+    check_output_dir(study_dir)
     study_file = study_dir / STUDY_FILE
-    if study_file.exists():  # checked before the lock file is made, so that a refused study leaves no trace
-        _check_study_file(study, study_file)
+    # checked before the lock file is made, so that a refused study leaves no trace
+    _check_study_dir(study, study_dir)
     # connect (or fail) before anything is written, so that bad backend options leave no directory behind
     runner = make_backend(backend, address=address, workers=workers, study_dir=str(study_dir))
     try:
         study_dir.mkdir(parents=True, exist_ok=True)
         with _study_lock(study_dir):
-            if study_file.exists():
-                _check_study_file(study, study_file)
-            else:
+            if not _check_study_dir(study, study_dir):
                 _write_study_file(study, study_file)
             outcome = StudyOutcome(study_dir)
             selection = None

@@ -30,6 +30,7 @@ import optax
 from rap.nets import PolicySpec
 from rap.ppo.kl_control import update_kl_coef
 from rap.ppo.losses import DIAGNOSTICS, LossTerms, ppo_member_loss
+from rap.util.errors import UserError
 
 __all__ = ["PPOBatch", "PPOHyperParams", "PPOState", "init_ppo_state", "make_optimizer", "member_shuffles",
            "ppo_update", "ppo_update_with_orders"]
@@ -99,7 +100,7 @@ class PPOHyperParams:
         ]
         for ok, message in checks:
             if not ok:
-                raise ValueError(message)
+                raise UserError(message)
 
     @property
     def loss_terms(self) -> LossTerms:

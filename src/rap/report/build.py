@@ -22,6 +22,7 @@ from rap.report.tables import (FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_
                                sweep_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import grid_cells_heatmap, swap_matrix_heatmap
+from rap.util.names import DR, PPO
 
 __all__ = ["REPORT_FILE", "build_report"]
 
@@ -142,7 +143,7 @@ def _main_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list
     for row in main.itertuples(index=False):
         seeds = max((int(s) for s in (row.nominal_seeds, row.grid_seeds, row.holdout_seeds) if _finite(s)),
                     default=0)
-        baseline = row.method == "ppo"
+        baseline = row.method == PPO
         worst = f"{row.worst_cell_mean:.0f} ({row.worst_cell})" if _finite(row.worst_cell_mean) else NOT_RUN
         rows.append([
             row.method, seeds, _ours(row.nominal_mean, row.nominal_std), _paper(row.nominal_published),
@@ -156,7 +157,7 @@ def _main_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list
         ])
     csv = writer.table(main, f"{environment}_main.csv")
     return ["### Main table", "", "Validation grid and holdout means per method (the paper's Table 1, with its "
-            "nominal and worst-cell numbers from REFERENCE 5).", "", _markdown_table(headers, rows), "",
+            "nominal and worst-cell numbers from docs/REFERENCE.md section 5).", "", _markdown_table(headers, rows), "",
             f"Table: [{csv}]({csv})", ""]
 
 
@@ -252,7 +253,7 @@ def _swap_section(swaps: list[dict], published: dict, writer: _Writer, environme
 def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list[str]:
     counts = {}
     for method in main["method"]:
-        if method != "dr":
+        if method != DR:
             counts[method] = method_sort_key(method)[1]
     ran = main[main["method"].isin(list(counts)) & (main["grid_mean"].notna() | main["holdout_mean"].notna())]
     if ran["method"].map(counts).nunique() < 2:
@@ -302,7 +303,7 @@ def _hparams_section(selection: pd.DataFrame | None, runs: pd.DataFrame, publish
     headers = ["environment", "method", "selected (lambda, lr)", "its grid mean (seed 0)", "trials",
                "paper's selection"]
     return ["## Hyper-parameter selection", "", "Each (GAE lambda, learning rate) of the search grid trained on "
-            "seed 0; the highest mean validation-grid return was selected (REFERENCE 2).", "",
+            "seed 0; the highest mean validation-grid return was selected (docs/REFERENCE.md section 2).", "",
             _markdown_table(headers, rows), "", f"Table (every trial): [{csv}]({csv})", ""]
 
 

@@ -1,6 +1,6 @@
 """Reading a study directory's saved files, and the paper's published numbers (published.json).
 
-The report reads only files (DESIGN: "report: tables and figures drawn from saved result files only"):
+The report reads only files (docs/DESIGN.md, layers: "report: tables and figures drawn from saved result files only"):
 
 - `study.json` (optional): the study's settings, for the report's header and its method order;
 - `runs/**/config.json`: one per run; robot, friction range, number of adversaries, DR and seed are read from it,
@@ -14,11 +14,14 @@ The report reads only files (DESIGN: "report: tables and figures drawn from save
 from __future__ import annotations
 
 import json
-import re
 from importlib import resources
 from pathlib import Path
 
 import pandas as pd
+
+from rap.util import names
+from rap.util.errors import UserError
+from rap.util.names import ENV_STEPS, EPISODE_RETURN_MEAN, RESULT_COLUMNS, method_name
 
 __all__ = [
     "discover_runs",
@@ -50,10 +53,7 @@ def published_for(published: dict, robot: str, friction_range: str | None) -> di
 
 def method_label(config: dict) -> str:
     """`ppo`, `adversary`, `rap-N` or `dr`, from a run's config.json."""
-    if config.get("domain_randomization"):
-        return "dr"
-    count = int(config.get("num_adversaries", 0))
-    return {0: "ppo", 1: "adversary"}.get(count, f"rap-{count}")
+    return method_name(int(config.get("num_adversaries", 0)), bool(config.get("domain_randomization")))
 
 
 def environment_label(config: dict) -> str:
@@ -64,14 +64,7 @@ def environment_label(config: dict) -> str:
 
 def method_sort_key(method: str) -> tuple[int, int]:
     """The paper's column order: PPO, DR, then by number of adversaries."""
-    if method == "ppo":
-        return (0, 0)
-    if method == "dr":
-        return (1, 0)
-    if method == "adversary":
-        return (2, 1)
-    match = re.fullmatch(r"rap-(\d+)", method)
-    return (2, int(match.group(1))) if match else (3, 0)
+    return names.method_sort_key(method)
 
 
 def read_study(study_dir: Path) -> dict | None:
@@ -82,7 +75,7 @@ def read_study(study_dir: Path) -> dict | None:
     try:
         content = json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON ({error.msg}); restore it or remove it") from None
+        raise UserError(f"{path} is not valid JSON ({error.msg}); restore it or remove it") from None
     return content.get("study") if isinstance(content, dict) else None
 
 
@@ -94,7 +87,7 @@ def discover_runs(study_dir: Path) -> pd.DataFrame:
         try:
             config = json.loads(config_path.read_text())
         except json.JSONDecodeError as error:
-            raise ValueError(f"{config_path} is not valid JSON ({error.msg}); repair or remove that run") from None
+            raise UserError(f"{config_path} is not valid JSON ({error.msg}); repair or remove that run") from None
         run_dir = config_path.parent
         rows.append({"environment": environment_label(config), "robot": config["robot"],
                      "friction_range": config.get("friction_range"), "method": method_label(config),
@@ -102,8 +95,8 @@ def discover_runs(study_dir: Path) -> pd.DataFrame:
                      "run_dir": run_dir.relative_to(study_dir).as_posix(),
                      "finished": (run_dir / "done.json").is_file()})
     if not rows:
-        raise ValueError(f"no runs under {study_dir}/runs (no config.json found); give the --out of a `rap "
-                         "experiment`")
+        raise UserError(f"no runs under {study_dir}/runs (no config.json found); give the --out of a `rap "
+                        "experiment`")
     return pd.DataFrame(rows)
 
 
@@ -117,8 +110,7 @@ def load_suite(study_dir: Path, runs: pd.DataFrame, suite: str) -> pd.DataFrame:
                                 na_values={"mass_scale": [""], "friction_scale": [""]})
             tables.append(table.assign(environment=run.environment, method=run.method, seed=run.seed))
     if not tables:
-        return pd.DataFrame(columns=["environment", "method", "seed", "setting", "mass_scale", "friction_scale",
-                                     "episode", "return"])
+        return pd.DataFrame(columns=["environment", "method", "seed", *RESULT_COLUMNS])
     return pd.concat(tables, ignore_index=True)
 
 
@@ -128,10 +120,10 @@ def load_metrics(study_dir: Path, runs: pd.DataFrame) -> pd.DataFrame:
     for run in runs.itertuples(index=False):
         path = study_dir / run.run_dir / "metrics.csv"
         if path.is_file() and path.stat().st_size:
-            table = pd.read_csv(path, usecols=["env_steps", "episode_return_mean"])
+            table = pd.read_csv(path, usecols=[ENV_STEPS, EPISODE_RETURN_MEAN])
             tables.append(table.assign(environment=run.environment, method=run.method, seed=run.seed))
     if not tables:
-        return pd.DataFrame(columns=["environment", "method", "seed", "env_steps", "episode_return_mean"])
+        return pd.DataFrame(columns=["environment", "method", "seed", ENV_STEPS, EPISODE_RETURN_MEAN])
     return pd.concat(tables, ignore_index=True)
 
 

@@ -6,6 +6,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from rap.util.names import ENV_STEPS
+
 __all__ = ["learning_curve_figure", "sweep_figure"]
 
 
@@ -39,7 +41,7 @@ def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str) 
         curve = curves[curves["method"] == method]
         if not len(curve):
             continue
-        steps, mean, std = curve["env_steps"], curve["mean"], curve["std"].fillna(0.0)
+        steps, mean, std = curve[ENV_STEPS], curve["mean"], curve["std"].fillna(0.0)
         (line,) = ax.plot(steps, mean, label=method)
         ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
     ax.set_xlabel("env steps")

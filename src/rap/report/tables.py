@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from rap.util.names import ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP
+
 __all__ = [
     "across_seeds",
     "cell_means",
@@ -105,7 +107,7 @@ def main_table(environment: str, methods: list[str], suites: dict[str, pd.DataFr
         rows.append(row)
     table = pd.DataFrame(rows)
     for suite in ("grid", "holdout"):
-        baseline = _lookup(table, "ppo", f"{suite}_mean")
+        baseline = _lookup(table, PPO, f"{suite}_mean")
         table[f"{suite}_change_pct"] = [percent_change(v, baseline) for v in table[f"{suite}_mean"]]
         table[f"{suite}_change_pct_published"] = [_published(published, m, f"{suite}_change_pct")
                                                   for m in table["method"]]
@@ -154,8 +156,8 @@ def sweep_table(main: pd.DataFrame, method_adversaries: dict[str, int]) -> pd.Da
 def learning_curves(metrics: pd.DataFrame) -> pd.DataFrame:
     """Mean and std over seeds of episode_return_mean at each env_steps: environment, method, env_steps, mean,
     std, seeds (iterations without a finished episode, NaN, are left out)."""
-    finite = metrics[np.isfinite(metrics["episode_return_mean"].astype(float))]
-    grouped = finite.groupby(["environment", "method", "env_steps"], sort=True)["episode_return_mean"]
+    finite = metrics[np.isfinite(metrics[EPISODE_RETURN_MEAN].astype(float))]
+    grouped = finite.groupby(["environment", "method", ENV_STEPS], sort=True)[EPISODE_RETURN_MEAN]
     return pd.DataFrame({"mean": grouped.mean(), "std": grouped.std(ddof=1),
                          "seeds": grouped.size()}).reset_index()
 
@@ -199,8 +201,8 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
     """
     rows = []
     ran = list(main["method"])
-    pairs = [(m, "ppo") for m in ran if m != "ppo" and "ppo" in ran]
-    pairs += [(m, "adversary") for m in ran if m.startswith("rap-") and "adversary" in ran]
+    pairs = [(m, PPO) for m in ran if m != PPO and PPO in ran]
+    pairs += [(m, ADVERSARY) for m in ran if m.startswith(f"{RAP}-") and ADVERSARY in ran]
     for a, b in pairs:
         for metric, label in FINDING_METRICS.items():
             paper_a, paper_b = _published(published, a, metric), _published(published, b, metric)

@@ -31,6 +31,7 @@ import numpy as np
 from rap.envs.dynamics import DynamicsSampler, DynamicsSetting, FixedDynamics, per_env_samplers
 from rap.envs.robots import AntHealth, HopperHealth, RobotSpec, get_robot, nominal_model
 from rap.sim.physics import make_physics
+from rap.util.errors import UserError
 
 __all__ = ["BatchStep", "RobotBatch"]
 
@@ -90,15 +91,15 @@ class RobotBatch:
                  autoreset: bool = True, backend: str = "auto"):
         self.robot = get_robot(robot)
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+            raise UserError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = int(num_envs)
         strength = self.robot.adversary_strength if adversary_strength is None else float(adversary_strength)
         if not np.isfinite(strength) or strength < 0:
-            raise ValueError(f"adversary_strength must be >= 0, got {adversary_strength!r}")
+            raise UserError(f"adversary_strength must be >= 0, got {adversary_strength!r}")
         self.adversary_strength = strength
         self.max_episode_steps = self.robot.max_episode_steps if max_episode_steps is None else max_episode_steps
         if self.max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
+            raise UserError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
         self.observe_previous_action = bool(observe_previous_action)
         self.autoreset = autoreset
 

@@ -30,6 +30,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rap.sim.batched import BatchStep, RobotBatch
+from rap.util.errors import UserError
 
 __all__ = ["RapEnv", "RapVectorEnv", "register_envs"]
 
@@ -50,7 +51,7 @@ class RapVectorEnv(VectorEnv):
     def __init__(self, robot: str, num_envs: int, *, adversary: Adversary | None = None,
                  render_mode: str | None = None, **batch_options):
         if render_mode is not None:
-            raise ValueError("rap's batched envs do not render; use Gymnasium's own env with RobustnessWrapper")
+            raise UserError("rap's batched envs do not render; use Gymnasium's own env with RobustnessWrapper")
         self.sim = RobotBatch(robot, num_envs, **batch_options)
         self.adversary = adversary
         self.num_envs = self.sim.num_envs
@@ -98,7 +99,7 @@ class RapEnv(gym.Env):
     def __init__(self, robot: str, *, adversary: Adversary | None = None, render_mode: str | None = None,
                  **batch_options):
         if render_mode is not None:
-            raise ValueError("rap's envs do not render; use Gymnasium's own env with RobustnessWrapper")
+            raise UserError("rap's envs do not render; use Gymnasium's own env with RobustnessWrapper")
         batch_options.setdefault("num_threads", 1)
         self.sim = RobotBatch(robot, 1, autoreset=False, **batch_options)
         self.adversary = adversary

@@ -23,6 +23,8 @@ import mujoco
 import numpy as np
 from mujoco.batch import Batch
 
+from rap.util.errors import UserError
+
 __all__ = ["BatchPhysics", "ThreadedPhysics", "make_physics"]
 
 
@@ -192,12 +194,12 @@ def make_physics(model: mujoco.MjModel, num_envs: int, num_threads: int, *, back
                  needs_contact_forces: bool, track_body: int | None):
     """The backend called `backend`; "auto" takes the batch stepper unless the reward needs contact forces."""
     if backend not in BACKENDS:
-        raise ValueError(f"unknown physics backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+        raise UserError(f"unknown physics backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if backend == "auto":
         backend = "threads" if needs_contact_forces else "batch"
     if backend == "batch":
         if needs_contact_forces:
-            raise ValueError("this robot's reward reads contact forces (cfrc_ext) after the step, which "
-                             "mujoco.batch does not compute; use backend='threads' or 'auto'")
+            raise UserError("this robot's reward reads contact forces (cfrc_ext) after the step, which "
+                            "mujoco.batch does not compute; use backend='threads' or 'auto'")
         return BatchPhysics(model, num_envs, num_threads, track_body)
     return ThreadedPhysics(model, num_envs, num_threads, track_body, post_constraint=needs_contact_forces)

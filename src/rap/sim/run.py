@@ -5,9 +5,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from tqdm import tqdm
 
 from rap.sim.batched import RobotBatch
+from rap.util.errors import UserError
+from rap.util.progress import progress_bar
 
 
 def simulate_random(robot: str, *, num_envs: int, steps: int, num_threads: int | None = None,
@@ -17,13 +18,14 @@ def simulate_random(robot: str, *, num_envs: int, steps: int, num_threads: int |
     Returns a one-line summary: env steps per second and the mean return of the episodes that finished.
     """
     if steps < 1:
-        raise ValueError(f"--steps must be >= 1, got {steps}")
+        raise UserError(f"--steps must be >= 1, got {steps}")
     sim = RobotBatch(robot, num_envs, num_threads=num_threads, seed=seed)
     sim.reset()
     rng = np.random.default_rng(seed)
     returns = []
     start = time.perf_counter()
-    with tqdm(total=steps * num_envs, unit="step", unit_scale=True, desc=f"{robot} x{num_envs}") as bar:
+    with progress_bar(total=steps * num_envs, unit="step", unit_scale=True,
+                      desc=f"{robot} x{num_envs}") as bar:
         for _ in range(steps):
             agent = rng.uniform(-1, 1, size=(num_envs, sim.action_dim))
             adv = rng.uniform(-1, 1, size=(num_envs, sim.action_dim)) if adversary else None

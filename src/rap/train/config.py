@@ -25,14 +25,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import numbers
 from dataclasses import dataclass, field
 
 from rap.envs.robots import get_robot
 from rap.ppo import PPOHyperParams
+from rap.util.errors import UserError
+from rap.util.names import DR, method_family
 
 __all__ = ["PPOConfig", "TrainConfig", "PRESETS", "PAPER_LAMBDA_LR", "config_from_dict", "make_config"]
 
 PRESETS = ("fast", "paper")
+MAX_SEED = 2**31
+INTEGER_FIELDS = ("num_adversaries", "total_steps", "seed", "num_envs", "rollout_len", "max_episode_steps",
+                  "physics_threads", "checkpoint_every", "return_window")
 
 
 @dataclass(frozen=True)
@@ -73,7 +79,7 @@ class PPOConfig:
         ]
         for ok, message in checks:
             if not ok:
-                raise ValueError(message)
+                raise UserError(message)
         self.hyperparams  # validates the update's own constraints
 
     @property
@@ -89,10 +95,10 @@ class PPOConfig:
 # key "dr" is domain randomization. HalfCheetah has one table per friction range.
 PAPER_LAMBDA_LR: dict[str, dict[int | str, tuple[float, float]]] = {
     "hopper": {0: (1.0, 5e-5), 1: (1.0, 5e-4), 2: (0.5, 5e-5), 3: (0.5, 5e-4), 5: (0.5, 5e-4), 7: (0.9, 5e-4),
-               9: (1.0, 5e-5), 11: (0.9, 5e-4), "dr": (0.9, 5e-4)},
-    "halfcheetah/bad": {0: (0.95, 5e-4), 1: (0.95, 3e-4), 3: (0.9, 3e-4), 5: (0.9, 5e-4), "dr": (1.0, 3e-4)},
-    "halfcheetah/good": {0: (0.95, 5e-4), 1: (0.9, 5e-4), 3: (0.9, 3e-4), 5: (0.9, 3e-4), "dr": (0.9, 5e-4)},
-    "ant": {0: (0.5, 5e-4), 1: (0.5, 5e-4), 3: (0.5, 5e-4), 5: (0.5, 5e-4), "dr": (0.9, 5e-5)},
+               9: (1.0, 5e-5), 11: (0.9, 5e-4), DR: (0.9, 5e-4)},
+    "halfcheetah/bad": {0: (0.95, 5e-4), 1: (0.95, 3e-4), 3: (0.9, 3e-4), 5: (0.9, 5e-4), DR: (1.0, 3e-4)},
+    "halfcheetah/good": {0: (0.95, 5e-4), 1: (0.9, 5e-4), 3: (0.9, 3e-4), 5: (0.9, 3e-4), DR: (0.9, 5e-4)},
+    "ant": {0: (0.5, 5e-4), 1: (0.5, 5e-4), 3: (0.5, 5e-4), 5: (0.5, 5e-4), DR: (0.9, 5e-5)},
 }
 
 
@@ -122,10 +128,17 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         get_robot(self.robot)
+        for name in INTEGER_FIELDS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise UserError(f"{name} must be an integer, got {value!r}")
         checks = [
-            (isinstance(self.num_adversaries, int) and self.num_adversaries >= 0,
+            (self.num_adversaries >= 0,
              f"the number of adversaries must be an integer >= 0, got {self.num_adversaries!r}"),
             (self.total_steps > 0, f"total steps must be > 0, got {self.total_steps}"),
+            # one seed, one run: seeds beyond 2**31 would reach JAX's 32-bit keys (with their offsets) as
+            # the key of a smaller seed
+            (0 <= self.seed < MAX_SEED, f"seed must be an integer >= 0 and < 2**31, got {self.seed}"),
             (self.preset in PRESETS, f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}"),
             (self.num_envs >= 1, f"num_envs must be >= 1, got {self.num_envs}"),
             (self.rollout_len >= 1, f"rollout_len must be >= 1, got {self.rollout_len}"),
@@ -133,21 +146,21 @@ class TrainConfig:
             (self.adversary_strength is None or self.adversary_strength >= 0,
              f"adversary_strength must be >= 0, got {self.adversary_strength}"),
             (self.physics_threads >= 1, f"physics_threads must be >= 1, got {self.physics_threads}"),
+            (self.max_episode_steps >= 1, f"max_episode_steps must be >= 1, got {self.max_episode_steps}"),
+            (self.return_window >= 1, f"return_window must be >= 1, got {self.return_window}"),
         ]
         for ok, message in checks:
             if not ok:
-                raise ValueError(message)
+                raise UserError(message)
         if self.domain_randomization and self.num_adversaries:
-            raise ValueError("domain randomization is a baseline without adversaries: use "
-                             "--num-adversaries 0 with --domain-randomization")
+            raise UserError("domain randomization is a baseline without adversaries: use "
+                            "--num-adversaries 0 with --domain-randomization")
         get_robot(self.robot).named_friction_range(self.friction_range)
 
     @property
     def method(self) -> str:
         """`ppo` (no adversary), `adversary` (one), `rap` (n >= 2) or `dr` (domain randomization)."""
-        if self.domain_randomization:
-            return "dr"
-        return {0: "ppo", 1: "adversary"}.get(self.num_adversaries, "rap")
+        return method_family(self.num_adversaries, self.domain_randomization)
 
     @property
     def samples_per_iteration(self) -> int:
@@ -179,9 +192,9 @@ def config_from_dict(data: dict) -> TrainConfig:
     """Inverse of `TrainConfig.to_dict` (derived keys are dropped); raises ValueError on a malformed config."""
     for learner in ("agent", "adversary"):
         if isinstance(data.get(learner), dict) and "num_minibatches" in data[learner]:
-            raise ValueError(f"this run's config.json is from an older rap whose {learner} split its batch into "
-                             "num_minibatches parts (now minibatch_size per member); retrain the run with this "
-                             "version")
+            raise UserError(f"this run's config.json is from an older rap whose {learner} split its batch into "
+                            "num_minibatches parts (now minibatch_size per member); retrain the run with this "
+                            "version")
     try:
         known = {f.name for f in dataclasses.fields(TrainConfig)}
         values = {k: v for k, v in data.items() if k in known}
@@ -189,7 +202,7 @@ def config_from_dict(data: dict) -> TrainConfig:
         values["adversary"] = PPOConfig(**values["adversary"])
         return TrainConfig(**values)
     except (KeyError, TypeError) as error:
-        raise ValueError(f"malformed run config ({error}); the run directory's config.json is damaged") from error
+        raise UserError(f"malformed run config ({error}); the run directory's config.json is damaged") from error
 
 
 def _paper_ppo(robot: str, num_adversaries: int, domain_randomization: bool,
@@ -197,7 +210,7 @@ def _paper_ppo(robot: str, num_adversaries: int, domain_randomization: bool,
     cheetah = robot == "halfcheetah"
     table_key = f"halfcheetah/{friction_range or 'bad'}" if cheetah else robot
     table = PAPER_LAMBDA_LR[table_key]
-    key: int | str = "dr" if domain_randomization else num_adversaries
+    key: int | str = DR if domain_randomization else num_adversaries
     if key not in table:
         # the paper tuned only the listed configurations; use the nearest tuned population size
         tuned = sorted(k for k in table if isinstance(k, int))
@@ -219,9 +232,9 @@ def make_config(robot: str, *, num_adversaries: int = 0, total_steps: int = 1_00
     """The full config of a run from a preset; `overrides` replace any TrainConfig field."""
     robot = get_robot(robot).name
     if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+        raise UserError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     if isinstance(num_adversaries, bool) or not isinstance(num_adversaries, int) or num_adversaries < 0:
-        raise ValueError(f"the number of adversaries must be an integer >= 0, got {num_adversaries!r}")
+        raise UserError(f"the number of adversaries must be an integer >= 0, got {num_adversaries!r}")
     common = dict(robot=robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed, preset=preset,
                   domain_randomization=domain_randomization, friction_range=friction_range)
     if preset == "paper":

@@ -35,6 +35,7 @@ from rap.ppo import PPOBatch, compute_gae
 from rap.sim.batched import RobotBatch
 from rap.train.config import TrainConfig
 from rap.train.learner import ActStep, Learner, act_members, pack_steps, unpack_steps
+from rap.util.errors import UserError
 
 __all__ = ["Rollout", "Trainer", "rollout_step"]
 
@@ -136,7 +137,7 @@ class Trainer:
         -> actions `[E, A]`, e.g. an exported `agent.onnx`); only the adversaries learn. This is the
         fresh-adversary attack on a trained agent (paper hypothesis H1: how exploitable is it?)."""
         if frozen_agent is not None and config.num_adversaries < 1:
-            raise ValueError("a frozen agent is attacked by adversaries: give num_adversaries >= 1")
+            raise UserError("a frozen agent is attacked by adversaries: give num_adversaries >= 1")
         self.config = config
         self.frozen_agent = frozen_agent
         robot = get_robot(config.robot)

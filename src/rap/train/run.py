@@ -12,26 +12,29 @@ coefficients, reward scale, random streams) continues exactly.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import os
+import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from rap.envs.robots import get_robot
 from rap.train.config import TrainConfig, config_from_dict
 from rap.train.loop import Trainer
-from rap.util.files import atomic_write_bytes, atomic_write_text
+from rap.util.errors import UserError
+from rap.util.files import atomic_write_bytes, atomic_write_text, check_output_dir
+from rap.util.names import CHECKPOINT_FORMAT, POLICY_FORMAT
+from rap.util.progress import progress_bar
 from rap.util.tensorboard import ScalarWriter
 
-__all__ = ["export_policies", "resume_run", "start_run"]
+__all__ = ["budget_line", "export_policies", "finished_env_steps", "resume_run", "start_run"]
 
-CHECKPOINT_FORMAT = "rap-checkpoint/2"  # /1 was a torch.save pickle (before the compiled core)
 CHECKPOINT = "checkpoint.npz"
-POLICY_FORMAT = "rap-policy/1"
 
 
 # ------------------------------------------------------------------------------------------------ files
@@ -94,18 +97,18 @@ def load_checkpoint(run_dir: Path) -> dict | None:
     path = run_dir / CHECKPOINT
     if not path.exists():
         if (run_dir / "checkpoint.pt").exists():
-            raise ValueError(f"{run_dir} holds a checkpoint.pt from an older rap (PyTorch); this version cannot "
-                             "resume it. Evaluate its exported policies, or retrain with another --out")
+            raise UserError(f"{run_dir} holds a checkpoint.pt from an older rap (PyTorch); this version cannot "
+                            "resume it. Evaluate its exported policies, or retrain with another --out")
         return None
     try:
         with np.load(path, allow_pickle=False) as archive:
             state = {name: archive[name] for name in archive.files}
         meta = json.loads(str(state.pop("meta")))
     except Exception as error:  # a damaged archive can fail in zipfile, numpy or json with many error types
-        raise ValueError(f"{path} is corrupt ({type(error).__name__}); it cannot be resumed. Start a new run "
-                         "with another --out, or restore the file") from error
+        raise UserError(f"{path} is corrupt ({type(error).__name__}); it cannot be resumed. Start a new run "
+                        "with another --out, or restore the file") from error
     if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a rap checkpoint (format {CHECKPOINT_FORMAT} expected)")
+        raise UserError(f"{path} is not a rap checkpoint (format {CHECKPOINT_FORMAT} expected)")
     state["meta"] = meta
     return state
 
@@ -126,7 +129,7 @@ def restore(trainer: Trainer, state: dict) -> list[dict]:
         trainer.key = np.asarray(state["rollout_key"], dtype=np.uint32)
         trainer.rng.bit_generator.state = meta["rng"]
     except (KeyError, ValueError) as error:
-        raise ValueError(f"the checkpoint does not fit this run's config ({error}); was config.json edited?") \
+        raise UserError(f"the checkpoint does not fit this run's config ({error}); was config.json edited?") \
             from error
     trainer.iteration = int(meta["iteration"])
     trainer.env_steps = int(meta["env_steps"])
@@ -167,13 +170,45 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
 
 
 # -------------------------------------------------------------------------------------------------- runs
-def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool) -> Path:
+# A testing hook (docs/RUN_DIR.md): with RAP_TEST_PAUSE_AFTER_ITERATION=N (or N:PATH, for a run directory whose
+# path ends with PATH only), the process stops itself with SIGSTOP once iteration N is completely written, so that
+# a test can kill it at a known point between iterations N and N + 1.
+PAUSE_AFTER_ITERATION = "RAP_TEST_PAUSE_AFTER_ITERATION"
+
+
+def _pause_iteration(run_dir: Path) -> int | None:
+    value = os.environ.get(PAUSE_AFTER_ITERATION, "").strip()
+    if not value:
+        return None
+    iteration, _, suffix = value.partition(":")
+    suffix = suffix.strip("/")
+    if suffix and not run_dir.resolve().as_posix().endswith("/" + suffix):
+        return None
+    return int(iteration)
+
+
+def budget_line(config: TrainConfig, start_iteration: int = 0) -> str:
+    """What a run will train, said before it starts: the budget is rounded up to whole iterations."""
+    iterations, per_iteration = config.num_iterations, config.samples_per_iteration
+    total = iterations * per_iteration
+    how = f"{iterations:,} iterations of {per_iteration:,}"
+    if total != config.total_steps:
+        how = f"{config.total_steps:,} rounded up to {how}"
+    line = f"training {total:,} env steps ({how})"
+    return line + (f", continuing after iteration {start_iteration:,}" if start_iteration else "")
+
+
+def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
+           log: Callable[[str], None] | None = None) -> Path:
     config = trainer.config
+    if log is not None:
+        log(budget_line(config, trainer.iteration))
+    pause_after = _pause_iteration(run_dir)
     metrics_path = run_dir / "metrics.csv"
     atomic_write_text(metrics_path, metrics_csv(rows))
     # TensorBoard scalars (docs/RUN_DIR.md): `tensorboard --logdir <run or study dir>` plots them
     writer = ScalarWriter(run_dir / "tensorboard")
-    bar = tqdm(total=config.num_iterations * config.samples_per_iteration, initial=trainer.env_steps,
+    bar = progress_bar(total=config.num_iterations * config.samples_per_iteration, initial=trainer.env_steps,
                unit="step", unit_scale=True, dynamic_ncols=True, disable=not progress,
                desc=f"{config.robot} {config.method}{config.num_adversaries if config.method == 'rap' else ''}")
     try:
@@ -188,6 +223,8 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool) ->
                 export_policies(trainer, run_dir)  # an interrupted run can still be evaluated (docs/RUN_DIR.md)
             bar.update(config.samples_per_iteration)
             bar.set_postfix(sps=f"{row['steps_per_second']:.0f}", ret=f"{row['episode_return_mean']:.0f}")
+            if trainer.iteration == pause_after:
+                os.kill(os.getpid(), signal.SIGSTOP)
     finally:
         bar.close()
         writer.close()
@@ -199,15 +236,23 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool) ->
     return run_dir
 
 
-def start_run(config: TrainConfig, out_dir: str | os.PathLike, progress: bool = True) -> Path:
-    """Create `out_dir` (it must not exist, or be empty), write `config.json`, train, export."""
+def start_run(config: TrainConfig, out_dir: str | os.PathLike, progress: bool = True, *,
+              log: Callable[[str], None] | None = None) -> Path:
+    """Create `out_dir` (it must not exist, or be empty), write `config.json`, train, export. `log`, when given,
+    gets one line before training starts (`budget_line`)."""
     run_dir = Path(out_dir)
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+    check_output_dir(run_dir)
+    if run_dir.exists() and any(run_dir.iterdir()):
         raise FileExistsError(f"{run_dir} already exists; continue it with `rap train --resume {run_dir}` "
                               "or choose another --out")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.json", config.to_json())
-    return _train(Trainer(config), run_dir, [], progress)
+    trainer = Trainer(config)  # everything the run needs is built, and so checked, before anything is created
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(run_dir / "config.json", config.to_json())
+    except BaseException:
+        trainer.close()
+        raise
+    return _train(trainer, run_dir, [], progress, log)
 
 
 def read_config(run_dir: Path) -> TrainConfig:
@@ -219,29 +264,98 @@ def read_config(run_dir: Path) -> TrainConfig:
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON ({error.msg} at line {error.lineno}); the run cannot be "
-                         "resumed") from error
+        raise UserError(f"{path} is not valid JSON ({error.msg} at line {error.lineno}); the run cannot be "
+                        "resumed") from error
     if not isinstance(data, dict):
-        raise ValueError(f"{path} does not hold a run config (a JSON object)")
+        raise UserError(f"{path} does not hold a run config (a JSON object)")
     return config_from_dict(data)
 
 
-def resume_run(run_dir: str | os.PathLike, progress: bool = True) -> Path:
-    """Continue a run from its last checkpoint (from scratch if it was killed before the first one)."""
+def _done(run_dir: Path) -> dict | None:
+    """done.json's content, or None when the run has not finished (or the file is unreadable)."""
+    try:
+        done = json.loads((run_dir / "done.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return done if isinstance(done, dict) and isinstance(done.get("iterations"), int) else None
+
+
+def _metrics_rows(run_dir: Path) -> int:
+    try:
+        lines = [line for line in (run_dir / "metrics.csv").read_text().splitlines() if line.strip()]
+    except OSError:
+        return 0
+    return max(len(lines) - 1, 0)
+
+
+def _refuse_a_lost_checkpoint(run_dir: Path, config: TrainConfig) -> None:
+    """A run without checkpoint.npz may start over only if it never got past its first checkpoint: killed during
+    iteration 1 (no metrics.csv, or an empty one), or before the first checkpoint was written. Anything else lost
+    its checkpoint, and starting over would replace its metrics."""
+    first_checkpoint = min(config.checkpoint_every, config.num_iterations)
+    rows = _metrics_rows(run_dir)
+    written_after_a_checkpoint = [name for name in ("done.json", "checkpoint.json", "policy.json", "agent.onnx")
+                                  if (run_dir / name).exists()]
+    if rows > first_checkpoint or written_after_a_checkpoint:
+        raise UserError(f"{run_dir / CHECKPOINT} is missing, but the run got past its first checkpoint ({rows} "
+                        "iterations in metrics.csv), so it cannot be resumed; to start over, delete the directory "
+                        "(or choose another --out)")
+
+
+def _with_budget(run_dir: Path, config: TrainConfig, total_steps: int | None, trained_iterations: int) -> TrainConfig:
+    """The run's config with `total_steps` as its budget (extending or shortening it), refused below the env steps
+    already trained."""
+    if total_steps is None or total_steps == config.total_steps:
+        return config
+    trained = trained_iterations * config.samples_per_iteration
+    if isinstance(total_steps, int) and not isinstance(total_steps, bool) and total_steps < trained:
+        raise UserError(f"{run_dir} has trained {trained:,} env steps ({trained_iterations:,} iterations) already; "
+                        f"--total-steps can extend a run, not undo training: give --total-steps {trained} or more")
+    return dataclasses.replace(config, total_steps=total_steps)
+
+
+def finished_env_steps(run_dir: str | os.PathLike, total_steps: int | None = None) -> int | None:
+    """The env steps of a finished run that `resume_run(run_dir, total_steps=...)` would leave as it is: done.json
+    covers the run's budget (or `total_steps`, when given); None when it would train."""
+    run_dir = Path(run_dir)
+    config = read_config(run_dir)
+    done = _done(run_dir)
+    if done is None:
+        return None
+    config = _with_budget(run_dir, config, total_steps, done["iterations"])
+    return int(done.get("env_steps", 0)) if done["iterations"] >= config.num_iterations else None
+
+
+def resume_run(run_dir: str | os.PathLike, progress: bool = True, *, total_steps: int | None = None,
+               log: Callable[[str], None] | None = None) -> Path:
+    """Continue a run from its last checkpoint (from scratch if it was killed before the first one).
+
+    With `total_steps`, the run's budget becomes that many env steps first (config.json is rewritten, and a
+    finished run's done.json removed until it finishes again): a finished run is extended, an unfinished one
+    continues to the new budget. It may not be less than the env steps already trained. A finished run that is
+    not extended is left as it is (its policies are re-exported if they are missing). `log` gets one line before
+    training starts (`budget_line`).
+    """
     run_dir = Path(run_dir)
     config = read_config(run_dir)
     state = load_checkpoint(run_dir)  # fails before anything is touched when the checkpoint is corrupt
-    finished = state is not None and state["meta"]["iteration"] >= config.num_iterations
-    if (run_dir / "done.json").exists() and finished:
+    if state is None:
+        _refuse_a_lost_checkpoint(run_dir, config)
+    trained_iterations = int(state["meta"]["iteration"]) if state is not None else 0
+    budget = _with_budget(run_dir, config, total_steps, trained_iterations)
+    if finished_env_steps(run_dir, total_steps) is not None:
         if not (run_dir / "agent.onnx").exists() or not (run_dir / "policy.json").exists():
             trainer = Trainer(config)
             restore(trainer, state)
             trainer.close()
             export_policies(trainer, run_dir)
         return run_dir
-    trainer = Trainer(config)
+    trainer = Trainer(budget)
     rows = restore(trainer, state) if state is not None else []
-    return _train(trainer, run_dir, rows, progress)
+    if budget != config:
+        atomic_write_text(run_dir / "config.json", budget.to_json())
+        (run_dir / "done.json").unlink(missing_ok=True)  # finished again when the new budget is trained
+    return _train(trainer, run_dir, rows, progress, log)
 
 
 def read_metrics(run_dir: str | os.PathLike) -> list[dict]:

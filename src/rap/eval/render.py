@@ -1,0 +1,416 @@
+"""Videos of single episodes (`rap render`): the agent on its robot, headless, optionally under a dynamics
+setting and with one of its run's adversaries acting; or two episodes side by side (the same agent nominal and
+under a setting, or two runs' agents, PPO next to RAP), each panel labelled.
+
+The frames are of exactly the simulated episode. It runs in the simulator evaluation uses (a `RobotBatch` of
+one env: the same rewards, termination, clipped adversary action and previous-action observation), and after
+each step its state (qpos, qvel) is copied into a rendering `MjData` of the robot's model, which
+`mujoco.Renderer` draws from the model's tracking camera. Seed S starts from the initial state of the episode
+`rap eval --episodes 1 --seed S` runs, so the return a video shows is the one evaluation reports.
+
+Every k-th step is drawn, k chosen so that the video plays in real time at no more than `MAX_FPS` frames per
+second (Hopper: every 5th step, 25 fps; HalfCheetah and Ant: every step, 20 fps); the last state is always
+drawn. GIF needs only Pillow; MP4 needs imageio-ffmpeg (`pip install 'rap-rl[video]'`).
+
+OpenGL: without a display `rap render` selects EGL or OSMesa before MuJoCo loads (`rap.util.gl`). From
+Python, call `rap.util.gl.choose_gl_backend()` (or set `MUJOCO_GL=egl`) before anything imports mujoco:
+
+    from rap.util.gl import choose_gl_backend
+    choose_gl_backend()
+    from rap.envs import parse_setting
+    from rap.eval import load_run
+    from rap.eval.render import RenderPanel, render_video
+    target = load_run("runs/hopper-rap3")
+    render_video([RenderPanel(target, label="nominal"),
+                  RenderPanel(target, parse_setting("friction=0.8", "hopper"), label="friction 0.8")],
+                 "hopper.gif", steps=300)
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from rap.envs.dynamics import NOMINAL, DynamicsSetting, parse_setting
+from rap.envs.robots import nominal_model
+from rap.eval.policy import ActionSource, require_sampling
+from rap.eval.runner import episode_seeds, initial_states
+from rap.eval.targets import EvalTarget, load_run, target_from_onnx
+from rap.sim.batched import RobotBatch
+from rap.util.errors import UserError
+from rap.util.files import atomic_write
+from rap.util.gl import GL_INSTALL_HINT
+
+__all__ = ["MAX_FPS", "VIDEO_FORMATS", "PanelResult", "RenderPanel", "RenderResult", "frame_every",
+           "render_command", "render_video"]
+
+VIDEO_FORMATS = (".gif", ".mp4")
+MAX_FPS = 50.0
+MP4_INSTALL = "pip install 'rap-rl[video]'"
+MAX_SIZE = 4096
+
+
+@dataclass(frozen=True)
+class RenderPanel:
+    """One episode of a video: `target`'s agent on `setting`, with `adversary` acting every step (None: none)."""
+
+    target: EvalTarget
+    setting: DynamicsSetting = NOMINAL
+    adversary: ActionSource | None = None
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class PanelResult:
+    """How a panel's episode went: steps run, its return, and whether it ended (`terminated`: it fell;
+    `truncated`: the time limit). Neither means `steps` stopped it first."""
+
+    label: str
+    steps: int
+    episode_return: float
+    terminated: bool
+    truncated: bool
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """The video written: its path, frame count, frame size (the panels side by side), rate and steps per frame."""
+
+    path: str
+    frames: int
+    width: int
+    height: int
+    fps: float
+    steps_per_frame: int
+    panels: tuple[PanelResult, ...]
+
+
+def frame_every(dt: float) -> int:
+    """Agent steps per frame for an agent step of `dt` seconds: the fewest that keep the video at or below
+    `MAX_FPS` in real time, taking a few more where that makes a frame a whole number of GIF ticks (10 ms).
+
+    >>> frame_every(0.008), frame_every(0.05)
+    (5, 1)
+    """
+    fewest = max(1, math.ceil(1.0 / (dt * MAX_FPS) - 1e-9))
+    for k in range(fewest, fewest + 10):
+        ticks = k * dt * 100
+        if abs(ticks - round(ticks)) < 1e-6:
+            return k
+    return fewest
+
+
+# ------------------------------------------------------------------------------------------------ output
+def check_video_path(path: str | os.PathLike) -> str:
+    """The format (`.gif`/`.mp4`) of an output path; UserError for another extension, a folder, or an .mp4
+    without its writer installed."""
+    path = os.fspath(path)
+    extension = os.path.splitext(path)[1].lower()
+    if extension not in VIDEO_FORMATS:
+        raise UserError(f"--out {path}: the video must be a .gif or an .mp4 file (got "
+                        f"{extension or 'no extension'})")
+    if os.path.isdir(path):
+        raise UserError(f"--out {path} is a folder; give a file name ending in .gif or .mp4")
+    if extension == ".mp4":
+        _mp4_library()
+    return extension
+
+
+def _mp4_library():
+    try:
+        import imageio_ffmpeg  # the ffmpeg binary and its pipe, as imageio's FFMPEG plugin uses them
+    except ImportError:
+        raise UserError(f"writing .mp4 needs imageio-ffmpeg: {MP4_INSTALL}, or write a .gif (Pillow, always "
+                        "installed)") from None
+    return imageio_ffmpeg
+
+
+class _GifWriter:
+    def __init__(self, path: str, fps: float):
+        self.path = path
+        self.duration_ms = round(1000.0 / fps)
+        self.frames: list[Image.Image] = []
+
+    def add(self, frame: np.ndarray) -> None:
+        # kept as 256-colour images (a third of RGB's memory); Pillow writes each with its own palette
+        self.frames.append(Image.fromarray(frame).quantize(256, method=Image.Quantize.FASTOCTREE))
+
+    def close(self) -> None:
+        self.frames[0].save(self.path, format="GIF", save_all=True, append_images=self.frames[1:],
+                            duration=self.duration_ms, loop=0)
+
+
+class _Mp4Writer:
+    def __init__(self, path: str, fps: float):
+        self._path, self._fps = path, fps
+        self._writer = None
+
+    def add(self, frame: np.ndarray) -> None:
+        if self._writer is None:
+            # the temporary file's name does not end in .mp4, so the container is named; H.264 in yuv420p plays
+            # everywhere and needs even sizes, which render_video checks (macro_block_size=1: never resize)
+            height, width = frame.shape[:2]
+            self._writer = _mp4_library().write_frames(
+                self._path, (width, height), fps=self._fps, codec="libx264", pix_fmt_in="rgb24",
+                pix_fmt_out="yuv420p", macro_block_size=1, ffmpeg_log_level="error", output_params=["-f", "mp4"])
+            self._writer.send(None)
+        self._writer.send(np.ascontiguousarray(frame))
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+
+
+# ---------------------------------------------------------------------------------------------- drawing
+class _FrameRenderer:
+    """Draws a robot's state with `mujoco.Renderer` from the model's `track` camera (the free camera if none)."""
+
+    def __init__(self, robot, width: int, height: int):
+        model = copy.copy(nominal_model(robot.name))
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        # a shadow map twice the frame's size looks the same as the model's 4096 and, rendered in software
+        # (Mesa's EGL or OSMesa on a machine without a GPU), costs a fraction of the time
+        shadow = 256
+        while shadow < 2 * max(width, height):
+            shadow *= 2
+        model.vis.quality.shadowsize = min(model.vis.quality.shadowsize, shadow)
+        self.model, self.data = model, mujoco.MjData(model)
+        try:
+            self.renderer = mujoco.Renderer(model, height, width)
+        except Exception as error:  # each GL backend fails in its own way (ImportError, FatalError, GLError, ...)
+            detail = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+            backend = os.environ.get("MUJOCO_GL") or "the default (GLFW, needs a display)"
+            raise UserError(f"MuJoCo cannot render with MUJOCO_GL={backend} ({detail}); {GL_INSTALL_HINT}") \
+                from None
+        self.camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track")
+
+    def draw(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """`[height, width, 3]` uint8 of the state (qpos `[nq]`, qvel `[nv]`)."""
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = qvel
+        mujoco.mj_forward(self.model, self.data)
+        self.renderer.update_scene(self.data, camera=self.camera)
+        return self.renderer.render()
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def _caption(image: np.ndarray, text: str, font) -> np.ndarray:
+    picture = Image.fromarray(image)
+    ImageDraw.Draw(picture).multiline_text((6, 4), text, fill=(255, 255, 255), font=font, stroke_width=2,
+                                           stroke_fill=(0, 0, 0))
+    return np.asarray(picture)
+
+
+# ---------------------------------------------------------------------------------------------- episodes
+class _Episode:
+    """One panel's episode, stepped exactly as `evaluate_cases` steps an env (agent, then adversary, acting)."""
+
+    def __init__(self, panel: RenderPanel, seed: int, stochastic: bool):
+        self.panel = panel
+        target = panel.target
+        initial_seed, action_seed = episode_seeds(seed)
+        self.sim = RobotBatch(target.robot, 1, dynamics=[panel.setting], adversary_strength=target.adversary_strength,
+                              observe_previous_action=target.observe_previous_action, num_threads=1,
+                              seed=initial_seed, autoreset=False)
+        self.sim.reset()
+        self.sim.set_state(*initial_states(target.robot, 1, initial_seed))
+        self.obs = self.sim.observe()
+        self.rng = np.random.default_rng(action_seed) if stochastic else None
+        self.steps, self.episode_return = 0, 0.0
+        self.terminated = self.truncated = False
+        self.image: np.ndarray | None = None
+        self.drawn_at = -1
+
+    @property
+    def done(self) -> bool:
+        return self.terminated or self.truncated
+
+    def step(self) -> None:
+        agent_action = self.panel.target.agent.act(self.obs, self.rng)
+        adversary = self.panel.adversary
+        adversary_action = None if adversary is None else adversary.act(self.obs, self.rng)
+        result = self.sim.step(agent_action, adversary_action, active=np.ones(1, dtype=bool))
+        self.steps += 1
+        self.episode_return += float(result.reward[0])
+        self.obs = result.obs
+        if result.done[0]:
+            self.episode_return = float(result.episode_return[0])
+            self.terminated, self.truncated = bool(result.terminated[0]), bool(result.truncated[0])
+
+    def frame(self, renderer: _FrameRenderer) -> np.ndarray:
+        if self.drawn_at != self.steps:  # an ended episode keeps showing its last state
+            physics = self.sim.physics
+            self.image = renderer.draw(physics.qpos[0], physics.qvel[0])
+            self.drawn_at = self.steps
+        return self.image
+
+    def caption(self) -> str:
+        """Two lines: the panel's label, then time, return so far and how the episode ended."""
+        ended = "  fell" if self.terminated else "  time limit" if self.truncated else ""
+        return (f"{self.panel.label}\n"
+                f"{self.steps * self.sim.dt:.2f} s  return {self.episode_return:.0f}{ended}")
+
+    def result(self) -> PanelResult:
+        return PanelResult(self.panel.label, self.steps, self.episode_return, self.terminated, self.truncated)
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def _check_size(what: str, value: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 16 <= value <= MAX_SIZE:
+        raise UserError(f"{what} must be a whole number of pixels from 16 to {MAX_SIZE}, got {value!r}")
+    return int(value)
+
+
+def render_video(panels: Sequence[RenderPanel], out: str | os.PathLike, *, seed: int = 0, steps: int | None = None,
+                 width: int = 480, height: int = 360, stochastic: bool = False,
+                 caption: bool = True) -> RenderResult:
+    """Record one episode per panel (at most `steps` agent steps; default the time limit) and write them side by
+    side, `width` x `height` pixels each, to `out` (.gif or .mp4), atomically: nothing is written on failure.
+
+    Everything is checked before the first step: the format, sizes, one robot for all panels, sampling outputs
+    with `stochastic`, and that MuJoCo can render here.
+    """
+    out = os.fspath(out)
+    extension = check_video_path(out)
+    if not panels:
+        raise UserError("a video needs at least one panel (an agent to show)")
+    width, height = _check_size("the width", width), _check_size("the height", height)
+    if extension == ".mp4" and (width % 2 or height % 2):
+        raise UserError(f"an .mp4 (H.264) needs an even width and height, got {width}x{height}")
+    robot = panels[0].target.robot
+    for panel in panels:
+        if panel.target.robot.name != robot.name:
+            raise UserError(f"the panels show different robots ({robot.name} and {panel.target.robot.name}); "
+                            "a side-by-side video compares agents of one robot")
+        if stochastic:
+            require_sampling(panel.target.agent)
+            if panel.adversary is not None:
+                require_sampling(panel.adversary)
+    max_steps = robot.max_episode_steps if steps is None else steps
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+        raise UserError(f"--steps must be a positive number of agent steps, got {steps!r}")
+    dt = nominal_model(robot.name).opt.timestep * robot.frame_skip
+    every = frame_every(dt)
+    fps = 1.0 / (dt * every)
+    font = ImageFont.load_default(size=max(10, height // 22)) if caption else None
+
+    renderer = _FrameRenderer(robot, width, height)  # fails here, before any episode or file, if GL cannot draw
+    episodes: list[_Episode] = []
+    frames = 0
+    try:
+        episodes = [_Episode(panel, seed, stochastic) for panel in panels]
+
+        def emit(writer) -> None:
+            nonlocal frames
+            images = [episode.frame(renderer) for episode in episodes]
+            if caption:
+                images = [_caption(image, episode.caption(), font) for image, episode in zip(images, episodes)]
+            writer.add(np.concatenate(images, axis=1) if len(images) > 1 else images[0])
+            frames += 1
+
+        def write(tmp: str) -> None:
+            writer = (_GifWriter if extension == ".gif" else _Mp4Writer)(tmp, fps)
+            emit(writer)
+            t = 0
+            while t < max_steps and not all(episode.done for episode in episodes):
+                t += 1
+                ended = False
+                for episode in episodes:
+                    if not episode.done:
+                        episode.step()
+                        ended |= episode.done
+                if t % every == 0 or ended or t == max_steps:
+                    emit(writer)
+            writer.close()
+
+        atomic_write(out, write)
+    finally:
+        for episode in episodes:
+            episode.close()
+        renderer.close()
+    return RenderResult(out, frames, width * len(panels), height, fps, every,
+                        tuple(episode.result() for episode in episodes))
+
+
+# ---------------------------------------------------------------------------------------------- command
+def _run_label(target: EvalTarget) -> str:
+    """A run's label for a panel: the last two parts of its path (`ppo/seed0`), or a policy file's stem."""
+    if target.source.endswith(".onnx"):
+        return target.label
+    parts = os.path.normpath(target.source).split(os.sep)
+    return "/".join(parts[-2:]) if len(parts) >= 2 and parts[-2] not in ("", ".") else parts[-1]
+
+
+def _pick_adversary(target: EvalTarget, index: int | None, from_policy: bool) -> ActionSource | None:
+    if index is None:
+        return None
+    if from_policy:
+        raise UserError("--adversary K acts with RUN_DIR/adversary_K.onnx; a lone --policy has no adversaries "
+                        "(give a run directory instead)")
+    count = len(target.adversaries)
+    if count == 0:
+        raise UserError(f"run {target.source} has no adversaries (policy.json lists none); leave out --adversary")
+    if isinstance(index, bool) or not 0 <= index < count:
+        raise UserError(f"--adversary {index} is out of range: run {target.source} has {count} adversaries, "
+                        f"0 to {count - 1} (adversary_<k>.onnx)")
+    return target.adversaries[index]
+
+
+def render_command(run_dir: str | None, *, out: str, policy: str | None = None, robot: str | None = None,
+                   setting: str | None = None, adversary: int | None = None, seed: int = 0,
+                   steps: int | None = None, compare_setting: str | None = None, compare_run: str | None = None,
+                   friction_range: str | None = None, width: int = 480, height: int = 360,
+                   stochastic: bool = False, caption: bool = True) -> list[str]:
+    """`rap render`: check everything, record, write `out`; returns the lines to print."""
+    if (run_dir is None) == (policy is None):
+        raise UserError("give a run directory (rap render DIR --out FILE.gif) or a policy file (rap render "
+                        "--policy FILE.onnx --env ROBOT --out FILE.gif), not both and not neither")
+    if policy is not None and robot is None:
+        raise UserError("--policy needs --env ROBOT, the robot it acts on")
+    if policy is None and robot is not None:
+        raise UserError("--env is for --policy only; a run directory names its robot in policy.json")
+    if compare_setting is not None and compare_run is not None:
+        raise UserError("give --compare-setting or --compare-run, not both: a video has two panels")
+    check_video_path(out)
+    target = target_from_onnx(policy, robot) if policy is not None else load_run(run_dir)
+    main_setting = parse_setting(setting, target.robot, friction_range) if setting else NOMINAL
+    acting = _pick_adversary(target, adversary, from_policy=policy is not None)
+    suffix = f"  adversary {adversary}" if acting is not None else ""
+    conditions = (f"  {setting}" if setting else "") + suffix  # what both panels of --compare-run share
+    if compare_setting is not None:
+        other_setting = parse_setting(compare_setting, target.robot, friction_range)
+        panels = [RenderPanel(target, main_setting, acting, (setting or "nominal") + suffix),
+                  RenderPanel(target, other_setting, acting, compare_setting + suffix)]
+    elif compare_run is not None:
+        other = load_run(compare_run)
+        if other.robot.name != target.robot.name:
+            raise UserError(f"--compare-run {compare_run} is a {other.robot.name} run, but the video shows "
+                            f"{target.robot.name}; compare runs of one robot")
+        if acting is not None and acting.obs_dim != other.agent.obs_dim:
+            raise UserError(f"adversary {adversary} sees observations of size {acting.obs_dim}, but "
+                            f"{compare_run}'s agent takes {other.agent.obs_dim}; compare runs that observe alike")
+        panels = [RenderPanel(target, main_setting, acting, _run_label(target) + conditions),
+                  RenderPanel(other, main_setting, acting, _run_label(other) + conditions)]
+    else:
+        panels = [RenderPanel(target, main_setting, acting, _run_label(target) + conditions)]
+    result = render_video(panels, out, seed=seed, steps=steps, width=width, height=height, stochastic=stochastic,
+                          caption=caption)
+    every = "every agent step" if result.steps_per_frame == 1 else f"every {result.steps_per_frame} agent steps"
+    lines = [f"render: {result.frames} frames of {result.width}x{result.height} at {result.fps:g} fps ({every}) "
+             f"-> {result.path}"]
+    for panel in result.panels:
+        how = "fell" if panel.terminated else "time limit" if panel.truncated else "stopped by --steps"
+        lines.append(f"  {panel.label}: {panel.steps} steps, return {panel.episode_return:.1f} ({how})")
+    return lines

@@ -1,0 +1,120 @@
+"""The one home of the names that files and tables share across layers: method names, file-format versions and
+the result columns that one layer writes and another reads.
+
+Pure Python (no numpy, JAX, MuJoCo or Gymnasium), so that every layer may import it. Changing a value here
+changes what rap writes and what it accepts: committed results (`results/`) were written with these values.
+
+Methods, as studies, tables and reports name them:
+
+    >>> method_name(0), method_name(1), method_name(3), method_name(0, domain_randomization=True)
+    ('ppo', 'adversary', 'rap-3', 'dr')
+    >>> parse_method_name("rap-5"), method_dir_name("rap-5")
+    ((5, False), 'rap5')
+    >>> sorted(["rap-3", "dr", "adversary", "ppo", "rap-11"], key=method_sort_key)
+    ['ppo', 'dr', 'adversary', 'rap-3', 'rap-11']
+
+A run's `config.json` and `policy.json` carry the family instead (`rap` without the population size):
+
+    >>> method_family(3), method_family(0, domain_randomization=True)
+    ('rap', 'dr')
+"""
+
+from __future__ import annotations
+
+import re
+
+from rap.util.errors import UserError
+
+__all__ = [
+    "ADVERSARY",
+    "CHECKPOINT_FORMAT",
+    "DR",
+    "ENV_STEPS",
+    "EPISODE_RETURN_MEAN",
+    "METHOD_FORMS",
+    "POLICY_FORMAT",
+    "PPO",
+    "PUBLISHED_FORMAT",
+    "RAP",
+    "RESULT_COLUMNS",
+    "STUDY_FORMAT",
+    "SUITE_NAMES",
+    "method_dir_name",
+    "method_family",
+    "method_name",
+    "method_sort_key",
+    "parse_method_name",
+]
+
+# ------------------------------------------------------------------------------------------------ methods
+PPO = "ppo"  # no adversary
+ADVERSARY = "adversary"  # one adversary
+RAP = "rap"  # a population of n >= 2 adversaries: the family; a study's method is `rap-<n>`
+DR = "dr"  # domain randomization (no adversary)
+METHOD_FORMS = f"{PPO}, {ADVERSARY}, {RAP}-N (N >= 2 adversaries) or {DR}"
+_RAP_NAME = re.compile(rf"{RAP}-(\d+)")
+
+
+def method_family(num_adversaries: int, domain_randomization: bool = False) -> str:
+    """`ppo`, `adversary`, `rap` or `dr`: what a run's config.json and policy.json call its method."""
+    if domain_randomization:
+        return DR
+    return {0: PPO, 1: ADVERSARY}.get(int(num_adversaries), RAP)
+
+
+def method_name(num_adversaries: int, domain_randomization: bool = False) -> str:
+    """`ppo`, `adversary`, `rap-N` or `dr`: the method as studies, tables and reports name it."""
+    family = method_family(num_adversaries, domain_randomization)
+    return f"{RAP}-{int(num_adversaries)}" if family == RAP else family
+
+
+def parse_method_name(text: str) -> tuple[int, bool]:
+    """(number of adversaries, domain randomization) of a method name; UserError naming the forms otherwise."""
+    fixed = {PPO: (0, False), ADVERSARY: (1, False), DR: (0, True)}
+    if text in fixed:
+        return fixed[text]
+    match = _RAP_NAME.fullmatch(str(text))
+    if match is None:
+        raise UserError(f"unknown method {text!r}; choose {METHOD_FORMS}")
+    count = int(match.group(1))
+    if count < 2:
+        raise UserError(f"method {text!r}: {RAP}-N needs N >= 2 (one adversary is the method `{ADVERSARY}`, "
+                         f"none is `{PPO}`)")
+    return count, False
+
+
+def method_dir_name(name: str) -> str:
+    """The run-directory component of a method name: `ppo`, `adversary`, `rap3`, `dr`."""
+    return name.replace("-", "")
+
+
+def method_sort_key(name: str) -> tuple[int, int]:
+    """The paper's column order: PPO, DR, then by number of adversaries; unknown names last."""
+    if name == PPO:
+        return (0, 0)
+    if name == DR:
+        return (1, 0)
+    if name == ADVERSARY:
+        return (2, 1)
+    match = _RAP_NAME.fullmatch(name)
+    return (2, int(match.group(1))) if match else (3, 0)
+
+
+# ------------------------------------------------------------------------------------------- file formats
+POLICY_FORMAT = "rap-policy/1"  # policy.json (docs/RUN_DIR.md)
+CHECKPOINT_FORMAT = "rap-checkpoint/2"  # checkpoint.npz's meta; /1 was a torch.save pickle (before the JAX core)
+STUDY_FORMAT = "rap-study/1"  # study.json (docs/STUDY_DIR.md)
+PUBLISHED_FORMAT = "rap-published/1"  # rap/report/published.json, the paper's numbers
+
+# ------------------------------------------------------------------------------------------------ suites
+# the evaluation suites `rap eval --suite` and study files name (rap.eval.suites registers them; "all" runs
+# every suite marked in_all); here so that the CLI can list them without importing the evaluation layer
+SUITE_NAMES = ("nominal", "grid", "holdout", "adversaries", "attack")
+
+# ---------------------------------------------------------------------------------------------- columns
+# eval/<suite>.csv, one row per episode (issue 4): `adversary` is "" for none, `friction_scale` empty where
+# geoms differ (holdouts); the report reads these files
+RESULT_COLUMNS = ["suite", "setting", "mass_scale", "friction_scale", "adversary", "episode", "return", "length"]
+# metrics.csv columns that studies and reports read (training writes one row per iteration)
+ENV_STEPS = "env_steps"
+EPISODE_RETURN_MEAN = "episode_return_mean"
