@@ -20,6 +20,11 @@ DEMO_DIR ?= runs/demo-hopper-rap3
 demo: setup
 	if [ -d $(DEMO_DIR) ]; then $(VENV)/bin/rap train --resume $(DEMO_DIR); \
 	else $(VENV)/bin/rap train --env hopper --num-adversaries 3 --total-steps 200000 --seed 0 --out $(DEMO_DIR); fi
+	@echo
+	@echo "The run is in $(DEMO_DIR) (agent.onnx, adversary_*.onnx, metrics.csv). Next, in this folder:"
+	@echo "  source $(VENV)/bin/activate"
+	@echo "  rap eval $(DEMO_DIR) --suite all                  # nominal, 11x11 grid, holdouts, its adversaries"
+	@echo "  rap render $(DEMO_DIR) --out demo.gif             # watch it (add --adversary 0 to see one push)"
 
 # the fast tier (pyproject.toml's addopts deselect the tests marked slow); test-slow runs those: a real Ray
 # cluster, kill-and-resume, and anything above about 5 s

@@ -226,6 +226,12 @@ def test_sigkill_then_resume_gives_complete_metrics_and_valid_files(tmp_path):
     assert len(metrics.read_text().splitlines()) - 1 == 7
     assert load_checkpoint(run_dir)["meta"]["iteration"] == 6, "rows past the checkpoint must be redone"
     assert not (run_dir / "done.json").exists()
+    # the interrupted run can be evaluated: its policies were written with the checkpoint (docs/RUN_DIR.md)
+    policy = json.loads((run_dir / "policy.json").read_text())
+    assert policy["env_steps"] == 6 * 64 and policy["adversaries"] == ["adversary_0.onnx"]
+    evaluated = rap_cli("eval", run_dir, "--suite", "nominal", "--episodes", 2, "--out", tmp_path / "early", "--quiet")
+    assert evaluated.returncode == 0, evaluated.stderr
+    assert (tmp_path / "early" / "nominal.json").exists()
     result = rap_cli("train", "--resume", run_dir, "--quiet")
     assert result.returncode == 0, result.stderr
     with open(metrics, newline="") as handle:
