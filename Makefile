@@ -26,10 +26,10 @@ demo: setup
 	@echo "  rap eval $(DEMO_DIR) --suite all                  # nominal, 11x11 grid, holdouts, its adversaries"
 	@echo "  rap render $(DEMO_DIR) --out demo.gif             # watch it (add --adversary 0 to see one push)"
 
-# the fast tier (pyproject.toml's addopts deselect the tests marked slow); test-slow runs those: a real Ray
-# cluster, kill-and-resume, and anything above about 5 s
+# the fast tier (pyproject.toml's addopts deselect the tests marked slow), one worker per core; test-slow runs
+# those: a real Ray cluster, kill-and-resume, and anything above about 5 s (wall times in BENCHMARKS.md)
 test: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto
 
 test-slow: setup
 	$(PY) -m pytest -m slow

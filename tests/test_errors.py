@@ -46,6 +46,7 @@ USER_ERRORS = {
     "empty randomization": lambda tmp: DomainRandomization(friction_values=(), mass_values=(1.0,)),
     "negative seed": lambda tmp: make_config("hopper", seed=-1),
     "bad preset": lambda tmp: make_config("hopper", preset="huge"),
+    "paper preset of a robot the paper did not run": lambda tmp: make_config("walker2d", preset="paper"),
     "bad ppo config": lambda tmp: PPOConfig(epochs=0),
     "corrupt checkpoint": _corrupt_checkpoint,
     "bad seeds": lambda tmp: parse_seeds("x"),

@@ -83,4 +83,10 @@ def test_import_rap_loads_neither_mujoco_nor_jax():
 
 
 def test_gymnasium_ids_follow_the_robot_table():
-    assert rap.GYMNASIUM_IDS == {f"rap/{r.gymnasium_id}": r.name for r in ROBOTS.values()}
+    assert list(rap.GYMNASIUM_IDS.items()) == [(f"rap/{r.gymnasium_id}", r.name) for r in ROBOTS.values()]
+
+
+def test_cli_robot_choices_follow_the_robot_table():
+    from rap.cli.main import ROBOT_CHOICES
+
+    assert ROBOT_CHOICES == tuple(ROBOTS)

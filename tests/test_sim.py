@@ -282,3 +282,65 @@ def test_generic_wrapper_applies_dynamics_and_adversary_to_any_mujoco_env():
         RobustnessWrapper(gym.make("Walker2d-v5"), adversary=lambda o: o)
     with pytest.raises(ValueError, match="unknown body 'pelvis'"):
         RobustnessWrapper(gym.make("Walker2d-v5"), dynamics=DynamicsSetting(body_mass_scales=(("pelvis", 2.0),)))
+
+
+# ---------------------------------------------------------------------------- the robots the paper did not run
+@pytest.mark.parametrize("robot_name", ["hopper", "halfcheetah", "ant", "walker2d", "swimmer", "humanoid"])
+def test_action_bound_is_the_ctrlrange_and_gymnasium_action_space(robot_name):
+    robot = get_robot(robot_name)
+    model = nominal_model(robot_name)
+    assert model.actuator_ctrllimited.all()
+    np.testing.assert_array_equal(model.actuator_ctrlrange, [[-robot.action_bound, robot.action_bound]] * model.nu)
+    ours, theirs = gym.make(f"rap/{robot.gymnasium_id}").action_space, gym.make(robot.gymnasium_id).action_space
+    assert ours == theirs
+
+
+def test_humanoid_clips_the_agent_to_its_bound_and_adds_the_adversary():
+    sim = RobotBatch("humanoid", 1, seed=0)
+    composed = sim.compose_action(np.full((1, 17), 1.0), np.full((1, 17), -1.0))
+    np.testing.assert_allclose(composed, 0.4 - sim.robot.adversary_strength)
+
+
+def test_new_robots_holdouts_are_eight_geom_sets_of_their_model():
+    for robot_name in ("walker2d", "swimmer", "humanoid"):
+        robot = get_robot(robot_name)
+        assert [name for name, _ in robot.holdouts] == list("ABCDEFGH")
+        ngeom = nominal_model(robot_name).ngeom
+        assert all(0 <= g < ngeom for _, geoms in robot.holdouts for g in geoms)
+        assert len({frozenset(geoms) for _, geoms in robot.holdouts}) == 8
+    # Walker2d: A-D are Hopper's tests on the same five geoms, E-H Hopper's with the right leg mirrored left
+    walker, hopper = get_robot("walker2d"), get_robot("hopper")
+    assert walker.holdouts[:4] == hopper.holdouts[:4]
+    mirror = {2: 5, 3: 6, 4: 7}
+    assert [tuple(mirror.get(g, g) for g in geoms) for _, geoms in hopper.holdouts[4:]] == \
+        [geoms for _, geoms in walker.holdouts[4:]]
+    friction, _ = {s.name: s for s in holdout_settings("walker2d")}["E"].resolve("walker2d")
+    np.testing.assert_allclose(friction, [0.7, 1.3, 0.7, 0.7, 0.7, 0.7, 0.7, 1.3])
+
+
+def test_swimmer_friction_changes_nothing():
+    """REFERENCE 3: no geom of swimmer.xml collides, so its friction axis and holdouts equal the nominal model."""
+    trajectories = []
+    for setting in (DynamicsSetting(), DynamicsSetting.scaled(friction=0.1), holdout_settings("swimmer")[0]):
+        sim = RobotBatch("swimmer", 2, dynamics=setting, seed=0)
+        sim.reset()
+        rng = np.random.default_rng(0)
+        trajectories.append(np.stack([sim.step(rng.uniform(-1, 1, (2, 2))).obs for _ in range(100)]))
+    np.testing.assert_array_equal(trajectories[1], trajectories[0])
+    np.testing.assert_array_equal(trajectories[2], trajectories[0])
+    heavy = RobotBatch("swimmer", 2, dynamics=DynamicsSetting.scaled(torso_mass=1.5), seed=0)
+    heavy.reset()
+    rng = np.random.default_rng(0)
+    assert not np.allclose(np.stack([heavy.step(rng.uniform(-1, 1, (2, 2))).obs for _ in range(100)]),
+                           trajectories[0])
+
+
+@pytest.mark.parametrize("env_id", ["rap/Walker2d-v5", "rap/Swimmer-v5", "rap/Humanoid-v5"])
+def test_new_gymnasium_ids_make_and_step(env_id):
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=0)
+    sizes = {"rap/Walker2d-v5": 17 + 6, "rap/Swimmer-v5": 8 + 2, "rap/Humanoid-v5": 348 + 17}
+    assert obs.shape == (sizes[env_id],)
+    obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+    assert obs.shape == (sizes[env_id],) and np.isfinite(reward)
+    env.close()

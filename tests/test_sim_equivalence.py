@@ -2,14 +2,17 @@
 
 From identical states and identical action sequences, observation (without the previous action), reward and
 the terminated/truncated flags must agree to 1e-6 for every step, across resets, nominal and with a changed
-dynamics setting applied to the Gymnasium env's model the same way.
+dynamics setting applied to the Gymnasium env's model the same way. The first observation of every episode
+must agree too (Humanoid-v5's includes cinert, cvel, qfrc_actuator and cfrc_ext, which a reset leaves at
+their mj_resetData + mj_forward values). Every robot of the table runs with its Gymnasium env's default keyword
+arguments, except Ant's 27-d observation (REFERENCE 4).
 """
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from rap.envs import DynamicsSetting, apply_dynamics, get_robot
+from rap.envs import ROBOTS, DynamicsSetting, apply_dynamics, get_robot
 from rap.envs.robots import nominal_model
 from rap.sim import RobotBatch
 
@@ -32,31 +35,41 @@ def copy_state(sim, i, env):
     env.unwrapped.set_state(sim.physics.qpos[i].copy(), sim.physics.qvel[i].copy())
 
 
-@pytest.mark.parametrize("robot_name,backend", [("hopper", "auto"), ("halfcheetah", "auto"), ("ant", "auto"),
-                                                ("hopper", "threads")])
+ROBOTS_AND_BACKENDS = [("hopper", "auto"), ("halfcheetah", "auto"), ("ant", "auto"), ("hopper", "threads"),
+                       ("walker2d", "auto"), ("swimmer", "auto"), ("humanoid", "auto")]
+NEVER_TERMINATE = ("halfcheetah", "swimmer")
+
+
+def test_every_robot_is_compared():
+    assert {name for name, _ in ROBOTS_AND_BACKENDS} == set(ROBOTS)
+
+
+@pytest.mark.parametrize("robot_name,backend", ROBOTS_AND_BACKENDS)
 @pytest.mark.parametrize("setting_name", list(SETTINGS))
 def test_matches_gymnasium_step_for_step(robot_name, backend, setting_name):
     robot = get_robot(robot_name)
     setting = SETTINGS[setting_name]
     num_envs, num_steps = 2, 600
-    # a short time limit for HalfCheetah, which never terminates, so that resets are crossed too
-    limit = 250 if robot_name == "halfcheetah" else None
+    # a short time limit for the robots that never terminate, so that resets are crossed too
+    limit = 250 if robot_name in NEVER_TERMINATE else None
     sim = RobotBatch(robot, num_envs, dynamics=setting, seed=3, backend=backend, observe_previous_action=False,
                      max_episode_steps=limit)
-    sim.reset()
+    first_obs = sim.reset()
     envs = [gymnasium_env(robot, setting) for _ in range(num_envs)]
     for i, env in enumerate(envs):
         env.reset(seed=i)
         copy_state(sim, i, env)
+        np.testing.assert_allclose(first_obs[i], env.unwrapped._get_obs(), atol=1e-6, rtol=0)
     rng = np.random.default_rng(7)
+    bound = robot.action_bound
     resets = 0
     steps_since_reset = np.zeros(num_envs, dtype=int)
     for t in range(num_steps):
-        # actions outside [-1, 1] check that both sides clip identically
-        actions = rng.uniform(-1.2, 1.2, size=(num_envs, sim.action_dim))
+        # actions outside the action bound check that both sides clip identically
+        actions = rng.uniform(-1.2 * bound, 1.2 * bound, size=(num_envs, sim.action_dim))
         result = sim.step(actions)
         for i, env in enumerate(envs):
-            obs, reward, terminated, truncated, _ = env.step(np.clip(actions[i], -1, 1))
+            obs, reward, terminated, truncated, _ = env.step(np.clip(actions[i], -bound, bound))
             steps_since_reset[i] += 1
             if limit is not None:
                 truncated = steps_since_reset[i] >= limit
@@ -69,4 +82,6 @@ def test_matches_gymnasium_step_for_step(robot_name, backend, setting_name):
                 steps_since_reset[i] = 0
                 env.reset()
                 copy_state(sim, i, env)
+                np.testing.assert_allclose(result.obs[i], env.unwrapped._get_obs(), atol=1e-6, rtol=0,
+                                           err_msg=f"first observation after the reset at step {t}, env {i}")
     assert resets >= 2, "the comparison must cross resets"

@@ -393,3 +393,34 @@ def test_total_steps_rounding_is_said_in_the_help_and_the_first_line(tmp_path):
     assert result.stdout.splitlines()[0] == "training 128 env steps (2 iterations of 64)"
     quiet = invoke("train", "--env", "hopper", "--total-steps", 150, "--out", tmp_path / "c", *TINY_ARGS, "--quiet")
     assert quiet.exit_code == 0 and "training" not in quiet.stdout
+
+
+def test_rollout_values_and_bootstrap_values_are_those_of_the_right_observation_and_member():
+    """values[t] is V(obs_t) and next_values[t] is V(obs_t+1), or V(final obs) of an episode that ended at t, both
+    under the member that ran that env's episode (the adversary is redrawn at the reset): recomputed here from
+    what the simulator returned, with the learners' own filters, outside the compiled rollout step."""
+    from rap.nets import population_values
+
+    config = tiny_config(num_adversaries=3, num_envs=8, rollout_len=48, max_episode_steps=12)
+    trainer = Trainer(config)
+    trainer.iterate()  # filters and weights away from their initial values
+    steps = []
+    simulate = trainer.sim.step
+    trainer.sim.step = lambda *args: steps.append(simulate(*args)) or steps[-1]
+    agent, adversaries, _, terminated, truncated, _ = trainer.collect()
+    trainer.close()
+    assert truncated.any() and terminated.any(), "the test needs both kinds of episode end"
+    assert (np.diff(adversaries.member_index, axis=0) != 0).any(), "the test needs adversaries redrawn"
+
+    def values(learner, raw_obs, members):
+        mean, inv_std = learner.normalizer.affine()
+        normalized = (raw_obs.astype(np.float32)[None] - mean[:, None]) * inv_std[:, None]
+        return np.asarray(population_values(learner.spec, learner.state.params["value"], normalized))[
+            members, np.arange(len(members))]
+
+    for rollout, learner in ((agent, trainer.agent), (adversaries, trainer.adversaries)):
+        for t, step in enumerate(steps):
+            members = rollout.member_index[t]
+            np.testing.assert_allclose(rollout.values[t], values(learner, rollout.raw_obs[t], members), atol=1e-6)
+            # final_obs is the next observation where the episode goes on, the last one where it ended
+            np.testing.assert_allclose(rollout.next_values[t], values(learner, step.final_obs, members), atol=1e-6)

@@ -6,10 +6,13 @@ import sys
 
 import click
 
+from rap import GYMNASIUM_IDS
 from rap.util.errors import UserError
 from rap.util.names import SUITE_NAMES
 
-ROBOT_CHOICES = ("hopper", "halfcheetah", "ant")
+# the robot table's names, in its order, without importing MuJoCo here: rap.GYMNASIUM_IDS is kept equal to
+# rap.envs.robots.ROBOTS by a test, and ROBOT_CHOICES to it (both in tests/test_layers.py)
+ROBOT_CHOICES = tuple(GYMNASIUM_IDS.values())
 PRESET_CHOICES = ("fast", "paper")  # rap.train.config.PRESETS (a test keeps them equal)
 FRICTION_RANGES = ("good", "bad")  # HalfCheetah's named ranges (REFERENCE 3)
 BACKENDS = ("local", "ray")

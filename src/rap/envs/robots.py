@@ -1,13 +1,16 @@
 """The robots as data: one frozen description per robot, no per-robot environment code.
 
 Every number here is a fact from docs/REFERENCE.md: section 4 (Gymnasium v5 constants), section 1 (adversary
-strength per robot) and section 3 (validation ranges and holdout tables, by geom index).  The simulator
+strength per robot) and section 3 (validation ranges and holdout tables, by geom index). The paper covers Hopper,
+HalfCheetah and Ant; the RAP facts of Walker2d, Swimmer and Humanoid are the project's own choice, made the way
+the paper made its own (REFERENCE 3, "Robots the paper did not run").  The simulator
 (`rap.sim`) reads these descriptions; nothing else in the project spells a robot constant again.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 import os
 from dataclasses import dataclass
 
@@ -34,24 +37,30 @@ class ResetNoise:
     """Gymnasium v5 reset noise: qpos += U(-scale, scale); qvel += U(-scale, scale) or scale * N(0, 1)."""
 
     scale: float
-    qvel_distribution: str  # "uniform" (Hopper) or "normal" (HalfCheetah, Ant)
+    qvel_distribution: str  # "uniform" (Hopper, Walker2d, Swimmer, Humanoid) or "normal" (HalfCheetah, Ant)
 
 
 @dataclass(frozen=True)
 class HopperHealth:
     """Hopper-v5 health: every state entry after the first two in `state_range` (open interval),
-    z = qpos[1] in `z_range`, angle = qpos[2] in `angle_range`, all strict inequalities."""
+    z = qpos[1] in `z_range`, angle = qpos[2] in `angle_range`, all strict inequalities.
+
+    Walker2d-v5 checks z and angle alone: `state_range=None`."""
 
     z_range: tuple[float, float] = (0.7, float("inf"))
     angle_range: tuple[float, float] = (-0.2, 0.2)
-    state_range: tuple[float, float] = (-100.0, 100.0)
+    state_range: tuple[float, float] | None = (-100.0, 100.0)
 
 
 @dataclass(frozen=True)
 class AntHealth:
-    """Ant-v5 health: the state is finite and torso z = qpos[2] in `z_range` (closed interval)."""
+    """Ant-v5 health: the state is finite and torso z = qpos[2] in `z_range` (closed interval).
+
+    Humanoid-v5 checks z alone, in the open interval: `closed=False, require_finite=False`."""
 
     z_range: tuple[float, float] = (0.2, 1.0)
+    closed: bool = True
+    require_finite: bool = True
 
 
 @dataclass(frozen=True)
@@ -64,12 +73,20 @@ class RobotSpec:
         xml_file: model file from Gymnasium's assets folder.
         frame_skip: physics steps per agent step (REFERENCE 4).
         qpos_skip: leading qpos entries left out of the observation (x, or x and y for Ant).
-        qvel_clip: Hopper clips qvel to +-10 in its observation; None for no clipping.
+        qvel_clip: Hopper and Walker2d clip qvel to +-10 in their observation; None for no clipping.
         forward_reward_weight, ctrl_cost_weight, healthy_reward, contact_cost_weight: reward constants.
         contact_force_range: Ant-v5 clips cfrc_ext to this range inside the contact cost.
-        forward_body: None to measure forward progress on qpos[0] (Hopper, HalfCheetah); a body name to
-            measure it on that body's xpos (Ant-v5's `main_body`), which after mj_step lags one substep.
-        health: the termination rule, or None for a robot that never terminates (HalfCheetah).
+        contact_cost_range: Humanoid-v5 clips the whole contact cost to this range (Ant-v5: no clip).
+        forward_body: None to measure forward progress on qpos[0] (Hopper, HalfCheetah, Walker2d, Swimmer); a
+            body name to measure it on that body's xpos (Ant-v5's `main_body`), which after mj_step lags one
+            substep.
+        forward_mass_center: measure forward progress on the x of the whole model's centre of mass, from xipos
+            and body_mass (Humanoid-v5's `mass_center`, with the env's current masses); lags like xpos.
+        obs_data_fields: MjData arrays appended to the observation after qpos and qvel, each as (field, first
+            row), flattened per env: Humanoid-v5's cinert[1:], cvel[1:], qfrc_actuator[6:], cfrc_ext[1:].
+        action_bound: the agent's action is clipped to [-bound, bound], the actuators' ctrlrange and
+            Gymnasium's action space (1 for all but Humanoid, 0.4).
+        health: the termination rule, or None for a robot that never terminates (HalfCheetah, Swimmer).
         reset_noise: the reset distribution.
         adversary_strength: eps, the bound on each adversary action entry (REFERENCE 1: the values used for
             the published runs, not the paper text's 0.25 for all).
@@ -101,6 +118,10 @@ class RobotSpec:
     holdouts: tuple[tuple[str, tuple[int, ...]], ...]
     torso_body: str = "torso"
     max_episode_steps: int = 1000
+    contact_cost_range: tuple[float, float] = (-math.inf, math.inf)
+    forward_mass_center: bool = False
+    obs_data_fields: tuple[tuple[str, int], ...] = ()
+    action_bound: float = 1.0
 
     @property
     def xml_path(self) -> str:
@@ -108,8 +129,9 @@ class RobotSpec:
 
     @property
     def uses_contact_forces(self) -> bool:
-        """Whether the reward reads cfrc_ext, which only mj_rnePostConstraint after the step computes."""
-        return self.contact_cost_weight != 0.0
+        """Whether the reward or the observation reads cfrc_ext, which only mj_rnePostConstraint after the step
+        computes."""
+        return self.contact_cost_weight != 0.0 or any(name == "cfrc_ext" for name, _ in self.obs_data_fields)
 
     def holdout_geoms(self, test: str) -> tuple[int, ...]:
         table = dict(self.holdouts)
@@ -236,7 +258,97 @@ ANT = RobotSpec(
     ),
 )
 
-ROBOTS: dict[str, RobotSpec] = {robot.name: robot for robot in (HOPPER, HALFCHEETAH, ANT)}
+# The robots below are not in the paper: their adversary strength, ranges and holdouts are the project's own
+# choice, made the way the paper made its own (REFERENCE 3, "Robots the paper did not run").
+
+WALKER2D = RobotSpec(
+    name="walker2d",
+    gymnasium_id="Walker2d-v5",
+    xml_file="walker2d_v5.xml",
+    frame_skip=4,
+    qpos_skip=1,
+    qvel_clip=10.0,
+    forward_reward_weight=1.0,
+    ctrl_cost_weight=1e-3,
+    healthy_reward=1.0,
+    contact_cost_weight=0.0,
+    contact_force_range=(-1.0, 1.0),
+    forward_body=None,
+    health=HopperHealth(z_range=(0.8, 2.0), angle_range=(-1.0, 1.0), state_range=None),
+    reset_noise=ResetNoise(scale=5e-3, qvel_distribution="uniform"),
+    adversary_strength=0.25,
+    mass_range=(0.7, 1.3),
+    friction_range=(0.7, 1.3),
+    friction_ranges=(),
+    # geom order: 0 floor, 1 torso, 2 thigh, 3 leg, 4 foot (Hopper's five, in Hopper's order), 5 thigh_left,
+    # 6 leg_left, 7 foot_left; A-D are Hopper's tests, E-H Hopper's with the right leg mirrored to the left
+    holdouts=(
+        ("A", (1, 3)), ("B", (0, 2)), ("C", (3, 4)), ("D", (0, 1, 2)),
+        ("E", (1, 7)), ("F", (0, 6, 5)), ("G", (7, 0)), ("H", (5, 6)),
+    ),
+)
+
+SWIMMER = RobotSpec(
+    name="swimmer",
+    gymnasium_id="Swimmer-v5",
+    xml_file="swimmer.xml",
+    frame_skip=4,
+    qpos_skip=2,
+    qvel_clip=None,
+    forward_reward_weight=1.0,
+    ctrl_cost_weight=1e-4,
+    healthy_reward=0.0,
+    contact_cost_weight=0.0,
+    contact_force_range=(-1.0, 1.0),
+    forward_body=None,
+    health=None,
+    reset_noise=ResetNoise(scale=0.1, qvel_distribution="uniform"),
+    adversary_strength=0.10,
+    mass_range=(0.5, 1.5),
+    # no geom of swimmer.xml collides (contype = conaffinity = 0): friction changes nothing (REFERENCE 3)
+    friction_range=(0.5, 1.5),
+    friction_ranges=(),
+    # geom order: 0 floor, 1 front (torso), 2 mid, 3 back
+    holdouts=(
+        ("A", (1,)), ("B", (2,)), ("C", (3,)), ("D", (1, 2)),
+        ("E", (2, 3)), ("F", (1, 3)), ("G", (0, 1)), ("H", (1, 2, 3)),
+    ),
+)
+
+HUMANOID = RobotSpec(
+    name="humanoid",
+    gymnasium_id="Humanoid-v5",
+    xml_file="humanoid.xml",
+    frame_skip=5,
+    qpos_skip=2,
+    qvel_clip=None,
+    forward_reward_weight=1.25,
+    ctrl_cost_weight=0.1,
+    healthy_reward=5.0,
+    contact_cost_weight=5e-7,
+    contact_force_range=(-math.inf, math.inf),
+    contact_cost_range=(-math.inf, 10.0),
+    forward_body=None,
+    forward_mass_center=True,
+    obs_data_fields=(("cinert", 1), ("cvel", 1), ("qfrc_actuator", 6), ("cfrc_ext", 1)),
+    action_bound=0.4,
+    health=AntHealth(z_range=(1.0, 2.0), closed=False, require_finite=False),
+    reset_noise=ResetNoise(scale=1e-2, qvel_distribution="uniform"),
+    adversary_strength=0.06,
+    mass_range=(0.7, 1.3),
+    friction_range=(0.7, 1.3),
+    friction_ranges=(),
+    # geom order: 0 floor, 1 torso1, 2 head, 3 uwaist, 4 lwaist, 5 butt, 6 right_thigh1, 7 right_shin1,
+    # 8 right_foot, 9 left_thigh1, 10 left_shin1, 11 left_foot, 12 right_uarm1, 13 right_larm, 14 right_hand,
+    # 15 left_uarm1, 16 left_larm, 17 left_hand
+    holdouts=(
+        ("A", (0, 1, 2)), ("B", (1, 8, 11)), ("C", (6, 7, 8)), ("D", (9, 10, 11)),
+        ("E", (3, 4, 5)), ("F", (8, 10, 14)), ("G", (7, 11, 17)), ("H", (12, 13, 15)),
+    ),
+)
+
+ROBOTS: dict[str, RobotSpec] = {robot.name: robot for robot in (HOPPER, HALFCHEETAH, ANT, WALKER2D, SWIMMER,
+                                                                  HUMANOID)}
 
 
 def get_robot(name: str | RobotSpec) -> RobotSpec:

@@ -363,6 +363,9 @@ def plan_hparam_trials(study: StudySpec) -> list[RunSpec]:
     validation grid only: `hparams/<environment>/<method>/lambda<l>_lr<r>/seed0`."""
     trials = []
     for environment in map(parse_environment, study.environments):
+        if environment.robot not in HPARAM_GRIDS:
+            raise UserError(f"the paper gives no hyper-parameter search grid for {environment.robot} (REFERENCE 2: "
+                            f"{', '.join(HPARAM_GRIDS)}); leave it out of --select-hparams")
         lambdas, learning_rates = HPARAM_GRIDS[environment.robot]
         for method in map(parse_method, study.methods):
             base = _config(study, environment, method, HPARAM_TRIAL_SEED)

@@ -5,7 +5,7 @@ import os
 import jax
 
 # A rollout step is a compiled call of ~100 us of work; JAX's asynchronous CPU dispatch hands each call to another
-# thread and back, which cost more than the work itself (a step 1.5-3x slower, benchmarks/act_step.py). Run
+# thread and back, which cost more than the work itself (a step 1.3-1.8x slower, benchmarks/act_step.py). Run
 # compiled calls on the calling thread; they still release the GIL, so two learners' updates run at once.
 jax.config.update("jax_cpu_enable_async_dispatch", False)
 

@@ -2,7 +2,8 @@
 
 One step (REFERENCE 1, 4):
 
-1. the agent's action `[N, A]` is clipped to [-1, 1] and the adversary's `[N, A]` to [-eps, eps]; the physics
+1. the agent's action `[N, A]` is clipped to the robot's action bound, [-1, 1] (Humanoid: [-0.4, 0.4], its
+   ctrlrange), and the adversary's `[N, A]` to [-eps, eps]; the physics
    receives their **sum**, unclipped (MuJoCo clamps ctrl to the actuators' ctrlrange itself);
 2. every env advances `frame_skip` substeps in C (`rap.sim.physics`);
 3. observation, reward (control cost on the unclipped sum) and termination are computed in numpy over the batch,
@@ -70,7 +71,7 @@ class RobotBatch:
     """N envs of one robot stepped together.
 
     Args:
-        robot: a robot name (`hopper`, `halfcheetah`, `ant`) or a `RobotSpec`.
+        robot: a robot name (`hopper`, `halfcheetah`, `ant`, `walker2d`, `swimmer`, `humanoid`) or a `RobotSpec`.
         num_envs: N.
         dynamics: one `DynamicsSetting` or sampler for all envs, or a sequence of N (one per env). A sampler is
             drawn from at every reset of an env; a fixed setting is applied once.
@@ -109,10 +110,15 @@ class RobotBatch:
         self.dt = model.opt.timestep * self.robot.frame_skip
         self._forward_body = (None if self.robot.forward_body is None
                               else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.robot.forward_body))
+        # MjData arrays beyond qpos/qvel: the observation's (Humanoid), and xipos for a centre-of-mass forward term
+        fields = tuple(name for name, _ in self.robot.obs_data_fields)
+        fields += ("xipos",) if self.robot.forward_mass_center else ()
         self.physics = make_physics(model, self.num_envs, num_threads or default_num_threads(), backend=backend,
                                     needs_contact_forces=self.robot.uses_contact_forces,
-                                    track_body=self._forward_body)
-        self.gym_obs_dim = self.nq - self.robot.qpos_skip + self.nv
+                                    track_body=self._forward_body, fields=fields)
+        data = mujoco.MjData(model)
+        extra_obs = sum(getattr(data, name)[first:].size for name, first in self.robot.obs_data_fields)
+        self.gym_obs_dim = self.nq - self.robot.qpos_skip + self.nv + extra_obs
         self.obs_dim = self.gym_obs_dim + (self.action_dim if self.observe_previous_action else 0)
 
         self._resolved: dict[DynamicsSetting, tuple[np.ndarray, np.ndarray]] = {}
@@ -122,6 +128,8 @@ class RobotBatch:
                 self._resolve(sampler.setting)
         self.settings: list[DynamicsSetting] = [FixedDynamics().setting] * self.num_envs
         self._rng = np.random.default_rng(seed)
+        # every env's current body masses, for a centre-of-mass forward term (Humanoid-v5 uses the changed ones)
+        self._body_mass = np.tile(self.nominal.body_mass, (self.num_envs, 1))
         self._prev_action = np.zeros((self.num_envs, self.action_dim))
         self._forward_position = np.zeros(self.num_envs)
         self._episode_return = np.zeros(self.num_envs)
@@ -154,7 +162,9 @@ class RobotBatch:
             return
         env_ids = np.fromiter(chosen, dtype=np.int64)
         resolved = [self._resolve(chosen[i]) for i in env_ids]
-        self.physics.set_dynamics(env_ids, np.stack([r[0] for r in resolved]), np.stack([r[1] for r in resolved]))
+        masses = np.stack([r[1] for r in resolved])
+        self.physics.set_dynamics(env_ids, np.stack([r[0] for r in resolved]), masses)
+        self._body_mass[env_ids] = masses
         for i in env_ids:
             self.settings[i] = chosen[i]
 
@@ -193,17 +203,24 @@ class RobotBatch:
 
     # --------------------------------------------------------------------------------------------- observing
     def _read_forward_position(self) -> np.ndarray:
-        """`[N]` the coordinate whose change is forward progress: qpos[0], or the forward body's xpos x."""
+        """`[N]` the coordinate whose change is forward progress: qpos[0], the forward body's xpos x, or the x of
+        the centre of mass (Humanoid-v5's `mass_center`: sum of body_mass * xipos over sum of body_mass)."""
+        if self.robot.forward_mass_center:
+            mass = self._body_mass
+            return np.sum(mass * self.physics.field("xipos")[:, :, 0], axis=1) / np.sum(mass, axis=1)
         if self._forward_body is None:
             return self.physics.qpos[:, 0].copy()
         return self.physics.body_xpos()[:, 0].copy()
 
     def observe(self) -> np.ndarray:
-        """`[N, obs_dim]`: qpos without the skipped entries, qvel (clipped for Hopper), previous action."""
+        """`[N, obs_dim]`: qpos without the skipped entries, qvel (clipped for Hopper and Walker2d), the robot's
+        further MjData arrays (Humanoid), previous action."""
         qvel = self.physics.qvel
         if self.robot.qvel_clip is not None:
             qvel = np.clip(qvel, -self.robot.qvel_clip, self.robot.qvel_clip)
         parts = [self.physics.qpos[:, self.robot.qpos_skip:], qvel]
+        for name, first in self.robot.obs_data_fields:
+            parts.append(self.physics.field(name)[:, first:].reshape(self.num_envs, -1))
         if self.observe_previous_action:
             parts.append(self._prev_action)
         return np.concatenate(parts, axis=1)
@@ -213,25 +230,33 @@ class RobotBatch:
         qpos, qvel = self.physics.qpos, self.physics.qvel
         health = self.robot.health
         if isinstance(health, HopperHealth):
+            z, angle = qpos[:, 1], qpos[:, 2]
+            healthy = ((health.z_range[0] < z) & (z < health.z_range[1])
+                       & (health.angle_range[0] < angle) & (angle < health.angle_range[1]))
+            if health.state_range is None:  # Walker2d-v5
+                return healthy
             lo, hi = health.state_range
             state_ok = (np.all((lo < qpos[:, 2:]) & (qpos[:, 2:] < hi), axis=1)
                         & np.all((lo < qvel) & (qvel < hi), axis=1))
-            z, angle = qpos[:, 1], qpos[:, 2]
-            return (state_ok & (health.z_range[0] < z) & (z < health.z_range[1])
-                    & (health.angle_range[0] < angle) & (angle < health.angle_range[1]))
+            return state_ok & healthy
         if isinstance(health, AntHealth):
-            finite = np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
             z = qpos[:, 2]
-            return finite & (health.z_range[0] <= z) & (z <= health.z_range[1])
+            lo, hi = health.z_range
+            healthy = (lo <= z) & (z <= hi) if health.closed else (lo < z) & (z < hi)
+            if health.require_finite:
+                healthy = np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1) & healthy
+            return healthy
         return np.ones(self.num_envs, dtype=bool)
 
     # --------------------------------------------------------------------------------------------------- step
     def compose_action(self, agent_action: np.ndarray, adversary_action: np.ndarray | None) -> np.ndarray:
-        """REFERENCE 1: clip(agent, -1, 1) + clip(adversary, -eps, eps), not clipped again: `[N, A]`."""
+        """REFERENCE 1: clip(agent, -b, b) + clip(adversary, -eps, eps), not clipped again: `[N, A]`; b is the
+        robot's action bound (1, Humanoid 0.4)."""
         agent_action = np.asarray(agent_action, dtype=np.float64)
         if agent_action.shape != (self.num_envs, self.action_dim):
             raise ValueError(f"agent actions must be [{self.num_envs}, {self.action_dim}], got {agent_action.shape}")
-        action = np.clip(agent_action, -1.0, 1.0)
+        bound = self.robot.action_bound
+        action = np.clip(agent_action, -bound, bound)
         if adversary_action is not None:
             adversary_action = np.asarray(adversary_action, dtype=np.float64)
             if adversary_action.shape != action.shape:
@@ -289,7 +314,10 @@ class RobotBatch:
         if robot.uses_contact_forces:
             lo, hi = robot.contact_force_range
             contact = np.clip(self.physics.cfrc_ext(), lo, hi)
-            reward = reward - robot.contact_cost_weight * np.sum(contact**2, axis=(1, 2))
+            contact_cost = robot.contact_cost_weight * np.sum(contact**2, axis=(1, 2))
+            if robot.contact_cost_range != (-np.inf, np.inf):  # Humanoid-v5 clips the whole cost
+                contact_cost = np.clip(contact_cost, *robot.contact_cost_range)
+            reward = reward - contact_cost
         reward = np.where(stepped, reward, 0.0)
 
         self._prev_action = np.where(stepped[:, None], action, self._prev_action)

@@ -39,7 +39,8 @@ Adversary = Callable[[np.ndarray], np.ndarray]
 
 def _spaces(sim: RobotBatch) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     observation = gym.spaces.Box(-np.inf, np.inf, shape=(sim.obs_dim,), dtype=np.float64)
-    action = gym.spaces.Box(-1.0, 1.0, shape=(sim.action_dim,), dtype=np.float32)
+    bound = sim.robot.action_bound  # Gymnasium's own action space: the actuators' ctrlrange
+    action = gym.spaces.Box(-bound, bound, shape=(sim.action_dim,), dtype=np.float32)
     return observation, action
 
 

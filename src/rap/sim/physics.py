@@ -9,7 +9,9 @@ Two backends share one small interface, because no single MuJoCo entry point is 
 - `ThreadedPhysics` keeps one `MjModel`/`MjData` per env and steps them from a thread pool with
   `mujoco.mj_step` (which releases the GIL), followed by `mj_rnePostConstraint`. Gymnasium's Ant-v5 reward reads
   `cfrc_ext` computed by that call after the step, which `mujoco.batch` does not compute; so robots whose reward
-  uses contact forces (Ant) run here. It is also the reference the batch backend is tested against.
+  uses contact forces (Ant) run here. It can also copy further MjData arrays after each step (`fields`:
+  Humanoid-v5's observation reads cinert, cvel, qfrc_actuator and cfrc_ext, its reward xipos). It is also the
+  reference the batch backend is tested against.
 
 Arrays named `qpos`, `qvel` are `[N, nq]`, `[N, nv]` float64 and always describe the current state.
 """
@@ -84,17 +86,24 @@ class BatchPhysics:
     def cfrc_ext(self) -> np.ndarray:
         raise NotImplementedError("BatchPhysics does not compute cfrc_ext; use ThreadedPhysics")
 
+    def field(self, name: str) -> np.ndarray:
+        raise NotImplementedError("BatchPhysics copies no further MjData arrays; use ThreadedPhysics")
+
     def close(self) -> None:
         self._batch = None
 
 
 class ThreadedPhysics:
-    """N `MjModel`/`MjData` pairs stepped by `mj_step` + `mj_rnePostConstraint` on a thread pool."""
+    """N `MjModel`/`MjData` pairs stepped by `mj_step` + `mj_rnePostConstraint` on a thread pool.
+
+    `fields` names further MjData arrays (`cinert`, `xipos`, ...) copied into `[N, *shape]` arrays after every
+    step and state change; `field(name)` returns them.
+    """
 
     needs_post_constraint = True
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, num_threads: int, track_body: int | None = None,
-                 post_constraint: bool = True):
+                 post_constraint: bool = True, fields: tuple[str, ...] = ()):
         self.model = model
         self.num_envs = num_envs
         self._models = [copy.copy(model) for _ in range(num_envs)]
@@ -105,6 +114,8 @@ class ThreadedPhysics:
         self.qvel = np.zeros((num_envs, model.nv))
         self._xpos = np.zeros((num_envs, 3))
         self._cfrc_ext = np.zeros((num_envs, model.nbody, 6))
+        self._fields = {name: np.zeros((num_envs, *getattr(self._datas[0], name).shape))
+                        for name in dict.fromkeys(fields)}
         # contiguous chunks, one per thread; the calling thread runs the first
         num_threads = max(1, min(num_threads, num_envs))
         bounds = np.linspace(0, num_envs, num_threads + 1).astype(int)
@@ -121,6 +132,8 @@ class ThreadedPhysics:
         self._xpos[i] = d.xpos[self._track_body]
         if self._post_constraint:
             self._cfrc_ext[i] = d.cfrc_ext
+        for name, array in self._fields.items():
+            array[i] = getattr(d, name)
 
     def _step_chunk(self, envs: range | np.ndarray, ctrl: np.ndarray, nstep: int) -> None:
         for i in envs:
@@ -155,13 +168,13 @@ class ThreadedPhysics:
         self.set_state(ids, qpos, qvel)
 
     def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Gymnasium's `MujocoEnv.set_state`: write qpos/qvel, then `mj_forward`, which leaves cfrc_ext as it was
+        (zeros after `reset`'s mj_resetData), as Humanoid-v5's first observation has it."""
         for k, i in enumerate(ids):
             m, d = self._models[i], self._datas[i]
             d.qpos[:] = qpos[k]
             d.qvel[:] = qvel[k]
             mujoco.mj_forward(m, d)
-            if self._post_constraint:
-                mujoco.mj_rnePostConstraint(m, d)
             self._read(i)
 
     def set_dynamics(self, ids: np.ndarray, geom_friction: np.ndarray, body_mass: np.ndarray) -> None:
@@ -181,6 +194,10 @@ class ThreadedPhysics:
         """`[N, nbody, 6]` external contact forces after the last step (as Gymnasium v5 computes them)."""
         return self._cfrc_ext
 
+    def field(self, name: str) -> np.ndarray:
+        """`[N, *shape]` the MjData array `name` (one of `fields`) after the last step or state change."""
+        return self._fields[name]
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
@@ -191,15 +208,20 @@ BACKENDS = ("auto", "batch", "threads")
 
 
 def make_physics(model: mujoco.MjModel, num_envs: int, num_threads: int, *, backend: str,
-                 needs_contact_forces: bool, track_body: int | None):
-    """The backend called `backend`; "auto" takes the batch stepper unless the reward needs contact forces."""
+                 needs_contact_forces: bool, track_body: int | None, fields: tuple[str, ...] = ()):
+    """The backend called `backend`; "auto" takes the batch stepper unless the robot needs contact forces or
+    further MjData arrays (`fields`), which only the threaded backend provides."""
     if backend not in BACKENDS:
         raise UserError(f"unknown physics backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if backend == "auto":
-        backend = "threads" if needs_contact_forces else "batch"
+        backend = "threads" if needs_contact_forces or fields else "batch"
     if backend == "batch":
         if needs_contact_forces:
             raise UserError("this robot's reward reads contact forces (cfrc_ext) after the step, which "
                             "mujoco.batch does not compute; use backend='threads' or 'auto'")
+        if fields:
+            raise UserError(f"this robot reads MjData arrays ({', '.join(fields)}) that the batch backend does not "
+                            "copy; use backend='threads' or 'auto'")
         return BatchPhysics(model, num_envs, num_threads, track_body)
-    return ThreadedPhysics(model, num_envs, num_threads, track_body, post_constraint=needs_contact_forces)
+    return ThreadedPhysics(model, num_envs, num_threads, track_body, post_constraint=needs_contact_forces,
+                           fields=fields)

@@ -209,6 +209,10 @@ def _paper_ppo(robot: str, num_adversaries: int, domain_randomization: bool,
                friction_range: str | None) -> PPOConfig:
     cheetah = robot == "halfcheetah"
     table_key = f"halfcheetah/{friction_range or 'bad'}" if cheetah else robot
+    if table_key not in PAPER_LAMBDA_LR:
+        raise UserError(f"the paper ran no {robot} (its preset's GAE lambda and learning rate are the paper's "
+                        f"selection for {', '.join(sorted({k.split('/')[0] for k in PAPER_LAMBDA_LR}))}); "
+                        "use preset 'fast'")
     table = PAPER_LAMBDA_LR[table_key]
     key: int | str = DR if domain_randomization else num_adversaries
     if key not in table:

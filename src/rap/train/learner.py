@@ -39,8 +39,9 @@ def act_members(spec: PolicySpec, params: dict, obs_mean, obs_inv_std, obs, memb
     """Sample actions for raw observations ``obs`` ``[E, D]``, env e through member ``members[e]``.
 
     Every member runs on every env (``[P, E, ...]``) and each env keeps its member's row: for the paper's
-    population sizes (P <= 11) this is cheaper than gathering weights per env (measured: 320 us against 220 us
-    a step at P = 11, 32 envs), and it is exactly the per-member computation. ``obs_mean``, ``obs_inv_std``
+    population sizes (P <= 11) this is as cheap as gathering each env's weights or cheaper (32 envs: 119 against
+    192 us a step at P = 3, 215 against 210 at P = 11; benchmarks/act_step.py), and it is exactly the
+    per-member computation. ``obs_mean``, ``obs_inv_std``
     ``[P, D]`` are the members' filters. The same call gives the values of ``final_obs`` ``[E, D]`` under
     ``final_members`` ``[E]`` (the last observations of the episodes that ended at the previous step, for the
     truncation bootstrap), so a rollout step is one compiled call; when ``any_ended`` (a bool scalar) is False,

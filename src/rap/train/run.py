@@ -147,7 +147,7 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
     """`agent.onnx`, `adversary_<k>.onnx` and `policy.json` (the contract in docs/RUN_DIR.md)."""
     config = trainer.config
     robot = get_robot(config.robot)
-    trainer.agent.export(0, str(run_dir / "agent.onnx"), action_bound=1.0)
+    trainer.agent.export(0, str(run_dir / "agent.onnx"), action_bound=robot.action_bound)
     adversary_files = []
     for k in range(config.num_adversaries):
         name = f"adversary_{k}.onnx"
@@ -155,12 +155,15 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
         adversary_files.append(name)
     layout = [[f"qpos[{robot.qpos_skip}:]", trainer.sim.nq - robot.qpos_skip],
               ["qvel" + (f" (clipped to +-{robot.qvel_clip:g})" if robot.qvel_clip else ""), trainer.sim.nv]]
+    layout += [[f"{name}[{first}:]", trainer.sim.physics.field(name)[0, first:].size]
+               for name, first in robot.obs_data_fields]
     if config.observe_previous_action:
         layout.append(["previous perturbed action", trainer.action_dim])
     policy = {
         "format": POLICY_FORMAT, "robot": robot.name, "gymnasium_id": robot.gymnasium_id,
         "obs_dim": trainer.obs_dim, "action_dim": trainer.action_dim, "observation_layout": layout,
-        "observe_previous_action": config.observe_previous_action, "action_bound": 1.0, "agent": "agent.onnx",
+        "observe_previous_action": config.observe_previous_action, "action_bound": robot.action_bound,
+        "agent": "agent.onnx",
         "adversary_strength": config.resolved_adversary_strength, "adversaries": adversary_files,
         "method": config.method, "num_adversaries": config.num_adversaries,
         "domain_randomization": config.domain_randomization, "friction_range": config.friction_range,
