@@ -22,6 +22,7 @@ from rap.cli.main import cli
 from rap.experiments import (STUDIES, load_study, parse_environment, parse_method, parse_seeds, plan_hparam_trials,
                              plan_runs, select_hparams)
 from rap.train.run import read_metrics
+from process_helpers import wait_until_stopped
 
 TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
 TINY_TRAINING = {"num_envs": 4, "rollout_len": 16, "physics_threads": 1, "checkpoint_every": 1}
@@ -189,19 +190,6 @@ def test_a_failing_run_is_named_and_the_study_exits_1(local_study, tmp_path):
     assert lines[0].startswith("rap: error: 1 runs failed in ") and "re-run the same command" in lines[0]
     assert lines[1].startswith("runs/hopper/ppo/seed0: ") and "another config (seed differ)" in lines[1]
     assert "Error" not in lines[1], "a user error is named by its message, not its type"
-
-
-def wait_until_stopped(process: subprocess.Popen, timeout: float = 300) -> None:
-    """Block until `process` has stopped itself (the RAP_TEST_PAUSE_AFTER_ITERATION hook, docs/RUN_DIR.md)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        pid, status = os.waitpid(process.pid, os.WNOHANG | os.WUNTRACED)
-        if pid:
-            assert os.WIFSTOPPED(status), f"the process ended (status {status}) instead of pausing"
-            return
-        time.sleep(0.05)  # polling a state that, once reached, stays: no race
-    process.kill()
-    raise AssertionError("the process did not reach its pause point")
 
 
 def _free_port() -> int:

@@ -8,7 +8,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from rap.train.config import PAPER_LAMBDA_LR, config_from_dict, make_config
 from rap.train.loop import Trainer
 from rap.train.run import load_checkpoint, read_metrics, restore, start_run
 from rap.util.errors import UserError
+from process_helpers import wait_until_stopped
 
 TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
 TINY = dict(num_envs=4, rollout_len=16, physics_threads=1, checkpoint_every=2)
@@ -195,19 +195,6 @@ def rap_cli(*args, **kwargs):
 
 def tree_digest(path: Path) -> dict:
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(path.iterdir()) if p.is_file()}
-
-
-def wait_until_stopped(process: subprocess.Popen, timeout: float = 300) -> None:
-    """Block until `process` has stopped itself (the RAP_TEST_PAUSE_AFTER_ITERATION hook, docs/RUN_DIR.md)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        pid, status = os.waitpid(process.pid, os.WNOHANG | os.WUNTRACED)
-        if pid:
-            assert os.WIFSTOPPED(status), f"the process ended (status {status}) instead of pausing"
-            return
-        time.sleep(0.05)  # polling a state that, once reached, stays: no race
-    process.kill()
-    raise AssertionError("the process did not reach its pause point")
 
 
 @pytest.mark.slow

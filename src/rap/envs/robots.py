@@ -9,6 +9,7 @@ the paper made its own (REFERENCE 3, "Robots the paper did not run").  The simul
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -261,25 +262,14 @@ ANT = RobotSpec(
 # The robots below are not in the paper: their adversary strength, ranges and holdouts are the project's own
 # choice, made the way the paper made its own (REFERENCE 3, "Robots the paper did not run").
 
-WALKER2D = RobotSpec(
+# Walker2d is Hopper with a second leg: the same v5 constants, reward and strength, its own healthy ranges and
+# geoms (dataclasses.replace keeps the shared values in one place, HOPPER's).
+WALKER2D = dataclasses.replace(
+    HOPPER,
     name="walker2d",
     gymnasium_id="Walker2d-v5",
     xml_file="walker2d_v5.xml",
-    frame_skip=4,
-    qpos_skip=1,
-    qvel_clip=10.0,
-    forward_reward_weight=1.0,
-    ctrl_cost_weight=1e-3,
-    healthy_reward=1.0,
-    contact_cost_weight=0.0,
-    contact_force_range=(-1.0, 1.0),
-    forward_body=None,
     health=HopperHealth(z_range=(0.8, 2.0), angle_range=(-1.0, 1.0), state_range=None),
-    reset_noise=ResetNoise(scale=5e-3, qvel_distribution="uniform"),
-    adversary_strength=0.25,
-    mass_range=(0.7, 1.3),
-    friction_range=(0.7, 1.3),
-    friction_ranges=(),
     # geom order: 0 floor, 1 torso, 2 thigh, 3 leg, 4 foot (Hopper's five, in Hopper's order), 5 thigh_left,
     # 6 leg_left, 7 foot_left; A-D are Hopper's tests, E-H Hopper's with the right leg mirrored to the left
     holdouts=(
