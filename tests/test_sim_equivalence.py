@@ -46,7 +46,10 @@ def test_every_robot_is_compared():
 
 @pytest.mark.parametrize("robot_name,backend", ROBOTS_AND_BACKENDS)
 @pytest.mark.parametrize("setting_name", list(SETTINGS))
-def test_matches_gymnasium_step_for_step(robot_name, backend, setting_name):
+def test_matches_gymnasium_step_for_step(robot_name, backend, setting_name, tmp_path, monkeypatch):
+    # Gymnasium's own half_cheetah.xml makes MuJoCo warn (settotalmass) into MUJOCO_LOG.TXT in the working
+    # directory: keep that out of the repository
+    monkeypatch.chdir(tmp_path)
     robot = get_robot(robot_name)
     setting = SETTINGS[setting_name]
     num_envs, num_steps = 2, 600
