@@ -12,6 +12,9 @@ One step (REFERENCE 1, 4):
    their final observation is returned beside the first observation of the next episode, and each reset draws
    the env's next dynamics setting.
 
+Optional external forces (`force_bodies` of the batch, `forces` of a step: RARL's force adversaries, REFERENCE
+10) act on the named bodies through MuJoCo's `xfrc_applied` during step 2, for that agent step only.
+
 An optional `active` mask steps only some envs: the others keep their state exactly (physics, warm start,
 previous action, episode totals) and report reward 0, not terminated, not truncated. Evaluation runs one
 episode per env and stops stepping an env once its episode has ended, instead of spending physics on it.
@@ -83,13 +86,15 @@ class RobotBatch:
         autoreset: reset finished envs inside `step` (the batch's normal mode); False leaves them to `reset`,
             and until then they may only be left out of `step`'s `active` mask.
         backend: "auto", "batch" or "threads" (see `rap.sim.physics`).
+        force_bodies: names of the K bodies that `step`'s `forces` push (e.g. `("torso",)`); default none. An
+            unknown name is a UserError that lists the robot's bodies.
     """
 
     def __init__(self, robot: str | RobotSpec, num_envs: int, *,
                  dynamics: DynamicsSetting | DynamicsSampler | Sequence | None = None,
                  adversary_strength: float | None = None, observe_previous_action: bool = True,
                  max_episode_steps: int | None = None, num_threads: int | None = None, seed: int | None = None,
-                 autoreset: bool = True, backend: str = "auto"):
+                 autoreset: bool = True, backend: str = "auto", force_bodies: Sequence[str] = ()):
         self.robot = get_robot(robot)
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise UserError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -110,6 +115,7 @@ class RobotBatch:
         self.dt = model.opt.timestep * self.robot.frame_skip
         self._forward_body = (None if self.robot.forward_body is None
                               else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.robot.forward_body))
+        self.force_bodies, self._force_body_ids = self._resolve_force_bodies(model, force_bodies)
         # MjData arrays beyond qpos/qvel: the observation's (Humanoid), and xipos for a centre-of-mass forward term
         fields = tuple(name for name, _ in self.robot.obs_data_fields)
         fields += ("xipos",) if self.robot.forward_mass_center else ()
@@ -136,6 +142,21 @@ class RobotBatch:
         self._episode_length = np.zeros(self.num_envs, dtype=np.int64)
         # False before the first reset, and (autoreset=False) from an episode's end until the next reset
         self._episode_running = np.zeros(self.num_envs, dtype=bool)
+
+    def _resolve_force_bodies(self, model: mujoco.MjModel, names: Sequence[str]) -> tuple[tuple[str, ...], np.ndarray]:
+        """The names of `force_bodies` as a tuple and their body ids `[K]`; UserError on an unknown or repeated
+        name (the world body cannot be pushed)."""
+        names = (names,) if isinstance(names, str) else tuple(names)
+        bodies = [model.body(i).name for i in range(1, model.nbody) if model.body(i).name]
+        ids = []
+        for name in names:
+            if not isinstance(name, str) or name not in bodies:
+                raise UserError(f"unknown force body {name!r} for {self.robot.name}; its bodies are "
+                                f"{', '.join(bodies)}")
+            ids.append(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name))
+        if len(set(names)) != len(names):
+            raise UserError(f"force_bodies names a body twice: {', '.join(names)}")
+        return names, np.array(ids, dtype=np.int64)
 
     # ----------------------------------------------------------------------------------------------- dynamics
     def _resolve(self, setting: DynamicsSetting) -> tuple[np.ndarray, np.ndarray]:
@@ -281,8 +302,24 @@ class RobotBatch:
                                "with autoreset=False leave finished envs out of `active`")
         return mask
 
+    def _check_forces(self, forces: np.ndarray | None) -> np.ndarray | None:
+        """`forces` as float64 `[N, K, 6]`, or None; ValueError on another shape or a non-finite value."""
+        if forces is None:
+            return None
+        if not len(self.force_bodies):
+            raise ValueError("forces given, but this batch has no force_bodies; pass RobotBatch(..., "
+                             "force_bodies=(...)) to name the bodies they push")
+        forces = np.asarray(forces, dtype=np.float64)
+        shape = (self.num_envs, len(self.force_bodies), 6)
+        if forces.shape != shape:
+            raise ValueError(f"forces must be [{shape[0]}, {shape[1]}, 6] (envs, force_bodies "
+                             f"{', '.join(self.force_bodies)}, force xyz + torque xyz), got {forces.shape}")
+        if not np.isfinite(forces).all():
+            raise ValueError("forces must be finite")
+        return forces
+
     def step(self, agent_action: np.ndarray, adversary_action: np.ndarray | None = None,
-             active: np.ndarray | None = None) -> BatchStep:
+             active: np.ndarray | None = None, forces: np.ndarray | None = None) -> BatchStep:
         """Advance the envs by one agent step; see the module docstring for the order of things.
 
         Args:
@@ -290,15 +327,24 @@ class RobotBatch:
             adversary_action: `[N, A]` or None for no adversary; rows of inactive envs are ignored.
             active: `[N]` bool, the envs to step (default all). Inactive envs keep their state bit for bit, get
                 reward 0 and terminated = truncated = False, and their `obs` row repeats their current one.
+            forces: `[N, K, 6]` external force (xyz) and torque (xyz) in the world frame on each of the K
+                `force_bodies`, as rows of MuJoCo's `xfrc_applied`, or None for none. They act for this step's
+                `frame_skip` substeps only (also in the contact forces `cfrc_ext` that Ant's contact cost and
+                Humanoid's observation read after the step, as in a Gymnasium env with `xfrc_applied` set) and
+                are cleared after it, so they neither reach the next step nor an env reset at this step's end.
+                Not clipped here: a force adversary's bound (RRLS: +-3) is the caller's. Rows of inactive envs
+                are ignored.
         """
         stepped = self._active_mask(active)
         action = self.compose_action(agent_action, adversary_action)
+        forces = self._check_forces(forces)
         robot = self.robot
+        push = {} if forces is None else {"forces": forces, "bodies": self._force_body_ids}
 
         if active is None:
-            self.physics.step(action, robot.frame_skip)
+            self.physics.step(action, robot.frame_skip, **push)
         elif stepped.any():
-            self.physics.step(action, robot.frame_skip, np.flatnonzero(stepped))
+            self.physics.step(action, robot.frame_skip, np.flatnonzero(stepped), **push)
 
         forward_position = self._read_forward_position()
         forward_velocity = (forward_position - self._forward_position) / self.dt

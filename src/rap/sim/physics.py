@@ -14,6 +14,12 @@ Two backends share one small interface, because no single MuJoCo entry point is 
   reference the batch backend is tested against.
 
 Arrays named `qpos`, `qvel` are `[N, nq]`, `[N, nv]` float64 and always describe the current state.
+
+Both backends' `step` take optional external forces, `forces` `[N, K, 6]` on the bodies `bodies` `[K]` (rows of
+MjData's `xfrc_applied`: force xyz, torque xyz, world frame). They are in `xfrc_applied` for every substep of
+that call (and, on the threaded backend, for the `mj_rnePostConstraint` after it, as in a Gymnasium env whose
+`xfrc_applied` is set before its step) and are zeroed when the call returns, so a later step, or a reset, never
+sees them. Without `forces`, `xfrc_applied` is never touched.
 """
 
 from __future__ import annotations
@@ -44,20 +50,37 @@ class BatchPhysics:
         self._ctrl = self._batch.bind("ctrl")
         self._xpos = self._batch.bind("xpos") if track_body is not None else None
         self._track_body = track_body
+        self._xfrc = None  # the state rows' xfrc_applied `[N, nbody, 6]`, bound at the first step with forces
         # per-simulation copies of the two fields dynamics settings change (DESIGN decision 4)
         self._geom_friction = self._batch.expand("geom_friction")
         self._body_mass = self._batch.expand("body_mass")
         self._batch.reset()
 
-    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None) -> None:
+    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None, forces: np.ndarray | None = None,
+             bodies: np.ndarray | None = None) -> None:
         """Apply `ctrl` `[N, nu]` (MuJoCo clamps it to ctrlrange) and advance by `nstep` substeps the envs `ids`
-        (`[n]` int, default all); the others, their ctrl and their warm start are left untouched."""
-        if ids is None:
-            self._ctrl[:] = ctrl
-            self._batch.step(nstep=nstep)
-            return
-        self._ctrl[ids] = ctrl[ids]
-        self._batch.step(ids=ids, nstep=nstep)
+        (`[n]` int, default all); the others, their ctrl and their warm start are left untouched.
+
+        `forces` `[N, K, 6]` on the bodies `bodies` `[K]` are written into the stepped envs' state rows
+        (`xfrc_applied` is part of mjSTATE_INTEGRATION, so the batch loads it into every substep) and zeroed after.
+        """
+        if forces is not None:
+            if self._xfrc is None:
+                self._xfrc = self._batch.bind("xfrc_applied")
+            if ids is None:
+                self._xfrc[:, bodies] = forces
+            else:
+                self._xfrc[np.ix_(ids, bodies)] = forces[ids]
+        try:
+            if ids is None:
+                self._ctrl[:] = ctrl
+                self._batch.step(nstep=nstep)
+            else:
+                self._ctrl[ids] = ctrl[ids]
+                self._batch.step(ids=ids, nstep=nstep)
+        finally:
+            if forces is not None:
+                self._xfrc[:, bodies] = 0.0
 
     def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """`mj_resetData`, then set `qpos` `[n, nq]`, `qvel` `[n, nv]` and run `mj_forward` (Gymnasium's reset)."""
@@ -135,18 +158,29 @@ class ThreadedPhysics:
         for name, array in self._fields.items():
             array[i] = getattr(d, name)
 
-    def _step_chunk(self, envs: range | np.ndarray, ctrl: np.ndarray, nstep: int) -> None:
+    def _step_chunk(self, envs: range | np.ndarray, ctrl: np.ndarray, nstep: int, forces: np.ndarray | None,
+                    bodies: np.ndarray | None) -> None:
         for i in envs:
             m, d = self._models[i], self._datas[i]
             d.ctrl[:] = ctrl[i]
-            mujoco.mj_step(m, d, nstep)
-            if self._post_constraint:
-                # Gymnasium v5 computes cfrc_ext (Ant's contact cost) with this call after every step
-                mujoco.mj_rnePostConstraint(m, d)
+            if forces is not None:
+                d.xfrc_applied[bodies] = forces[i]
+            try:
+                mujoco.mj_step(m, d, nstep)
+                if self._post_constraint:
+                    # Gymnasium v5 computes cfrc_ext (Ant's contact cost) with this call after every step; it
+                    # counts xfrc_applied too, as it does in a Gymnasium env whose xfrc_applied is set
+                    mujoco.mj_rnePostConstraint(m, d)
+            finally:
+                if forces is not None:
+                    d.xfrc_applied[bodies] = 0.0
             self._read(i)
 
-    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None) -> None:
-        """Apply `ctrl` `[N, nu]` and advance by `nstep` substeps the envs `ids` (`[n]` int, default all)."""
+    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None, forces: np.ndarray | None = None,
+             bodies: np.ndarray | None = None) -> None:
+        """Apply `ctrl` `[N, nu]` and advance by `nstep` substeps the envs `ids` (`[n]` int, default all).
+
+        `forces` `[N, K, 6]` go into each stepped env's `data.xfrc_applied[bodies]` for the step, zeroed after."""
         if ids is None:
             chunks = self._chunks
         else:
@@ -155,10 +189,10 @@ class ThreadedPhysics:
             if not chunks:
                 return
         if len(chunks) == 1:  # always so without a pool: one thread, one chunk
-            self._step_chunk(chunks[0], ctrl, nstep)
+            self._step_chunk(chunks[0], ctrl, nstep, forces, bodies)
             return
-        futures = [self._pool.submit(self._step_chunk, c, ctrl, nstep) for c in chunks[1:]]
-        self._step_chunk(chunks[0], ctrl, nstep)
+        futures = [self._pool.submit(self._step_chunk, c, ctrl, nstep, forces, bodies) for c in chunks[1:]]
+        self._step_chunk(chunks[0], ctrl, nstep, forces, bodies)
         for f in futures:
             f.result()
 
