@@ -115,14 +115,18 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
 @click.option("--checkpoint-every", type=int, default=None, help="iterations between checkpoints")
 @click.option("--no-bootstrap-truncation", is_flag=True,
               help="treat the time limit as terminal, as the released code did")
+@click.option("--sampling", type=click.Choice(["uniform", "worst-k"]), default="uniform", show_default=True,
+              help="each episode's adversary: uniform over the population (the paper), or worst-k (mostly the K "
+                   "members the agent does worst against, with a uniform floor; docs: rap/train/sampling.py)")
+@click.option("--worst-k", type=int, default=None, metavar="K", help="with --sampling worst-k: how many members")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               help="continue the run in this directory from its last checkpoint (with its own config; only "
                    "--total-steps and --quiet may go with it)")
 @quiet_option()
 @click.pass_context
 def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
-          num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation, resume_dir,
-          quiet) -> None:
+          num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation, sampling, worst_k,
+          resume_dir, quiet) -> None:
     """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies."""
     from rap.train.config import make_config
     from rap.train.run import finished_env_steps, resume_run, start_run
@@ -150,6 +154,8 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
                      if value is not None}
         if no_bootstrap_truncation:
             overrides["bootstrap_truncation"] = False
+        if sampling != "uniform" or worst_k is not None:
+            overrides.update(sampling=sampling, worst_k=worst_k)
         config = make_config(robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed,
                              preset=preset, domain_randomization=domain_randomization,
                              friction_range=friction_range, **overrides)

@@ -125,6 +125,9 @@ class TrainConfig:
     physics_threads: int = 2
     checkpoint_every: int = 10
     return_window: int = 20
+    sampling: str = "uniform"  # the population schedule (rap.train.sampling): uniform or worst-k
+    worst_k: int | None = None  # with worst-k: how many of the hardest members the agent meets
+    sampling_floor: float = 0.2  # with worst-k: the probability that an episode draws uniformly from all members
 
     def __post_init__(self) -> None:
         get_robot(self.robot)
@@ -152,6 +155,20 @@ class TrainConfig:
         for ok, message in checks:
             if not ok:
                 raise UserError(message)
+        if self.sampling not in ("uniform", "worst-k"):
+            raise UserError(f"unknown sampling {self.sampling!r}; choose uniform or worst-k")
+        if self.sampling == "worst-k":
+            if self.num_adversaries < 1:
+                raise UserError("worst-k sampling ranks adversaries: give --num-adversaries >= 1")
+            if isinstance(self.worst_k, bool) or not isinstance(self.worst_k, numbers.Integral) or \
+                    not 1 <= self.worst_k <= self.num_adversaries:
+                raise UserError(f"--worst-k must be an integer from 1 to the number of adversaries "
+                                f"({self.num_adversaries}), got {self.worst_k!r}")
+            if not 0 < self.sampling_floor <= 1:
+                raise UserError(f"sampling_floor must be in (0, 1] so that every member keeps learning, got "
+                                f"{self.sampling_floor}")
+        elif self.worst_k is not None:
+            raise UserError("--worst-k goes with --sampling worst-k")
         if self.domain_randomization and self.num_adversaries:
             raise UserError("domain randomization is a baseline without adversaries: use "
                             "--num-adversaries 0 with --domain-randomization")

@@ -35,6 +35,7 @@ from rap.ppo import PPOBatch, compute_gae
 from rap.sim.batched import RobotBatch
 from rap.train.config import TrainConfig
 from rap.train.learner import ActStep, Learner, act_members, pack_steps, unpack_steps
+from rap.train.sampling import AdversarySampler
 from rap.util.errors import UserError
 
 __all__ = ["Rollout", "Trainer", "rollout_step"]
@@ -154,6 +155,9 @@ class Trainer:
                                     seed=config.seed + 1000) if config.num_adversaries else None)
         self.reward_scaler = RewardScaler(config.num_envs, config.agent.gamma) if config.normalize_rewards else None
         self.rng = np.random.default_rng(config.seed + 2000)
+        # which adversary each new episode runs (rap.train.sampling: the paper's uniform draw, or worst-k)
+        self.sampler = AdversarySampler(config.num_adversaries, config.sampling, config.worst_k,
+                                        config.sampling_floor)
         self.key = jax.random.PRNGKey(config.seed + 3000)  # the rollout's action noise
         # the agent's and the population's updates are compiled calls that release the GIL: they run at once
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="rap-update")
@@ -180,7 +184,7 @@ class Trainer:
             self.reward_scaler.discounted[:] = 0.0
 
     def _draw_adversaries(self, count: int) -> np.ndarray:
-        return self.rng.integers(max(self.config.num_adversaries, 1), size=count).astype(np.int32)
+        return self.sampler.draw(self.rng, count)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
@@ -246,6 +250,7 @@ class Trainer:
                 self.recent_returns.extend(result.episode_return[finished].tolist())
                 self.recent_lengths.extend(result.episode_length[finished].tolist())
                 self.episodes_finished += len(finished)
+                self.sampler.observe(self.adversary_of_env[finished], result.episode_return[finished])
                 self.adversary_of_env[finished] = self._draw_adversaries(len(finished))
             self.obs = result.obs
         return (rollouts.get("agent"), rollouts.get("adversaries"), rewards, terminated, truncated,
@@ -310,6 +315,8 @@ class Trainer:
             for name in ("policy_loss", "value_loss", "approx_kl"):
                 values = np.asarray(adversary_stats[name], dtype=np.float64)
                 row[f"adversary_{name}"] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+        if c.sampling != "uniform":  # each member's share of this iteration's episodes and its return estimate
+            row.update(self.sampler.metrics())
         return row
 
     def _advantages(self, rollout: Rollout, rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,

@@ -69,6 +69,7 @@ def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
         arrays.update({f"reward_scaler/{name}": value
                        for name, value in trainer.reward_scaler.state_arrays().items()})
     arrays["rollout_key"] = np.asarray(trainer.key)
+    arrays.update({f"sampler/{name}": value for name, value in trainer.sampler.state_arrays().items()})
     meta = {
         "format": CHECKPOINT_FORMAT,
         "iteration": trainer.iteration,
@@ -127,6 +128,8 @@ def restore(trainer: Trainer, state: dict) -> list[dict]:
         if trainer.reward_scaler is not None:
             trainer.reward_scaler.load_state_arrays(_prefixed(state, "reward_scaler"))
         trainer.key = np.asarray(state["rollout_key"], dtype=np.uint32)
+        if "sampler/estimates" in state:
+            trainer.sampler.load_state_arrays(_prefixed(state, "sampler"))
         trainer.rng.bit_generator.state = meta["rng"]
     except (KeyError, ValueError) as error:
         raise UserError(f"the checkpoint does not fit this run's config ({error}); was config.json edited?") \
