@@ -74,3 +74,31 @@ def test_worst_k_from_the_command_line(tmp_path):
     assert result.returncode == 2 and "--worst-k must be an integer from 1 to the number of adversaries (3)" in \
         result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_a_study_names_a_worst_k_method_and_its_runs_carry_the_schedule():
+    from rap.experiments import parse_method, plan_runs
+    from rap.experiments.spec import StudySpec
+    from rap.report.data import method_label
+    from rap.util.names import method_sort_key
+
+    method = parse_method("rap-5-worst-2")
+    assert (method.name, method.num_adversaries, method.worst_k, method.dir_name) == ("rap-5-worst-2", 5, 2,
+                                                                                      "rap5worst2")
+    study = StudySpec(name="schedules", environments=("hopper",), methods=("rap-5", "rap-5-worst-2"), seeds=(0,),
+                      total_steps=64, suites=("nominal",), swap_methods=(), train_overrides=TINY)
+    runs = {run.method: run for run in plan_runs(study)}
+    assert runs["rap-5-worst-2"].config.sampling == "worst-k" and runs["rap-5-worst-2"].config.worst_k == 2
+    assert runs["rap-5"].config.sampling == "uniform" and runs["rap-5"].config.worst_k is None
+    assert method_label(runs["rap-5-worst-2"].config.to_dict()) == "rap-5-worst-2"
+    assert method_label(runs["rap-5"].config.to_dict()) == "rap-5"
+    assert sorted(["rap-5-worst-2", "rap-5", "ppo", "rap-3"], key=method_sort_key) == ["ppo", "rap-3", "rap-5",
+                                                                                          "rap-5-worst-2"]
+
+
+@pytest.mark.parametrize("name", ["rap-3-worst-4", "rap-3-worst-0", "ppo-worst-1", "adversary-worst-1"])
+def test_impossible_worst_k_methods_are_refused(name):
+    from rap.experiments import parse_method
+
+    with pytest.raises(UserError, match="worst"):
+        parse_method(name)

@@ -25,7 +25,8 @@ from rap.envs.robots import ROBOTS, get_robot
 from rap.eval.suites import DEFAULT_EPISODES, SUITES
 from rap.train.config import PRESETS, TrainConfig, make_config
 from rap.util.errors import UserError
-from rap.util.names import ADVERSARY, DR, PPO, method_dir_name, method_name, parse_method_name
+from rap.util.names import (ADVERSARY, DR, METHOD_FORMS, PPO, method_dir_name, method_name, parse_method_name,
+                            split_schedule)
 
 __all__ = [
     "DEFAULT_TOTAL_STEPS",
@@ -58,7 +59,7 @@ HPARAM_TRIAL_SEED = 0
 
 # fields of TrainConfig that the study itself sets for each run; a study file's train_overrides may set the rest
 STUDY_FIELDS = {"robot", "num_adversaries", "domain_randomization", "friction_range", "total_steps", "seed",
-                "preset"}
+                "preset", "sampling", "worst_k"}  # set by a study's methods, never by its train_overrides
 PPO_FIELDS = {"agent", "adversary"}
 
 
@@ -70,17 +71,28 @@ class Method:
     name: str
     num_adversaries: int
     domain_randomization: bool
+    worst_k: int | None = None  # rap-N-worst-K: the worst-k population schedule (rap.train.sampling)
 
     @property
     def dir_name(self) -> str:
-        """The run-directory component: `ppo`, `adversary`, `rap3`, `dr`."""
+        """The run-directory component: `ppo`, `adversary`, `rap3`, `rap5worst2`, `dr`."""
         return method_dir_name(self.name)
+
+    @property
+    def schedule(self) -> dict:
+        """The TrainConfig fields of the population schedule (none for the paper's uniform draw)."""
+        return {} if self.worst_k is None else {"sampling": "worst-k", "worst_k": self.worst_k}
 
 
 def parse_method(text: str) -> Method:
-    """`ppo`, `adversary`, `rap-N` (N >= 2) or `dr`; UserError naming the accepted forms otherwise."""
-    num_adversaries, domain_randomization = parse_method_name(text)
-    return Method(method_name(num_adversaries, domain_randomization), num_adversaries, domain_randomization)
+    """`ppo`, `adversary`, `rap-N` (N >= 2), `rap-N-worst-K` (1 <= K <= N) or `dr`; UserError naming the
+    accepted forms otherwise."""
+    base, worst_k = split_schedule(text)
+    num_adversaries, domain_randomization = parse_method_name(base)
+    if worst_k is not None and not (num_adversaries >= 2 and 1 <= worst_k <= num_adversaries):
+        raise UserError(f"method {text!r}: worst-K needs a population, {METHOD_FORMS}")
+    return Method(method_name(num_adversaries, domain_randomization, worst_k), num_adversaries,
+                  domain_randomization, worst_k)
 
 
 @dataclass(frozen=True)
@@ -317,7 +329,7 @@ class RunSpec:
 def _config(study: StudySpec, environment: Environment, method: Method, seed: int) -> TrainConfig:
     return make_config(environment.robot, num_adversaries=method.num_adversaries, total_steps=study.total_steps,
                        seed=seed, preset=study.preset, domain_randomization=method.domain_randomization,
-                       friction_range=environment.friction_range, **study.train_overrides)
+                       friction_range=environment.friction_range, **method.schedule, **study.train_overrides)
 
 
 def with_hparams(config: TrainConfig, gae_lambda: float, learning_rate: float) -> TrainConfig:

@@ -52,8 +52,9 @@ def published_for(published: dict, robot: str, friction_range: str | None) -> di
 
 
 def method_label(config: dict) -> str:
-    """`ppo`, `adversary`, `rap-N` or `dr`, from a run's config.json."""
-    return method_name(int(config.get("num_adversaries", 0)), bool(config.get("domain_randomization")))
+    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K` or `dr`, from a run's config.json."""
+    worst_k = config.get("worst_k") if config.get("sampling") == "worst-k" else None
+    return method_name(int(config.get("num_adversaries", 0)), bool(config.get("domain_randomization")), worst_k)
 
 
 def environment_label(config: dict) -> str:

@@ -13,6 +13,11 @@ Methods, as studies, tables and reports name them:
     >>> sorted(["rap-3", "dr", "adversary", "ppo", "rap-11"], key=method_sort_key)
     ['ppo', 'dr', 'adversary', 'rap-3', 'rap-11']
 
+A population schedule other than the paper's uniform draw is part of the name (`--sampling worst-k`):
+
+    >>> method_name(5, worst_k=2), split_schedule("rap-5-worst-2"), method_dir_name("rap-5-worst-2")
+    ('rap-5-worst-2', ('rap-5', 2), 'rap5worst2')
+
 A run's `config.json` and `policy.json` carry the family instead (`rap` without the population size):
 
     >>> method_family(3), method_family(0, domain_randomization=True)
@@ -44,6 +49,7 @@ __all__ = [
     "method_name",
     "method_sort_key",
     "parse_method_name",
+    "split_schedule",
 ]
 
 # ------------------------------------------------------------------------------------------------ methods
@@ -51,8 +57,10 @@ PPO = "ppo"  # no adversary
 ADVERSARY = "adversary"  # one adversary
 RAP = "rap"  # a population of n >= 2 adversaries: the family; a study's method is `rap-<n>`
 DR = "dr"  # domain randomization (no adversary)
-METHOD_FORMS = f"{PPO}, {ADVERSARY}, {RAP}-N (N >= 2 adversaries) or {DR}"
+METHOD_FORMS = (f"{PPO}, {ADVERSARY}, {RAP}-N (N >= 2 adversaries), {RAP}-N-worst-K (worst-k sampling, "
+                f"1 <= K <= N) or {DR}")
 _RAP_NAME = re.compile(rf"{RAP}-(\d+)")
+_WORST = re.compile(r"(.+)-worst-(\d+)")
 
 
 def method_family(num_adversaries: int, domain_randomization: bool = False) -> str:
@@ -62,10 +70,17 @@ def method_family(num_adversaries: int, domain_randomization: bool = False) -> s
     return {0: PPO, 1: ADVERSARY}.get(int(num_adversaries), RAP)
 
 
-def method_name(num_adversaries: int, domain_randomization: bool = False) -> str:
-    """`ppo`, `adversary`, `rap-N` or `dr`: the method as studies, tables and reports name it."""
+def method_name(num_adversaries: int, domain_randomization: bool = False, worst_k: int | None = None) -> str:
+    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K` or `dr`: the method as studies, tables and reports name it."""
     family = method_family(num_adversaries, domain_randomization)
-    return f"{RAP}-{int(num_adversaries)}" if family == RAP else family
+    name = f"{RAP}-{int(num_adversaries)}" if family == RAP else family
+    return name if worst_k is None else f"{name}-worst-{int(worst_k)}"
+
+
+def split_schedule(text: str) -> tuple[str, int | None]:
+    """(the method without its schedule, K) of `rap-N-worst-K`; (text, None) for the paper's uniform draw."""
+    match = _WORST.fullmatch(str(text))
+    return (match.group(1), int(match.group(2))) if match else (str(text), None)
 
 
 def parse_method_name(text: str) -> tuple[int, bool]:
@@ -88,16 +103,19 @@ def method_dir_name(name: str) -> str:
     return name.replace("-", "")
 
 
-def method_sort_key(name: str) -> tuple[int, int]:
-    """The paper's column order: PPO, DR, then by number of adversaries; unknown names last."""
-    if name == PPO:
-        return (0, 0)
-    if name == DR:
-        return (1, 0)
-    if name == ADVERSARY:
-        return (2, 1)
-    match = _RAP_NAME.fullmatch(name)
-    return (2, int(match.group(1))) if match else (3, 0)
+def method_sort_key(name: str) -> tuple[int, int, int]:
+    """The paper's column order: PPO, DR, then by number of adversaries (a worst-k schedule after the uniform
+    one); unknown names last."""
+    base, worst_k = split_schedule(name)
+    schedule = 0 if worst_k is None else worst_k
+    if base == PPO:
+        return (0, 0, schedule)
+    if base == DR:
+        return (1, 0, schedule)
+    if base == ADVERSARY:
+        return (2, 1, schedule)
+    match = _RAP_NAME.fullmatch(base)
+    return (2, int(match.group(1)), schedule) if match else (3, 0, 0)
 
 
 # ------------------------------------------------------------------------------------------- file formats
