@@ -27,6 +27,10 @@ from rap.util.progress import progress_bar
 __all__ = ["LearnerAdversary", "train_attacker"]
 
 
+# one compiled forward per policy shape, shared by every attacker (each seed's attacker has the same spec)
+_member_distribution = jax.jit(member_distribution, static_argnums=0)
+
+
 class LearnerAdversary:
     """Member `member` of a trained adversary population as an `ActionSource` (actions clipped to eps)."""
 
@@ -41,12 +45,12 @@ class LearnerAdversary:
         self.params = jax.tree_util.tree_map(lambda leaf: leaf[member], params)  # this member's weights
         mean, inv_std = learner.normalizer.affine()
         self.obs_mean, self.obs_inv_std = mean[member], inv_std[member]
-        self._distribution = jax.jit(lambda p, obs: member_distribution(self.spec, p, obs))
 
     def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Actions `[B, A]`: the clipped mean, or with `rng` a Gaussian sample (the simulator clips it to eps)."""
         normalized = (np.asarray(obs, dtype=np.float32) - self.obs_mean) * self.obs_inv_std
-        mean, log_std = (np.asarray(x, dtype=np.float64) for x in self._distribution(self.params, normalized))
+        mean, log_std = (np.asarray(x, dtype=np.float64)
+                         for x in _member_distribution(self.spec, self.params, normalized))
         if rng is None:
             return np.clip(mean, -self.bound, self.bound)
         return mean + np.exp(log_std) * rng.standard_normal(mean.shape)

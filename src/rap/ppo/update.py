@@ -18,7 +18,6 @@ iteration recompiles.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import partial
 from typing import NamedTuple
@@ -191,7 +190,6 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
     num_members = state.kl_coef.shape[0]
     num_samples = batch.obs.shape[0]
     size = hp.minibatch_size
-    max_steps = math.ceil(num_samples / size)  # the most steps an epoch can need (one member holding all)
     dtype = batch.log_probs.dtype
     optimizer = make_optimizer(hp)
     member_index = batch.member_index.astype(jnp.int32)
@@ -241,8 +239,7 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
         params, opt_state, totals, norm_total = carry
         # Phase 2: this epoch's member-major shuffled order; max_p K_p steps cover every member's minibatches.
         carry = (params, opt_state, totals, norm_total, orders[index])
-        params, opt_state, totals, norm_total, _ = jax.lax.fori_loop(0, jnp.minimum(num_parts.max(), max_steps),
-                                                                     minibatch_step, carry)
+        params, opt_state, totals, norm_total, _ = jax.lax.fori_loop(0, num_parts.max(), minibatch_step, carry)
         return params, opt_state, totals, norm_total
 
     zeros = (jnp.zeros((len(DIAGNOSTICS), num_members), dtype), jnp.zeros((num_members,), dtype))

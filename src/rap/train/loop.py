@@ -205,30 +205,31 @@ class Trainer:
         terminated = np.zeros((steps, num_envs), dtype=bool)
         truncated = np.zeros((steps, num_envs), dtype=bool)
         agent_members = np.zeros(num_envs, dtype=np.int32)
-        final_obs = self.obs.astype(np.float32)
-        final_members = {"agent": agent_members, "adversaries": self.adversary_of_env.copy()}
-        ended = np.zeros(num_envs, dtype=bool)  # episodes that ended at the previous step
         physics_seconds = 0.0
 
-        def act(obs: np.ndarray, members: dict) -> list[ActStep]:
-            self.key, packed = rollout_step(
-                specs, tuple((*inputs[i], members[name], final_members[name]) for i, (name, _) in enumerate(learning)),
-                obs.astype(np.float32), final_obs, np.bool_(ended.any()), self.key)
+        def act(final_obs: np.ndarray, final_adversaries: np.ndarray, ended: np.ndarray) -> list[ActStep]:
+            """Every learning learner acts on `self.obs` and values the final observations of the episodes that
+            `ended` at the previous step, under the members that ran them."""
+            members = {"agent": (agent_members, agent_members), "adversaries": (self.adversary_of_env,
+                                                                                final_adversaries)}
+            self.key, packed = rollout_step(specs, tuple((*inputs[i], *members[name]) for i, (name, _) in
+                                                         enumerate(learning)),
+                                            self.obs.astype(np.float32), final_obs, np.bool_(ended.any()), self.key)
             return unpack_steps(np.asarray(packed), self.obs_dim, self.action_dim, len(learning))
 
+        # step t's call also gives the values after step t - 1: of the next observation where the episode goes on,
+        # of the episode's final observation where it ended (the truncation bootstrap); a last call after the
+        # rollout gives the values after its last step
+        final_obs, final_adversaries = self.obs.astype(np.float32), self.adversary_of_env.copy()
+        ended = np.zeros(num_envs, dtype=bool)
         for t in range(steps + 1):
-            members = {"agent": agent_members, "adversaries": self.adversary_of_env}
-            acted = act(self.obs, members) if learning else []
-            if t > 0 and ended.any():
-                # where the episode ended at t - 1, the value after that step is that of its final observation
-                # (the truncation bootstrap), computed by this call; elsewhere it is this step's value
-                for (name, _), step in zip(learning, acted):
-                    rollouts[name].next_values[t - 1, ended] = step.final_values[ended]
+            acted = act(final_obs, final_adversaries, ended) if learning else []
             for (name, _), step in zip(learning, acted):
                 if t > 0:
-                    rollouts[name].next_values[t - 1, ~ended] = step.values[~ended]
+                    rollouts[name].next_values[t - 1] = np.where(ended, step.final_values, step.values)
                 if t < steps:
-                    rollouts[name].store(t, step, self.obs, members[name])
+                    members = agent_members if name == "agent" else self.adversary_of_env
+                    rollouts[name].store(t, step, self.obs, members)
             if t == steps:
                 break
             by_name = dict(zip((name for name, _ in learning), acted))
@@ -243,8 +244,7 @@ class Trainer:
             physics_seconds += time.perf_counter() - tick
             rewards[t], terminated[t], truncated[t] = result.reward, result.terminated, result.truncated
             ended = result.done
-            final_obs = result.final_obs.astype(np.float32)
-            final_members = {"agent": agent_members, "adversaries": self.adversary_of_env.copy()}
+            final_obs, final_adversaries = result.final_obs.astype(np.float32), self.adversary_of_env.copy()
             if ended.any():
                 finished = np.flatnonzero(ended)
                 self.recent_returns.extend(result.episode_return[finished].tolist())
