@@ -1,6 +1,7 @@
 """The experiments layer: study specs, a tiny study end to end (local, worker processes, Ray), interruption and
 re-run, bad input."""
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -347,3 +348,91 @@ def test_a_non_empty_directory_without_this_study_is_refused(tmp_path, contents)
     assert len(lines) == 1 and lines[0].startswith("rap: error: ") and "not empty" in lines[0], result.stderr
     assert "study.json" in lines[0] and "--out" in lines[0]
     assert {p.relative_to(taken): digest(p) for p in taken.rglob("*") if p.is_file()} == before
+
+
+# ------------------------------------------------------------------------------------------------ attacks
+def test_a_study_attacks_the_agents_of_its_attack_methods_and_reports_it(tmp_path):
+    """attack_methods add the attack suite (fresh adversaries against the frozen agent) to those methods' runs
+    only, with the study's budget; the report gets its attack table, figure and H1 check; a re-run skips it all,
+    and another budget is another study."""
+    study_file = write_study(tmp_path / "tiny.json", seeds=[0], suites=["nominal"], swap_methods=[],
+                             attack_methods=["rap-2"], attack_steps=2048, attack_seeds=1, episodes=1)
+    result = invoke("experiment", study_file, "--out", tmp_path / "study", "--quiet")
+    assert result.exit_code == 0, result.output
+    study_dir = tmp_path / "study"
+    assert not (study_dir / "runs/hopper/ppo/seed0/eval/attack.csv").exists()
+    attack = pd.read_csv(study_dir / "runs/hopper/rap2/seed0/eval/attack.csv", keep_default_na=False)
+    assert sorted(attack["adversary"].unique()) == ["", "attack_seed0"]
+    summary = json.loads((study_dir / "runs/hopper/rap2/seed0/eval/attack.json").read_text())
+    assert summary["attack_steps"] == 2048 and summary["attack_seeds"] == 1
+    report = (study_dir / "report.md").read_text()
+    assert "### Fresh-adversary attacks (hypothesis H1)" in report and "2,048 env steps each" in report
+    table = pd.read_csv(study_dir / "tables" / "hopper_attack.csv")
+    assert list(table["method"]) == ["rap-2"] and table["attackers"].tolist() == [1]
+    attacked = attack[attack["adversary"] == "attack_seed0"]["return"].mean()
+    assert table["attacked_mean"].iloc[0] == pytest.approx(attacked)
+    assert (study_dir / "figures" / "hopper_attack.png").read_bytes()[:4] == b"\x89PNG"
+    before = digest(study_dir / "runs/hopper/rap2/seed0/eval/attack.csv")
+    again = invoke("experiment", study_file, "--out", study_dir, "--quiet")
+    assert again.exit_code == 0 and digest(study_dir / "runs/hopper/rap2/seed0/eval/attack.csv") == before
+    other = invoke("experiment", write_study(tmp_path / "other.json", seeds=[0], suites=["nominal"], swap_methods=[],
+                                             attack_methods=["rap-2"], attack_steps=4096, attack_seeds=1,
+                                             episodes=1), "--out", study_dir, "--quiet")
+    assert other.exit_code != 0 and "attack_steps: 2048 there, 4096 here" in other.output
+
+
+def test_a_study_file_from_before_the_attack_fields_still_names_the_same_study():
+    study = load_study("hopper-main", seeds="0-2")
+    stored = study.to_dict()
+    for name in ("attack_methods", "attack_steps", "attack_seeds"):
+        stored.pop(name)
+    assert study.differences(stored) == ["attack_methods: [] there, ['ppo', 'adversary', 'rap-3'] here"]
+    no_attacks = load_study(write_study(Path(tempfile.mkdtemp()) / "plain.json").as_posix())
+    plain = no_attacks.to_dict()
+    for name in ("attack_methods", "attack_steps", "attack_seeds"):
+        plain.pop(name)
+    assert no_attacks.differences(plain) == []
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"attack_methods": ["rap-5"]}, "attack method 'rap-5' is not among the study's methods"),
+    ({"attack_methods": ["ppo"], "attack_steps": 0}, "attack_steps must be a positive integer"),
+    ({"attack_methods": ["ppo"], "attack_seeds": -1}, "attack_seeds must be a positive integer"),
+])
+def test_bad_attack_fields_are_refused_in_one_line(tmp_path, changes, message):
+    result = invoke("experiment", write_study(tmp_path / "bad.json", **changes), "--out", tmp_path / "study")
+    assert result.exit_code != 0 and message in result.output
+    assert len(result.output.strip().splitlines()) == 1 and not (tmp_path / "study").exists()
+
+
+# ------------------------------------------------------------------------------------------ DR ranges
+def test_dr_over_another_named_range_trains_there_and_evaluates_on_the_environments_range():
+    """`dr-good` in `halfcheetah`: DR draws frictions from the good range [0.5, 1.5] while the run's grid and
+    holdouts stay on the environment's (released, bad) range [0.1, 0.9] (REFERENCE 3)."""
+    from rap.envs.dynamics import DomainRandomization
+    from rap.envs.robots import get_robot
+    from rap.report.data import method_label
+
+    study = load_study(write_study(Path(tempfile.mkdtemp()) / "dr.json", environments=["halfcheetah"],
+                                   methods=["ppo", "dr", "dr-good"], seeds=[0], swap_methods=[]).as_posix())
+    assert study.methods == ("ppo", "dr", "dr-good")
+    runs = {run.method: run for run in plan_runs(study)}
+    good, plain = runs["dr-good"].config, runs["dr"].config
+    assert runs["dr-good"].relative_dir == "runs/halfcheetah/drgood/seed0"
+    assert good.friction_range is None and good.dr_friction_range == "good"
+    assert good.training_friction_range == "good" and plain.training_friction_range is None
+    robot = get_robot("halfcheetah")
+    from rap.train.loop import Trainer
+    trainer = Trainer(dataclasses.replace(good, num_envs=2))
+    try:  # what the training simulator draws from
+        frictions = trainer.sim._samplers[0].friction_values
+    finally:
+        trainer.close()
+    assert min(frictions) == pytest.approx(0.5) and max(frictions) == pytest.approx(1.5)
+    assert DomainRandomization.for_robot(robot, None).friction_values[0] == pytest.approx(0.1)
+    assert robot.named_friction_range(good.friction_range) == pytest.approx((0.1, 0.9))
+    assert method_label(json.loads(good.to_json())) == "dr-good" and method_label(json.loads(plain.to_json())) == "dr"
+    with pytest.raises(ValueError, match="unknown friction range 'good' for hopper"):
+        load_study(write_study(Path(tempfile.mkdtemp()) / "bad.json", methods=["dr-good"], swap_methods=[]).as_posix())
+    with pytest.raises(ValueError, match="goes with domain randomization"):
+        plan_runs(study)[0].config.__class__(robot="halfcheetah", dr_friction_range="good")

@@ -109,6 +109,9 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
               help="fast (small budgets on a laptop) or paper (REFERENCE 2 exactly)")
 @click.option("--domain-randomization", is_flag=True, help="the DR baseline: a grid cell per episode, no adversary")
 @friction_range_option("HalfCheetah's friction range for DR and evaluation [default: bad, as released]")
+@click.option("--dr-friction-range", type=click.Choice(FRICTION_RANGES), default=None,
+              help="with --domain-randomization: draw from this named friction range instead, while evaluation "
+                   "keeps --friction-range's")
 @click.option("--num-envs", type=int, default=None, help="override the preset's number of envs")
 @click.option("--rollout-len", type=int, default=None, help="override the preset's steps per env per iteration")
 @physics_threads_option("the preset's, 2")
@@ -125,7 +128,7 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
 @quiet_option()
 @click.pass_context
 def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
-          num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation, sampling, worst_k,
+          dr_friction_range, num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation, sampling, worst_k,
           resume_dir, quiet) -> None:
     """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies."""
     from rap.train.config import make_config
@@ -156,6 +159,8 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
             overrides["bootstrap_truncation"] = False
         if sampling != "uniform" or worst_k is not None:
             overrides.update(sampling=sampling, worst_k=worst_k)
+        if dr_friction_range is not None:
+            overrides["dr_friction_range"] = dr_friction_range
         config = make_config(robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed,
                              preset=preset, domain_randomization=domain_randomization,
                              friction_range=friction_range, **overrides)

@@ -57,13 +57,15 @@ class LearnerAdversary:
 
 
 def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool = False,
-                   progress: bool = True) -> LearnerAdversary:
-    """Train one fresh adversary against `target`'s frozen agent for `steps` env steps."""
+                   progress: bool = True, physics_threads: int | None = None) -> LearnerAdversary:
+    """Train one fresh adversary against `target`'s frozen agent for `steps` env steps (`physics_threads`
+    MuJoCo threads; None: the preset's)."""
     if steps <= 0:
         raise UserError(f"attack steps must be > 0, got {steps}")
+    threads = {} if physics_threads is None else {"physics_threads": physics_threads}
     config = make_config(target.robot.name, num_adversaries=1, total_steps=steps, seed=seed, preset="fast",
                          adversary_strength=target.adversary_strength,
-                         observe_previous_action=target.observe_previous_action)
+                         observe_previous_action=target.observe_previous_action, **threads)
     rng = np.random.default_rng(seed)
     agent = target.agent
 
@@ -86,7 +88,8 @@ def _attack_cases(target: EvalTarget, options: SuiteOptions) -> list[SuiteCase]:
     cases = [SuiteCase(DynamicsSetting())]  # the agent's own nominal return, beside the attacked ones
     for k in range(options.attack_seeds):
         attacker: ActionSource = train_attacker(target, options.attack_steps, seed=options.seed + k,
-                                                stochastic=options.stochastic, progress=options.progress)
+                                                stochastic=options.stochastic, progress=options.progress,
+                                                physics_threads=options.physics_threads)
         cases.append(SuiteCase(DynamicsSetting(), attacker, attacker.name))
     return cases
 

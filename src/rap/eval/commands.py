@@ -40,7 +40,8 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
         out = out if out is not None else os.path.join(run_dir, "eval")
     check_output_dir(out)
     options = SuiteOptions(episodes=episodes, friction_range=friction_range, stochastic=stochastic, seed=seed,
-                           attack_steps=attack_steps, attack_seeds=attack_seeds, progress=progress)
+                           attack_steps=attack_steps, attack_seeds=attack_seeds, physics_threads=num_threads,
+                           progress=progress)
     plans = [plan_suite(target, s, options) for s in suites_for(suite, target)]
     lines = []
     for plan in plans:

@@ -55,6 +55,7 @@ class SuiteOptions:
         seed: seeds the episodes' initial states (reset noise) and, with `stochastic`, the action noise.
         attack_steps: env steps each fresh adversary of the `attack` suite trains for.
         attack_seeds: how many fresh adversaries (training seeds) the `attack` suite trains.
+        physics_threads: MuJoCo threads of any training a suite does (the attack's); None for the preset's.
         progress: show progress bars (the attack's training); not a property of the result, never written.
     """
 
@@ -64,6 +65,7 @@ class SuiteOptions:
     seed: int = 0
     attack_steps: int = 200_000
     attack_seeds: int = 3
+    physics_threads: int | None = None
     progress: bool = True
 
     @property

@@ -63,6 +63,9 @@ def suite_summary(result: SuiteResult) -> dict:
     cases = result.per_case()
     returns = result.episodes["return"]
     worst = cases.loc[cases["mean"].idxmin()]
+    # what the attackers trained for: a study re-runs an attack whose budget differs from its own
+    budget = ({"attack_steps": options.attack_steps, "attack_seeds": options.attack_seeds}
+              if plan.suite.name == "attack" else {})
     return {
         "suite": plan.suite.name,
         "target": target.label,
@@ -76,6 +79,7 @@ def suite_summary(result: SuiteResult) -> dict:
         "friction_range_name": options.friction_range,
         "friction_range": list(target.robot.named_friction_range(options.friction_range)),
         "mass_range": list(target.robot.mass_range),
+        **budget,
         "settings": [
             {"setting": row.setting, "mass_scale": _number(row.mass_scale),
              "friction_scale": _number(row.friction_scale), "adversary": row.adversary,

@@ -12,6 +12,7 @@ once; the operating system drops it when its holder dies, so a killed study leav
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import fcntl
 import json
 import os
@@ -25,6 +26,7 @@ from rap.eval.swap import swap_matrix, write_swap_result
 from rap.eval.tables import write_suite_result
 from rap.eval.targets import load_run
 from rap.experiments.spec import RunSpec
+from rap.train.config import TrainConfig
 from rap.train.run import resume_run, start_run
 from rap.util.errors import UserError
 from rap.util.files import atomic_write_text
@@ -33,6 +35,9 @@ from rap.util.names import ENV_STEPS
 __all__ = ["SWAP_RUNS_FILE", "SwapSpec", "eval_is_current", "run_is_finished", "run_lock", "run_one", "run_swap",
            "swap_is_current", "trained_steps"]
 
+# TrainConfig fields with a plain default, as config.json holds them
+_CONFIG_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING
+                    and isinstance(f.default, (bool, int, float, str, type(None)))}
 LOCK_WAIT_SECONDS = 60.0  # a killed study's workers may take a moment to die and drop their locks
 SWAP_RUNS_FILE = "runs.json"  # written last into a swap folder: which runs it covers, with which options
 
@@ -74,6 +79,8 @@ def eval_is_current(spec: RunSpec, run_dir: Path, suite: str) -> bool:
         return False
     wanted = {"episodes_per_setting": spec.episodes, "stochastic": spec.stochastic, "seed": spec.eval_seed,
               "friction_range_name": spec.config.friction_range}
+    if suite == "attack":
+        wanted.update(attack_steps=spec.attack_steps, attack_seeds=spec.attack_seeds)
     return all(summary.get(key) == value for key, value in wanted.items())
 
 
@@ -111,6 +118,9 @@ def _check_config(spec: RunSpec, run_dir: Path) -> None:
         raise UserError(f"{run_dir} exists but its config.json is missing or damaged; remove the directory to "
                         "retrain that run")
     wanted = json.loads(spec.config.to_json())
+    # a field added since the run was made reads as its default there (dr_friction_range, say)
+    added = {key: value for key, value in _CONFIG_DEFAULTS.items() if key not in stored}
+    stored = {**added, **stored}
     differing = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
     if differing:
         raise UserError(f"{run_dir} holds a run with another config ({', '.join(differing)} differ); remove it "
@@ -137,10 +147,13 @@ def run_one(spec: RunSpec, run_dir: str | os.PathLike) -> dict:
         pending = [suite for suite in spec.suites if not eval_is_current(spec, run_dir, suite)]
         if pending:
             target = load_run(str(run_dir))
+            # the run's own thread budget for evaluation and for any attacker trained, so that a Ray task stays
+            # within the CPUs it asked for
             options = SuiteOptions(episodes=spec.episodes, friction_range=spec.config.friction_range,
-                                   stochastic=spec.stochastic, seed=spec.eval_seed)
+                                   stochastic=spec.stochastic, seed=spec.eval_seed, attack_steps=spec.attack_steps,
+                                   attack_seeds=spec.attack_seeds, physics_threads=spec.config.physics_threads,
+                                   progress=False)
             for suite in pending:
-                # the run's own thread budget, so that a Ray task stays within the CPUs it asked for
                 result = run_plan(plan_suite(target, suite, options), num_threads=spec.config.physics_threads,
                                   progress=False)
                 write_suite_result(result, str(run_dir / "eval"))

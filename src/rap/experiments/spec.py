@@ -6,7 +6,9 @@ them into one `RunSpec` (a fully resolved `TrainConfig` and what to evaluate) pe
 
 Names on the command line and in study files:
 
-- methods: `ppo` (0 adversaries), `adversary` (1), `rap-N` (a population of N >= 2), `dr` (domain randomization);
+- methods: `ppo` (0 adversaries), `adversary` (1), `rap-N` (a population of N >= 2), `rap-N-worst-K` (with the
+  worst-k schedule), `dr` (domain randomization over the environment's friction range), `dr-RANGE` (over another
+  named range of the robot, e.g. `dr-good` in `halfcheetah`, which is evaluated on the released "bad" range);
 - environments: a robot (`hopper`, `halfcheetah`, `ant`), optionally with a named friction range
   (`halfcheetah-good`, `halfcheetah-bad`); the range sets the DR training set and the evaluation grid/holdouts;
 - seeds: `0,1,2`, `0-4` or a mix (`0-2,7`).
@@ -26,7 +28,7 @@ from rap.eval.suites import DEFAULT_EPISODES, SUITES
 from rap.train.config import PRESETS, TrainConfig, make_config
 from rap.util.errors import UserError
 from rap.util.names import (ADVERSARY, DR, METHOD_FORMS, PPO, method_dir_name, method_name, parse_method_name,
-                            split_schedule)
+                            split_dr_range, split_schedule)
 
 __all__ = [
     "DEFAULT_TOTAL_STEPS",
@@ -45,6 +47,9 @@ __all__ = [
     "with_hparams",
 ]
 
+# the attack suite in a study (issue 10): 300k steps of a fresh adversary halve some 1M-step agents' returns
+DEFAULT_ATTACK_STEPS = 300_000
+DEFAULT_ATTACK_SEEDS = 3
 # the paper trained 70M steps (REFERENCE 2: 700 iterations of 100k samples); the fast preset is for 1-5M
 DEFAULT_TOTAL_STEPS = {"fast": 1_000_000, "paper": 70_000_000}
 PAPER_SEEDS = tuple(range(10))  # REFERENCE 2 / 5: ten seeds, 0-9
@@ -58,8 +63,8 @@ HPARAM_GRIDS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 HPARAM_TRIAL_SEED = 0
 
 # fields of TrainConfig that the study itself sets for each run; a study file's train_overrides may set the rest
-STUDY_FIELDS = {"robot", "num_adversaries", "domain_randomization", "friction_range", "total_steps", "seed",
-                "preset", "sampling", "worst_k"}  # set by a study's methods, never by its train_overrides
+STUDY_FIELDS = {"robot", "num_adversaries", "domain_randomization", "friction_range", "dr_friction_range",
+                "total_steps", "seed", "preset", "sampling", "worst_k"}  # set by a study's methods, never by its train_overrides
 PPO_FIELDS = {"agent", "adversary"}
 
 
@@ -72,6 +77,7 @@ class Method:
     num_adversaries: int
     domain_randomization: bool
     worst_k: int | None = None  # rap-N-worst-K: the worst-k population schedule (rap.train.sampling)
+    dr_range: str | None = None  # dr-RANGE: DR over that named friction range, evaluated on the environment's
 
     @property
     def dir_name(self) -> str:
@@ -80,19 +86,23 @@ class Method:
 
     @property
     def schedule(self) -> dict:
-        """The TrainConfig fields of the population schedule (none for the paper's uniform draw)."""
-        return {} if self.worst_k is None else {"sampling": "worst-k", "worst_k": self.worst_k}
+        """The TrainConfig fields of the population schedule (none for the paper's uniform draw) and of a DR
+        training range other than the environment's."""
+        fields = {} if self.worst_k is None else {"sampling": "worst-k", "worst_k": self.worst_k}
+        return fields if self.dr_range is None else {**fields, "dr_friction_range": self.dr_range}
 
 
 def parse_method(text: str) -> Method:
-    """`ppo`, `adversary`, `rap-N` (N >= 2), `rap-N-worst-K` (1 <= K <= N) or `dr`; UserError naming the
-    accepted forms otherwise."""
+    """`ppo`, `adversary`, `rap-N` (N >= 2), `rap-N-worst-K` (1 <= K <= N), `dr` or `dr-RANGE` (a named
+    friction range; whether the robot has it is checked with the environment); UserError naming the accepted
+    forms otherwise."""
     base, worst_k = split_schedule(text)
+    base, dr_range = split_dr_range(base)
     num_adversaries, domain_randomization = parse_method_name(base)
     if worst_k is not None and not (num_adversaries >= 2 and 1 <= worst_k <= num_adversaries):
         raise UserError(f"method {text!r}: worst-K needs a population, {METHOD_FORMS}")
-    return Method(method_name(num_adversaries, domain_randomization, worst_k), num_adversaries,
-                  domain_randomization, worst_k)
+    return Method(method_name(num_adversaries, domain_randomization, worst_k, dr_range), num_adversaries,
+                  domain_randomization, worst_k, dr_range)
 
 
 @dataclass(frozen=True)
@@ -150,6 +160,9 @@ class StudySpec:
         preset: `fast` or `paper` (rap.train.config).
         suites: evaluation suites every run gets (`adversaries` only on runs that have adversaries).
         swap_methods: methods whose seeds' agents and adversaries are swapped (REFERENCE 5 swap matrix).
+        attack_methods: methods whose agents also get the `attack` suite: fresh adversaries trained against the
+            frozen agent (paper hypothesis H1, exploitability), `attack_seeds` of them for `attack_steps` env
+            steps each.
         episodes: episodes per setting in every suite and per adversary in swaps (REFERENCE 3: 20).
         stochastic: sample actions in evaluation, as the paper's rollouts did (REFERENCE 5: "stochastic
             rollouts"); False evaluates the mean action.
@@ -168,6 +181,9 @@ class StudySpec:
     preset: str = "fast"
     suites: tuple[str, ...] = ("nominal", "grid", "holdout")
     swap_methods: tuple[str, ...] = ()
+    attack_methods: tuple[str, ...] = ()
+    attack_steps: int = DEFAULT_ATTACK_STEPS
+    attack_seeds: int = DEFAULT_ATTACK_SEEDS
     episodes: int = DEFAULT_EPISODES
     stochastic: bool = True
     eval_seed: int = 0
@@ -175,7 +191,7 @@ class StudySpec:
     train_overrides: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("environments", "methods", "seeds", "suites", "swap_methods"):
+        for name in ("environments", "methods", "seeds", "suites", "swap_methods", "attack_methods"):
             value = getattr(self, name)
             if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
                 raise UserError(f"study field {name} must be a list, got {value!r}")
@@ -183,6 +199,7 @@ class StudySpec:
         object.__setattr__(self, "environments", tuple(parse_environment(e).label for e in self.environments))
         object.__setattr__(self, "methods", tuple(parse_method(m).name for m in self.methods))
         object.__setattr__(self, "swap_methods", tuple(parse_method(m).name for m in self.swap_methods))
+        object.__setattr__(self, "attack_methods", tuple(parse_method(m).name for m in self.attack_methods))
         object.__setattr__(self, "train_overrides", dict(self.train_overrides))
         for seed in self.seeds:
             if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -201,6 +218,13 @@ class StudySpec:
                 raise UserError(f"swap method {method!r} is not among the study's methods {list(self.methods)}")
             if parse_method(method).num_adversaries == 0:
                 raise UserError(f"swap method {method!r} trains no adversaries; swap matrices need adversaries")
+        for method in self.attack_methods:
+            if method not in self.methods:
+                raise UserError(f"attack method {method!r} is not among the study's methods {list(self.methods)}")
+        for name in ("attack_steps", "attack_seeds"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise UserError(f"study field {name} must be a positive integer, got {value!r}")
         if self.preset not in PRESETS:
             raise UserError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
         if isinstance(self.total_steps, bool) or not isinstance(self.total_steps, int) or self.total_steps < 1:
@@ -222,10 +246,22 @@ class StudySpec:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
     def differences(self, other: dict) -> list[str]:
-        """`field: stored value there, this value here` for each field that differs from the dict `other`."""
+        """`field: stored value there, this value here` for each field that differs from the dict `other`.
+
+        A field `other` lacks reads as its default: a study file written before the field existed (the
+        attack fields, say) still names the same study."""
         mine = self.to_dict()
-        return [f"{key}: {other.get(key)!r} there, {mine.get(key)!r} here"
-                for key in sorted(set(mine) | set(other)) if mine.get(key) != other.get(key)]
+        defaults = _FIELD_DEFAULTS
+        theirs = {**{key: value for key, value in defaults.items() if key not in other}, **other}
+        return [f"{key}: {theirs.get(key)!r} there, {mine.get(key)!r} here"
+                for key in sorted(set(mine) | set(theirs)) if mine.get(key) != theirs.get(key)]
+
+
+# the JSON form of each field's default, for study files written before a field existed
+_FIELD_DEFAULTS = json.loads(json.dumps({
+    f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    for f in dataclasses.fields(StudySpec)
+    if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING}))
 
 
 def _study(name: str, **fields) -> StudySpec:
@@ -234,15 +270,15 @@ def _study(name: str, **fields) -> StudySpec:
 
 # REFERENCE 5: the paper's main comparison per robot, its adversary-number sweep, and HalfCheetah's DR ranges
 _MAIN = dict(methods=(PPO, ADVERSARY, method_name(3), method_name(5), DR), suites=("nominal", "grid", "holdout"),
-             swap_methods=(ADVERSARY, method_name(3)))
+             swap_methods=(ADVERSARY, method_name(3)), attack_methods=(PPO, ADVERSARY, method_name(3)))
 STUDIES: dict[str, dict] = {
     "paper-main": dict(environments=("hopper", "halfcheetah", "ant"), **_MAIN),
     "hopper-main": dict(environments=("hopper",), **_MAIN),
     "adversary-sweep": dict(environments=("hopper",),
                             methods=(ADVERSARY, *(method_name(n) for n in (2, 3, 5, 7, 9, 11))),
-                            suites=("grid", "holdout")),
+                            suites=("grid", "holdout"), attack_methods=(ADVERSARY, method_name(3))),
     "cheetah-dr-ranges": dict(environments=("halfcheetah-bad", "halfcheetah-good"), methods=(PPO, DR),
-                              suites=("nominal", "grid", "holdout")),
+                              suites=("nominal", "grid", "holdout"), attack_methods=(PPO,)),
 }
 
 
@@ -310,6 +346,7 @@ class RunSpec:
         config: the resolved training config.
         suites: the suites to run on it, each into `eval/<suite>.csv` / `.json`.
         episodes, stochastic, eval_seed: evaluation options (StudySpec).
+        attack_steps, attack_seeds: the `attack` suite's budget (StudySpec), where `suites` holds it.
     """
 
     environment: str
@@ -320,6 +357,8 @@ class RunSpec:
     episodes: int
     stochastic: bool
     eval_seed: int
+    attack_steps: int = DEFAULT_ATTACK_STEPS
+    attack_seeds: int = DEFAULT_ATTACK_SEEDS
 
     @property
     def label(self) -> str:
@@ -342,7 +381,9 @@ def with_hparams(config: TrainConfig, gae_lambda: float, learning_rate: float) -
 
 def _suites_for(study: StudySpec, method: Method) -> tuple[str, ...]:
     # the adversaries suite plays a run's own adversaries: runs without any have nothing for it to play
-    return tuple(s for s in study.suites if s != "adversaries" or method.num_adversaries > 0)
+    suites = tuple(s for s in study.suites if s != "adversaries" or method.num_adversaries > 0)
+    attacked = method.name in study.attack_methods and "attack" not in suites
+    return suites + ("attack",) if attacked else suites
 
 
 def plan_runs(study: StudySpec, hparams: dict[tuple[str, str], tuple[float, float]] | None = None) -> list[RunSpec]:
@@ -361,7 +402,8 @@ def plan_runs(study: StudySpec, hparams: dict[tuple[str, str], tuple[float, floa
                     config = with_hparams(config, *chosen)
                 runs.append(RunSpec(environment.label, method.name,
                                     f"runs/{environment.label}/{method.dir_name}/seed{seed}", config,
-                                    _suites_for(study, method), study.episodes, study.stochastic, study.eval_seed))
+                                    _suites_for(study, method), study.episodes, study.stochastic, study.eval_seed,
+                                    study.attack_steps, study.attack_seeds))
     return runs
 
 

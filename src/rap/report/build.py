@@ -16,13 +16,13 @@ from matplotlib.figure import Figure
 
 from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published, load_suite,
                              load_swaps, method_sort_key, published_for, read_study)
-from rap.report.figures import learning_curve_figure, sweep_figure
-from rap.report.tables import (FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE, cell_means,
-                               findings_table, holdout_tests_table, learning_curves, main_table, swap_summary,
+from rap.report.figures import attack_figure, learning_curve_figure, sweep_figure
+from rap.report.tables import (FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE, attack_findings,
+                               attack_table, cell_means, findings_table, holdout_tests_table, learning_curves, main_table, swap_summary,
                                sweep_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import grid_cells_heatmap, swap_matrix_heatmap
-from rap.util.names import DR, PPO
+from rap.util.names import DR, PPO, split_dr_range
 
 __all__ = ["REPORT_FILE", "build_report"]
 
@@ -250,10 +250,42 @@ def _swap_section(swaps: list[dict], published: dict, writer: _Writer, environme
              _markdown_table(headers, rows), "", f"Table: [{csv}]({csv})", ""] + figures)
 
 
+def _attack_section(attacks: pd.DataFrame, findings: pd.DataFrame, attack_steps, writer: _Writer,
+                    environment: str) -> list[str]:
+    if not len(attacks):
+        return []
+    rows = [[r.method, r.seeds, r.attackers, _ours(r.nominal_mean, r.nominal_std),
+             _ours(r.attacked_mean, r.attacked_std), _ours(r.worst_mean, r.worst_std), _pct(r.drop_pct, NOT_RUN)]
+            for r in attacks.itertuples(index=False)]
+    headers = ["method", "seeds", "attackers per seed", "nominal", "under attack (mean)", "most damaging attacker",
+               "change"]
+    path = writer.figure(attack_figure(attacks, f"{environment}: fresh adversaries against the frozen agents"),
+                         f"{environment}_attack.png")
+    csv = writer.table(attacks, f"{environment}_attack.csv")
+    budget = f"{attack_steps:,} env steps each" if attack_steps else "the budget in each run's eval/attack.json"
+    lines = ["### Fresh-adversary attacks (hypothesis H1)", "",
+             f"Each agent is frozen and new adversaries of the same strength are trained against it ({budget}, "
+             "`fast` preset; `rap eval RUN --suite attack`); the paper publishes no numbers for this test "
+             f"({NOT_PUBLISHED}). Mean ± std across seeds; change is attacked against nominal.", "",
+             _markdown_table(headers, rows), "", f"![{environment} attacks]({path})", "", f"Table: [{csv}]({csv})", ""]
+    if len(findings):
+        check_rows = []
+        for row in findings.itertuples(index=False):
+            gap = f"{row.ours_gap:.0f}" + (f" ± {FINDING_CLEAR_SE * row.ours_gap_se:.0f}"
+                                           if _finite(row.ours_gap_se) else "")
+            check_rows.append([row.claim, f"{row.ours_a:.0f} vs {row.ours_b:.0f}", gap, row.verdict])
+        findings_csv = writer.table(findings, f"{environment}_attack_findings.csv")
+        lines += [f"H1 checked on these numbers (our gap ± {FINDING_CLEAR_SE:g} standard errors; the paper states "
+                  "the direction only):", "",
+                  _markdown_table(["hypothesis", "ours", "our gap", "verdict"], check_rows), "",
+                  f"Table: [{findings_csv}]({findings_csv})", ""]
+    return lines
+
+
 def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list[str]:
     counts = {}
     for method in main["method"]:
-        if method != DR:
+        if split_dr_range(method)[0] != DR:
             counts[method] = method_sort_key(method)[1]
     ran = main[main["method"].isin(list(counts)) & (main["grid_mean"].notna() | main["holdout_mean"].notna())]
     if ran["method"].map(counts).nunique() < 2:
@@ -350,6 +382,10 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         grid = env_suites.get("grid", pd.DataFrame())
         lines += _grid_section(cell_means(grid) if len(grid) else pd.DataFrame(), methods, writer, environment)
         lines += _swap_section(swaps, paper, writer, environment)
+        attack = load_suite(study_dir, env_runs, "attack")
+        attacks = attack_table(environment, methods, attack) if len(attack) else pd.DataFrame()
+        lines += _attack_section(attacks, attack_findings(environment, attacks) if len(attacks) else pd.DataFrame(),
+                                 study.get("attack_steps") if study else None, writer, environment)
         lines += _sweep_section(main, writer, environment)
         env_metrics = metrics[metrics["environment"] == environment]
         lines += _curves_section(learning_curves(env_metrics) if len(env_metrics) else pd.DataFrame(), methods,

@@ -52,9 +52,10 @@ def published_for(published: dict, robot: str, friction_range: str | None) -> di
 
 
 def method_label(config: dict) -> str:
-    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K` or `dr`, from a run's config.json."""
+    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K`, `dr` or `dr-RANGE`, from a run's config.json."""
     worst_k = config.get("worst_k") if config.get("sampling") == "worst-k" else None
-    return method_name(int(config.get("num_adversaries", 0)), bool(config.get("domain_randomization")), worst_k)
+    return method_name(int(config.get("num_adversaries", 0)), bool(config.get("domain_randomization")), worst_k,
+                       config.get("dr_friction_range"))
 
 
 def environment_label(config: dict) -> str:

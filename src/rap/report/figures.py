@@ -8,7 +8,7 @@ from matplotlib.figure import Figure
 
 from rap.util.names import ENV_STEPS
 
-__all__ = ["learning_curve_figure", "sweep_figure"]
+__all__ = ["attack_figure", "learning_curve_figure", "sweep_figure"]
 
 
 def sweep_figure(sweep: pd.DataFrame, title: str) -> Figure:
@@ -46,6 +46,25 @@ def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str) 
         ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
     ax.set_xlabel("env steps")
     ax.set_ylabel("training episode return")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def attack_figure(attacks: pd.DataFrame, title: str) -> Figure:
+    """Per method, the agents' nominal return beside their return under fresh adversaries (the mean over
+    attackers, and the most damaging attacker), each a bar of the mean over seeds with the std as error bar."""
+    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    positions = np.arange(len(attacks))
+    width = 0.27
+    for offset, (name, label, color) in enumerate((("nominal", "no adversary", "tab:blue"),
+                                                   ("attacked", "fresh adversaries (mean)", "tab:orange"),
+                                                   ("worst", "most damaging fresh adversary", "tab:red"))):
+        ax.bar(positions + (offset - 1) * width, attacks[f"{name}_mean"], width,
+               yerr=attacks[f"{name}_std"].fillna(0.0), capsize=3, color=color, label=label)
+    ax.set_xticks(positions, attacks["method"])
+    ax.set_ylabel("mean return")
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
     return fig

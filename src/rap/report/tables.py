@@ -20,6 +20,8 @@ from rap.util.names import ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP
 
 __all__ = [
     "across_seeds",
+    "attack_findings",
+    "attack_table",
     "cell_means",
     "findings_table",
     "holdout_tests_table",
@@ -234,6 +236,63 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
                                  "seeds' adversaries (swap off-diagonal / diagonal)", "swap_ratio", first, second,
                                  paper_ratios[first], paper_ratios[second], swap_ratios.get(first, float("nan")),
                                  swap_ratios.get(second, float("nan")), float("nan")))
+    columns = ["environment", "claim", "metric", "a", "b", "paper_a", "paper_b", "paper_gap", "ours_a", "ours_b",
+               "ours_gap", "ours_gap_se", "verdict"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+# the attack suite's nominal case carries no adversary label; its attacked cases carry "attack_seed<k>"
+ATTACK_NOMINAL_LABEL = ""
+
+
+def attack_table(environment: str, methods: list[str], attack: pd.DataFrame) -> pd.DataFrame:
+    """Per method, what a fresh adversary trained against the frozen agent does to it (paper hypothesis H1).
+
+    `attack` holds the attack suite's episodes (`eval/attack.csv` of each run). Per seed: the agent's own
+    nominal mean (the suite's case without an adversary), its mean over all attacked episodes, and the mean
+    under its most damaging attacker; then mean and sample std across seeds of each. Columns: environment,
+    method, seeds, attackers (per seed), nominal_mean, nominal_std, attacked_mean, attacked_std, worst_mean,
+    worst_std, drop_pct (100 * (attacked - nominal) / |nominal| on the seed means).
+    """
+    rows = []
+    for method in methods:
+        episodes = attack[attack["method"] == method]
+        if not len(episodes):
+            continue
+        nominal = episodes[episodes["adversary"] == ATTACK_NOMINAL_LABEL]
+        attacked = episodes[episodes["adversary"] != ATTACK_NOMINAL_LABEL]
+        per_seed_nominal = nominal.groupby("seed")["return"].mean()
+        per_seed_attacked = attacked.groupby("seed")["return"].mean()
+        per_seed_worst = attacked.groupby(["seed", "adversary"])["return"].mean().groupby("seed").min()
+        attackers = attacked.groupby("seed")["adversary"].nunique()
+        row = {"environment": environment, "method": method, "seeds": int(per_seed_attacked.size),
+               "attackers": int(attackers.max()) if len(attackers) else 0}
+        for name, values in (("nominal", per_seed_nominal), ("attacked", per_seed_attacked),
+                             ("worst", per_seed_worst)):
+            row[f"{name}_mean"] = float(values.mean()) if len(values) else float("nan")
+            row[f"{name}_std"] = float(values.std(ddof=1)) if len(values) > 1 else float("nan")
+        row["drop_pct"] = percent_change(row["attacked_mean"], row["nominal_mean"])
+        rows.append(row)
+    columns = ["environment", "method", "seeds", "attackers", "nominal_mean", "nominal_std", "attacked_mean",
+               "attacked_std", "worst_mean", "worst_std", "drop_pct"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def attack_findings(environment: str, attacks: pd.DataFrame) -> pd.DataFrame:
+    """Hypothesis H1 checked on the attack table: each RAP-n's agents keep a higher return under a fresh
+    adversary than the single adversary's and than PPO's. The paper gives the direction, not a number
+    (paper_a / paper_b are NaN, paper_gap +1 marks the direction). Columns as `findings_table`'s."""
+    rows = []
+    ran = list(attacks["method"])
+    pairs = [(m, b) for m in ran if m.startswith(f"{RAP}-") for b in (ADVERSARY, PPO) if b in ran]
+    for a, b in pairs:
+        first, second = (attacks[attacks["method"] == m].iloc[0] for m in (a, b))
+        standard_error = float(np.sqrt(sum(row["attacked_std"] ** 2 / row["seeds"] for row in (first, second))))
+        row = _finding(environment, f"H1: {a}'s agents keep a higher return under a fresh adversary than {b}'s",
+                       "attacked", a, b, float("nan"), float("nan"), float(first["attacked_mean"]),
+                       float(second["attacked_mean"]), standard_error)
+        row.update(paper_gap=1.0, verdict=_verdict(1.0, row["ours_gap"], standard_error))
+        rows.append(row)
     columns = ["environment", "claim", "metric", "a", "b", "paper_a", "paper_b", "paper_gap", "ours_a", "ours_b",
                "ours_gap", "ours_gap_se", "verdict"]
     return pd.DataFrame(rows, columns=columns)

@@ -109,7 +109,8 @@ class TrainConfig:
     robot: str
     num_adversaries: int = 0
     domain_randomization: bool = False
-    friction_range: str | None = None
+    friction_range: str | None = None  # the robot's named friction range: evaluation's, and DR's unless below
+    dr_friction_range: str | None = None  # DR over another named range than friction_range (method dr-RANGE)
     total_steps: int = 1_000_000
     seed: int = 0
     preset: str = "fast"
@@ -173,6 +174,16 @@ class TrainConfig:
             raise UserError("domain randomization is a baseline without adversaries: use "
                             "--num-adversaries 0 with --domain-randomization")
         get_robot(self.robot).named_friction_range(self.friction_range)
+        if self.dr_friction_range is not None:
+            if not self.domain_randomization:
+                raise UserError("a DR friction range goes with domain randomization (method dr-RANGE, or "
+                                "--domain-randomization)")
+            get_robot(self.robot).named_friction_range(self.dr_friction_range)
+
+    @property
+    def training_friction_range(self) -> str | None:
+        """The named friction range domain randomization draws from (REFERENCE 3)."""
+        return self.friction_range if self.dr_friction_range is None else self.dr_friction_range
 
     @property
     def method(self) -> str:
@@ -259,7 +270,9 @@ def make_config(robot: str, *, num_adversaries: int = 0, total_steps: int = 1_00
     common = dict(robot=robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed, preset=preset,
                   domain_randomization=domain_randomization, friction_range=friction_range)
     if preset == "paper":
-        ppo = _paper_ppo(robot, num_adversaries, domain_randomization, friction_range)
+        # the paper selected DR's hyper-parameters per training range (REFERENCE 2)
+        ppo = _paper_ppo(robot, num_adversaries, domain_randomization,
+                         overrides.get("dr_friction_range") or friction_range)
         base = dict(num_envs=100, rollout_len=1000, agent=ppo, adversary=ppo, normalize_rewards=False,
                     checkpoint_every=1)
     else:

@@ -142,7 +142,7 @@ class Trainer:
         self.config = config
         self.frozen_agent = frozen_agent
         robot = get_robot(config.robot)
-        dynamics = (DomainRandomization.for_robot(robot, config.friction_range)
+        dynamics = (DomainRandomization.for_robot(robot, config.training_friction_range)
                     if config.domain_randomization else None)
         self.sim = RobotBatch(robot, config.num_envs, dynamics=dynamics,
                               adversary_strength=config.resolved_adversary_strength,

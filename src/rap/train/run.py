@@ -170,6 +170,7 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
         "adversary_strength": config.resolved_adversary_strength, "adversaries": adversary_files,
         "method": config.method, "num_adversaries": config.num_adversaries,
         "domain_randomization": config.domain_randomization, "friction_range": config.friction_range,
+        "dr_friction_range": config.dr_friction_range,
         "seed": config.seed, "env_steps": trainer.env_steps,
     }
     atomic_write_text(run_dir / "policy.json", json.dumps(policy, indent=2))

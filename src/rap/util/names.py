@@ -49,6 +49,7 @@ __all__ = [
     "method_name",
     "method_sort_key",
     "parse_method_name",
+    "split_dr_range",
     "split_schedule",
 ]
 
@@ -58,9 +59,10 @@ ADVERSARY = "adversary"  # one adversary
 RAP = "rap"  # a population of n >= 2 adversaries: the family; a study's method is `rap-<n>`
 DR = "dr"  # domain randomization (no adversary)
 METHOD_FORMS = (f"{PPO}, {ADVERSARY}, {RAP}-N (N >= 2 adversaries), {RAP}-N-worst-K (worst-k sampling, "
-                f"1 <= K <= N) or {DR}")
+                f"1 <= K <= N), {DR} or {DR}-RANGE (DR over a named friction range, e.g. {DR}-good)")
 _RAP_NAME = re.compile(rf"{RAP}-(\d+)")
 _WORST = re.compile(r"(.+)-worst-(\d+)")
+_DR_RANGE = re.compile(rf"{DR}-([a-z]+)")
 
 
 def method_family(num_adversaries: int, domain_randomization: bool = False) -> str:
@@ -70,11 +72,21 @@ def method_family(num_adversaries: int, domain_randomization: bool = False) -> s
     return {0: PPO, 1: ADVERSARY}.get(int(num_adversaries), RAP)
 
 
-def method_name(num_adversaries: int, domain_randomization: bool = False, worst_k: int | None = None) -> str:
-    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K` or `dr`: the method as studies, tables and reports name it."""
+def method_name(num_adversaries: int, domain_randomization: bool = False, worst_k: int | None = None,
+                dr_range: str | None = None) -> str:
+    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K`, `dr` or `dr-RANGE`: the method as studies, tables and
+    reports name it (`dr_range`: DR over that named friction range rather than the environment's)."""
     family = method_family(num_adversaries, domain_randomization)
     name = f"{RAP}-{int(num_adversaries)}" if family == RAP else family
+    if family == DR and dr_range is not None:
+        name = f"{DR}-{dr_range}"
     return name if worst_k is None else f"{name}-worst-{int(worst_k)}"
+
+
+def split_dr_range(text: str) -> tuple[str, str | None]:
+    """(`dr`, RANGE) of `dr-RANGE`; (text, None) otherwise."""
+    match = _DR_RANGE.fullmatch(str(text))
+    return (DR, match.group(1)) if match else (str(text), None)
 
 
 def split_schedule(text: str) -> tuple[str, int | None]:
@@ -103,19 +115,20 @@ def method_dir_name(name: str) -> str:
     return name.replace("-", "")
 
 
-def method_sort_key(name: str) -> tuple[int, int, int]:
-    """The paper's column order: PPO, DR, then by number of adversaries (a worst-k schedule after the uniform
-    one); unknown names last."""
+def method_sort_key(name: str) -> tuple[int, int, int, str]:
+    """The paper's column order: PPO, DR (over the environment's range, then over named ranges by name), then by
+    number of adversaries (a worst-k schedule after the uniform one); unknown names last."""
     base, worst_k = split_schedule(name)
     schedule = 0 if worst_k is None else worst_k
+    base, dr_range = split_dr_range(base)
     if base == PPO:
-        return (0, 0, schedule)
+        return (0, 0, schedule, "")
     if base == DR:
-        return (1, 0, schedule)
+        return (1, 0 if dr_range is None else 1, schedule, dr_range or "")
     if base == ADVERSARY:
-        return (2, 1, schedule)
+        return (2, 1, schedule, "")
     match = _RAP_NAME.fullmatch(base)
-    return (2, int(match.group(1)), schedule) if match else (3, 0, 0)
+    return (2, int(match.group(1)), schedule, "") if match else (3, 0, 0, str(name))
 
 
 # ------------------------------------------------------------------------------------------- file formats
