@@ -119,7 +119,7 @@ def test_dynamics_never_compound_across_resets(backend):
     sim.reset()
     for _ in range(7):  # three automatic resets
         sim.step(np.zeros((2, 3)))
-    friction, mass = sim.physics.dynamics()
+    friction, mass = sim.physics.dynamics("geom_friction"), sim.physics.dynamics("body_mass")
     np.testing.assert_allclose(friction, np.broadcast_to(nominal.geom_friction * 0.7, friction.shape))
     expected_mass = nominal.body_mass.copy()
     expected_mass[1] *= 1.3
@@ -134,7 +134,7 @@ def test_domain_randomization_draws_a_new_setting_per_episode():
     for _ in range(30):
         sim.step(np.zeros((4, 3)))
         seen.update(sim.settings)
-        friction, mass = sim.physics.dynamics()
+        friction, mass = sim.physics.dynamics("geom_friction"), sim.physics.dynamics("body_mass")
         for i, setting in enumerate(sim.settings):
             f, m = setting.resolve("hopper")
             np.testing.assert_allclose(friction[i, :, 0], nominal_model("hopper").geom_friction[:, 0] * f)
@@ -146,7 +146,7 @@ def test_per_env_fixed_settings():
     grid = validation_grid("hopper")[:3]
     sim = RobotBatch("hopper", 3, dynamics=grid, seed=0)
     sim.reset()
-    friction, _ = sim.physics.dynamics()
+    friction = sim.physics.dynamics("geom_friction")
     np.testing.assert_allclose(friction[:, 0, 0], [s.friction_scale * 1.0 for s in grid])
 
 

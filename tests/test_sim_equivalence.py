@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from rap.envs import ROBOTS, DynamicsSetting, apply_dynamics, get_robot
+from rap.envs import ROBOTS, DynamicsSetting, ParameterChange, apply_dynamics, apply_setting, get_robot
 from rap.envs.robots import nominal_model
 from rap.sim import RobotBatch
 
@@ -20,14 +20,23 @@ SETTINGS = {
     "nominal": DynamicsSetting(),
     "changed": DynamicsSetting.scaled(friction=0.75, torso_mass=1.25),
     "holdout": DynamicsSetting(name="A", friction_scale=0.6, geom_friction_scales=((1, 1.4), (3, 1.4))),
+    # every parameter kind at once (issue 13), on elements every robot has: written into the Gymnasium env's
+    # model with apply_setting, the way a user would write the fields
+    "parameters": DynamicsSetting(name="parameters", parameters=(
+        ParameterChange("mass_inertia", None, 1.2), ParameterChange("mass", 1, 0.8),
+        ParameterChange("friction", 0, 0.5, absolute=True), ParameterChange("gravity", None, 0.8),
+        ParameterChange("gear", None, 0.7), ParameterChange("damping", None, 1.5))),
 }
 
 
 def gymnasium_env(robot, setting):
     kwargs = {"include_cfrc_ext_in_observation": False} if robot.name == "ant" else {}
     env = gym.make(robot.gymnasium_id, **kwargs)
-    friction, mass = setting.resolve(robot)
-    apply_dynamics(env.unwrapped.model, nominal_model(robot.name), friction, mass)
+    if setting.parameters:
+        apply_setting(env.unwrapped.model, nominal_model(robot.name), setting)
+    else:  # the paper's scales through the older entry point, which stays public
+        friction, mass = setting.resolve(robot)
+        apply_dynamics(env.unwrapped.model, nominal_model(robot.name), friction, mass)
     return env
 
 

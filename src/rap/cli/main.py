@@ -182,8 +182,8 @@ def robots() -> None:
 @cli.command("eval")
 @click.argument("run_dir", required=False)
 @click.option("--suite", required=True, type=click.Choice([*SUITE_NAMES, "all"]),
-              help="nominal, grid, holdout, adversaries (the run's own, each in turn), all (those four), or attack "
-                   "(fresh adversaries trained against the frozen agent)")
+              help="nominal, grid, holdout, adversaries (the run's own, each in turn), all (those four), attack "
+                   "(fresh adversaries trained against the frozen agent) or uncertainty (every point of --set)")
 @click.option("--episodes", type=int, default=None, help="episodes per setting (per adversary) [default: 20]")
 @stochastic_option()
 @friction_range_option("HalfCheetah's named friction range for the grid and holdouts [default: the run's, else bad]")
@@ -196,16 +196,25 @@ def robots() -> None:
               help="attack suite: env steps each fresh adversary trains for")
 @click.option("--attack-seeds", type=int, default=3, show_default=True,
               help="attack suite: number of fresh adversaries (seeds)")
+@click.option("--set", "uncertainty_set", default=None, metavar="NAME|FILE",
+              help="uncertainty suite: a built-in set of the robot (paper, m2td3-1d, m2td3-2d, m2td3-3d) or a TOML "
+                   "file (examples/uncertainty/) [default: paper]")
+@click.option("--points", type=int, default=None, help="uncertainty suite: points per axis [default: the set's]")
+@click.option("--sample", type=int, default=None, help="uncertainty suite: that many seeded random points instead")
+@click.option("--threshold", type=float, default=None,
+              help="uncertainty suite: also report the fraction of points with mean return >= this")
 @quiet_option()
 def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: bool, friction_range: str | None,
           seed: int, policy: str | None, robot: str | None, out: str | None, physics_threads: int | None,
-          attack_steps: int, attack_seeds: int, quiet: bool) -> None:
+          attack_steps: int, attack_seeds: int, uncertainty_set: str | None, points: int | None,
+          sample: int | None, threshold: float | None, quiet: bool) -> None:
     """Evaluate a run (or an ONNX policy) on robustness suites; writes <suite>.csv, <suite>.json (and grid.png)."""
     from rap.eval.commands import eval_command
 
     for line in eval_command(run_dir, suite=suite, policy=policy, robot=robot, out=out, episodes=episodes,
                              stochastic=stochastic, friction_range=friction_range, seed=seed,
                              num_threads=physics_threads, attack_steps=attack_steps, attack_seeds=attack_seeds,
+                             uncertainty_set=uncertainty_set, points=points, sample=sample, threshold=threshold,
                              progress=not quiet):
         click.echo(line)
 

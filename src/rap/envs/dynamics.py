@@ -5,6 +5,14 @@ to the nominal model. Applying it always starts from the nominal values, so sett
 resets. The validation grid, the domain-randomization sampler and the holdout tests (REFERENCE 3) are lists or
 samplers of such values, and evaluation runs many of them in one batch.
 
+Beyond the paper's two scales, a setting may carry `ParameterChange`s of any model parameter by name (the
+kinds in `PARAMETER_KINDS`: a body's mass, with or without its inertia, a geom's friction, gravity, an
+actuator's gear, a joint's damping), as scales of the nominal value or as absolute values (the M2TD3/RRLS
+uncertainty sets' convention, docs/REFERENCE.md section 10). `DynamicsSetting.model_fields` gives the
+absolute model fields a setting asks for; the simulator and `apply_setting` write them. Derived constants are
+not recomputed (no `mj_setConst`): a Gymnasium env whose model fields are written the same way sees the same
+physics (docs/REFERENCE.md section 10, "mass and inertia").
+
     >>> from rap.envs import get_robot
     >>> hopper = get_robot("hopper")
     >>> setting = DynamicsSetting.scaled(friction=0.7, torso_mass=1.3)
@@ -29,11 +37,15 @@ from rap.envs.robots import HOLDOUT_NAMES, RobotSpec, get_robot, nominal_model
 from rap.util.errors import UserError
 
 __all__ = [
+    "DYNAMICS_FIELDS",
+    "PARAMETER_KINDS",
     "DomainRandomization",
     "DynamicsSampler",
     "DynamicsSetting",
     "FixedDynamics",
+    "ParameterChange",
     "apply_dynamics",
+    "apply_setting",
     "grid_values",
     "holdout_settings",
     "parse_setting",
@@ -42,6 +54,136 @@ __all__ = [
 
 GeomKey = int | str
 BodyKey = int | str
+
+# the model fields a setting may change, as `mujoco.batch.Batch.expand` names them (MjOption's as "opt.<name>")
+DYNAMICS_FIELDS = ("geom_friction", "body_mass", "body_inertia", "opt.gravity", "actuator_gear", "dof_damping")
+
+# parameter kind -> (the model elements it addresses, what it changes); docs/REFERENCE.md section 10
+PARAMETER_KINDS = {
+    "mass": ("body", "body_mass only, inertia kept (the paper's and M2TD3/RRLS's change)"),
+    "mass_inertia": ("body", "body_mass and body_inertia scaled alike (a uniformly denser body)"),
+    "friction": ("geom", "scale: the whole friction row (sliding, torsional, rolling); absolute: sliding only"),
+    "gravity": ("model", "opt.gravity; absolute: its magnitude along the nominal direction"),
+    "gear": ("actuator", "actuator_gear (motor strength); absolute: the first gear component"),
+    "damping": ("joint", "dof_damping of the joint's degrees of freedom"),
+}
+_ELEMENTS = {"body": mujoco.mjtObj.mjOBJ_BODY, "geom": mujoco.mjtObj.mjOBJ_GEOM,
+             "actuator": mujoco.mjtObj.mjOBJ_ACTUATOR, "joint": mujoco.mjtObj.mjOBJ_JOINT}
+
+
+@dataclass(frozen=True)
+class ParameterChange:
+    """One model parameter set relative to nominal (`absolute=False`: value is a scale) or to a value in the
+    model's units (`absolute=True`: kg for masses, the sliding coefficient for friction, m/s^2 for gravity).
+
+    Attributes:
+        kind: one of `PARAMETER_KINDS`.
+        target: the element by name or index (a body, geom, actuator or joint as the kind says; an actuator
+            also by the name of the joint it drives); None: every element of that kind (not for an absolute
+            mass). Gravity has no target.
+        value: the scale or the absolute value; > 0 (a damping may be 0).
+        absolute: see above.
+    """
+
+    kind: str
+    target: int | str | None
+    value: float
+    absolute: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind not in PARAMETER_KINDS:
+            raise UserError(f"unknown parameter {self.kind!r}; choose one of {', '.join(PARAMETER_KINDS)}")
+        value = float(self.value)
+        floor_ok = value >= 0 if self.kind == "damping" else value > 0
+        if not (np.isfinite(value) and floor_ok):
+            limit = ">= 0" if self.kind == "damping" else "> 0"
+            raise UserError(f"{self.kind} {'value' if self.absolute else 'scale'} must be finite and {limit}, "
+                            f"got {self.value!r}")
+        if self.kind == "gravity" and self.target is not None:
+            raise UserError(f"gravity has no target element, got {self.target!r}")
+        if self.kind in ("mass", "mass_inertia") and self.absolute and self.target is None:
+            raise UserError(f"an absolute {self.kind} names its body (target); a scale may apply to every body")
+        object.__setattr__(self, "value", value)
+
+    @property
+    def label(self) -> str:
+        """`mass[torso]=1.30x`, `friction[floor]=0.40`: for setting names and tables."""
+        where = "" if self.target is None else f"[{self.target}]"
+        return f"{self.kind}{where}={self.value:.4g}{'' if self.absolute else 'x'}"
+
+    def write(self, fields: dict[str, np.ndarray], nominal: mujoco.MjModel, label: str) -> None:
+        """Write this change into `fields` (absolute model fields, `DYNAMICS_FIELDS`), from the nominal values."""
+        kind, value = self.kind, self.value
+        if kind == "gravity":
+            base = nominal.opt.gravity
+            fields["opt.gravity"][:] = base * value if not self.absolute else base / np.linalg.norm(base) * value
+            return
+        ids = _element_ids(nominal, PARAMETER_KINDS[kind][0], self.target, label)
+        if kind in ("mass", "mass_inertia"):
+            base = nominal.body_mass[ids]
+            mass = np.full_like(base, value) if self.absolute else base * value
+            fields["body_mass"][ids] = mass
+            if kind == "mass_inertia":
+                ratio = np.divide(mass, base, out=np.ones_like(base), where=base > 0)
+                fields["body_inertia"][ids] = nominal.body_inertia[ids] * ratio[:, None]
+        elif kind == "friction":
+            if self.absolute:
+                fields["geom_friction"][ids, 0] = value
+            else:
+                fields["geom_friction"][ids] = nominal.geom_friction[ids] * value
+        elif kind == "gear":
+            if self.absolute:
+                fields["actuator_gear"][ids, 0] = value
+            else:
+                fields["actuator_gear"][ids] = nominal.actuator_gear[ids] * value
+        elif kind == "damping":
+            dofs = np.concatenate([_joint_dofs(nominal, j) for j in ids]) if len(ids) else np.zeros(0, int)
+            fields["dof_damping"][dofs] = value if self.absolute else nominal.dof_damping[dofs] * value
+
+
+def _element_names(model: mujoco.MjModel, element: str) -> list[str]:
+    kind = _ELEMENTS[element]
+    count = {"body": model.nbody, "geom": model.ngeom, "actuator": model.nu, "joint": model.njnt}[element]
+    return [mujoco.mj_id2name(model, kind, i) or f"#{i}" for i in range(count)]
+
+
+def _element_ids(model: mujoco.MjModel, element: str, target, label: str) -> np.ndarray:
+    """The element indices a target addresses: `[k]` int (every element for None; bodies skip the world)."""
+    names = _element_names(model, element)
+    if target is None:
+        first = 1 if element == "body" else 0
+        return np.arange(first, len(names))
+    if isinstance(target, (int, np.integer)) and not isinstance(target, bool) and 0 <= target < len(names):
+        return np.array([int(target)])
+    if isinstance(target, str) and target in names:
+        return np.array([names.index(target)])
+    if element == "actuator" and isinstance(target, str):
+        # an actuator by the joint it drives (Hopper's motors have no names)
+        joints = _element_names(model, "joint")
+        driven = [a for a in range(model.nu) if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)
+                  and joints[model.actuator_trnid[a, 0]] == target]
+        if driven:
+            return np.array(driven)
+    valid = ", ".join(f"{i}={n}" for i, n in enumerate(names))
+    extra = " (or the joint an actuator drives)" if element == "actuator" else ""
+    plural = "bodies" if element == "body" else f"{element}s"
+    raise UserError(f"unknown {element} {target!r} for {label}; valid {plural} (index=name){extra}: {valid}")
+
+
+def _joint_dofs(model: mujoco.MjModel, joint: int) -> np.ndarray:
+    """The degrees of freedom of a joint: free 6, ball 3, slide and hinge 1."""
+    width = {int(mujoco.mjtJoint.mjJNT_FREE): 6, int(mujoco.mjtJoint.mjJNT_BALL): 3}.get(int(model.jnt_type[joint]), 1)
+    start = model.jnt_dofadr[joint]
+    return np.arange(start, start + width)
+
+
+def nominal_fields(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """Copies of a model's `DYNAMICS_FIELDS`."""
+    return {name: np.array(_model_field(model, name), dtype=np.float64) for name in DYNAMICS_FIELDS}
+
+
+def _model_field(model: mujoco.MjModel, name: str) -> np.ndarray:
+    return model.opt.gravity if name == "opt.gravity" else getattr(model, name)
 
 
 @dataclass(frozen=True)
@@ -54,6 +196,8 @@ class DynamicsSetting:
             `geom_friction_scales`; REFERENCE 3: the floor is a geom like any other and is included.
         geom_friction_scales: (geom name or index, scale) pairs overriding `friction_scale` per geom.
         body_mass_scales: (body name or index, scale) pairs; unlisted bodies keep their nominal mass.
+        parameters: further `ParameterChange`s, written after the scales above in order (a later change of
+            the same element replaces an earlier one; each is computed from the nominal value).
         mass_scale, for tables: the torso mass scale, when the setting has one.
     """
 
@@ -61,6 +205,7 @@ class DynamicsSetting:
     friction_scale: float = 1.0
     geom_friction_scales: tuple[tuple[GeomKey, float], ...] = ()
     body_mass_scales: tuple[tuple[BodyKey, float], ...] = ()
+    parameters: tuple[ParameterChange, ...] = ()
 
     def __post_init__(self) -> None:
         scales = [("friction_scale", self.friction_scale)]
@@ -72,6 +217,7 @@ class DynamicsSetting:
         # tuples, so that settings hash and compare by value
         object.__setattr__(self, "geom_friction_scales", tuple(map(tuple, self.geom_friction_scales)))
         object.__setattr__(self, "body_mass_scales", tuple(map(tuple, self.body_mass_scales)))
+        object.__setattr__(self, "parameters", tuple(self.parameters))
 
     @classmethod
     def scaled(cls, friction: float = 1.0, torso_mass: float = 1.0, torso_body: str = "torso",
@@ -104,6 +250,29 @@ class DynamicsSetting:
             mass[_object_id(model, mujoco.mjtObj.mjOBJ_BODY, key, label)] = scale
         return friction, mass
 
+    def model_fields(self, robot: RobotSpec | str | mujoco.MjModel) -> dict[str, np.ndarray]:
+        """The absolute `DYNAMICS_FIELDS` of the changed model (geom_friction `[ngeom, 3]`, body_mass
+        `[nbody]`, body_inertia `[nbody, 3]`, opt.gravity `[3]`, actuator_gear `[nu, 6]`, dof_damping `[nv]`),
+        each from the nominal values, so settings never compound. Raises UserError naming the valid elements
+        when a target is unknown."""
+        if isinstance(robot, mujoco.MjModel):
+            model, label = robot, "this model"
+        else:
+            robot = get_robot(robot)
+            model, label = nominal_model(robot.name), robot.name
+        friction, mass = self.resolve(robot)
+        fields = nominal_fields(model)
+        fields["geom_friction"] = model.geom_friction * friction[:, None]
+        fields["body_mass"] = model.body_mass * mass
+        for change in self.parameters:
+            change.write(fields, model, label)
+        return fields
+
+    @property
+    def is_scaled_grid_cell(self) -> bool:
+        """Whether the setting is described by the table columns mass_scale and friction_scale alone."""
+        return not self.geom_friction_scales and not self.parameters
+
     def renamed(self, name: str) -> DynamicsSetting:
         return dataclasses.replace(self, name=name)
 
@@ -133,6 +302,13 @@ def apply_dynamics(model: mujoco.MjModel, nominal: mujoco.MjModel, friction_scal
     """
     model.geom_friction[:] = nominal.geom_friction * friction_scale[:, None]
     model.body_mass[:] = nominal.body_mass * mass_scale
+
+
+def apply_setting(model: mujoco.MjModel, nominal: mujoco.MjModel, setting: DynamicsSetting) -> None:
+    """Write a setting's `model_fields` into `model` in place (a Gymnasium env's `env.unwrapped.model`, say),
+    from the nominal model's values; no `mj_setConst`, as a Gymnasium user writing the fields would do."""
+    for name, value in setting.model_fields(nominal).items():
+        _model_field(model, name)[:] = value
 
 
 def _check_range(lo: float, hi: float, what: str) -> None:

@@ -21,7 +21,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from rap.envs.dynamics import DynamicsSampler, DynamicsSetting, apply_dynamics, as_sampler
+from rap.envs.dynamics import DynamicsSampler, DynamicsSetting, apply_setting, as_sampler
 from rap.util.errors import UserError
 
 __all__ = ["RobustnessWrapper"]
@@ -57,7 +57,7 @@ class RobustnessWrapper(gym.Wrapper):
         self._nominal = copy.copy(model)
         self._sampler = as_sampler(dynamics)
         for setting in self._sampler.sample(np.random.default_rng(0), 1):
-            setting.resolve(self._nominal)  # unknown geoms or bodies fail here, not at the first reset
+            setting.model_fields(self._nominal)  # unknown elements fail here, not at the first reset
         self._rng = np.random.default_rng(seed)
         self.adversary = adversary
         self.adversary_strength = 0.0 if adversary_strength is None else float(adversary_strength)
@@ -80,8 +80,7 @@ class RobustnessWrapper(gym.Wrapper):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self.setting = self._sampler.sample(self._rng, 1)[0]
-        friction, mass = self.setting.resolve(self._nominal)
-        apply_dynamics(self.env.unwrapped.model, self._nominal, friction, mass)
+        apply_setting(self.env.unwrapped.model, self._nominal, self.setting)
         obs, info = self.env.reset(seed=seed, options=options)
         self._prev_action = np.zeros(self._action_dim)
         self._obs = self._observation(obs)

@@ -23,7 +23,8 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
                  out: str | None = None, episodes: int | None = None, stochastic: bool = False,
                  friction_range: str | None = None, seed: int = 0, num_threads: int | None = None,
                  attack_steps: int = SuiteOptions.attack_steps, attack_seeds: int = SuiteOptions.attack_seeds,
-                 progress: bool = True) -> list[str]:
+                 uncertainty_set: str | None = None, points: int | None = None, sample: int | None = None,
+                 threshold: float | None = None, progress: bool = True) -> list[str]:
     """Evaluate a run directory (results in RUN_DIR/eval unless `out`) or a lone ONNX policy on `robot`
     (results in `out`); returns one summary line per suite, each saying how actions were chosen."""
     if (run_dir is None) == (policy is None):
@@ -39,8 +40,11 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
         target = load_run(run_dir)
         out = out if out is not None else os.path.join(run_dir, "eval")
     check_output_dir(out)
+    if suite != "uncertainty" and any(v is not None for v in (uncertainty_set, points, sample, threshold)):
+        raise UserError("--set, --points, --sample and --threshold go with --suite uncertainty")
     options = SuiteOptions(episodes=episodes, friction_range=friction_range, stochastic=stochastic, seed=seed,
                            attack_steps=attack_steps, attack_seeds=attack_seeds, physics_threads=num_threads,
+                           uncertainty_set=uncertainty_set, points=points, sample=sample, threshold=threshold,
                            progress=progress)
     plans = [plan_suite(target, s, options) for s in suites_for(suite, target)]
     lines = []
@@ -54,6 +58,13 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
                      f"{len(cases)} settings, mean return "
                      f"{result.episodes['return'].mean():.1f}, worst setting {worst_name} {worst['mean']:.1f} -> "
                      f"{', '.join(paths)}")
+        if plan.suite.summarize is not None and "set_summary" in (extra := plan.suite.summarize(result)):
+            summary = extra["set_summary"]
+            above = (f", {summary['fraction_at_or_above_threshold']:.0%} of points at or above {summary['threshold']:g}"
+                     if summary["threshold"] is not None else "")
+            lines.append(f"set {extra['uncertainty_set']['name']}: {summary['points']} points, mean over points "
+                         f"{summary['mean_over_points']:.1f}, worst point {summary['worst_point_setting']} "
+                         f"{summary['worst_point_mean']:.1f}{above}")
     return lines
 
 

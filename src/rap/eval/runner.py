@@ -154,7 +154,10 @@ class SuiteResult:
 
     @property
     def name(self) -> str:
-        return self.plan.suite.name
+        """The stem of its result files: the suite's name, or what the suite makes of its options
+        (`uncertainty_<set>`)."""
+        suite = self.plan.suite
+        return suite.name if suite.file_stem is None else suite.file_stem(self.plan.target, self.plan.options)
 
     def per_case(self) -> pd.DataFrame:
         """One row per case, in case order: setting, mass_scale, friction_scale, adversary, episodes, mean, std
@@ -179,10 +182,11 @@ def run_plan(plan: SuitePlan, *, num_threads: int | None = None, progress: bool 
                           desc=f"{plan.target.label} {plan.suite.name}")
     case_rows = pd.DataFrame({
         "setting": [case.setting.name for case in plan.cases],
-        "mass_scale": [case.setting.mass_scale for case in plan.cases],
+        # a setting of named parameters (an uncertainty set's point) has neither scale; its name says its point
+        "mass_scale": [np.nan if case.setting.parameters else case.setting.mass_scale for case in plan.cases],
         # one all-geom friction scale describes a grid cell; a holdout scales geoms differently and has none
-        "friction_scale": [np.nan if case.setting.geom_friction_scales else case.setting.friction_scale
-                           for case in plan.cases],
+        "friction_scale": [np.nan if case.setting.geom_friction_scales or case.setting.parameters
+                           else case.setting.friction_scale for case in plan.cases],
         "adversary": [case.adversary_label for case in plan.cases],
     })
     table = case_rows.iloc[runs["case"]].reset_index(drop=True)

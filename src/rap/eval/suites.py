@@ -56,6 +56,11 @@ class SuiteOptions:
         attack_steps: env steps each fresh adversary of the `attack` suite trains for.
         attack_seeds: how many fresh adversaries (training seeds) the `attack` suite trains.
         physics_threads: MuJoCo threads of any training a suite does (the attack's); None for the preset's.
+        uncertainty_set: the `uncertainty` suite's set: a built-in name of the robot or a TOML file (None:
+            the default set, rap.envs.uncertainty.DEFAULT_SET).
+        points: the uncertainty set's points per axis instead of its own (None: the set's).
+        sample: evaluate that many seeded random points of the set instead of its grid.
+        threshold: the uncertainty suite reports the fraction of points whose mean return is at least this.
         progress: show progress bars (the attack's training); not a property of the result, never written.
     """
 
@@ -66,6 +71,10 @@ class SuiteOptions:
     attack_steps: int = 200_000
     attack_seeds: int = 3
     physics_threads: int | None = None
+    uncertainty_set: str | None = None
+    points: int | None = None
+    sample: int | None = None
+    threshold: float | None = None
     progress: bool = True
 
     @property
@@ -86,7 +95,10 @@ class Suite:
         default_episodes: episodes per case when `options.episodes` is None.
         in_all: whether `--suite all` runs it.
         needs_adversaries: `--suite all` leaves it out for a target without adversaries.
-        draw: optional (result) -> matplotlib Figure, saved as `eval/<name>.png`.
+        draw: optional (result) -> matplotlib Figure (or None: no figure for this result), saved as
+            `eval/<name>.png`.
+        summarize: optional (result) -> dict of further entries for `eval/<name>.json`.
+        file_stem: optional (target, options) -> the result files' stem instead of `name` (one per set, say).
     """
 
     name: str
@@ -96,6 +108,8 @@ class Suite:
     in_all: bool = True
     needs_adversaries: bool = False
     draw: Callable | None = None
+    summarize: Callable | None = None
+    file_stem: Callable | None = None
 
 
 SUITES: dict[str, Suite] = {}

@@ -66,6 +66,7 @@ def suite_summary(result: SuiteResult) -> dict:
     # what the attackers trained for: a study re-runs an attack whose budget differs from its own
     budget = ({"attack_steps": options.attack_steps, "attack_seeds": options.attack_seeds}
               if plan.suite.name == "attack" else {})
+    extra = plan.suite.summarize(result) if plan.suite.summarize is not None else {}
     return {
         "suite": plan.suite.name,
         "target": target.label,
@@ -98,6 +99,7 @@ def suite_summary(result: SuiteResult) -> dict:
             "worst_setting_adversary": worst["adversary"],
             "worst_setting_mean": float(worst["mean"]),
         },
+        **extra,
     }
 
 
@@ -112,8 +114,9 @@ def write_suite_result(result: SuiteResult, out_dir: str | os.PathLike) -> list[
     stem = os.path.join(os.fspath(out_dir), result.name)
     csv_file, json_file, png_file = f"{stem}.csv", f"{stem}.json", f"{stem}.png"
     files = [(csv_file, csv_bytes(result.episodes[RESULT_COLUMNS]))]
-    if result.plan.suite.draw is not None:
-        files.append((png_file, png_bytes(result.plan.suite.draw(result))))
+    figure = result.plan.suite.draw(result) if result.plan.suite.draw is not None else None
+    if figure is not None:
+        files.append((png_file, png_bytes(figure)))
     files.append((json_file, json_bytes(suite_summary(result))))
     atomic_write_group(files)
-    return [csv_file, json_file] + ([png_file] if result.plan.suite.draw is not None else [])
+    return [csv_file, json_file] + ([png_file] if figure is not None else [])

@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from rap.envs.dynamics import DynamicsSampler, DynamicsSetting, FixedDynamics, per_env_samplers
+from rap.envs.dynamics import (DYNAMICS_FIELDS, DynamicsSampler, DynamicsSetting, FixedDynamics, nominal_fields,
+                               per_env_samplers)
 from rap.envs.robots import AntHealth, HopperHealth, RobotSpec, get_robot, nominal_model
 from rap.sim.physics import make_physics
 from rap.util.errors import UserError
@@ -127,7 +128,11 @@ class RobotBatch:
         self.gym_obs_dim = self.nq - self.robot.qpos_skip + self.nv + extra_obs
         self.obs_dim = self.gym_obs_dim + (self.action_dim if self.observe_previous_action else 0)
 
-        self._resolved: dict[DynamicsSetting, tuple[np.ndarray, np.ndarray]] = {}
+        self._resolved: dict[DynamicsSetting, dict[str, np.ndarray]] = {}
+        self._nominal_fields = nominal_fields(self.nominal)
+        # the fields every dynamics write sets: the paper's two always (a batch's per-env copies of them exist
+        # from the start), others once a setting changes them (DYNAMICS_FIELDS)
+        self._written_fields = {"geom_friction", "body_mass"}
         self._samplers = per_env_samplers(dynamics, self.num_envs)
         for sampler in self._samplers:  # fail now, not at the first reset, on unknown geoms or bodies
             if isinstance(sampler, FixedDynamics):
@@ -159,12 +164,15 @@ class RobotBatch:
         return names, np.array(ids, dtype=np.int64)
 
     # ----------------------------------------------------------------------------------------------- dynamics
-    def _resolve(self, setting: DynamicsSetting) -> tuple[np.ndarray, np.ndarray]:
-        """Absolute geom_friction `[ngeom, 3]` and body_mass `[nbody]` of a setting (cached)."""
+    def _resolve(self, setting: DynamicsSetting) -> dict[str, np.ndarray]:
+        """A setting's absolute model fields (`DynamicsSetting.model_fields`, cached); the fields it changes
+        from nominal join the ones every later dynamics write sets, so that an env leaving a setting returns
+        to nominal there."""
         if setting not in self._resolved:
-            friction_scale, mass_scale = setting.resolve(self.robot)
-            self._resolved[setting] = (self.nominal.geom_friction * friction_scale[:, None],
-                                       self.nominal.body_mass * mass_scale)
+            fields = setting.model_fields(self.nominal)
+            self._resolved[setting] = fields
+            self._written_fields.update(name for name, value in fields.items()
+                                        if not np.array_equal(value, self._nominal_fields[name]))
         return self._resolved[setting]
 
     def _draw_dynamics(self, ids: np.ndarray, first: bool) -> None:
@@ -183,9 +191,9 @@ class RobotBatch:
             return
         env_ids = np.fromiter(chosen, dtype=np.int64)
         resolved = [self._resolve(chosen[i]) for i in env_ids]
-        masses = np.stack([r[1] for r in resolved])
-        self.physics.set_dynamics(env_ids, np.stack([r[0] for r in resolved]), masses)
-        self._body_mass[env_ids] = masses
+        self.physics.set_dynamics(env_ids, {name: np.stack([r[name] for r in resolved])
+                                            for name in DYNAMICS_FIELDS if name in self._written_fields})
+        self._body_mass[env_ids] = np.stack([r["body_mass"] for r in resolved])
         for i in env_ids:
             self.settings[i] = chosen[i]
 

@@ -51,9 +51,9 @@ class BatchPhysics:
         self._xpos = self._batch.bind("xpos") if track_body is not None else None
         self._track_body = track_body
         self._xfrc = None  # the state rows' xfrc_applied `[N, nbody, 6]`, bound at the first step with forces
-        # per-simulation copies of the two fields dynamics settings change (DESIGN decision 4)
-        self._geom_friction = self._batch.expand("geom_friction")
-        self._body_mass = self._batch.expand("body_mass")
+        # per-simulation copies of the model fields dynamics settings change (DESIGN decision 4): the paper's
+        # two from the start, any other (rap.envs.dynamics.DYNAMICS_FIELDS) when a setting first writes it
+        self._expanded = {name: self._batch.expand(name) for name in ("geom_friction", "body_mass")}
         self._batch.reset()
 
     def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None, forces: np.ndarray | None = None,
@@ -93,14 +93,21 @@ class BatchPhysics:
         self.qvel[ids] = qvel
         self._batch.forward(ids)
 
-    def set_dynamics(self, ids: np.ndarray, geom_friction: np.ndarray, body_mass: np.ndarray) -> None:
-        """Per-env `geom_friction` `[n, ngeom, 3]` and `body_mass` `[n, nbody]` (absolute values)."""
-        self._geom_friction[ids] = geom_friction
-        self._body_mass[ids] = body_mass
+    def set_dynamics(self, ids: np.ndarray, fields: dict[str, np.ndarray]) -> None:
+        """Per-env absolute model fields for the envs `ids` `[n]`: name -> `[n, *shape]` (geom_friction
+        `[n, ngeom, 3]`, body_mass `[n, nbody]`, opt.gravity `[n, 3]`, ...). A field not expanded yet is
+        expanded now (every env starts from the nominal value there)."""
+        for name, value in fields.items():
+            if name not in self._expanded:
+                self._expanded[name] = self._batch.expand(name)
+            self._expanded[name][ids] = value
 
-    def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of every env's geom_friction `[N, ngeom, 3]` and body_mass `[N, nbody]`."""
-        return self._geom_friction.copy(), self._body_mass.copy()
+    def dynamics(self, name: str) -> np.ndarray:
+        """A copy of every env's model field `name`: `[N, *shape]`."""
+        if name in self._expanded:
+            return self._expanded[name].copy()
+        value = self.model.opt.gravity if name == "opt.gravity" else getattr(self.model, name)
+        return np.repeat(np.asarray(value)[None], self.num_envs, axis=0)
 
     def body_xpos(self) -> np.ndarray:
         """`[N, 3]` xpos of the tracked body, as left by the last call (one substep behind after a step)."""
@@ -211,15 +218,15 @@ class ThreadedPhysics:
             mujoco.mj_forward(m, d)
             self._read(i)
 
-    def set_dynamics(self, ids: np.ndarray, geom_friction: np.ndarray, body_mass: np.ndarray) -> None:
-        for k, i in enumerate(ids):
-            self._models[i].geom_friction[:] = geom_friction[k]
-            self._models[i].body_mass[:] = body_mass[k]
+    def set_dynamics(self, ids: np.ndarray, fields: dict[str, np.ndarray]) -> None:
+        """As `BatchPhysics.set_dynamics`: written into each env's own MjModel."""
+        for name, value in fields.items():
+            for k, i in enumerate(ids):
+                _model_field(self._models[i], name)[:] = value[k]
 
-    def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of every env's geom_friction `[N, ngeom, 3]` and body_mass `[N, nbody]`."""
-        return (np.stack([m.geom_friction for m in self._models]),
-                np.stack([m.body_mass for m in self._models]))
+    def dynamics(self, name: str) -> np.ndarray:
+        """A copy of every env's model field `name`: `[N, *shape]`."""
+        return np.stack([np.array(_model_field(m, name)) for m in self._models])
 
     def body_xpos(self) -> np.ndarray:
         return self._xpos
@@ -236,6 +243,11 @@ class ThreadedPhysics:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+
+
+def _model_field(model: mujoco.MjModel, name: str) -> np.ndarray:
+    """A model field by its `Batch.expand` name (MjOption's as `opt.<name>`), as a writable view."""
+    return getattr(model.opt, name[4:]) if name.startswith("opt.") else getattr(model, name)
 
 
 BACKENDS = ("auto", "batch", "threads")

@@ -1,0 +1,145 @@
+"""Dynamics parameters by name (issue 13, part 1): each kind changes exactly the model fields and elements it
+names, from the nominal values, identically on both physics backends; bad names fail in one line."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from rap.envs import DYNAMICS_FIELDS, DynamicsSetting, ParameterChange, apply_setting
+from rap.envs.dynamics import nominal_fields
+from rap.envs.robots import nominal_model
+from rap.sim import RobotBatch
+
+HOPPER = nominal_model("hopper")
+
+
+def changed_entries(setting: DynamicsSetting, model=HOPPER) -> dict[str, list[tuple]]:
+    """Per field, the indices whose value differs from nominal."""
+    fields, nominal = setting.model_fields(model), nominal_fields(model)
+    return {name: sorted(map(tuple, np.argwhere(~np.isclose(fields[name], nominal[name], rtol=0, atol=0))))
+            for name in DYNAMICS_FIELDS if not np.array_equal(fields[name], nominal[name])}
+
+
+def one(*changes) -> DynamicsSetting:
+    return DynamicsSetting(name="test", parameters=changes)
+
+
+def test_mass_changes_one_body_mass_and_keeps_its_inertia():
+    setting = one(ParameterChange("mass", "thigh", 1.5))
+    assert changed_entries(setting) == {"body_mass": [(2,)]}
+    assert setting.model_fields(HOPPER)["body_mass"][2] == pytest.approx(1.5 * HOPPER.body_mass[2])
+
+
+def test_mass_inertia_scales_the_inertia_alike_and_an_absolute_mass_sets_kilograms():
+    setting = one(ParameterChange("mass_inertia", "torso", 2.0, absolute=True))
+    fields = setting.model_fields(HOPPER)
+    assert changed_entries(setting) == {"body_mass": [(1,)], "body_inertia": [(1, 0), (1, 1), (1, 2)]}
+    ratio = 2.0 / HOPPER.body_mass[1]
+    assert fields["body_mass"][1] == 2.0
+    np.testing.assert_allclose(fields["body_inertia"][1], HOPPER.body_inertia[1] * ratio)
+
+
+def test_friction_scale_is_the_whole_row_and_an_absolute_friction_is_the_sliding_coefficient():
+    scaled = one(ParameterChange("friction", "foot_geom", 0.5))
+    assert changed_entries(scaled) == {"geom_friction": [(4, 0), (4, 1), (4, 2)]}
+    absolute = one(ParameterChange("friction", "floor", 0.3, absolute=True))
+    assert changed_entries(absolute) == {"geom_friction": [(0, 0)]}
+    assert absolute.model_fields(HOPPER)["geom_friction"][0, 0] == 0.3
+    every = one(ParameterChange("friction", None, 2.0))
+    assert len(changed_entries(every)["geom_friction"]) == 3 * HOPPER.ngeom
+
+
+def test_gravity_gear_and_damping():
+    gravity = one(ParameterChange("gravity", None, 0.5))
+    assert changed_entries(gravity) == {"opt.gravity": [(2,)]}
+    assert gravity.model_fields(HOPPER)["opt.gravity"][2] == pytest.approx(-9.81 * 0.5)
+    magnitude = one(ParameterChange("gravity", None, 3.7, absolute=True)).model_fields(HOPPER)["opt.gravity"]
+    np.testing.assert_allclose(magnitude, [0, 0, -3.7])
+    # Hopper's motors have no names: an actuator by the joint it drives
+    gear = one(ParameterChange("gear", "leg_joint", 0.6))
+    assert changed_entries(gear) == {"actuator_gear": [(1, 0)]}
+    assert gear.model_fields(HOPPER)["actuator_gear"][1, 0] == pytest.approx(120.0)
+    damping = one(ParameterChange("damping", "foot_joint", 3.0))
+    assert changed_entries(damping) == {"dof_damping": [(5,)]}
+    # a free joint has six degrees of freedom
+    ant = nominal_model("ant")
+    free = one(ParameterChange("damping", "root", 0.7, absolute=True))
+    assert changed_entries(free, ant) == {"dof_damping": [(d,) for d in range(6)]}
+
+
+def test_changes_are_from_nominal_never_compounding_and_a_later_change_replaces_an_earlier_one():
+    setting = one(ParameterChange("mass", "torso", 2.0), ParameterChange("mass", "torso", 1.5))
+    assert setting.model_fields(HOPPER)["body_mass"][1] == pytest.approx(1.5 * HOPPER.body_mass[1])
+    model = nominal_model("hopper").__copy__()
+    for _ in range(3):
+        apply_setting(model, HOPPER, setting)
+    assert model.body_mass[1] == pytest.approx(1.5 * HOPPER.body_mass[1])
+    # the paper's scales first, then the parameters
+    paper = DynamicsSetting(friction_scale=0.5, parameters=(ParameterChange("friction", "floor", 0.9, True),))
+    friction = paper.model_fields(HOPPER)["geom_friction"]
+    assert friction[0, 0] == 0.9 and friction[0, 1] == pytest.approx(0.5 * HOPPER.geom_friction[0, 1])
+    assert friction[1, 0] == pytest.approx(0.5 * HOPPER.geom_friction[1, 0])
+
+
+@pytest.mark.parametrize("backend", ["batch", "threads"])
+def test_the_simulator_writes_the_fields_and_an_env_returns_to_nominal(backend):
+    gravity = one(ParameterChange("gravity", None, 0.5), ParameterChange("gear", None, 0.8))
+    sim = RobotBatch("hopper", 3, dynamics=[gravity, DynamicsSetting(), gravity], seed=0, backend=backend)
+    sim.reset()
+    g = sim.physics.dynamics("opt.gravity")
+    np.testing.assert_allclose(g[:, 2], [-9.81 * 0.5, -9.81, -9.81 * 0.5])
+    np.testing.assert_allclose(sim.physics.dynamics("actuator_gear")[:, 0, 0], [160.0, 200.0, 160.0])
+    sim.close()
+
+
+def test_both_backends_step_the_changed_physics_identically_and_it_differs_from_nominal():
+    setting = one(ParameterChange("gravity", None, 0.6), ParameterChange("damping", None, 4.0),
+                  ParameterChange("mass_inertia", "foot", 1.4))
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(40, 2, 3))
+    trajectories = {}
+    for name, backend, dynamics in (("batch", "batch", setting), ("threads", "threads", setting),
+                                    ("nominal", "batch", None)):
+        sim = RobotBatch("hopper", 2, dynamics=dynamics, seed=1, backend=backend, autoreset=False)
+        sim.reset()
+        trajectories[name] = np.stack([sim.step(a).obs for a in actions])
+        sim.close()
+    np.testing.assert_allclose(trajectories["batch"], trajectories["threads"], atol=1e-9, rtol=0)
+    assert np.abs(trajectories["batch"] - trajectories["nominal"]).max() > 1e-2
+
+
+@pytest.mark.parametrize("change, message", [
+    (dict(kind="size", target="torso", value=1.1), "unknown parameter 'size'; choose one of mass"),
+    (dict(kind="mass", target="torso", value=0.0), "mass scale must be finite and > 0"),
+    (dict(kind="gravity", target="floor", value=1.0), "gravity has no target element"),
+    (dict(kind="mass", target=None, value=3.0, absolute=True), "an absolute mass names its body"),
+])
+def test_bad_changes_are_refused_in_one_line(change, message):
+    with pytest.raises(ValueError, match=message):
+        ParameterChange(**change)
+
+
+def test_an_unknown_element_names_the_valid_ones():
+    with pytest.raises(ValueError, match=r"unknown body 'tail' for hopper; valid bodies .*1=torso"):
+        one(ParameterChange("mass", "tail", 1.2)).model_fields("hopper")
+    with pytest.raises(ValueError, match=r"unknown actuator 'hip' .*the joint an actuator drives"):
+        one(ParameterChange("gear", "hip", 1.2)).model_fields("hopper")
+    with pytest.raises(ValueError, match="unknown body 'tail'"):
+        RobotBatch("hopper", 1, dynamics=one(ParameterChange("mass", "tail", 1.2)))
+
+
+def test_a_gymnasium_env_reads_the_same_fields_and_no_derived_constant_changes():
+    """What a Gymnasium user sees writing the fields: apply_setting changes the named fields and leaves MuJoCo's
+    derived constants (mj_setConst's body_subtreemass, dof_invweight0) at their nominal values."""
+    model = nominal_model("hopper").__copy__()
+    setting = one(ParameterChange("mass_inertia", "torso", 2.0))
+    apply_setting(model, HOPPER, setting)
+    assert model.body_mass[1] == pytest.approx(2 * HOPPER.body_mass[1])
+    np.testing.assert_array_equal(model.body_subtreemass, HOPPER.body_subtreemass)
+    np.testing.assert_array_equal(model.dof_invweight0, HOPPER.dof_invweight0)
+    reference = nominal_model("hopper").__copy__()
+    reference.body_mass[1] *= 2
+    reference.body_inertia[1] *= 2
+    data, expected = mujoco.MjData(model), mujoco.MjData(reference)
+    for d, m in ((data, model), (expected, reference)):
+        mujoco.mj_step(m, d, 200)
+    np.testing.assert_array_equal(data.qpos, expected.qpos)
