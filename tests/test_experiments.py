@@ -436,3 +436,37 @@ def test_dr_over_another_named_range_trains_there_and_evaluates_on_the_environme
         load_study(write_study(Path(tempfile.mkdtemp()) / "bad.json", methods=["dr-good"], swap_methods=[]).as_posix())
     with pytest.raises(ValueError, match="goes with domain randomization"):
         plan_runs(study)[0].config.__class__(robot="halfcheetah", dr_friction_range="good")
+
+
+# ------------------------------------------------------------------------------- uncertainty and noise
+@pytest.mark.slow  # two tiny runs, then 100 + 10 points and 17 noise cases each: about 40 s on an idle machine
+def test_a_study_evaluates_uncertainty_sets_and_noise_and_reports_them(tmp_path):
+    study_file = write_study(tmp_path / "tiny.json", seeds=[0, 1], methods=["ppo"], swap_methods=[],
+                             suites=["nominal", "uncertainty:m2td3-2d", "uncertainty:m2td3-1d", "noise"], episodes=1)
+    result = invoke("experiment", study_file, "--out", tmp_path / "study", "--quiet")
+    assert result.exit_code == 0, result.output
+    study_dir = tmp_path / "study"
+    run = study_dir / "runs/hopper/ppo/seed0/eval"
+    assert {p.name for p in run.glob("*.json")} == {"nominal.json", "uncertainty_m2td3-2d.json",
+                                                      "uncertainty_m2td3-1d.json", "noise.json"}
+    report = (study_dir / "report.md").read_text()
+    assert "### Uncertainty set m2td3-2d" in report and "### Uncertainty set m2td3-1d" in report
+    assert "### Observation and action noise" in report
+    table = pd.read_csv(study_dir / "tables" / "hopper_uncertainty_m2td3-2d.csv")
+    per_seed = []
+    for seed in (0, 1):
+        episodes = pd.read_csv(study_dir / f"runs/hopper/ppo/seed{seed}/eval/uncertainty_m2td3-2d.csv")
+        per_seed.append(episodes.groupby("setting")["return"].mean().min())
+    assert table["points"].tolist() == [100]
+    assert table["worst_point_mean"].iloc[0] == pytest.approx(sum(per_seed) / 2)
+    assert (study_dir / "figures" / "hopper_uncertainty_m2td3-2d_ppo.png").is_file()
+    assert (study_dir / "figures" / "hopper_noise.png").is_file()
+    before = digest(run / "uncertainty_m2td3-2d.csv")
+    again = invoke("experiment", study_file, "--out", study_dir, "--quiet")
+    assert again.exit_code == 0 and digest(run / "uncertainty_m2td3-2d.csv") == before
+    bad = invoke("experiment", write_study(tmp_path / "bad.json", suites=["uncertainty:m2td3-9d"], swap_methods=[]),
+                 "--out", tmp_path / "bad")
+    assert bad.exit_code != 0 and "unknown uncertainty set 'm2td3-9d' for hopper" in bad.output
+    other = invoke("experiment", write_study(tmp_path / "bad2.json", suites=["grid:m2td3-1d"], swap_methods=[]),
+                   "--out", tmp_path / "bad2")
+    assert other.exit_code != 0 and "only uncertainty takes an argument" in other.output

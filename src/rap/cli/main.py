@@ -179,11 +179,23 @@ def robots() -> None:
                    f"mass={robot.mass_range} friction={robot.friction_range} holdouts: {holdouts}")
 
 
+def parse_scales(text: str | None) -> tuple[float, ...] | None:
+    """`0.05,0.1` -> (0.05, 0.1); UserError naming the form otherwise."""
+    if text is None:
+        return None
+    try:
+        return tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise UserError(f"--noise-scales {text!r} does not parse; give numbers separated by commas, e.g. "
+                        "0.05,0.1,0.2") from None
+
+
 @cli.command("eval")
 @click.argument("run_dir", required=False)
 @click.option("--suite", required=True, type=click.Choice([*SUITE_NAMES, "all"]),
               help="nominal, grid, holdout, adversaries (the run's own, each in turn), all (those four), attack "
-                   "(fresh adversaries trained against the frozen agent) or uncertainty (every point of --set)")
+                   "(fresh adversaries trained against the frozen agent), uncertainty (every point of --set) or noise "
+                   "(observation and action noise)")
 @click.option("--episodes", type=int, default=None, help="episodes per setting (per adversary) [default: 20]")
 @stochastic_option()
 @friction_range_option("HalfCheetah's named friction range for the grid and holdouts [default: the run's, else bad]")
@@ -203,11 +215,17 @@ def robots() -> None:
 @click.option("--sample", type=int, default=None, help="uncertainty suite: that many seeded random points instead")
 @click.option("--threshold", type=float, default=None,
               help="uncertainty suite: also report the fraction of points with mean return >= this")
+@click.option("--noise-scales", default=None, metavar="S1,S2,...",
+              help="noise suite: per-dimension scales (Gaussian std, uniform half-width) [default: 0.01,0.05,0.1,0.2]")
+@click.option("--noise-start", type=int, default=0, show_default=True,
+              help="noise suite: first episode step with noise")
+@click.option("--noise-every", type=int, default=1, show_default=True, help="noise suite: noise every k-th step")
 @quiet_option()
 def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: bool, friction_range: str | None,
           seed: int, policy: str | None, robot: str | None, out: str | None, physics_threads: int | None,
           attack_steps: int, attack_seeds: int, uncertainty_set: str | None, points: int | None,
-          sample: int | None, threshold: float | None, quiet: bool) -> None:
+          sample: int | None, threshold: float | None, noise_scales: str | None, noise_start: int,
+          noise_every: int, quiet: bool) -> None:
     """Evaluate a run (or an ONNX policy) on robustness suites; writes <suite>.csv, <suite>.json (and grid.png)."""
     from rap.eval.commands import eval_command
 
@@ -215,7 +233,8 @@ def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: boo
                              stochastic=stochastic, friction_range=friction_range, seed=seed,
                              num_threads=physics_threads, attack_steps=attack_steps, attack_seeds=attack_seeds,
                              uncertainty_set=uncertainty_set, points=points, sample=sample, threshold=threshold,
-                             progress=not quiet):
+                             noise_scales=parse_scales(noise_scales), noise_start=noise_start,
+                             noise_every=noise_every, progress=not quiet):
         click.echo(line)
 
 

@@ -10,6 +10,7 @@ then run it batched like the built-in ones.
 """
 
 from rap.eval import attack as _attack  # noqa: F401  (registers the attack suite)
+from rap.eval import noise as _noise  # noqa: F401  (registers the noise suite)
 from rap.eval import uncertainty as _uncertainty  # noqa: F401  (registers the uncertainty suite)
 from rap.eval.policy import ActionSource, OnnxPolicy, observe_previous_action_for
 from rap.eval.runner import RESULT_COLUMNS, SuitePlan, SuiteResult, evaluate_cases, plan_suite, run_plan, run_suite

@@ -24,7 +24,8 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
                  friction_range: str | None = None, seed: int = 0, num_threads: int | None = None,
                  attack_steps: int = SuiteOptions.attack_steps, attack_seeds: int = SuiteOptions.attack_seeds,
                  uncertainty_set: str | None = None, points: int | None = None, sample: int | None = None,
-                 threshold: float | None = None, progress: bool = True) -> list[str]:
+                 threshold: float | None = None, noise_scales: tuple[float, ...] | None = None,
+                 noise_start: int = 0, noise_every: int = 1, progress: bool = True) -> list[str]:
     """Evaluate a run directory (results in RUN_DIR/eval unless `out`) or a lone ONNX policy on `robot`
     (results in `out`); returns one summary line per suite, each saying how actions were chosen."""
     if (run_dir is None) == (policy is None):
@@ -42,9 +43,12 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
     check_output_dir(out)
     if suite != "uncertainty" and any(v is not None for v in (uncertainty_set, points, sample, threshold)):
         raise UserError("--set, --points, --sample and --threshold go with --suite uncertainty")
+    if suite != "noise" and (noise_scales is not None or noise_start != 0 or noise_every != 1):
+        raise UserError("--noise-scales, --noise-start and --noise-every go with --suite noise")
     options = SuiteOptions(episodes=episodes, friction_range=friction_range, stochastic=stochastic, seed=seed,
                            attack_steps=attack_steps, attack_seeds=attack_seeds, physics_threads=num_threads,
                            uncertainty_set=uncertainty_set, points=points, sample=sample, threshold=threshold,
+                           noise_scales=noise_scales, noise_start=noise_start, noise_every=noise_every,
                            progress=progress)
     plans = [plan_suite(target, s, options) for s in suites_for(suite, target)]
     lines = []

@@ -218,7 +218,7 @@ class _Episode:
     def __init__(self, panel: RenderPanel, seed: int, stochastic: bool):
         self.panel = panel
         target = panel.target
-        initial_seed, action_seed = episode_seeds(seed)
+        initial_seed, action_seed, _ = episode_seeds(seed)
         self.sim = RobotBatch(target.robot, 1, dynamics=[panel.setting], adversary_strength=target.adversary_strength,
                               observe_previous_action=target.observe_previous_action, num_threads=1,
                               seed=initial_seed, autoreset=False)

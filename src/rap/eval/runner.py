@@ -43,10 +43,13 @@ def check_sampling(target: EvalTarget, cases: list[SuiteCase]) -> None:
             require_sampling(case.adversary)
 
 
-def episode_seeds(seed: int) -> tuple[int, int]:
-    """Independent seeds for the initial states and for the action noise, both from the one evaluation seed."""
-    initial_seed, action_seed = (int(child.generate_state(1)[0]) for child in np.random.SeedSequence(seed).spawn(2))
-    return initial_seed, action_seed
+def episode_seeds(seed: int) -> tuple[int, int, int]:
+    """Independent seeds for the initial states, the action sampling and the noise suite's noise, all from the
+    one evaluation seed (the first two are what they were before the third existed: spawned children are
+    indexed)."""
+    initial_seed, action_seed, noise_seed = (int(child.generate_state(1)[0])
+                                             for child in np.random.SeedSequence(seed).spawn(3))
+    return initial_seed, action_seed, noise_seed
 
 
 def initial_states(robot: RobotSpec, num_episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -74,7 +77,7 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
     num_envs = len(cases) * episodes_per_case
     case_of_env = np.repeat(np.arange(len(cases)), episodes_per_case)  # [N]
     episode_of_env = np.tile(np.arange(episodes_per_case), len(cases))  # [N]
-    initial_seed, action_seed = episode_seeds(seed)
+    initial_seed, action_seed, noise_seed = episode_seeds(seed)
 
     sim = RobotBatch(target.robot, num_envs, dynamics=[cases[c].setting for c in case_of_env],
                      adversary_strength=target.adversary_strength,
@@ -93,6 +96,14 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
             groups.setdefault(id(adversary), (adversary, []))[1].append(env)
     adversary_groups = [(adversary, np.array(envs)) for adversary, envs in groups.values()]
     action_rng = np.random.default_rng(action_seed) if stochastic else None
+    # the noise suite's cases: the envs of each noise spec (rap.eval.noise), drawn from their own stream
+    noisy: dict[object, list[int]] = {}
+    for env, case_index in enumerate(case_of_env):
+        if cases[case_index].noise is not None:
+            noisy.setdefault(cases[case_index].noise, []).append(env)
+    noise_groups = [(spec, np.array(envs)) for spec, envs in noisy.items()]
+    noise_rng = np.random.default_rng(noise_seed)
+    gym_obs_dim = sim.gym_obs_dim
 
     returns = np.zeros(num_envs)
     lengths = np.zeros(num_envs, dtype=np.int64)
@@ -102,9 +113,19 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
     try:
         with progress_bar(total=num_envs * sim.max_episode_steps, unit="step", unit_scale=True, desc=desc,
                           disable=not progress) as bar:
+            step = 0
             while active.any():
                 rows = np.flatnonzero(active)
-                agent_action[rows] = target.agent.act(obs[rows], action_rng)
+                seen = obs
+                acting_noise = [(spec, envs[active[envs]]) for spec, envs in noise_groups if spec.applies(step)]
+                for spec, envs in acting_noise:
+                    if spec.target == "observation" and len(envs):
+                        seen = obs.copy() if seen is obs else seen
+                        seen[envs, :gym_obs_dim] += spec.draw(noise_rng, (len(envs), gym_obs_dim))
+                agent_action[rows] = target.agent.act(seen[rows], action_rng)
+                for spec, envs in acting_noise:
+                    if spec.target == "action" and len(envs):
+                        agent_action[envs] += spec.draw(noise_rng, (len(envs), sim.action_dim))
                 for adversary, envs in adversary_groups:
                     acting = envs[active[envs]]
                     if len(acting):
@@ -115,6 +136,7 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
                 lengths[done] = result.episode_length[done]
                 active &= ~done
                 obs = result.obs
+                step += 1
                 bar.update(len(rows))
             bar.total = bar.n  # the bar's total was the most steps possible; episodes that fell ended early
             bar.refresh()
@@ -157,7 +179,7 @@ class SuiteResult:
         """The stem of its result files: the suite's name, or what the suite makes of its options
         (`uncertainty_<set>`)."""
         suite = self.plan.suite
-        return suite.name if suite.file_stem is None else suite.file_stem(self.plan.target, self.plan.options)
+        return suite.name if suite.file_stem is None else suite.file_stem(self.plan.target.robot, self.plan.options)
 
     def per_case(self) -> pd.DataFrame:
         """One row per case, in case order: setting, mass_scale, friction_scale, adversary, episodes, mean, std

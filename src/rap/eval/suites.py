@@ -25,7 +25,8 @@ from rap.eval.policy import ActionSource
 from rap.eval.targets import EvalTarget
 from rap.util.errors import UserError
 
-__all__ = ["SUITES", "Suite", "SuiteCase", "SuiteOptions", "get_suite", "register_suite", "suites_for"]
+__all__ = ["SUITES", "Suite", "SuiteCase", "SuiteOptions", "get_suite", "register_suite", "split_suite_spec",
+           "suites_for"]
 
 DEFAULT_EPISODES = 20  # REFERENCE 3 and 5: 20 rollouts per grid cell, per holdout test, per model
 
@@ -35,12 +36,13 @@ class SuiteCase:
     """One group of episodes: all run on `setting`, with `adversary` (None: no adversary) acting every step.
 
     `adversary_label` names the adversary in tables ("" without one; the run's adversary index for the
-    `adversaries` suite).
+    `adversaries` suite). `noise` (the `noise` suite's) perturbs what the agent observes or commands.
     """
 
     setting: DynamicsSetting
     adversary: ActionSource | None = None
     adversary_label: str = ""
+    noise: object | None = None  # a rap.eval.noise.NoiseSpec: observation or action noise throughout
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,8 @@ class SuiteOptions:
         points: the uncertainty set's points per axis instead of its own (None: the set's).
         sample: evaluate that many seeded random points of the set instead of its grid.
         threshold: the uncertainty suite reports the fraction of points whose mean return is at least this.
+        noise_scales: the `noise` suite's scales (None: rap.eval.noise.DEFAULT_NOISE_SCALES).
+        noise_start, noise_every: its schedule: noise from episode step `noise_start`, every `noise_every`-th.
         progress: show progress bars (the attack's training); not a property of the result, never written.
     """
 
@@ -75,6 +79,9 @@ class SuiteOptions:
     points: int | None = None
     sample: int | None = None
     threshold: float | None = None
+    noise_scales: tuple[float, ...] | None = None
+    noise_start: int = 0
+    noise_every: int = 1
     progress: bool = True
 
     @property
@@ -98,7 +105,7 @@ class Suite:
         draw: optional (result) -> matplotlib Figure (or None: no figure for this result), saved as
             `eval/<name>.png`.
         summarize: optional (result) -> dict of further entries for `eval/<name>.json`.
-        file_stem: optional (target, options) -> the result files' stem instead of `name` (one per set, say).
+        file_stem: optional (robot, options) -> the result files' stem instead of `name` (one per set, say).
     """
 
     name: str
@@ -121,6 +128,17 @@ def register_suite(suite: Suite) -> Suite:
         raise UserError(f"a suite called {suite.name!r} is already registered; give the new one another name")
     SUITES[suite.name] = suite
     return suite
+
+
+def split_suite_spec(text: str) -> tuple[str, str | None]:
+    """A study's suite entry: `grid` -> ("grid", None); `uncertainty:m2td3-2d` -> ("uncertainty", "m2td3-2d"),
+    the uncertainty suite with a set (a built-in name or a TOML file); only that suite takes an argument."""
+    name, sep, argument = str(text).partition(":")
+    if sep and name != "uncertainty":
+        raise UserError(f"suite {text!r}: only uncertainty takes an argument (uncertainty:SET)")
+    if sep and not argument:
+        raise UserError(f"suite {text!r} names no set; write uncertainty:SET (e.g. uncertainty:m2td3-2d)")
+    return name, (argument or None)
 
 
 def get_suite(name: str) -> Suite:

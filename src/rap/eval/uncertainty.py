@@ -14,6 +14,7 @@ import re
 import numpy as np
 from matplotlib.figure import Figure
 
+from rap.envs.robots import RobotSpec
 from rap.envs.uncertainty import UncertaintySet, load_set
 from rap.eval.suites import Suite, SuiteCase, SuiteOptions, register_suite
 from rap.eval.targets import EvalTarget
@@ -88,9 +89,9 @@ def set_figure(result) -> Figure | None:
     return None
 
 
-def set_file_stem(target: EvalTarget, options: SuiteOptions) -> str:
+def set_file_stem(robot: RobotSpec, options: SuiteOptions) -> str:
     """`uncertainty_<set name>`: each set's results in their own files, so several sets sit side by side."""
-    name = load_set(options.uncertainty_set, target.robot.name).name
+    name = load_set(options.uncertainty_set, robot.name).name
     return "uncertainty_" + re.sub(r"[^A-Za-z0-9._-]+", "-", name)
 
 

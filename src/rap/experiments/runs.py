@@ -21,7 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rap.eval.runner import plan_suite, run_plan
-from rap.eval.suites import SuiteOptions
+from rap.envs.robots import get_robot
+from rap.envs.uncertainty import load_set
+from rap.eval.suites import SuiteOptions, get_suite, split_suite_spec
 from rap.eval.swap import swap_matrix, write_swap_result
 from rap.eval.tables import write_suite_result
 from rap.eval.targets import load_run
@@ -72,15 +74,40 @@ def _read_json(path: Path) -> dict | None:
     return data if isinstance(data, dict) else None
 
 
+def suite_options(spec: RunSpec, suite: str) -> tuple[str, SuiteOptions]:
+    """A study suite entry's registered name and the options its evaluation of this run uses."""
+    name, uncertainty_set = split_suite_spec(suite)
+    # the run's own thread budget for evaluation and for any attacker trained, so that a Ray task stays within
+    # the CPUs it asked for
+    options = SuiteOptions(episodes=spec.episodes, friction_range=spec.config.friction_range,
+                           stochastic=spec.stochastic, seed=spec.eval_seed, attack_steps=spec.attack_steps,
+                           attack_seeds=spec.attack_seeds, physics_threads=spec.config.physics_threads,
+                           uncertainty_set=uncertainty_set, progress=False)
+    return name, options
+
+
+def result_stem(spec: RunSpec, suite: str) -> str:
+    """The stem of a suite entry's result files in `eval/` (`grid`, `uncertainty_m2td3-2d`)."""
+    name, options = suite_options(spec, suite)
+    registered = get_suite(name)
+    if registered.file_stem is None:
+        return name
+    return registered.file_stem(get_robot(spec.config.robot), options)
+
+
 def eval_is_current(spec: RunSpec, run_dir: Path, suite: str) -> bool:
-    """Whether eval/<suite>.csv and .json exist and were made with this study's evaluation options."""
-    summary = _read_json(run_dir / "eval" / f"{suite}.json")
-    if summary is None or not (run_dir / "eval" / f"{suite}.csv").is_file():
+    """Whether the suite's eval/<stem>.csv and .json exist and were made with this study's evaluation options."""
+    stem = result_stem(spec, suite)
+    summary = _read_json(run_dir / "eval" / f"{stem}.json")
+    if summary is None or not (run_dir / "eval" / f"{stem}.csv").is_file():
         return False
+    name, options = suite_options(spec, suite)
     wanted = {"episodes_per_setting": spec.episodes, "stochastic": spec.stochastic, "seed": spec.eval_seed,
               "friction_range_name": spec.config.friction_range}
-    if suite == "attack":
+    if name == "attack":
         wanted.update(attack_steps=spec.attack_steps, attack_seeds=spec.attack_seeds)
+    if name == "uncertainty":  # the same set, point for point
+        wanted["uncertainty_set"] = load_set(options.uncertainty_set, spec.config.robot).describe()
     return all(summary.get(key) == value for key, value in wanted.items())
 
 
@@ -147,14 +174,9 @@ def run_one(spec: RunSpec, run_dir: str | os.PathLike) -> dict:
         pending = [suite for suite in spec.suites if not eval_is_current(spec, run_dir, suite)]
         if pending:
             target = load_run(str(run_dir))
-            # the run's own thread budget for evaluation and for any attacker trained, so that a Ray task stays
-            # within the CPUs it asked for
-            options = SuiteOptions(episodes=spec.episodes, friction_range=spec.config.friction_range,
-                                   stochastic=spec.stochastic, seed=spec.eval_seed, attack_steps=spec.attack_steps,
-                                   attack_seeds=spec.attack_seeds, physics_threads=spec.config.physics_threads,
-                                   progress=False)
             for suite in pending:
-                result = run_plan(plan_suite(target, suite, options), num_threads=spec.config.physics_threads,
+                name, options = suite_options(spec, suite)
+                result = run_plan(plan_suite(target, name, options), num_threads=spec.config.physics_threads,
                                   progress=False)
                 write_suite_result(result, str(run_dir / "eval"))
                 evaluated.append(suite)

@@ -24,7 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rap.envs.robots import ROBOTS, get_robot
-from rap.eval.suites import DEFAULT_EPISODES, SUITES
+from rap.envs.uncertainty import load_set
+from rap.eval.suites import DEFAULT_EPISODES, SUITES, split_suite_spec
 from rap.train.config import PRESETS, TrainConfig, make_config
 from rap.util.errors import UserError
 from rap.util.names import (ADVERSARY, DR, METHOD_FORMS, PPO, method_dir_name, method_name, parse_method_name,
@@ -158,7 +159,9 @@ class StudySpec:
         seeds: training seeds; REFERENCE 5 used 0-9.
         total_steps: env steps per run.
         preset: `fast` or `paper` (rap.train.config).
-        suites: evaluation suites every run gets (`adversaries` only on runs that have adversaries).
+        suites: evaluation suites every run gets (`adversaries` only on runs that have adversaries);
+            `uncertainty:SET` is the uncertainty suite on a set (built-in name or TOML file), plain
+            `uncertainty` its default set; `noise` the noise suite at its default scales.
         swap_methods: methods whose seeds' agents and adversaries are swapped (REFERENCE 5 swap matrix).
         attack_methods: methods whose agents also get the `attack` suite: fresh adversaries trained against the
             frozen agent (paper hypothesis H1, exploitability), `attack_seeds` of them for `attack_steps` env
@@ -211,8 +214,15 @@ class StudySpec:
             if len(set(values)) != len(values):
                 raise UserError(f"the study lists a {what} twice ({list(values)}); list each once")
         for suite in self.suites:
-            if not isinstance(suite, str) or suite not in SUITES:
+            if not isinstance(suite, str):
                 raise UserError(f"unknown suite {suite!r}; choose among {', '.join(SUITES)}")
+            name, uncertainty_set = split_suite_spec(suite)
+            if name not in SUITES:
+                raise UserError(f"unknown suite {suite!r}; choose among {', '.join(SUITES)} (uncertainty:SET picks "
+                                "an uncertainty set)")
+            if name == "uncertainty":
+                for environment in self.environments:  # the set must exist for every robot of the study
+                    load_set(uncertainty_set, parse_environment(environment).robot)
         for method in self.swap_methods:
             if method not in self.methods:
                 raise UserError(f"swap method {method!r} is not among the study's methods {list(self.methods)}")

@@ -7,21 +7,23 @@ Files are written atomically; figures and tables that a redraw no longer produce
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
 from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published, load_suite,
                              load_swaps, method_sort_key, published_for, read_study)
-from rap.report.figures import attack_figure, learning_curve_figure, sweep_figure
+from rap.report.figures import attack_figure, learning_curve_figure, noise_figure, sweep_figure
 from rap.report.tables import (FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE, attack_findings,
-                               attack_table, cell_means, findings_table, holdout_tests_table, learning_curves, main_table, swap_summary,
+                               attack_table, cell_means, findings_table, noise_table, uncertainty_table, holdout_tests_table, learning_curves, main_table, swap_summary,
                                sweep_table)
 from rap.util.files import atomic_write
-from rap.util.heatmap import grid_cells_heatmap, swap_matrix_heatmap
+from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
 from rap.util.names import DR, PPO, split_dr_range
 
 __all__ = ["REPORT_FILE", "build_report"]
@@ -282,6 +284,84 @@ def _attack_section(attacks: pd.DataFrame, findings: pd.DataFrame, attack_steps,
     return lines
 
 
+def _uncertainty_sections(study_dir: Path, env_runs: pd.DataFrame, methods: list[str], writer: _Writer,
+                          environment: str) -> list[str]:
+    """One section per uncertainty set any run was evaluated on (eval/uncertainty_<set>.csv)."""
+    stems = sorted({path.stem for run in env_runs.itertuples(index=False)
+                    for path in (study_dir / run.run_dir / "eval").glob("uncertainty_*.json")})
+    lines = []
+    for stem in stems:
+        episodes = load_suite(study_dir, env_runs, stem)
+        if not len(episodes):
+            continue
+        described = next(json.loads(path.read_text()) for run in env_runs.itertuples(index=False)
+                         if (path := study_dir / run.run_dir / "eval" / f"{stem}.json").is_file())
+        chosen = described["uncertainty_set"]
+        table = uncertainty_table(environment, methods, episodes)
+        csv = writer.table(table, f"{environment}_{stem}.csv")
+        rows = [[r.method, r.seeds, r.points, _ours(r.mean_over_points, r.mean_over_points_std),
+                 _ours(r.worst_point_mean, r.worst_point_std), f"{r.worst_of_averaged:.0f} ({r.worst_of_averaged_point})"]
+                for r in table.itertuples(index=False)]
+        def elements(targets) -> str:  # names as they are, indices as #i
+            return ", ".join(f"#{t}" if isinstance(t, int) else str(t) for t in targets) if targets else "every element"
+
+        axes = "; ".join(f"{a['label']}: {a['parameter']} of {elements(a['targets'])}, "
+                         f"{'absolute' if a['absolute'] else 'scale'} [{a['range'][0]:g}, {a['range'][1]:g}]"
+                         for a in chosen["axes"])
+        coverage = (f"{chosen['points_per_axis']} points per axis, both bounds included" if chosen["sample"] is None
+                    else f"{chosen['sample']} random points (seed {chosen['sample_seed']})")
+        lines += [f"### Uncertainty set {chosen['name']}", "",
+                  f"{axes}; {coverage}; source: {chosen['source']}. Each run judged by the mean over the set's "
+                  "points and by its worst point (the criterion of M2TD3 and RRLS, docs/REFERENCE.md section 10); "
+                  f"mean ± std across seeds; the paper publishes none of these ({NOT_PUBLISHED}).", "",
+                  _markdown_table(["method", "seeds", "points", "mean over points", "worst point",
+                                   "worst point of the seed-averaged set"], rows), "", f"Table: [{csv}]({csv})", ""]
+        if len(chosen["axes"]) == 2 and chosen["sample"] is None:
+            points = chosen["points_per_axis"]
+            values = [np.linspace(a["range"][0], a["range"][1], points) for a in chosen["axes"]]
+            for method in methods:
+                per_point = episodes[episodes["method"] == method].groupby(["seed", "setting"], sort=False)["return"]
+                averaged = per_point.mean().groupby("setting", sort=False).mean()
+                if len(averaged) != points * points:
+                    continue
+                first = chosen["axes"][0]
+                second = chosen["axes"][1]
+                fig = annotated_heatmap(averaged.to_numpy().reshape(points, points),
+                                        x_labels=[f"{v:.3g}" for v in values[1]],
+                                        y_labels=[f"{v:.3g}" for v in values[0]],
+                                        x_title=second["label"], y_title=first["label"],
+                                        title=f"{environment} {method}: set {chosen['name']}\nmean return per point, "
+                                              "averaged over seeds", lower_origin=True)
+                path = writer.figure(fig, f"{environment}_{stem}_{_dir_name(method)}.png")
+                lines += [f"![{environment} {method} {chosen['name']}]({path})", ""]
+    return lines
+
+
+def _noise_section(study_dir: Path, env_runs: pd.DataFrame, methods: list[str], writer: _Writer,
+                   environment: str) -> list[str]:
+    episodes = load_suite(study_dir, env_runs, "noise")
+    if not len(episodes):
+        return []
+    table = noise_table(environment, methods, episodes)
+    csv = writer.table(table, f"{environment}_noise.csv")
+    settings = list(dict.fromkeys(episodes["setting"]))
+    shown = [m for m in methods if m in set(table["method"])]
+    rows = []
+    for setting in settings:
+        row = [setting]
+        for method in shown:
+            cell = table[(table["method"] == method) & (table["setting"] == setting)]
+            row.append(_ours(cell["mean"].iloc[0], cell["std"].iloc[0]) if len(cell) else NOT_RUN)
+        rows.append(row)
+    path = writer.figure(noise_figure(table, shown, f"{environment}: observation and action noise "
+                                                    "(Gaussian; mean ± std over seeds)"), f"{environment}_noise.png")
+    return ["### Observation and action noise", "",
+            "The nominal robot with noise on what the agent observes or on what it commands (per dimension; "
+            "Gaussian std or uniform half-width; `rap eval RUN --suite noise`); mean ± std across seeds "
+            f"({NOT_PUBLISHED} in the paper).", "", _markdown_table(["noise", *shown], rows), "",
+            f"![{environment} noise]({path})", "", f"Table: [{csv}]({csv})", ""]
+
+
 def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list[str]:
     counts = {}
     for method in main["method"]:
@@ -382,6 +462,8 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         grid = env_suites.get("grid", pd.DataFrame())
         lines += _grid_section(cell_means(grid) if len(grid) else pd.DataFrame(), methods, writer, environment)
         lines += _swap_section(swaps, paper, writer, environment)
+        lines += _uncertainty_sections(study_dir, env_runs, methods, writer, environment)
+        lines += _noise_section(study_dir, env_runs, methods, writer, environment)
         attack = load_suite(study_dir, env_runs, "attack")
         attacks = attack_table(environment, methods, attack) if len(attack) else pd.DataFrame()
         lines += _attack_section(attacks, attack_findings(environment, attacks) if len(attacks) else pd.DataFrame(),

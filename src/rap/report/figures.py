@@ -8,7 +8,7 @@ from matplotlib.figure import Figure
 
 from rap.util.names import ENV_STEPS
 
-__all__ = ["attack_figure", "learning_curve_figure", "sweep_figure"]
+__all__ = ["attack_figure", "learning_curve_figure", "noise_figure", "sweep_figure"]
 
 
 def sweep_figure(sweep: pd.DataFrame, title: str) -> Figure:
@@ -67,4 +67,26 @@ def attack_figure(attacks: pd.DataFrame, title: str) -> Figure:
     ax.set_ylabel("mean return")
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
+    return fig
+
+
+def noise_figure(table: pd.DataFrame, methods: list[str], title: str) -> Figure:
+    """Mean return (+- std across seeds) against the Gaussian noise scale, on observations (left) and actions
+    (right), one line per method; `table` is `rap.report.tables.noise_table`'s."""
+    fig = Figure(figsize=(9.0, 3.8), layout="constrained")
+    panels = fig.subplots(1, 2, sharey=True)
+    for ax, target in zip(panels, ("observation", "action")):
+        for method in methods:
+            rows = table[(table["method"] == method) & table["setting"].str.startswith(f"{target} gaussian ")]
+            nominal = table[(table["method"] == method) & (table["setting"] == "nominal")]
+            scales = [0.0] + [float(s.split()[2]) for s in rows["setting"]]
+            means = list(nominal["mean"]) + list(rows["mean"])
+            stds = list(nominal["std"].fillna(0.0)) + list(rows["std"].fillna(0.0))
+            if len(scales) == len(means):
+                ax.errorbar(scales, means, yerr=stds, marker="o", capsize=3, label=method)
+        ax.set_xlabel(f"{target} noise std (per dimension)")
+        ax.set_title(target, fontsize=10)
+    panels[0].set_ylabel("mean return")
+    panels[1].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
     return fig

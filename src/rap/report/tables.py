@@ -24,6 +24,8 @@ __all__ = [
     "attack_table",
     "cell_means",
     "findings_table",
+    "noise_table",
+    "uncertainty_table",
     "holdout_tests_table",
     "learning_curves",
     "main_table",
@@ -296,3 +298,43 @@ def attack_findings(environment: str, attacks: pd.DataFrame) -> pd.DataFrame:
     columns = ["environment", "claim", "metric", "a", "b", "paper_a", "paper_b", "paper_gap", "ours_a", "ours_b",
                "ours_gap", "ours_gap_se", "verdict"]
     return pd.DataFrame(rows, columns=columns)
+
+
+def uncertainty_table(environment: str, methods: list[str], episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per method, an uncertainty set's two judgements (issue 13): the mean over points and the worst point.
+
+    Per seed: the mean return of each point over its episodes, then their mean and their minimum (the worst
+    point, the other benchmarks' criterion, REFERENCE 10); then mean and sample std across seeds. The seed-
+    averaged surface's worst point is named too. Columns: environment, method, seeds, points, mean_over_points,
+    mean_over_points_std, worst_point_mean, worst_point_std, worst_of_averaged, worst_of_averaged_point.
+    """
+    rows = []
+    for method in methods:
+        chosen = episodes[episodes["method"] == method]
+        if not len(chosen):
+            continue
+        per_point = chosen.groupby(["seed", "setting"], sort=False)["return"].mean()
+        over_points = per_point.groupby("seed").mean()
+        worst = per_point.groupby("seed").min()
+        averaged = per_point.groupby("setting", sort=False).mean()
+        rows.append({"environment": environment, "method": method, "seeds": int(over_points.size),
+                     "points": int(averaged.size), "mean_over_points": float(over_points.mean()),
+                     "mean_over_points_std": float(over_points.std(ddof=1)) if len(over_points) > 1 else float("nan"),
+                     "worst_point_mean": float(worst.mean()),
+                     "worst_point_std": float(worst.std(ddof=1)) if len(worst) > 1 else float("nan"),
+                     "worst_of_averaged": float(averaged.min()), "worst_of_averaged_point": str(averaged.idxmin())})
+    columns = ["environment", "method", "seeds", "points", "mean_over_points", "mean_over_points_std",
+               "worst_point_mean", "worst_point_std", "worst_of_averaged", "worst_of_averaged_point"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def noise_table(environment: str, methods: list[str], episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per method and noise case (in the suite's case order): mean and sample std across seeds of each seed's
+    mean return. Columns: environment, method, setting, mean, std, seeds."""
+    per_seed = seed_values(episodes, by=("setting",))
+    table = across_seeds(per_seed, by=("setting",))
+    order = {setting: i for i, setting in enumerate(dict.fromkeys(episodes["setting"]))}
+    method_order = {m: i for i, m in enumerate(methods)}
+    table = table[table["method"].isin(methods)].copy()
+    table["_order"] = table["method"].map(method_order) * len(order) + table["setting"].map(order)
+    return table.sort_values("_order").drop(columns="_order").reset_index(drop=True)

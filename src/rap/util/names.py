@@ -140,7 +140,7 @@ PUBLISHED_FORMAT = "rap-published/1"  # rap/report/published.json, the paper's n
 # ------------------------------------------------------------------------------------------------ suites
 # the evaluation suites `rap eval --suite` and study files name (rap.eval.suites registers them; "all" runs
 # every suite marked in_all); here so that the CLI can list them without importing the evaluation layer
-SUITE_NAMES = ("nominal", "grid", "holdout", "adversaries", "attack", "uncertainty")
+SUITE_NAMES = ("nominal", "grid", "holdout", "adversaries", "attack", "uncertainty", "noise")
 
 # ---------------------------------------------------------------------------------------------- columns
 # eval/<suite>.csv, one row per episode (issue 4): `adversary` is "" for none, `friction_scale` empty where
