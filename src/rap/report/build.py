@@ -453,9 +453,10 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         if not paper.get("methods"):
             lines += [f"The paper publishes no results for {environment}: every paper column reads "
                       f"\"{NOT_PUBLISHED}\".", ""]
-        lines += _main_section(main, writer, environment)
         env_swaps = {swap["method"]: swap["matrix"] for swap in swaps if swap["environment"] == environment}
-        lines += _findings_section(findings_table(environment, main, env_swaps, paper), writer, environment)
+        if any(len(table) for table in env_suites.values()):  # a study of other suites only has no main table
+            lines += _main_section(main, writer, environment)
+            lines += _findings_section(findings_table(environment, main, env_swaps, paper), writer, environment)
         holdout = env_suites.get("holdout", pd.DataFrame())
         lines += _holdout_section(holdout_tests_table(environment, methods, holdout, paper), methods, writer,
                                   environment)
