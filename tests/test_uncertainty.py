@@ -38,12 +38,22 @@ def invoke(*args):
     return CliRunner().invoke(cli, [str(a) for a in args])
 
 
+# RRLS's rrls/envs/*.py (SuReLI/RRLS), read by hand: the same but for HalfCheetah's 1-D range and one Ant body
+RRLS_ONE_DIM = {"halfcheetah": [("worldfriction", 0.1, 3.0)]}
+RRLS_BODY_INDEX = {**BODY_INDEX, ("ant", "frontrightlegmass"): 5}
+
+
+@pytest.mark.parametrize("family", ["m2td3", "rrls"])
 @pytest.mark.parametrize("robot", list(PUBLISHED))
-def test_builtin_m2td3_sets_carry_the_published_ranges_and_elements(robot):
+def test_builtin_sets_carry_the_published_ranges_and_elements(robot, family):
     sets = builtin_sets(robot)
+    bodies = BODY_INDEX if family == "m2td3" else RRLS_BODY_INDEX
     for dims in (1, 2, 3):
-        chosen = sets[f"m2td3-{dims}d"]
-        assert [(a.label, a.low, a.high) for a in chosen.axes] == PUBLISHED[robot][:dims]
+        chosen = sets[f"{family}-{dims}d"]
+        published = PUBLISHED[robot][:dims]
+        if family == "rrls" and dims == 1 and robot in RRLS_ONE_DIM:
+            published = RRLS_ONE_DIM[robot]
+        assert [(a.label, a.low, a.high) for a in chosen.axes] == published
         assert all(a.absolute for a in chosen.axes)
         low_point = chosen.settings()[0].model_fields(robot)
         model = nominal_model(robot)
@@ -55,7 +65,7 @@ def test_builtin_m2td3_sets_carry_the_published_ranges_and_elements(robot):
                 np.testing.assert_array_equal(low_point["geom_friction"][geoms, 0], axis.low)
                 np.testing.assert_array_equal(low_point["geom_friction"][:, 1:], model.geom_friction[:, 1:])
             else:
-                assert low_point["body_mass"][BODY_INDEX[robot, axis.label]] == axis.low
+                assert low_point["body_mass"][bodies[robot, axis.label]] == axis.low
                 np.testing.assert_array_equal(low_point["body_inertia"], model.body_inertia)
 
 

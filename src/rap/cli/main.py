@@ -209,7 +209,7 @@ def parse_scales(text: str | None) -> tuple[float, ...] | None:
 @click.option("--attack-seeds", type=int, default=3, show_default=True,
               help="attack suite: number of fresh adversaries (seeds)")
 @click.option("--set", "uncertainty_set", default=None, metavar="NAME|FILE",
-              help="uncertainty suite: a built-in set of the robot (paper, m2td3-1d, m2td3-2d, m2td3-3d) or a TOML "
+              help="uncertainty suite: a built-in set of the robot (paper, m2td3-1d/2d/3d, rrls-1d/2d/3d) or a TOML "
                    "file (examples/uncertainty/) [default: paper]")
 @click.option("--points", type=int, default=None, help="uncertainty suite: points per axis [default: the set's]")
 @click.option("--sample", type=int, default=None, help="uncertainty suite: that many seeded random points instead")

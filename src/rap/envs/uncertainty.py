@@ -9,8 +9,9 @@ Built in, per robot (`builtin_sets`):
 
 - `paper`: the paper's validation grid, torso-mass scale x every geom's friction scale over the robot's ranges
   (REFERENCE 3), 11 points per axis;
-- `m2td3-1d`, `m2td3-2d`, `m2td3-3d`: the sets of M2TD3 (Tanabe et al. 2022), which RRLS reuses, for Hopper,
-  HalfCheetah, Walker2d and Ant, with their published ranges. They are **absolute** values in the model's
+- `m2td3-1d`, `m2td3-2d`, `m2td3-3d`: the sets of M2TD3 (Tanabe et al. 2022) for Hopper, HalfCheetah,
+  Walker2d and Ant, with their published ranges, and `rrls-1d`, `-2d`, `-3d`, RRLS's reading of them (the same
+  but for HalfCheetah's 1-D range and one Ant body). They are **absolute** values in the model's
   units, not scales: `worldfriction` is the sliding friction of the geoms that take the model file's default
   friction (the floor on Hopper and Walker2d, every geom on HalfCheetah), masses are kilograms of one body
   (by the body index their code writes). docs/REFERENCE.md section 10 gives the sources and what the names
@@ -200,12 +201,21 @@ _M2TD3_AXES: dict[str, tuple[SetAxis, ...]] = {
             SetAxis("frontleftlegmass", "mass", 0.01, 3.0, (2,), absolute=True),
             SetAxis("frontrightlegmass", "mass", 0.01, 3.0, (4,), absolute=True)),
 }
+# RRLS (SuReLI/RRLS, rrls/envs/*.py, `*ParamsBound` and `change_params`) writes the same parameters on
+# Gymnasium's v4 envs, with two differences: HalfCheetah's 1-D friction stops at 3.0 (M2TD3's
+# HalfCheetahv2-1_3), and Ant's frontrightlegmass is body 5, front_right_leg itself
+RRLS_SOURCE = ("RRLS (Zouitine et al. 2024), SuReLI/RRLS rrls/envs/*.py: *ParamsBound and change_params "
+               "(docs/REFERENCE.md section 10)")
+_RRLS_AXES = {**_M2TD3_AXES,
+              "ant": (*_M2TD3_AXES["ant"][:2], SetAxis("frontrightlegmass", "mass", 0.01, 3.0, (5,), absolute=True))}
+_RRLS_ONE_DIM = {"halfcheetah": (SetAxis("worldfriction", "friction", 0.1, 3.0, None, absolute=True),)}
 # points per axis of the built-in sets: RRLS's 10 for one and two axes; 3-D at 10 would be 1,000 points
 _M2TD3_POINTS = {1: 10, 2: 10, 3: 6}
 
 
 def builtin_sets(robot: str) -> dict[str, UncertaintySet]:
-    """The built-in sets of a robot, by name: `paper` for every robot, `m2td3-<d>d` where M2TD3 published."""
+    """The built-in sets of a robot, by name: `paper` for every robot, `m2td3-<d>d` and `rrls-<d>d` where
+    M2TD3 and RRLS published."""
     spec = get_robot(robot)
     lo_m, hi_m = spec.mass_range
     lo_f, hi_f = spec.named_friction_range(None)
@@ -213,11 +223,16 @@ def builtin_sets(robot: str) -> dict[str, UncertaintySet]:
         DEFAULT_SET, spec.name, (SetAxis("torso_mass", "mass", lo_m, hi_m, (spec.torso_body,)),
                                  SetAxis("friction", "friction", lo_f, hi_f, None)),
         points=11, source="the paper's validation grid (REFERENCE 3), as a set: scales of nominal")}
-    for dims in (1, 2, 3):
-        if spec.name in _M2TD3_AXES:
-            name = f"m2td3-{dims}d"
-            sets[name] = UncertaintySet(name, spec.name, _M2TD3_AXES[spec.name][:dims], points=_M2TD3_POINTS[dims],
-                                        source=M2TD3_SOURCE, notes=M2TD3_NOTES)
+    for family, table, source in (("m2td3", _M2TD3_AXES, M2TD3_SOURCE), ("rrls", _RRLS_AXES, RRLS_SOURCE)):
+        for dims in (1, 2, 3):
+            if spec.name not in table:
+                continue
+            axes = table[spec.name][:dims]
+            if family == "rrls" and dims == 1 and spec.name in _RRLS_ONE_DIM:
+                axes = _RRLS_ONE_DIM[spec.name]
+            name = f"{family}-{dims}d"
+            sets[name] = UncertaintySet(name, spec.name, axes, points=_M2TD3_POINTS[dims], source=source,
+                                        notes=M2TD3_NOTES)
     return sets
 
 
