@@ -65,3 +65,19 @@ def make_run_dir(root, name="run", *, robot="hopper", adversary_constants=(0.25,
 def standard_error(values):
     values = np.asarray(values, dtype=float)
     return values.std(ddof=1) / np.sqrt(len(values))
+
+
+def gymnasium_returns(policy, env, episodes: int, first_seed: int, bound: float = 1.0) -> list[float]:
+    """Returns of `episodes` episodes of a Gymnasium env (reset seeds first_seed, first_seed + 1, ...) driven by
+    an exported policy that observes the env's observation followed by its previous (unperturbed) action."""
+    action_dim = env.action_space.shape[0]
+    returns = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=first_seed + episode)
+        previous_action, total, done = np.zeros(action_dim), 0.0, False
+        while not done:
+            action = np.clip(policy.act(np.concatenate([obs, previous_action])[None])[0], -bound, bound)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            previous_action, total, done = action, total + reward, terminated or truncated
+        returns.append(total)
+    return returns

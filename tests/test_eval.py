@@ -27,7 +27,7 @@ from rap.eval import (
     write_suite_result,
     write_swap_result,
 )
-from eval_helpers import export_policy, make_run_dir, standard_error
+from eval_helpers import export_policy, gymnasium_returns, make_run_dir, standard_error
 
 
 def resolved(case, robot):
@@ -309,17 +309,7 @@ def test_returns_agree_with_gymnasium_hopper_under_the_same_dynamics(tmp_path):
     env = gym.make("Hopper-v5")
     friction, mass = setting.resolve("hopper")
     apply_dynamics(env.unwrapped.model, nominal_model("hopper"), friction, mass)
-    policy = OnnxPolicy(path)
-    gym_returns = []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=10_000 + episode)
-        previous_action, total, done = np.zeros(3), 0.0, False
-        while not done:
-            # the agent observes Gymnasium's observation followed by its previous (here unperturbed) action
-            action = np.clip(policy.act(np.concatenate([obs, previous_action])[None])[0], -1.0, 1.0)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            previous_action, total, done = action, total + reward, terminated or truncated
-        gym_returns.append(total)
+    gym_returns = gymnasium_returns(OnnxPolicy(path), env, episodes, first_seed=10_000)
     env.close()
 
     tolerance = 3 * np.hypot(standard_error(rap_returns), standard_error(gym_returns))

@@ -7,13 +7,9 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from eval_helpers import gymnasium_returns, standard_error
 from rap.cli.main import cli
 from rap.eval import OnnxPolicy, SuiteOptions, load_run, run_suite
-
-
-def standard_error(values) -> float:
-    values = np.asarray(values, dtype=float)
-    return float(values.std(ddof=1) / np.sqrt(len(values)))
 
 
 @pytest.mark.slow  # trains a tiny RAP-3 run (one compile) and plays 2 x 30 episodes
@@ -30,15 +26,7 @@ def test_a_walker2d_rap3_agent_runs_in_gymnasiums_walker2d(tmp_path):
 
     policy = OnnxPolicy(str(run_dir / "agent.onnx"))
     env = gym.make("Walker2d-v5")
-    theirs = []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=20_000 + episode)
-        previous_action, total, done = np.zeros(6), 0.0, False
-        while not done:
-            action = np.clip(policy.act(np.concatenate([obs, previous_action])[None])[0], -1.0, 1.0)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            previous_action, total, done = action, total + reward, terminated or truncated
-        theirs.append(total)
+    theirs = gymnasium_returns(policy, env, episodes, first_seed=20_000)
     env.close()
     assert policy.obs_dim == 17 + 6
     tolerance = 3 * np.hypot(standard_error(ours), standard_error(theirs)) + 1e-9
