@@ -18,12 +18,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from rap.envs.dynamics import DynamicsSetting, holdout_settings, validation_grid
 from rap.eval.figures import grid_heatmap
 from rap.eval.policy import ActionSource
 from rap.eval.targets import EvalTarget
 from rap.util.errors import UserError
+
+if TYPE_CHECKING:  # rap.eval.noise registers its suite here, so it imports this module, not the other way round
+    from rap.eval.noise import NoiseSpec
 
 __all__ = ["SUITES", "Suite", "SuiteCase", "SuiteOptions", "get_suite", "register_suite", "split_suite_spec",
            "suites_for"]
@@ -42,7 +46,7 @@ class SuiteCase:
     setting: DynamicsSetting
     adversary: ActionSource | None = None
     adversary_label: str = ""
-    noise: object | None = None  # a rap.eval.noise.NoiseSpec: observation or action noise throughout
+    noise: NoiseSpec | None = None  # observation or action noise throughout (the noise suite's cases)
 
 
 @dataclass(frozen=True)

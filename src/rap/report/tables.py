@@ -24,15 +24,15 @@ __all__ = [
     "attack_table",
     "cell_means",
     "findings_table",
-    "noise_table",
-    "uncertainty_table",
     "holdout_tests_table",
     "learning_curves",
     "main_table",
+    "noise_table",
     "percent_change",
     "seed_values",
     "swap_summary",
     "sweep_table",
+    "uncertainty_table",
 ]
 
 GRID_QUANTILE = 0.10
