@@ -107,8 +107,10 @@ def _header(study_dir: Path, study: dict | None, runs: pd.DataFrame, suites: dic
             published: dict) -> list[str]:
     name = study["name"] if study else study_dir.name
     lines = [f"# Study report: {name}", "",
-             f"Drawn by `rap report {study_dir}` from the study's saved files only (run configs, metrics.csv, "
-             "eval/*.csv, swap/*); redraw it at any time with the same command.", ""]
+             # the directory is not named: a report redrawn from another working directory, or after the study
+             # moved, is the same file byte for byte
+             "Drawn by `rap report DIR` (DIR: this study's directory) from the study's saved files only (run "
+             "configs, metrics.csv, eval/*.csv, swap/*); redraw it at any time with the same command.", ""]
     if study:
         mode = "stochastic (sampled) actions" if study["stochastic"] else "deterministic (mean) actions"
         overrides = ", ".join(f"{k}={v}" for k, v in sorted(study.get("train_overrides", {}).items())) or "none"
