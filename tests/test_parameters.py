@@ -112,6 +112,7 @@ def test_both_backends_step_the_changed_physics_identically_and_it_differs_from_
     (dict(kind="mass", target="torso", value=0.0), "mass scale must be finite and > 0"),
     (dict(kind="gravity", target="floor", value=1.0), "gravity has no target element"),
     (dict(kind="mass", target=None, value=3.0, absolute=True), "an absolute mass names its body"),
+    (dict(kind="damping", target=None, value=2.0, absolute=True), "an absolute damping names its joints"),
 ])
 def test_bad_changes_are_refused_in_one_line(change, message):
     with pytest.raises(ValueError, match=message):

@@ -80,7 +80,7 @@ class ParameterChange:
         kind: one of `PARAMETER_KINDS`.
         target: the element by name or index (a body, geom, actuator or joint as the kind says; an actuator
             also by the name of the joint it drives); None: every element of that kind (not for an absolute
-            mass). Gravity has no target.
+            mass or damping). Gravity has no target.
         value: the scale or the absolute value; > 0 (a damping may be 0).
         absolute: see above.
     """
@@ -103,6 +103,10 @@ class ParameterChange:
             raise UserError(f"gravity has no target element, got {self.target!r}")
         if self.kind in ("mass", "mass_inertia") and self.absolute and self.target is None:
             raise UserError(f"an absolute {self.kind} names its body (target); a scale may apply to every body")
+        if self.kind == "damping" and self.absolute and self.target is None:
+            # every joint includes the root's (free or slide) joints, whose nominal damping is 0: an absolute
+            # value there would add drag to the whole body; a scale leaves them at 0
+            raise UserError("an absolute damping names its joints (target); a scale may apply to every joint")
         object.__setattr__(self, "value", value)
 
     @property
