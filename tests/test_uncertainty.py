@@ -167,3 +167,5 @@ def test_cli_writes_each_sets_tables_for_runs_and_onnx_policies(tmp_path):
     assert Path(tmp_path, "lone", "uncertainty_m2td3-1d.csv").is_file()
     misplaced = invoke("eval", run_dir, "--suite", "grid", "--set", "m2td3-1d")
     assert misplaced.exit_code != 0 and "go with --suite uncertainty" in misplaced.output
+    both = invoke("eval", run_dir, "--suite", "uncertainty", "--points", 3, "--sample", 5)
+    assert both.exit_code != 0 and "not both" in both.output

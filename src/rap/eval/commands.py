@@ -43,6 +43,8 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
     check_output_dir(out)
     if suite != "uncertainty" and any(v is not None for v in (uncertainty_set, points, sample, threshold)):
         raise UserError("--set, --points, --sample and --threshold go with --suite uncertainty")
+    if points is not None and sample is not None:
+        raise UserError("give --points K (a grid of K per axis) or --sample N (N random points), not both")
     if suite != "noise" and (noise_scales is not None or noise_start != 0 or noise_every != 1):
         raise UserError("--noise-scales, --noise-start and --noise-every go with --suite noise")
     options = SuiteOptions(episodes=episodes, friction_range=friction_range, stochastic=stochastic, seed=seed,
