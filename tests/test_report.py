@@ -242,3 +242,15 @@ def test_report_has_the_findings_section(study):
     findings = pd.read_csv(root / "tables" / "hopper_findings.csv")
     assert {"rap-3", "ppo"} <= set(findings["a"]) | set(findings["b"])
     assert findings["verdict"].notna().all()
+
+
+def test_dr_over_the_evaluated_range_is_compared_with_the_papers_dr():
+    """`dr-bad` on HalfCheetah's bad range is the paper's DR (its Table 1 setting); `dr-good` there is not."""
+    from rap.report.data import load_published, published_for, published_for_methods
+
+    entry = published_for(load_published(), "halfcheetah", "bad")
+    aliased = published_for_methods(entry, ["ppo", "dr-bad", "dr-good"])
+    assert aliased["methods"]["dr-bad"] == entry["methods"]["dr"]
+    assert "dr-good" not in aliased["methods"]
+    good = published_for(load_published(), "halfcheetah", "good")
+    assert "dr-good" not in published_for_methods(good, ["dr-good"]).get("methods", {})

@@ -17,7 +17,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published, load_suite,
-                             load_swaps, method_sort_key, published_for, read_study)
+                             load_swaps, method_sort_key, published_for, published_for_methods, read_study)
 from rap.report.figures import attack_figure, learning_curve_figure, noise_figure, sweep_figure
 from rap.report.tables import (FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE, attack_findings,
                                attack_table, cell_means, findings_table, noise_table, uncertainty_table, holdout_tests_table, learning_curves, main_table, swap_summary,
@@ -445,8 +445,8 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         env_runs = runs[runs["environment"] == environment]
         fact = env_runs.iloc[0]
         friction_range = fact["friction_range"] if isinstance(fact["friction_range"], str) else None
-        paper = published_for(published, fact["robot"], friction_range)
         methods = sorted(env_runs["method"].unique(), key=method_sort_key)
+        paper = published_for_methods(published_for(published, fact["robot"], friction_range), methods)
         env_suites = {s: t[t["environment"] == environment] for s, t in suites.items()}
         main = main_table(environment, methods, env_suites, paper)
         lines += [f"## {environment}", "",

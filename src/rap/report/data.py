@@ -34,6 +34,7 @@ __all__ = [
     "method_label",
     "method_sort_key",
     "published_for",
+    "published_for_methods",
     "read_study",
 ]
 
@@ -49,6 +50,18 @@ def published_for(published: dict, robot: str, friction_range: str | None) -> di
         if entry["robot"] == robot and friction_range in entry["friction_ranges"]:
             return entry
     return {}
+
+
+def published_for_methods(entry: dict, methods: list[str]) -> dict:
+    """`entry` with the paper's DR numbers also under `dr-RANGE` where RANGE is one of the entry's own friction
+    ranges: DR over the range the environment is evaluated on is the paper's DR (its `dr`)."""
+    paper_methods = entry.get("methods", {})
+    aliases = {}
+    for method in methods:
+        base, dr_range = names.split_dr_range(method)
+        if dr_range is not None and dr_range in entry.get("friction_ranges", ()) and base in paper_methods:
+            aliases[method] = paper_methods[base]
+    return {**entry, "methods": {**paper_methods, **aliases}} if aliases else entry
 
 
 def method_label(config: dict) -> str:
