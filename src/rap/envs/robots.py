@@ -272,10 +272,7 @@ WALKER2D = dataclasses.replace(
     health=HopperHealth(z_range=(0.8, 2.0), angle_range=(-1.0, 1.0), state_range=None),
     # geom order: 0 floor, 1 torso, 2 thigh, 3 leg, 4 foot (Hopper's five, in Hopper's order), 5 thigh_left,
     # 6 leg_left, 7 foot_left; A-D are Hopper's tests, E-H Hopper's with the right leg mirrored to the left
-    holdouts=(
-        ("A", (1, 3)), ("B", (0, 2)), ("C", (3, 4)), ("D", (0, 1, 2)),
-        ("E", (1, 7)), ("F", (0, 6, 5)), ("G", (7, 0)), ("H", (5, 6)),
-    ),
+    holdouts=HOPPER.holdouts[:4] + (("E", (1, 7)), ("F", (0, 6, 5)), ("G", (7, 0)), ("H", (5, 6))),
 )
 
 SWIMMER = RobotSpec(
