@@ -7,13 +7,16 @@
 2. The wall time of n = 11 adversaries against n = 1 for the same number of steps: the population is a tensor
    axis, so RAP-11 should cost about what RAP-1 costs (DESIGN decision 2).
 3. With `--paper`: the same ratio for the `paper` preset (100 envs x 1000 steps = 100k samples per iteration).
-4. With `--full-run`: the wall time of a whole `rap train` of RAP-3 Hopper, `fast` preset, 1M env steps,
+4. With `--force`: RAP-3 with force adversaries (`--adversary force`, Hopper's default: the torso pushed in x and
+   z, rap.envs.adversaries) against RAP-3 with the paper's action adversaries, interleaved: the ratio of their
+   training rates (issue 12 asks for force within 10% of action).
+5. With `--full-run`: the wall time of a whole `rap train` of RAP-3 Hopper, `fast` preset, 1M env steps,
    compilation, checkpoints and export included (`rap.train.start_run` into a temporary folder).
 
 Runs are interleaved and the medians reported, so that load on a shared machine hits every variant alike; each
 timed trainer first runs one warm-up iteration (compilation, first-touch allocations).
 
-    python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases] [--paper] [--full-run]
+    python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases] [--paper] [--force] [--full-run]
 
 `--phases` also prints where an iteration's time goes for n = 1 and n = 11 (rollout, physics within it, update),
 from the timing columns `Trainer.iterate` writes into metrics.csv.
@@ -36,10 +39,11 @@ from rap.train.run import start_run
 from physics_baseline import time_rollout
 
 
-def time_training(num_adversaries: int, iterations: int, preset: str = "fast") -> tuple[float, float, list[dict]]:
+def time_training(num_adversaries: int, iterations: int, preset: str = "fast",
+                  adversary_kind: str = "action") -> tuple[float, float, list[dict]]:
     """(env steps per second, wall seconds, metrics rows) over `iterations` iterations after one warm-up."""
     trainer = Trainer(make_config("hopper", num_adversaries=num_adversaries, preset=preset, total_steps=10**9,
-                                  seed=0))
+                                  seed=0, adversary_kind=adversary_kind))
     trainer.iterate()
     start = time.perf_counter()
     rows = [trainer.iterate() for _ in range(iterations)]
@@ -61,7 +65,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--phases", action="store_true", help="also print the per-phase breakdown, n = 1 and 11")
     parser.add_argument("--paper", action="store_true", help="also measure the paper preset (slow: 100k/iteration)")
+    parser.add_argument("--force", action="store_true", help="also compare RAP-3 force adversaries with action ones")
     parser.add_argument("--full-run", action="store_true", help="also time a whole 1M-step RAP-3 fast run")
+    parser.add_argument("--only-force", action="store_true", help="measure only the --force comparison")
     args = parser.parse_args()
     config = make_config("hopper", num_adversaries=3, preset="fast")
     print(f"# train_throughput: hopper, fast preset: {config.num_envs} envs x {config.rollout_len} steps = "
@@ -69,6 +75,16 @@ def main() -> None:
           f"minibatch {config.agent.minibatch_size}, {config.physics_threads} physics threads; "
           f"{args.iterations} iterations x {args.repeats} interleaved repeats (medians); {platform.machine()}, "
           f"jax {jax.__version__}")
+    if args.force or args.only_force:
+        kinds: dict[str, list[float]] = {"action": [], "force": []}
+        for _ in range(args.repeats):
+            for kind in kinds:
+                kinds[kind].append(time_training(3, args.iterations, adversary_kind=kind)[0])
+        action, force = np.median(kinds["action"]), np.median(kinds["force"])
+        print(f"fast RAP-3, force adversaries (torso, x and z): {force:,.0f} env steps/s; action adversaries: "
+              f"{action:,.0f}; ratio force/action {force / action:.2f}")
+        if args.only_force:
+            return
     rates = {"rap3": [], "physics": []}
     walls = {1: [], 11: []}
     rows = {1: [], 11: []}

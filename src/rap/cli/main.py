@@ -122,14 +122,22 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
               help="each episode's adversary: uniform over the population (the paper), or worst-k (mostly the K "
                    "members the agent does worst against, with a uniform floor; docs: rap/train/sampling.py)")
 @click.option("--worst-k", type=int, default=None, metavar="K", help="with --sampling worst-k: how many members")
+@click.option("--adversary", "adversary_kind", type=click.Choice(["action", "force"]), default="action",
+              show_default=True,
+              help="action: the paper's bounded action added to the agent's; force: RARL's bounded external forces "
+                   "on named bodies (docs: rap/envs/adversaries.py; `rap robots` lists each robot's defaults)")
+@click.option("--force-bodies", default=None, metavar="NAME[,NAME...]",
+              help="with --adversary force: the bodies pushed [default: the robot's]")
+@click.option("--force-bound", type=float, default=None, metavar="NEWTONS",
+              help="with --adversary force: the largest force per axis, > 0 [default: the robot's]")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               help="continue the run in this directory from its last checkpoint (with its own config; only "
                    "--total-steps and --quiet may go with it)")
 @quiet_option()
 @click.pass_context
 def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
-          dr_friction_range, num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation, sampling, worst_k,
-          resume_dir, quiet) -> None:
+          dr_friction_range, num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation, sampling,
+          worst_k, adversary_kind, force_bodies, force_bound, resume_dir, quiet) -> None:
     """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies."""
     from rap.train.config import make_config
     from rap.train.run import finished_env_steps, resume_run, start_run
@@ -161,6 +169,10 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
             overrides.update(sampling=sampling, worst_k=worst_k)
         if dr_friction_range is not None:
             overrides["dr_friction_range"] = dr_friction_range
+        if adversary_kind != "action" or force_bodies is not None or force_bound is not None:
+            overrides.update(adversary_kind=adversary_kind, force_bound=force_bound,
+                             force_bodies=None if force_bodies is None else tuple(
+                                 name.strip() for name in force_bodies.split(",")))
         config = make_config(robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed,
                              preset=preset, domain_randomization=domain_randomization,
                              friction_range=friction_range, **overrides)
@@ -175,8 +187,10 @@ def robots() -> None:
 
     for robot in ROBOTS.values():
         holdouts = " ".join(f"{name}={','.join(map(str, geoms))}" for name, geoms in robot.holdouts)
+        force = robot.force_adversary
         click.echo(f"{robot.name:<12} {robot.gymnasium_id:<15} eps={robot.adversary_strength:<5} "
-                   f"mass={robot.mass_range} friction={robot.friction_range} holdouts: {holdouts}")
+                   f"mass={robot.mass_range} friction={robot.friction_range} holdouts: {holdouts} "
+                   f"force: {','.join(force.bodies)} {'/'.join(force.axes)} <= {force.bound:g} N")
 
 
 def parse_scales(text: str | None) -> tuple[float, ...] | None:
@@ -208,6 +222,9 @@ def parse_scales(text: str | None) -> tuple[float, ...] | None:
               help="attack suite: env steps each fresh adversary trains for")
 @click.option("--attack-seeds", type=int, default=3, show_default=True,
               help="attack suite: number of fresh adversaries (seeds)")
+@click.option("--attack-adversary", type=click.Choice(["action", "force"]), default="action", show_default=True,
+              help="attack suite: train action adversaries (eps) or force adversaries (the run's bodies and bound, "
+                   "else the robot's; results in attack_force.*)")
 @click.option("--set", "uncertainty_set", default=None, metavar="NAME|FILE",
               help="uncertainty suite: a built-in set of the robot (paper, m2td3-1d/2d/3d, rrls-1d/2d/3d) or a TOML "
                    "file (examples/uncertainty/) [default: paper]")
@@ -223,8 +240,8 @@ def parse_scales(text: str | None) -> tuple[float, ...] | None:
 @quiet_option()
 def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: bool, friction_range: str | None,
           seed: int, policy: str | None, robot: str | None, out: str | None, physics_threads: int | None,
-          attack_steps: int, attack_seeds: int, uncertainty_set: str | None, points: int | None,
-          sample: int | None, threshold: float | None, noise_scales: str | None, noise_start: int,
+          attack_steps: int, attack_seeds: int, attack_adversary: str, uncertainty_set: str | None,
+          points: int | None, sample: int | None, threshold: float | None, noise_scales: str | None, noise_start: int,
           noise_every: int, quiet: bool) -> None:
     """Evaluate a run (or an ONNX policy) on robustness suites; writes <suite>.csv, <suite>.json (and grid.png)."""
     from rap.eval.commands import eval_command
@@ -232,7 +249,7 @@ def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: boo
     for line in eval_command(run_dir, suite=suite, policy=policy, robot=robot, out=out, episodes=episodes,
                              stochastic=stochastic, friction_range=friction_range, seed=seed,
                              num_threads=physics_threads, attack_steps=attack_steps, attack_seeds=attack_seeds,
-                             uncertainty_set=uncertainty_set, points=points, sample=sample, threshold=threshold,
+                             attack_adversary=attack_adversary, uncertainty_set=uncertainty_set, points=points, sample=sample, threshold=threshold,
                              noise_scales=parse_scales(noise_scales), noise_start=noise_start,
                              noise_every=noise_every, progress=not quiet):
         click.echo(line)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import mujoco
 
+from rap.envs.adversaries import ForceAdversary
 from rap.util.errors import UserError
 
 __all__ = [
@@ -96,6 +97,8 @@ class RobotSpec:
         friction_ranges: named alternative friction ranges (HalfCheetah's "bad" as released, and "good").
         holdouts: test name -> geom indices that get the range's maximum friction (REFERENCE 3).
         torso_body: the body whose mass the grid scales.
+        force_adversary: the default force adversary (`--adversary force`): bodies, axes and bound, from RARL's
+            environments or RRLS's (`rap.envs.adversaries`, REFERENCE 10).
     """
 
     name: str
@@ -123,6 +126,7 @@ class RobotSpec:
     forward_mass_center: bool = False
     obs_data_fields: tuple[tuple[str, int], ...] = ()
     action_bound: float = 1.0
+    force_adversary: ForceAdversary = ForceAdversary(("torso",), ("fx", "fz"), 5.0)  # RARL: sagittal, 5 N
 
     @property
     def xml_path(self) -> str:
@@ -257,6 +261,8 @@ ANT = RobotSpec(
         ("A", (2, 3, 7)), ("B", (1, 3, 8)), ("C", (4, 5, 6)), ("D", (1, 2, 3)),
         ("E", (2, 5, 9)), ("F", (4, 6, 9)), ("G", (4, 7, 8)), ("H", (3, 8, 9)),
     ),
+    # RRLS's RARL set (AntParamsBound.RARL): x and y on the torso and both front legs, +-3 N (REFERENCE 10)
+    force_adversary=ForceAdversary(("torso", "front_left_leg", "front_right_leg"), ("fx", "fy"), 3.0),
 )
 
 # The robots below are not in the paper: their adversary strength, ranges and holdouts are the project's own
@@ -300,6 +306,7 @@ SWIMMER = RobotSpec(
         ("A", (1,)), ("B", (2,)), ("C", (3,)), ("D", (1, 2)),
         ("E", (2, 3)), ("F", (1, 3)), ("G", (0, 1)), ("H", (1, 2, 3)),
     ),
+    force_adversary=ForceAdversary(("torso",), ("fx", "fy", "fz"), 5.0),  # RARL's SwimmerAdv (REFERENCE 10)
 )
 
 HUMANOID = RobotSpec(
@@ -332,6 +339,7 @@ HUMANOID = RobotSpec(
         ("A", (0, 1, 2)), ("B", (1, 8, 11)), ("C", (6, 7, 8)), ("D", (9, 10, 11)),
         ("E", (3, 4, 5)), ("F", (8, 10, 14)), ("G", (7, 11, 17)), ("H", (12, 13, 15)),
     ),
+    force_adversary=ForceAdversary(("torso",), ("fx", "fy", "fz"), 10.0),  # RARL's HumanoidAdv (REFERENCE 10)
 )
 
 ROBOTS: dict[str, RobotSpec] = {robot.name: robot for robot in (HOPPER, HALFCHEETAH, ANT, WALKER2D, SWIMMER,

@@ -23,7 +23,7 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
                  out: str | None = None, episodes: int | None = None, stochastic: bool = False,
                  friction_range: str | None = None, seed: int = 0, num_threads: int | None = None,
                  attack_steps: int = SuiteOptions.attack_steps, attack_seeds: int = SuiteOptions.attack_seeds,
-                 uncertainty_set: str | None = None, points: int | None = None, sample: int | None = None,
+                 attack_adversary: str = SuiteOptions.attack_adversary, uncertainty_set: str | None = None, points: int | None = None, sample: int | None = None,
                  threshold: float | None = None, noise_scales: tuple[float, ...] | None = None,
                  noise_start: int = 0, noise_every: int = 1, progress: bool = True) -> list[str]:
     """Evaluate a run directory (results in RUN_DIR/eval unless `out`) or a lone ONNX policy on `robot`
@@ -47,8 +47,11 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
         raise UserError("give --points K (a grid of K per axis) or --sample N (N random points), not both")
     if suite != "noise" and (noise_scales is not None or noise_start != 0 or noise_every != 1):
         raise UserError("--noise-scales, --noise-start and --noise-every go with --suite noise")
+    if suite != "attack" and attack_adversary != SuiteOptions.attack_adversary:
+        raise UserError("--attack-adversary goes with --suite attack")
     options = SuiteOptions(episodes=episodes, friction_range=friction_range, stochastic=stochastic, seed=seed,
-                           attack_steps=attack_steps, attack_seeds=attack_seeds, physics_threads=num_threads,
+                           attack_steps=attack_steps, attack_seeds=attack_seeds, attack_adversary=attack_adversary,
+                           physics_threads=num_threads,
                            uncertainty_set=uncertainty_set, points=points, sample=sample, threshold=threshold,
                            noise_scales=noise_scales, noise_start=noise_start, noise_every=noise_every,
                            progress=progress)

@@ -26,7 +26,8 @@ class ActionSource(Protocol):
     """Anything that maps observations `[B, obs_dim]` to actions `[B, action_dim]`.
 
     `act(obs, rng)` returns the deterministic action when `rng` is None, else a sample drawn with `rng`
-    (only asked of a source whose `can_sample` is True).
+    (only asked of a source whose `can_sample` is True). An adversary may carry `force_adversary` (a
+    `rap.envs.adversaries.ForceAdversary`): its actions are then forces in [-1, 1] units on those bodies.
     """
 
     name: str
@@ -38,7 +39,8 @@ class ActionSource(Protocol):
 
 
 class OnnxPolicy:
-    """One ONNX policy file run with onnxruntime on the CPU.
+    """One ONNX policy file run with onnxruntime on the CPU (`force_adversary`: set by `load_run` for a force
+    adversary's file, else None).
 
     Args:
         path: the `.onnx` file.
@@ -46,6 +48,8 @@ class OnnxPolicy:
 
     Raises FileNotFoundError for a missing file and ValueError for a graph that breaks the contract.
     """
+
+    force_adversary = None
 
     def __init__(self, path: str | os.PathLike, name: str | None = None):
         path = os.fspath(path)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pandas as pd
 
+from rap.envs.adversaries import ForceAdversary
 from rap.envs.robots import RobotSpec
 from rap.eval.policy import ActionSource, require_sampling
 from rap.eval.suites import Suite, SuiteCase, SuiteOptions, get_suite
@@ -52,6 +53,16 @@ def episode_seeds(seed: int) -> tuple[int, int, int]:
     return initial_seed, action_seed, noise_seed
 
 
+def batch_force_adversary(cases: list[SuiteCase]) -> ForceAdversary | None:
+    """What the cases' adversaries push, when they are force adversaries; one batch takes one kind (and one force
+    adversary's bodies and bound), so a UserError says when the cases mix them."""
+    kinds = {getattr(case.adversary, "force_adversary", None) for case in cases if case.adversary is not None}
+    if len(kinds) > 1:
+        raise UserError("these cases mix adversary kinds (action adversaries, or force adversaries on different "
+                        "bodies or bounds); evaluate each kind in its own suite or swap")
+    return next(iter(kinds)) if kinds else None
+
+
 def initial_states(robot: RobotSpec, num_episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """`num_episodes` initial states from the simulator's own reset: qpos `[E, nq]`, qvel `[E, nv]`."""
     sim = RobotBatch(robot, num_episodes, seed=seed, num_threads=1)
@@ -82,7 +93,7 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
     sim = RobotBatch(target.robot, num_envs, dynamics=[cases[c].setting for c in case_of_env],
                      adversary_strength=target.adversary_strength,
                      observe_previous_action=target.observe_previous_action, num_threads=num_threads,
-                     seed=initial_seed, autoreset=False)
+                     seed=initial_seed, autoreset=False, force_adversary=batch_force_adversary(cases))
     sim.reset()
     qpos, qvel = initial_states(target.robot, episodes_per_case, initial_seed)
     sim.set_state(qpos[episode_of_env], qvel[episode_of_env])
@@ -109,7 +120,7 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
     lengths = np.zeros(num_envs, dtype=np.int64)
     active = np.ones(num_envs, dtype=bool)
     agent_action = np.zeros((num_envs, sim.action_dim))
-    adversary_action = np.zeros((num_envs, sim.action_dim)) if adversary_groups else None
+    adversary_action = np.zeros((num_envs, sim.adversary_dim)) if adversary_groups else None
     try:
         with progress_bar(total=num_envs * sim.max_episode_steps, unit="step", unit_scale=True, desc=desc,
                           disable=not progress) as bar:

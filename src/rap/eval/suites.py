@@ -8,7 +8,7 @@ Built in:
 - `holdout`: tests A-H by geom index (REFERENCE 3);
 - `adversaries`: the run's own trained adversaries, each in turn, on the nominal robot. The released code never
   applied them at evaluation (REFERENCE 1 / issue 4); here they act through `RobotBatch.step`'s adversary
-  action, clipped to eps.
+  action, clipped to eps, or as forces on their bodies for force adversaries (`rap.envs.adversaries`).
 
 A new suite is a `Suite` value handed to `register_suite`; its `build_cases(target, options)` returns the cases,
 with any adversary it brings (a fresh one it trained, say) as an `ActionSource` inside them.
@@ -61,6 +61,8 @@ class SuiteOptions:
         seed: seeds the episodes' initial states (reset noise) and, with `stochastic`, the action noise.
         attack_steps: env steps each fresh adversary of the `attack` suite trains for.
         attack_seeds: how many fresh adversaries (training seeds) the `attack` suite trains.
+        attack_adversary: their kind: "action" (the paper's, eps) or "force" (RARL's, rap.envs.adversaries;
+            results in `eval/attack_force.*`).
         physics_threads: MuJoCo threads of any training a suite does (the attack's); None for the preset's.
         uncertainty_set: the `uncertainty` suite's set: a built-in name of the robot or a TOML file (None:
             the default set, rap.envs.uncertainty.DEFAULT_SET).
@@ -78,6 +80,7 @@ class SuiteOptions:
     seed: int = 0
     attack_steps: int = 200_000
     attack_seeds: int = 3
+    attack_adversary: str = "action"
     physics_threads: int | None = None
     uncertainty_set: str | None = None
     points: int | None = None
@@ -136,12 +139,17 @@ def register_suite(suite: Suite) -> Suite:
 
 def split_suite_spec(text: str) -> tuple[str, str | None]:
     """A study's suite entry: `grid` -> ("grid", None); `uncertainty:m2td3-2d` -> ("uncertainty", "m2td3-2d"),
-    the uncertainty suite with a set (a built-in name or a TOML file); only that suite takes an argument."""
+    the uncertainty suite with a set (a built-in name or a TOML file); `attack:force` -> ("attack", "force"),
+    the attack with fresh force adversaries. Only those two suites take an argument."""
     name, sep, argument = str(text).partition(":")
-    if sep and name != "uncertainty":
-        raise UserError(f"suite {text!r}: only uncertainty takes an argument (uncertainty:SET)")
+    if sep and name not in ("uncertainty", "attack"):
+        raise UserError(f"suite {text!r}: only uncertainty (uncertainty:SET) and attack (attack:force) take an "
+                        "argument")
     if sep and not argument:
-        raise UserError(f"suite {text!r} names no set; write uncertainty:SET (e.g. uncertainty:m2td3-2d)")
+        raise UserError(f"suite {text!r} names nothing after ':'; write uncertainty:SET (e.g. uncertainty:m2td3-2d) "
+                        "or attack:force")
+    if name == "attack" and sep and argument not in ("action", "force"):
+        raise UserError(f"suite {text!r}: the attack's adversaries are action or force (attack:force)")
     return name, (argument or None)
 
 

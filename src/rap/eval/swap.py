@@ -44,11 +44,12 @@ def load_swap_runs(run_dirs: list[str]) -> list[EvalTarget]:
         if not target.adversaries:
             raise UserError(f"run {target.label} has no adversaries; every run of a swap matrix brings its "
                             "adversaries (train it with adversaries, or leave it out)")
-        facts = (target.robot.name, target.agent.obs_dim, target.adversary_strength)
-        expected = (first.robot.name, first.agent.obs_dim, first.adversary_strength)
+        facts = (target.robot.name, target.agent.obs_dim, target.adversary_strength, target.force_adversary)
+        expected = (first.robot.name, first.agent.obs_dim, first.adversary_strength, first.force_adversary)
         if facts != expected:
             raise UserError(f"runs {first.label} and {target.label} differ in (robot, observation size, "
-                            f"adversary strength): {expected} against {facts}; swap runs of one configuration")
+                            f"adversary strength, force adversary): {expected} against {facts}; swap runs of "
+                            "one configuration")
     return sorted(targets, key=lambda t: t.label)
 
 

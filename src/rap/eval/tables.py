@@ -66,6 +66,10 @@ def suite_summary(result: SuiteResult) -> dict:
     # what the attackers trained for: a study re-runs an attack whose budget differs from its own
     budget = ({"attack_steps": options.attack_steps, "attack_seeds": options.attack_seeds}
               if plan.suite.name == "attack" else {})
+    if budget and options.attack_adversary != "action":  # the action attack's files are as they were before
+        attacker = next(case.adversary for case in plan.cases if case.adversary is not None)
+        budget.update(attack_adversary=options.attack_adversary,
+                      attack_force_adversary=attacker.force_adversary.to_dict())
     extra = plan.suite.summarize(result) if plan.suite.summarize is not None else {}
     return {
         "suite": plan.suite.name,

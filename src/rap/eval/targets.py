@@ -11,6 +11,7 @@ import json
 import os
 from dataclasses import dataclass
 
+from rap.envs.adversaries import ForceAdversary
 from rap.envs.robots import RobotSpec, get_robot
 from rap.eval.policy import ActionSource, OnnxPolicy, observe_previous_action_for
 from rap.util.errors import UserError
@@ -32,6 +33,8 @@ class EvalTarget:
             (REFERENCE 1).
         observe_previous_action: whether the observation ends with the previous perturbed action.
         adversary_strength: eps, the bound the simulator clips adversary actions to (REFERENCE 1).
+        force_adversary: what the run's adversaries push when they are force adversaries (`--adversary force`);
+            None for action adversaries. Each of them carries it too (`ActionSource.force_adversary`).
     """
 
     label: str
@@ -41,6 +44,7 @@ class EvalTarget:
     adversaries: tuple[ActionSource, ...]
     observe_previous_action: bool
     adversary_strength: float
+    force_adversary: ForceAdversary | None = None
 
 
 def _read_policy_json(run_dir: str) -> dict:
@@ -75,18 +79,32 @@ def load_run(run_dir: str | os.PathLike) -> EvalTarget:
     if declared is not None and bool(declared) != observe_previous_action:
         raise UserError(f"{run_dir}/policy.json says observe_previous_action={declared}, but the agent's input "
                         f"size {agent.obs_dim} says {observe_previous_action}; re-export the run")
+    kind = meta.get("adversary_kind", "action")  # policy.json before force adversaries: action
+    if kind not in ("action", "force"):
+        raise UserError(f"{run_dir}/policy.json has adversary_kind {kind!r}; rap reads action or force")
+    force = None
+    if kind == "force":
+        if not isinstance(meta.get("force_adversary"), dict):
+            raise UserError(f"{run_dir}/policy.json has force adversaries but no force_adversary entry (bodies, "
+                            "axes, bound); re-export the run")
+        force = ForceAdversary.from_dict(meta["force_adversary"])
+    adversary_dim = agent.action_dim if force is None else force.output_dim
     adversaries = []
     for file_name in meta.get("adversaries", []):
         adversary = OnnxPolicy(os.path.join(run_dir, file_name), name=f"{run_dir}/{file_name}")
-        if (adversary.obs_dim, adversary.action_dim) != (agent.obs_dim, agent.action_dim):
+        if (adversary.obs_dim, adversary.action_dim) != (agent.obs_dim, adversary_dim):
+            what = ("acts in its action space (REFERENCE 1)" if force is None else
+                    f"outputs {adversary_dim} force entries ({len(force.bodies)} bodies x {len(force.axes)} axes)")
             raise UserError(f"{adversary.name} maps {adversary.obs_dim} -> {adversary.action_dim}, but the agent "
                             f"maps {agent.obs_dim} -> {agent.action_dim}; an adversary sees the agent's "
-                            "observation and acts in its action space (REFERENCE 1)")
+                            f"observation and {what}")
+        adversary.force_adversary = force
         adversaries.append(adversary)
     strength = float(meta.get("adversary_strength", robot.adversary_strength))
     label = os.path.basename(os.path.normpath(run_dir))
     return EvalTarget(label=label, source=run_dir, robot=robot, agent=agent, adversaries=tuple(adversaries),
-                      observe_previous_action=observe_previous_action, adversary_strength=strength)
+                      observe_previous_action=observe_previous_action, adversary_strength=strength,
+                      force_adversary=force)
 
 
 def target_from_onnx(policy_path: str | os.PathLike, robot: str | RobotSpec) -> EvalTarget:

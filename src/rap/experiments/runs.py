@@ -76,13 +76,16 @@ def _read_json(path: Path) -> dict | None:
 
 def suite_options(spec: RunSpec, suite: str) -> tuple[str, SuiteOptions]:
     """A study suite entry's registered name and the options its evaluation of this run uses."""
-    name, uncertainty_set = split_suite_spec(suite)
+    name, argument = split_suite_spec(suite)
+    uncertainty_set = argument if name == "uncertainty" else None
+    attack_adversary = (argument or "action") if name == "attack" else "action"
     # the run's own thread budget for evaluation and for any attacker trained, so that a Ray task stays within
     # the CPUs it asked for
     options = SuiteOptions(episodes=spec.episodes, friction_range=spec.config.friction_range,
                            stochastic=spec.stochastic, seed=spec.eval_seed, attack_steps=spec.attack_steps,
-                           attack_seeds=spec.attack_seeds, physics_threads=spec.config.physics_threads,
-                           uncertainty_set=uncertainty_set, progress=False)
+                           attack_seeds=spec.attack_seeds, attack_adversary=attack_adversary,
+                           physics_threads=spec.config.physics_threads, uncertainty_set=uncertainty_set,
+                           progress=False)
     return name, options
 
 
@@ -106,6 +109,8 @@ def eval_is_current(spec: RunSpec, run_dir: Path, suite: str) -> bool:
               "friction_range_name": spec.config.friction_range}
     if name == "attack":
         wanted.update(attack_steps=spec.attack_steps, attack_seeds=spec.attack_seeds)
+        if options.attack_adversary != "action":  # an action attack's file has no such key
+            wanted["attack_adversary"] = options.attack_adversary
     if name == "uncertainty":  # the same set, point for point
         wanted["uncertainty_set"] = load_set(options.uncertainty_set, spec.config.robot).describe()
     return all(summary.get(key) == value for key, value in wanted.items())

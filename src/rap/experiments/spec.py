@@ -7,7 +7,8 @@ them into one `RunSpec` (a fully resolved `TrainConfig` and what to evaluate) pe
 Names on the command line and in study files:
 
 - methods: `ppo` (0 adversaries), `adversary` (1), `rap-N` (a population of N >= 2), `rap-N-worst-K` (with the
-  worst-k schedule), `dr` (domain randomization over the environment's friction range), `dr-RANGE` (over another
+  worst-k schedule), `rarl` and `rap-force-N` (one or N force adversaries, `--adversary force`, with the
+  robot's default bodies and bound; `rap-force-N-worst-K` too), `dr` (domain randomization over the environment's friction range), `dr-RANGE` (over another
   named range of the robot, e.g. `dr-good` in `halfcheetah`, which is evaluated on the released "bad" range);
 - environments: a robot (`hopper`, `halfcheetah`, `ant`), optionally with a named friction range
   (`halfcheetah-good`, `halfcheetah-bad`); the range sets the DR training set and the evaluation grid/holdouts;
@@ -29,7 +30,7 @@ from rap.eval.suites import DEFAULT_EPISODES, SUITES, split_suite_spec
 from rap.train.config import PRESETS, TrainConfig, make_config
 from rap.util.errors import UserError
 from rap.util.names import (ADVERSARY, DR, METHOD_FORMS, PPO, method_dir_name, method_name, parse_method_name,
-                            split_dr_range, split_schedule)
+                            split_adversary_kind, split_dr_range, split_schedule)
 
 __all__ = [
     "DEFAULT_TOTAL_STEPS",
@@ -65,7 +66,7 @@ HPARAM_TRIAL_SEED = 0
 
 # fields of TrainConfig that the study itself sets for each run; a study file's train_overrides may set the rest
 STUDY_FIELDS = {"robot", "num_adversaries", "domain_randomization", "friction_range", "dr_friction_range",
-                "total_steps", "seed", "preset", "sampling", "worst_k"}  # set by a study's methods, never by its train_overrides
+                "total_steps", "seed", "preset", "sampling", "worst_k", "adversary_kind"}  # set by a study's methods, never by its train_overrides
 PPO_FIELDS = {"agent", "adversary"}
 
 
@@ -79,6 +80,7 @@ class Method:
     domain_randomization: bool
     worst_k: int | None = None  # rap-N-worst-K: the worst-k population schedule (rap.train.sampling)
     dr_range: str | None = None  # dr-RANGE: DR over that named friction range, evaluated on the environment's
+    adversary_kind: str = "action"  # rarl, rap-force-N: force adversaries (rap.envs.adversaries)
 
     @property
     def dir_name(self) -> str:
@@ -90,6 +92,8 @@ class Method:
         """The TrainConfig fields of the population schedule (none for the paper's uniform draw) and of a DR
         training range other than the environment's."""
         fields = {} if self.worst_k is None else {"sampling": "worst-k", "worst_k": self.worst_k}
+        if self.adversary_kind != "action":
+            fields["adversary_kind"] = self.adversary_kind
         return fields if self.dr_range is None else {**fields, "dr_friction_range": self.dr_range}
 
 
@@ -97,13 +101,21 @@ def parse_method(text: str) -> Method:
     """`ppo`, `adversary`, `rap-N` (N >= 2), `rap-N-worst-K` (1 <= K <= N), `dr` or `dr-RANGE` (a named
     friction range; whether the robot has it is checked with the environment); UserError naming the accepted
     forms otherwise."""
-    base, worst_k = split_schedule(text)
+    action_form, adversary_kind = split_adversary_kind(text)
+    base, worst_k = split_schedule(action_form)
     base, dr_range = split_dr_range(base)
-    num_adversaries, domain_randomization = parse_method_name(base)
+    if adversary_kind == "force" and base not in (ADVERSARY,) and not base.startswith("rap-"):
+        raise UserError(f"unknown method {text!r}; choose {METHOD_FORMS}")
+    try:
+        num_adversaries, domain_randomization = parse_method_name(base)
+    except UserError:
+        if adversary_kind == "force":
+            raise UserError(f"method {text!r}: rap-force-N needs N >= 2 (one force adversary is `rarl`)") from None
+        raise
     if worst_k is not None and not (num_adversaries >= 2 and 1 <= worst_k <= num_adversaries):
         raise UserError(f"method {text!r}: worst-K needs a population, {METHOD_FORMS}")
-    return Method(method_name(num_adversaries, domain_randomization, worst_k, dr_range), num_adversaries,
-                  domain_randomization, worst_k, dr_range)
+    return Method(method_name(num_adversaries, domain_randomization, worst_k, dr_range, adversary_kind),
+                  num_adversaries, domain_randomization, worst_k, dr_range, adversary_kind)
 
 
 @dataclass(frozen=True)
@@ -166,6 +178,9 @@ class StudySpec:
         attack_methods: methods whose agents also get the `attack` suite: fresh adversaries trained against the
             frozen agent (paper hypothesis H1, exploitability), `attack_seeds` of them for `attack_steps` env
             steps each.
+        attack_adversaries: the kinds of those fresh adversaries: `action` (the paper's, default) and/or
+            `force` (RARL's, robot defaults or the run's own; results in eval/attack_force.*), so that agents
+            trained against either kind meet both.
         episodes: episodes per setting in every suite and per adversary in swaps (REFERENCE 3: 20).
         stochastic: sample actions in evaluation, as the paper's rollouts did (REFERENCE 5: "stochastic
             rollouts"); False evaluates the mean action.
@@ -187,6 +202,7 @@ class StudySpec:
     attack_methods: tuple[str, ...] = ()
     attack_steps: int = DEFAULT_ATTACK_STEPS
     attack_seeds: int = DEFAULT_ATTACK_SEEDS
+    attack_adversaries: tuple[str, ...] = ("action",)
     episodes: int = DEFAULT_EPISODES
     stochastic: bool = True
     eval_seed: int = 0
@@ -194,7 +210,8 @@ class StudySpec:
     train_overrides: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("environments", "methods", "seeds", "suites", "swap_methods", "attack_methods"):
+        for name in ("environments", "methods", "seeds", "suites", "swap_methods", "attack_methods",
+                     "attack_adversaries"):
             value = getattr(self, name)
             if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
                 raise UserError(f"study field {name} must be a list, got {value!r}")
@@ -231,6 +248,10 @@ class StudySpec:
         for method in self.attack_methods:
             if method not in self.methods:
                 raise UserError(f"attack method {method!r} is not among the study's methods {list(self.methods)}")
+        if (not self.attack_adversaries or len(set(self.attack_adversaries)) != len(self.attack_adversaries)
+                or any(kind not in ("action", "force") for kind in self.attack_adversaries)):
+            raise UserError(f"study field attack_adversaries lists action and/or force, each once; got "
+                            f"{list(self.attack_adversaries)}")
         for name in ("attack_steps", "attack_seeds"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -392,8 +413,10 @@ def with_hparams(config: TrainConfig, gae_lambda: float, learning_rate: float) -
 def _suites_for(study: StudySpec, method: Method) -> tuple[str, ...]:
     # the adversaries suite plays a run's own adversaries: runs without any have nothing for it to play
     suites = tuple(s for s in study.suites if s != "adversaries" or method.num_adversaries > 0)
-    attacked = method.name in study.attack_methods and "attack" not in suites
-    return suites + ("attack",) if attacked else suites
+    if method.name not in study.attack_methods:
+        return suites
+    attacks = tuple("attack" if kind == "action" else f"attack:{kind}" for kind in study.attack_adversaries)
+    return suites + tuple(a for a in attacks if a not in suites)
 
 
 def plan_runs(study: StudySpec, hparams: dict[tuple[str, str], tuple[float, float]] | None = None) -> list[RunSpec]:

@@ -255,30 +255,44 @@ def _swap_section(swaps: list[dict], published: dict, writer: _Writer, environme
 
 
 def _attack_section(attacks: pd.DataFrame, findings: pd.DataFrame, attack_steps, writer: _Writer,
-                    environment: str) -> list[str]:
+                    environment: str, kind: str = "action") -> list[str]:
+    """The attack table, figure and H1 check of one attacker kind: `action` (eval/attack.*, the paper's
+    adversary) or `force` (eval/attack_force.*, RARL's force adversaries)."""
     if not len(attacks):
         return []
+    stem = "attack" if kind == "action" else f"attack_{kind}"
     rows = [[r.method, r.seeds, r.attackers, _ours(r.nominal_mean, r.nominal_std),
              _ours(r.attacked_mean, r.attacked_std), _ours(r.worst_mean, r.worst_std), _pct(r.drop_pct, NOT_RUN)]
             for r in attacks.itertuples(index=False)]
     headers = ["method", "seeds", "attackers per seed", "nominal", "under attack (mean)", "most damaging attacker",
                "change"]
-    path = writer.figure(attack_figure(attacks, f"{environment}: fresh adversaries against the frozen agents"),
-                         f"{environment}_attack.png")
-    csv = writer.table(attacks, f"{environment}_attack.csv")
-    budget = f"{attack_steps:,} env steps each" if attack_steps else "the budget in each run's eval/attack.json"
-    lines = ["### Fresh-adversary attacks (hypothesis H1)", "",
-             f"Each agent is frozen and new adversaries of the same strength are trained against it ({budget}, "
-             "`fast` preset; `rap eval RUN --suite attack`); the paper publishes no numbers for this test "
-             f"({NOT_PUBLISHED}). Mean ± std across seeds; change is attacked against nominal.", "",
-             _markdown_table(headers, rows), "", f"![{environment} attacks]({path})", "", f"Table: [{csv}]({csv})", ""]
+    force = kind == "force"
+    what = "force adversaries" if force else "adversaries"
+    path = writer.figure(attack_figure(attacks, f"{environment}: fresh {what} against the frozen agents"),
+                         f"{environment}_{stem}.png")
+    csv = writer.table(attacks, f"{environment}_{stem}.csv")
+    budget = f"{attack_steps:,} env steps each" if attack_steps else f"the budget in each run's eval/{stem}.json"
+    if force:
+        intro = ["### Fresh force-adversary attacks", "",
+                 "Each agent is frozen and new force adversaries (RARL's kind: bounded pushes on the robot's "
+                 "default bodies, or on the run's own when it trained against forces; rap/envs/adversaries.py) "
+                 f"are trained against it ({budget}, `fast` preset; `rap eval RUN --suite attack "
+                 "--attack-adversary force`); the paper has no such test. Mean ± std across seeds; change is "
+                 "attacked against nominal.", ""]
+    else:
+        intro = ["### Fresh-adversary attacks (hypothesis H1)", "",
+                 f"Each agent is frozen and new adversaries of the same strength are trained against it ({budget}, "
+                 "`fast` preset; `rap eval RUN --suite attack`); the paper publishes no numbers for this test "
+                 f"({NOT_PUBLISHED}). Mean ± std across seeds; change is attacked against nominal.", ""]
+    alt = f"{environment} force attacks" if force else f"{environment} attacks"
+    lines = intro + [_markdown_table(headers, rows), "", f"![{alt}]({path})", "", f"Table: [{csv}]({csv})", ""]
     if len(findings):
         check_rows = []
         for row in findings.itertuples(index=False):
             gap = f"{row.ours_gap:.0f}" + (f" ± {FINDING_CLEAR_SE * row.ours_gap_se:.0f}"
                                            if _finite(row.ours_gap_se) else "")
             check_rows.append([row.claim, f"{row.ours_a:.0f} vs {row.ours_b:.0f}", gap, row.verdict])
-        findings_csv = writer.table(findings, f"{environment}_attack_findings.csv")
+        findings_csv = writer.table(findings, f"{environment}_{stem}_findings.csv")
         lines += [f"H1 checked on these numbers (our gap ± {FINDING_CLEAR_SE:g} standard errors; the paper states "
                   "the direction only):", "",
                   _markdown_table(["hypothesis", "ours", "our gap", "verdict"], check_rows), "",
@@ -467,10 +481,12 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         lines += _swap_section(swaps, paper, writer, environment)
         lines += _uncertainty_sections(study_dir, env_runs, methods, writer, environment)
         lines += _noise_section(study_dir, env_runs, methods, writer, environment)
-        attack = load_suite(study_dir, env_runs, "attack")
-        attacks = attack_table(environment, methods, attack) if len(attack) else pd.DataFrame()
-        lines += _attack_section(attacks, attack_findings(environment, attacks) if len(attacks) else pd.DataFrame(),
-                                 study.get("attack_steps") if study else None, writer, environment)
+        for kind, stem in (("action", "attack"), ("force", "attack_force")):
+            attack = load_suite(study_dir, env_runs, stem)
+            attacks = attack_table(environment, methods, attack) if len(attack) else pd.DataFrame()
+            lines += _attack_section(attacks,
+                                     attack_findings(environment, attacks) if len(attacks) else pd.DataFrame(),
+                                     study.get("attack_steps") if study else None, writer, environment, kind)
         lines += _sweep_section(main, writer, environment)
         env_metrics = metrics[metrics["environment"] == environment]
         lines += _curves_section(learning_curves(env_metrics) if len(env_metrics) else pd.DataFrame(), methods,

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from rap.util.names import ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP
+from rap.util.names import ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP, RARL
 
 __all__ = [
     "across_seeds",
@@ -286,7 +286,8 @@ def attack_findings(environment: str, attacks: pd.DataFrame) -> pd.DataFrame:
     (paper_a / paper_b are NaN, paper_gap +1 marks the direction). Columns as `findings_table`'s."""
     rows = []
     ran = list(attacks["method"])
-    pairs = [(m, b) for m in ran if m.startswith(f"{RAP}-") for b in (ADVERSARY, PPO) if b in ran]
+    # every population (rap-N, rap-force-N, worst-k schedules) against each single-adversary baseline and PPO
+    pairs = [(m, b) for m in ran if m.startswith(f"{RAP}-") for b in (ADVERSARY, RARL, PPO) if b in ran]
     for a, b in pairs:
         first, second = (attacks[attacks["method"] == m].iloc[0] for m in (a, b))
         standard_error = float(np.sqrt(sum(row["attacked_std"] ** 2 / row["seeds"] for row in (first, second))))

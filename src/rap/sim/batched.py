@@ -13,7 +13,9 @@ One step (REFERENCE 1, 4):
    the env's next dynamics setting.
 
 Optional external forces (`force_bodies` of the batch, `forces` of a step: RARL's force adversaries, REFERENCE
-10) act on the named bodies through MuJoCo's `xfrc_applied` during step 2, for that agent step only.
+10) act on the named bodies through MuJoCo's `xfrc_applied` during step 2, for that agent step only. A batch
+built with a `force_adversary` (`rap.envs.adversaries`) reads a step's adversary actions `[N, K * axes]` as
+such forces instead of adding them to the agent's action (step 1 then sends the agent's clipped action alone).
 
 An optional `active` mask steps only some envs: the others keep their state exactly (physics, warm start,
 previous action, episode totals) and report reward 0, not terminated, not truncated. Evaluation runs one
@@ -32,6 +34,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from rap.envs.adversaries import ForceAdversary
 from rap.envs.dynamics import (DYNAMICS_FIELDS, DynamicsSampler, DynamicsSetting, FixedDynamics, nominal_fields,
                                per_env_samplers)
 from rap.envs.robots import AntHealth, HopperHealth, RobotSpec, get_robot, nominal_model
@@ -89,13 +92,16 @@ class RobotBatch:
         backend: "auto", "batch" or "threads" (see `rap.sim.physics`).
         force_bodies: names of the K bodies that `step`'s `forces` push (e.g. `("torso",)`); default none. An
             unknown name is a UserError that lists the robot's bodies.
+        force_adversary: makes the adversary a force adversary (RARL): `step`'s `adversary_action` is then
+            `[N, adversary_dim]` in [-1, 1] (clipped), scaled to forces on its bodies; it replaces `force_bodies`.
     """
 
     def __init__(self, robot: str | RobotSpec, num_envs: int, *,
                  dynamics: DynamicsSetting | DynamicsSampler | Sequence | None = None,
                  adversary_strength: float | None = None, observe_previous_action: bool = True,
                  max_episode_steps: int | None = None, num_threads: int | None = None, seed: int | None = None,
-                 autoreset: bool = True, backend: str = "auto", force_bodies: Sequence[str] = ()):
+                 autoreset: bool = True, backend: str = "auto", force_bodies: Sequence[str] = (),
+                 force_adversary: ForceAdversary | None = None):
         self.robot = get_robot(robot)
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise UserError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -116,7 +122,11 @@ class RobotBatch:
         self.dt = model.opt.timestep * self.robot.frame_skip
         self._forward_body = (None if self.robot.forward_body is None
                               else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.robot.forward_body))
-        self.force_bodies, self._force_body_ids = self._resolve_force_bodies(model, force_bodies)
+        if force_adversary is not None and len(force_bodies):
+            raise ValueError("give force_bodies or a force_adversary (whose bodies they are), not both")
+        self.force_adversary = force_adversary
+        self.force_bodies, self._force_body_ids = self._resolve_force_bodies(
+            model, force_adversary.bodies if force_adversary is not None else force_bodies)
         # MjData arrays beyond qpos/qvel: the observation's (Humanoid), and xipos for a centre-of-mass forward term
         fields = tuple(name for name, _ in self.robot.obs_data_fields)
         fields += ("xipos",) if self.robot.forward_mass_center else ()
@@ -162,6 +172,11 @@ class RobotBatch:
         if len(set(names)) != len(names):
             raise UserError(f"force_bodies names a body twice: {', '.join(names)}")
         return names, np.array(ids, dtype=np.int64)
+
+    @property
+    def adversary_dim(self) -> int:
+        """The size of an adversary action: the robot's action size, or a force adversary's output size."""
+        return self.action_dim if self.force_adversary is None else self.force_adversary.output_dim
 
     # ----------------------------------------------------------------------------------------------- dynamics
     def _resolve(self, setting: DynamicsSetting) -> dict[str, np.ndarray]:
@@ -332,7 +347,8 @@ class RobotBatch:
 
         Args:
             agent_action: `[N, A]`; rows of inactive envs are ignored.
-            adversary_action: `[N, A]` or None for no adversary; rows of inactive envs are ignored.
+            adversary_action: `[N, A]` (a force adversary's: `[N, adversary_dim]`) or None for no adversary;
+                rows of inactive envs are ignored.
             active: `[N]` bool, the envs to step (default all). Inactive envs keep their state bit for bit, get
                 reward 0 and terminated = truncated = False, and their `obs` row repeats their current one.
             forces: `[N, K, 6]` external force (xyz) and torque (xyz) in the world frame on each of the K
@@ -344,6 +360,14 @@ class RobotBatch:
                 are ignored.
         """
         stepped = self._active_mask(active)
+        if self.force_adversary is not None and adversary_action is not None:
+            if forces is not None:
+                raise ValueError("a force adversary's batch takes its forces from adversary_action; give no forces")
+            forces = self.force_adversary.forces(adversary_action)
+            if forces.shape[0] != self.num_envs:
+                raise ValueError(f"adversary actions must be [{self.num_envs}, {self.adversary_dim}], "
+                                 f"got {np.shape(adversary_action)}")
+            adversary_action = None
         action = self.compose_action(agent_action, adversary_action)
         forces = self._check_forces(forces)
         robot = self.robot

@@ -28,6 +28,7 @@ import math
 import numbers
 from dataclasses import dataclass, field
 
+from rap.envs.adversaries import ADVERSARY_KINDS, ForceAdversary, force_adversary_for
 from rap.envs.robots import get_robot
 from rap.ppo import PPOHyperParams
 from rap.util.errors import UserError
@@ -129,9 +130,15 @@ class TrainConfig:
     sampling: str = "uniform"  # the population schedule (rap.train.sampling): uniform or worst-k
     worst_k: int | None = None  # with worst-k: how many of the hardest members the agent meets
     sampling_floor: float = 0.2  # with worst-k: the probability that an episode draws uniformly from all members
+    adversary_kind: str = "action"  # the paper's action adversary, or RARL's force adversary (rap.envs.adversaries)
+    force_bodies: tuple[str, ...] | None = None  # with force: the bodies pushed (None: the robot's default)
+    force_bound: float | None = None  # with force: the bound in newtons (None: the robot's default)
 
     def __post_init__(self) -> None:
         get_robot(self.robot)
+        if self.force_bodies is not None:  # a JSON list in config.json
+            bodies = (self.force_bodies,) if isinstance(self.force_bodies, str) else self.force_bodies
+            object.__setattr__(self, "force_bodies", tuple(bodies))
         for name in INTEGER_FIELDS:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Integral):
@@ -170,6 +177,14 @@ class TrainConfig:
                                 f"{self.sampling_floor}")
         elif self.worst_k is not None:
             raise UserError("--worst-k goes with --sampling worst-k")
+        if self.adversary_kind not in ADVERSARY_KINDS:
+            raise UserError(f"unknown adversary kind {self.adversary_kind!r}; choose {' or '.join(ADVERSARY_KINDS)}")
+        if self.adversary_kind == "force":
+            if self.num_adversaries < 1:
+                raise UserError("--adversary force trains force adversaries: give --num-adversaries >= 1")
+            self.force_adversary  # checks the bodies and the bound against the robot
+        elif self.force_bodies is not None or self.force_bound is not None:
+            raise UserError("--force-bodies and --force-bound go with --adversary force")
         if self.domain_randomization and self.num_adversaries:
             raise UserError("domain randomization is a baseline without adversaries: use "
                             "--num-adversaries 0 with --domain-randomization")
@@ -184,6 +199,14 @@ class TrainConfig:
     def training_friction_range(self) -> str | None:
         """The named friction range domain randomization draws from (REFERENCE 3)."""
         return self.friction_range if self.dr_friction_range is None else self.dr_friction_range
+
+    @property
+    def force_adversary(self) -> ForceAdversary | None:
+        """The force adversary's bodies, axes and bound (the robot's defaults unless overridden); None for
+        action adversaries."""
+        if self.adversary_kind != "force":
+            return None
+        return force_adversary_for(self.robot, self.force_bodies, self.force_bound)
 
     @property
     def method(self) -> str:
@@ -210,6 +233,8 @@ class TrainConfig:
         data["samples_per_iteration"] = self.samples_per_iteration
         data["num_iterations"] = self.num_iterations
         data["adversary_strength"] = self.resolved_adversary_strength
+        force = self.force_adversary
+        data["force_adversary"] = None if force is None else force.to_dict()  # derived: the resolved defaults
         return data
 
     def to_json(self) -> str:

@@ -70,15 +70,19 @@ def pack_steps(steps: tuple[ActStep, ...]):
     return jnp.concatenate([field.reshape(field.shape[0], -1) for step in steps for field in step], axis=1)
 
 
-def unpack_steps(packed: np.ndarray, obs_dim: int, action_dim: int, count: int) -> list[ActStep]:
-    """Inverse of `pack_steps` for ``count`` steps of learners with the given sizes (views into ``packed``)."""
-    widths = [obs_dim, action_dim, 1, 1, action_dim, action_dim, 1]
-    bounds = np.cumsum([0] + widths * count)
-    columns = [packed[:, lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
-    steps = []
-    for i in range(count):
-        fields = columns[i * len(widths):(i + 1) * len(widths)]
+def unpack_steps(packed: np.ndarray, obs_dim: int, action_dims: tuple[int, ...]) -> list[ActStep]:
+    """Inverse of `pack_steps` for the steps of learners with action sizes ``action_dims`` (one per learner: a
+    force adversary's differs from the agent's) and observation size ``obs_dim`` (views into ``packed``)."""
+    expected = sum(obs_dim + 3 * action_dim + 3 for action_dim in action_dims)
+    if expected != packed.shape[1]:
+        raise ValueError(f"packed steps have {packed.shape[1]} columns, the sizes give {expected}")
+    steps, start = [], 0
+    for action_dim in action_dims:
+        widths = [obs_dim, action_dim, 1, 1, action_dim, action_dim, 1]
+        bounds = start + np.cumsum([0] + widths)
+        fields = [packed[:, lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
         steps.append(ActStep(*(f[:, 0] if w == 1 else f for f, w in zip(fields, widths))))
+        start = bounds[-1]
     return steps
 
 

@@ -148,10 +148,12 @@ class Trainer:
                               adversary_strength=config.resolved_adversary_strength,
                               observe_previous_action=config.observe_previous_action,
                               max_episode_steps=config.max_episode_steps, num_threads=config.physics_threads,
-                              seed=config.seed)
+                              seed=config.seed, force_adversary=config.force_adversary)
+        # a force adversary outputs its forces, not an action of the robot's size (rap.envs.adversaries)
         self.obs_dim, self.action_dim = self.sim.obs_dim, self.sim.action_dim
+        self.adversary_dim = self.sim.adversary_dim
         self.agent = Learner(1, self.obs_dim, self.action_dim, config.agent, seed=config.seed)
-        self.adversaries = (Learner(config.num_adversaries, self.obs_dim, self.action_dim, config.adversary,
+        self.adversaries = (Learner(config.num_adversaries, self.obs_dim, self.adversary_dim, config.adversary,
                                     seed=config.seed + 1000) if config.num_adversaries else None)
         self.reward_scaler = RewardScaler(config.num_envs, config.agent.gamma) if config.normalize_rewards else None
         self.rng = np.random.default_rng(config.seed + 2000)
@@ -200,7 +202,9 @@ class Trainer:
         learning = self.learning
         specs = tuple(learner.spec for _, learner in learning)
         inputs = [learner.act_inputs() for _, learner in learning]
-        rollouts = {name: Rollout.empty(steps, num_envs, self.obs_dim, self.action_dim) for name, _ in learning}
+        action_dims = tuple(learner.spec.act_dim for _, learner in learning)
+        rollouts = {name: Rollout.empty(steps, num_envs, self.obs_dim, dim)
+                    for (name, _), dim in zip(learning, action_dims)}
         rewards = np.zeros((steps, num_envs))
         terminated = np.zeros((steps, num_envs), dtype=bool)
         truncated = np.zeros((steps, num_envs), dtype=bool)
@@ -215,7 +219,7 @@ class Trainer:
             self.key, packed = rollout_step(specs, tuple((*inputs[i], *members[name]) for i, (name, _) in
                                                          enumerate(learning)),
                                             self.obs.astype(np.float32), final_obs, np.bool_(ended.any()), self.key)
-            return unpack_steps(np.asarray(packed), self.obs_dim, self.action_dim, len(learning))
+            return unpack_steps(np.asarray(packed), self.obs_dim, action_dims)
 
         # step t's call also gives the values after step t - 1: of the next observation where the episode goes on,
         # of the episode's final observation where it ended (the truncation bootstrap); a last call after the

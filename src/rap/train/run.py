@@ -152,9 +152,13 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
     robot = get_robot(config.robot)
     trainer.agent.export(0, str(run_dir / "agent.onnx"), action_bound=robot.action_bound)
     adversary_files = []
+    force = config.force_adversary
+    # an action adversary's output is clipped to eps by the simulator; a force adversary's to [-1, 1], which the
+    # simulator scales to its bound (rap.envs.adversaries)
+    adversary_bound = config.resolved_adversary_strength if force is None else 1.0
     for k in range(config.num_adversaries):
         name = f"adversary_{k}.onnx"
-        trainer.adversaries.export(k, str(run_dir / name), action_bound=config.resolved_adversary_strength)
+        trainer.adversaries.export(k, str(run_dir / name), action_bound=adversary_bound)
         adversary_files.append(name)
     layout = [[f"qpos[{robot.qpos_skip}:]", trainer.sim.nq - robot.qpos_skip],
               ["qvel" + (f" (clipped to +-{robot.qvel_clip:g})" if robot.qvel_clip else ""), trainer.sim.nv]]
@@ -168,6 +172,7 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
         "observe_previous_action": config.observe_previous_action, "action_bound": robot.action_bound,
         "agent": "agent.onnx",
         "adversary_strength": config.resolved_adversary_strength, "adversaries": adversary_files,
+        "adversary_kind": config.adversary_kind, "force_adversary": None if force is None else force.to_dict(),
         "method": config.method, "num_adversaries": config.num_adversaries,
         "domain_randomization": config.domain_randomization, "friction_range": config.friction_range,
         "dr_friction_range": config.dr_friction_range,
@@ -217,7 +222,8 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
     writer = ScalarWriter(run_dir / "tensorboard")
     bar = progress_bar(total=config.num_iterations * config.samples_per_iteration, initial=trainer.env_steps,
                unit="step", unit_scale=True, dynamic_ncols=True, disable=not progress,
-               desc=f"{config.robot} {config.method}{config.num_adversaries if config.method == 'rap' else ''}")
+               desc=f"{config.robot} {config.method}{config.num_adversaries if config.method == 'rap' else ''}"
+                    f"{' force' if config.adversary_kind == 'force' else ''}")
     try:
         while trainer.iteration < config.num_iterations:
             row = trainer.iterate()

@@ -18,6 +18,13 @@ A population schedule other than the paper's uniform draw is part of the name (`
     >>> method_name(5, worst_k=2), split_schedule("rap-5-worst-2"), method_dir_name("rap-5-worst-2")
     ('rap-5-worst-2', ('rap-5', 2), 'rap5worst2')
 
+Force adversaries (`--adversary force`, RARL) have their own names: one is `rarl`, a population `rap-force-N`:
+
+    >>> method_name(1, adversary_kind="force"), method_name(3, adversary_kind="force", worst_k=2)
+    ('rarl', 'rap-force-3-worst-2')
+    >>> split_adversary_kind("rap-force-3"), split_adversary_kind("rarl"), method_dir_name("rap-force-3")
+    (('rap-3', 'force'), ('adversary', 'force'), 'rapforce3')
+
 A run's `config.json` and `policy.json` carry the family instead (`rap` without the population size):
 
     >>> method_family(3), method_family(0, domain_randomization=True)
@@ -41,6 +48,8 @@ __all__ = [
     "PPO",
     "PUBLISHED_FORMAT",
     "RAP",
+    "RAP_FORCE",
+    "RARL",
     "RESULT_COLUMNS",
     "STUDY_FORMAT",
     "SUITE_NAMES",
@@ -49,6 +58,7 @@ __all__ = [
     "method_name",
     "method_sort_key",
     "parse_method_name",
+    "split_adversary_kind",
     "split_dr_range",
     "split_schedule",
 ]
@@ -58,9 +68,13 @@ PPO = "ppo"  # no adversary
 ADVERSARY = "adversary"  # one adversary
 RAP = "rap"  # a population of n >= 2 adversaries: the family; a study's method is `rap-<n>`
 DR = "dr"  # domain randomization (no adversary)
+RARL = "rarl"  # one force adversary (RARL, Pinto et al. 2017)
+RAP_FORCE = "rap-force"  # a population of force adversaries: `rap-force-<n>`
 METHOD_FORMS = (f"{PPO}, {ADVERSARY}, {RAP}-N (N >= 2 adversaries), {RAP}-N-worst-K (worst-k sampling, "
-                f"1 <= K <= N), {DR} or {DR}-RANGE (DR over a named friction range, e.g. {DR}-good)")
+                f"1 <= K <= N), {RARL} (one force adversary), {RAP_FORCE}-N (N >= 2 force adversaries), {DR} "
+                f"or {DR}-RANGE (DR over a named friction range, e.g. {DR}-good)")
 _RAP_NAME = re.compile(rf"{RAP}-(\d+)")
+_RAP_FORCE_NAME = re.compile(rf"{RAP_FORCE}-(\d+)")
 _WORST = re.compile(r"(.+)-worst-(\d+)")
 _DR_RANGE = re.compile(rf"{DR}-([a-z]+)")
 
@@ -73,11 +87,14 @@ def method_family(num_adversaries: int, domain_randomization: bool = False) -> s
 
 
 def method_name(num_adversaries: int, domain_randomization: bool = False, worst_k: int | None = None,
-                dr_range: str | None = None) -> str:
-    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K`, `dr` or `dr-RANGE`: the method as studies, tables and
-    reports name it (`dr_range`: DR over that named friction range rather than the environment's)."""
+                dr_range: str | None = None, adversary_kind: str = "action") -> str:
+    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K`, `rarl`, `rap-force-N`, `dr` or `dr-RANGE`: the method as
+    studies, tables and reports name it (`dr_range`: DR over that named friction range rather than the
+    environment's; `adversary_kind` "force": RARL's force adversaries)."""
     family = method_family(num_adversaries, domain_randomization)
     name = f"{RAP}-{int(num_adversaries)}" if family == RAP else family
+    if adversary_kind == "force" and family in (ADVERSARY, RAP):
+        name = RARL if family == ADVERSARY else f"{RAP_FORCE}-{int(num_adversaries)}"
     if family == DR and dr_range is not None:
         name = f"{DR}-{dr_range}"
     return name if worst_k is None else f"{name}-worst-{int(worst_k)}"
@@ -87,6 +104,17 @@ def split_dr_range(text: str) -> tuple[str, str | None]:
     """(`dr`, RANGE) of `dr-RANGE`; (text, None) otherwise."""
     match = _DR_RANGE.fullmatch(str(text))
     return (DR, match.group(1)) if match else (str(text), None)
+
+
+def split_adversary_kind(text: str) -> tuple[str, str]:
+    """(the action-adversary name with the same population, "force") of `rarl` and `rap-force-N...`;
+    (text, "action") otherwise."""
+    text = str(text)
+    if text == RARL or text.startswith(RARL + "-"):
+        return ADVERSARY + text[len(RARL):], "force"
+    if text.startswith(RAP_FORCE + "-"):
+        return RAP + text[len(RAP_FORCE):], "force"
+    return text, "action"
 
 
 def split_schedule(text: str) -> tuple[str, int | None]:
@@ -117,7 +145,12 @@ def method_dir_name(name: str) -> str:
 
 def method_sort_key(name: str) -> tuple[int, int, int, str]:
     """The paper's column order: PPO, DR (over the environment's range, then over named ranges by name), then by
-    number of adversaries (a worst-k schedule after the uniform one); unknown names last."""
+    number of adversaries (a worst-k schedule after the uniform one), then force adversaries the same way;
+    unknown names last."""
+    kind_base, kind = split_adversary_kind(name)
+    if kind == "force":
+        family, count, schedule, _ = method_sort_key(kind_base)
+        return (3, count, schedule, "") if family == 2 else (4, 0, 0, str(name))
     base, worst_k = split_schedule(name)
     schedule = 0 if worst_k is None else worst_k
     base, dr_range = split_dr_range(base)
@@ -128,7 +161,7 @@ def method_sort_key(name: str) -> tuple[int, int, int, str]:
     if base == ADVERSARY:
         return (2, 1, schedule, "")
     match = _RAP_NAME.fullmatch(base)
-    return (2, int(match.group(1)), schedule, "") if match else (3, 0, 0, str(name))
+    return (2, int(match.group(1)), schedule, "") if match else (4, 0, 0, str(name))
 
 
 # ------------------------------------------------------------------------------------------- file formats
