@@ -83,7 +83,7 @@ BAD_EVAL = {
         "--policy needs --env"),
     "unknown robot": (
         lambda tmp: ["--policy", export_policy(tmp / "p.onnx"), "--env", "walker", "--suite", "nominal",
-                     "--out", tmp / "run"], "Invalid value for '--env': 'walker' is not one of 'hopper', 'halfcheetah', 'ant'"),
+                     "--out", tmp / "run"], "Invalid value for '--env': 'walker' is neither a robot \\(hopper, halfcheetah, ant"),
     "hopper has no good range": (
         lambda tmp: [make_run_dir(tmp), "--suite", "grid", "--friction-range", "good"], "unknown friction range"),
     "lone policy has no adversaries": (
@@ -165,4 +165,4 @@ def test_shared_options_have_one_name_and_one_choice_list(tmp_path, command):
     bad_range = invoke(*args, "--friction-range", "medium")
     assert bad_range.exit_code == 2 and "'medium' is not one of 'good', 'bad'" in bad_range.output
     bad_robot = invoke(args[0], "--policy", f"{run}/agent.onnx", "--env", "walker", *args[2:])
-    assert bad_robot.exit_code == 2 and "'walker' is not one of 'hopper', 'halfcheetah', 'ant'" in bad_robot.output
+    assert bad_robot.exit_code == 2 and "'walker' is neither a robot (hopper, halfcheetah, ant" in bad_robot.output

@@ -45,8 +45,25 @@ class RapGroup(click.Group):
 
 
 # The options several commands share, defined once so that they have one name, type, choice list and help text.
+class RobotType(click.ParamType):
+    """A described robot's name (one of ROBOT_CHOICES), or the path of a robot file (`PATH.toml`, read and
+    checked by the command itself: rap.envs.robot_file)."""
+
+    name = "robot"
+
+    def get_metavar(self, param, ctx=None) -> str:
+        return f"[{'|'.join(ROBOT_CHOICES)}|PATH.toml]"
+
+    def convert(self, value, param, ctx):
+        text = str(value)
+        if text.lower().endswith(".toml") or text.lower() in ROBOT_CHOICES:
+            return text if text.lower().endswith(".toml") else text.lower()
+        self.fail(f"{text!r} is neither a robot ({', '.join(ROBOT_CHOICES)}) nor a robot file (PATH.toml, "
+                  "examples/robots/)", param, ctx)
+
+
 def env_option(help_text: str, **kwargs):
-    return click.option("--env", "robot", type=click.Choice(ROBOT_CHOICES), help=help_text, **kwargs)
+    return click.option("--env", "robot", type=RobotType(), help=help_text, **kwargs)
 
 
 def seed_option(help_text: str):

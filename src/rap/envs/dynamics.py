@@ -202,6 +202,8 @@ class DynamicsSetting:
         body_mass_scales: (body name or index, scale) pairs; unlisted bodies keep their nominal mass.
         parameters: further `ParameterChange`s, written after the scales above in order (a later change of
             the same element replaces an earlier one; each is computed from the nominal value).
+        friction_geoms: the geoms `friction_scale` applies to (a robot file's friction geoms); None for every
+            geom (the paper's robots); the others keep their nominal friction.
         mass_scale, for tables: the torso mass scale, when the setting has one.
     """
 
@@ -210,6 +212,7 @@ class DynamicsSetting:
     geom_friction_scales: tuple[tuple[GeomKey, float], ...] = ()
     body_mass_scales: tuple[tuple[BodyKey, float], ...] = ()
     parameters: tuple[ParameterChange, ...] = ()
+    friction_geoms: tuple[GeomKey, ...] | None = None
 
     def __post_init__(self) -> None:
         scales = [("friction_scale", self.friction_scale)]
@@ -222,14 +225,17 @@ class DynamicsSetting:
         object.__setattr__(self, "geom_friction_scales", tuple(map(tuple, self.geom_friction_scales)))
         object.__setattr__(self, "body_mass_scales", tuple(map(tuple, self.body_mass_scales)))
         object.__setattr__(self, "parameters", tuple(self.parameters))
+        if self.friction_geoms is not None:
+            object.__setattr__(self, "friction_geoms", tuple(self.friction_geoms))
 
     @classmethod
     def scaled(cls, friction: float = 1.0, torso_mass: float = 1.0, torso_body: str = "torso",
-               name: str | None = None) -> DynamicsSetting:
-        """All geoms' friction scaled by `friction`, the torso body's mass by `torso_mass` (a grid cell)."""
+               name: str | None = None, friction_geoms: tuple[GeomKey, ...] | None = None) -> DynamicsSetting:
+        """All geoms' friction (or `friction_geoms`') scaled by `friction`, the torso body's mass by `torso_mass`
+        (a grid cell)."""
         label = name if name is not None else f"m{torso_mass:.2f}_f{friction:.2f}"
         masses = ((torso_body, float(torso_mass)),) if torso_mass != 1.0 else ()
-        return cls(name=label, friction_scale=float(friction), body_mass_scales=masses)
+        return cls(name=label, friction_scale=float(friction), body_mass_scales=masses, friction_geoms=friction_geoms)
 
     @property
     def mass_scale(self) -> float:
@@ -246,7 +252,9 @@ class DynamicsSetting:
         else:
             robot = get_robot(robot)
             model, label = nominal_model(robot.name), robot.name
-        friction = np.full(model.ngeom, self.friction_scale)
+        friction = np.full(model.ngeom, self.friction_scale if self.friction_geoms is None else 1.0)
+        for key in self.friction_geoms or ():
+            friction[_object_id(model, mujoco.mjtObj.mjOBJ_GEOM, key, label)] = self.friction_scale
         for key, scale in self.geom_friction_scales:
             friction[_object_id(model, mujoco.mjtObj.mjOBJ_GEOM, key, label)] = scale
         mass = np.ones(model.nbody)
@@ -335,7 +343,8 @@ def validation_grid(robot: RobotSpec | str, friction_range_name: str | None = No
     robot = get_robot(robot)
     masses = grid_values(robot.mass_range, num_values)
     frictions = grid_values(robot.named_friction_range(friction_range_name), num_values)
-    return [DynamicsSetting.scaled(friction=f, torso_mass=m, torso_body=robot.torso_body)
+    return [DynamicsSetting.scaled(friction=f, torso_mass=m, torso_body=robot.torso_body,
+                                   friction_geoms=robot.friction_geoms)
             for m in masses for f in frictions]
 
 
@@ -344,9 +353,16 @@ def holdout_settings(robot: RobotSpec | str, friction_range_name: str | None = N
     included) the minimum; mass nominal. By geom index, as REFERENCE 3 requires."""
     robot = get_robot(robot)
     lo, hi = robot.named_friction_range(friction_range_name)
-    return [DynamicsSetting(name=test, friction_scale=lo,
+    if robot.generic:  # a robot file's own tests, by the names it gives them
+        tests = [name for name, _ in robot.holdouts]
+        if not tests:
+            raise UserError(f"{robot.robot_file} declares no holdout tests; add a [rap.holdouts] table to run the "
+                            "holdout suite")
+    else:
+        tests = list(HOLDOUT_NAMES)
+    return [DynamicsSetting(name=test, friction_scale=lo, friction_geoms=robot.friction_geoms,
                             geom_friction_scales=tuple((g, hi) for g in robot.holdout_geoms(test)))
-            for test in HOLDOUT_NAMES]
+            for test in tests]
 
 
 SETTING_FORMS = ("nominal; friction=F and/or torso_mass=M, comma-separated (friction=0.8,torso_mass=1.2); a grid "
@@ -424,6 +440,7 @@ class DomainRandomization:
     friction_values: tuple[float, ...]
     mass_values: tuple[float, ...]
     torso_body: str = "torso"
+    friction_geoms: tuple[int, ...] | None = None  # a robot file's friction geoms; None: every geom
 
     def __post_init__(self) -> None:
         if not self.friction_values or not self.mass_values:
@@ -437,13 +454,14 @@ class DomainRandomization:
                   num_values: int = 11) -> DomainRandomization:
         robot = get_robot(robot)
         return cls(friction_values=tuple(grid_values(robot.named_friction_range(friction_range_name), num_values)),
-                   mass_values=tuple(grid_values(robot.mass_range, num_values)), torso_body=robot.torso_body)
+                   mass_values=tuple(grid_values(robot.mass_range, num_values)), torso_body=robot.torso_body,
+                   friction_geoms=robot.friction_geoms)
 
     def sample(self, rng: np.random.Generator, count: int) -> list[DynamicsSetting]:
         friction_index = rng.integers(len(self.friction_values), size=count)
         mass_index = rng.integers(len(self.mass_values), size=count)
         return [DynamicsSetting.scaled(friction=self.friction_values[f], torso_mass=self.mass_values[m],
-                                       torso_body=self.torso_body)
+                                       torso_body=self.torso_body, friction_geoms=self.friction_geoms)
                 for f, m in zip(friction_index, mass_index)]
 
 

@@ -99,6 +99,12 @@ class RobotSpec:
         torso_body: the body whose mass the grid scales.
         force_adversary: the default force adversary (`--adversary force`): bodies, axes and bound, from RARL's
             environments or RRLS's (`rap.envs.adversaries`, REFERENCE 10).
+        robot_file: the TOML file a user's robot was read from (`rap.envs.robot_file`); such a robot runs on the
+            generic backend (`rap.sim.generic`), and most fields above are unused for it. None for the described
+            robots.
+        env_kwargs: (name, value) pairs of the robot file's env keyword arguments.
+        friction_geoms: the geoms (by index) whose friction the grid and holdouts change; None for all geoms
+            (REFERENCE 3: the paper's robots scale every geom, the floor included).
     """
 
     name: str
@@ -127,6 +133,20 @@ class RobotSpec:
     obs_data_fields: tuple[tuple[str, int], ...] = ()
     action_bound: float = 1.0
     force_adversary: ForceAdversary = ForceAdversary(("torso",), ("fx", "fz"), 5.0)  # RARL: sagittal, 5 N
+    robot_file: str | None = None
+    env_kwargs: tuple = ()
+    friction_geoms: tuple[int, ...] | None = None
+
+    @property
+    def generic(self) -> bool:
+        """Whether the robot comes from a robot file and runs on the generic backend (`rap.sim.generic`)."""
+        return self.robot_file is not None
+
+    @property
+    def key(self) -> str:
+        """What config.json and policy.json call the robot, so that `get_robot` finds it again in another
+        process: the name of a described robot, the path of a robot file."""
+        return self.robot_file if self.robot_file is not None else self.name
 
     @property
     def xml_path(self) -> str:
@@ -162,6 +182,10 @@ class RobotSpec:
         compiling without it and then scaling the compiled model as MuJoCo advises: `mj_setTotalmass`, then
         `mj_setConst`, and the two statistics the compiler derives from the masses (mj_setConst leaves them).
         """
+        if self.generic:
+            from rap.envs.robot_file import user_model
+
+            return user_model(self)
         spec = mujoco.MjSpec.from_file(self.xml_path)
         total_mass = spec.compiler.settotalmass
         if total_mass <= 0:  # -1: not set
@@ -342,6 +366,8 @@ HUMANOID = RobotSpec(
     force_adversary=ForceAdversary(("torso",), ("fx", "fy", "fz"), 10.0),  # RARL's HumanoidAdv (REFERENCE 10)
 )
 
+# robots read from robot files in this process, by name (get_robot registers them)
+USER_ROBOTS: dict[str, RobotSpec] = {}
 ROBOTS: dict[str, RobotSpec] = {robot.name: robot for robot in (HOPPER, HALFCHEETAH, ANT, WALKER2D, SWIMMER,
                                                                   HUMANOID)}
 
@@ -350,11 +376,23 @@ def get_robot(name: str | RobotSpec) -> RobotSpec:
     """The robot called `name` (case-insensitive; Gymnasium ids such as `Hopper-v5` are accepted too)."""
     if isinstance(name, RobotSpec):
         return name
+    from rap.envs.robot_file import is_robot_file, load_robot_file
+
+    if is_robot_file(name):
+        robot = load_robot_file(name)
+        if robot.name in ROBOTS:
+            raise UserError(f"{name}: robot.name {robot.name!r} is a described robot's name; give the file's robot "
+                            "another name")
+        USER_ROBOTS[robot.name] = robot  # found by its name too from now on, in this process
+        return robot
     key = str(name).lower()
     for robot in ROBOTS.values():
         if key in (robot.name, robot.gymnasium_id.lower(), f"rap/{robot.gymnasium_id.lower()}"):
             return robot
-    raise UserError(f"unknown robot {name!r}; choose one of {', '.join(ROBOTS)}")
+    if str(name) in USER_ROBOTS:
+        return USER_ROBOTS[str(name)]
+    raise UserError(f"unknown robot {name!r}; choose one of {', '.join(ROBOTS)}, or give a robot file "
+                    "(PATH.toml, examples/robots/)")
 
 
 @functools.lru_cache(maxsize=None)

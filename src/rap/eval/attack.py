@@ -83,7 +83,7 @@ def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool =
     force = attack_force(target) if kind == "force" else None
     if force is not None:
         threads.update(adversary_kind="force", force_bodies=force.bodies, force_bound=force.bound)
-    config = make_config(target.robot.name, num_adversaries=1, total_steps=steps, seed=seed, preset="fast",
+    config = make_config(target.robot.key, num_adversaries=1, total_steps=steps, seed=seed, preset="fast",
                          adversary_strength=target.adversary_strength,
                          observe_previous_action=target.observe_previous_action, **threads)
     rng = np.random.default_rng(seed)

@@ -15,7 +15,7 @@ import numpy as np
 import onnxruntime as ort
 
 from rap.envs.robots import RobotSpec
-from rap.sim.batched import RobotBatch
+from rap.sim.generic import make_batch
 from rap.util.errors import UserError
 
 __all__ = ["ActionSource", "OnnxPolicy", "observe_previous_action_for", "require_sampling", "robot_sizes"]
@@ -103,7 +103,7 @@ def require_sampling(source: ActionSource) -> None:
 
 def robot_sizes(robot: RobotSpec) -> tuple[int, int, int]:
     """(observation size without the previous action, with it, action size) as the simulator builds them."""
-    sim = RobotBatch(robot, 1, observe_previous_action=True, num_threads=1)
+    sim = make_batch(robot, 1, observe_previous_action=True, num_threads=1)
     sizes = sim.gym_obs_dim, sim.obs_dim, sim.action_dim
     sim.close()
     return sizes

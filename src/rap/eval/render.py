@@ -290,6 +290,9 @@ def render_video(panels: Sequence[RenderPanel], out: str | os.PathLike, *, seed:
     if extension == ".mp4" and (width % 2 or height % 2):
         raise UserError(f"an .mp4 (H.264) needs an even width and height, got {width}x{height}")
     robot = panels[0].target.robot
+    if robot.generic:
+        raise UserError(f"rap render draws the described robots; {robot.name} comes from a robot file (render it "
+                        "with its own Gymnasium env's render_mode)")
     for panel in panels:
         if panel.target.robot.name != robot.name:
             raise UserError(f"the panels show different robots ({robot.name} and {panel.target.robot.name}); "

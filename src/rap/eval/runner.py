@@ -20,7 +20,7 @@ from rap.envs.robots import RobotSpec
 from rap.eval.policy import ActionSource, require_sampling
 from rap.eval.suites import Suite, SuiteCase, SuiteOptions, get_suite
 from rap.eval.targets import EvalTarget
-from rap.sim.batched import RobotBatch
+from rap.sim.generic import make_batch
 from rap.util.errors import UserError
 from rap.util.names import RESULT_COLUMNS
 from rap.util.progress import progress_bar
@@ -65,7 +65,7 @@ def batch_force_adversary(cases: list[SuiteCase]) -> ForceAdversary | None:
 
 def initial_states(robot: RobotSpec, num_episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """`num_episodes` initial states from the simulator's own reset: qpos `[E, nq]`, qvel `[E, nv]`."""
-    sim = RobotBatch(robot, num_episodes, seed=seed, num_threads=1)
+    sim = make_batch(robot, num_episodes, seed=seed, num_threads=1)
     sim.reset()
     states = sim.physics.qpos.copy(), sim.physics.qvel.copy()
     sim.close()
@@ -90,7 +90,7 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
     episode_of_env = np.tile(np.arange(episodes_per_case), len(cases))  # [N]
     initial_seed, action_seed, noise_seed = episode_seeds(seed)
 
-    sim = RobotBatch(target.robot, num_envs, dynamics=[cases[c].setting for c in case_of_env],
+    sim = make_batch(target.robot, num_envs, dynamics=[cases[c].setting for c in case_of_env],
                      adversary_strength=target.adversary_strength,
                      observe_previous_action=target.observe_previous_action, num_threads=num_threads,
                      seed=initial_seed, autoreset=False, force_adversary=batch_force_adversary(cases))

@@ -24,6 +24,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rap.envs.robot_file import is_robot_file
 from rap.envs.robots import ROBOTS, get_robot
 from rap.envs.uncertainty import load_set
 from rap.eval.suites import DEFAULT_EPISODES, SUITES, split_suite_spec
@@ -127,12 +128,24 @@ class Environment:
 
     @property
     def label(self) -> str:
-        """`hopper`, `halfcheetah-good`: the directory component and the report's section name."""
+        """`hopper`, `halfcheetah-good`, a robot file's robot name: the directory component and the report's
+        section name."""
+        if is_robot_file(self.robot):
+            return get_robot(self.robot).name
         return self.robot if self.friction_range is None else f"{self.robot}-{self.friction_range}"
+
+    @property
+    def text(self) -> str:
+        """How a study file names it: the label, or a robot file's path."""
+        return self.robot if is_robot_file(self.robot) else self.label
 
 
 def parse_environment(text: str) -> Environment:
-    """`ROBOT` or `ROBOT-RANGE` (a named friction range of that robot, e.g. `halfcheetah-good`)."""
+    """`ROBOT`, `ROBOT-RANGE` (a named friction range of that robot, e.g. `halfcheetah-good`), or a robot file
+    (`PATH.toml`, rap.envs.robot_file)."""
+    if is_robot_file(text):
+        get_robot(text)  # a bad file fails here, in one line
+        return Environment(str(text), None)
     robot, _, range_name = str(text).partition("-")
     if robot not in ROBOTS:
         raise UserError(f"unknown environment {text!r}; choose a robot ({', '.join(ROBOTS)}), optionally with a "
@@ -216,7 +229,7 @@ class StudySpec:
             if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
                 raise UserError(f"study field {name} must be a list, got {value!r}")
             object.__setattr__(self, name, tuple(value))
-        object.__setattr__(self, "environments", tuple(parse_environment(e).label for e in self.environments))
+        object.__setattr__(self, "environments", tuple(parse_environment(e).text for e in self.environments))
         object.__setattr__(self, "methods", tuple(parse_method(m).name for m in self.methods))
         object.__setattr__(self, "swap_methods", tuple(parse_method(m).name for m in self.swap_methods))
         object.__setattr__(self, "attack_methods", tuple(parse_method(m).name for m in self.attack_methods))

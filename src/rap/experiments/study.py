@@ -22,7 +22,7 @@ from tqdm import tqdm
 from rap.experiments.backends import Backend, Job, make_backend
 from rap.experiments.progress import StudyProgress
 from rap.experiments.runs import SwapSpec, run_is_finished, run_one, run_swap, swap_is_current
-from rap.experiments.spec import RunSpec, StudySpec, parse_method, plan_hparam_trials, plan_runs
+from rap.experiments.spec import RunSpec, StudySpec, parse_environment, parse_method, plan_hparam_trials, plan_runs
 from rap.report import build_report
 from rap.util.errors import UserError
 from rap.util.files import atomic_write_text, check_output_dir
@@ -180,7 +180,7 @@ def select_hparams(trials: list[RunSpec], study_dir: Path) -> dict[tuple[str, st
 
 def _plan_swaps(study: StudySpec, runs: list[RunSpec]) -> list[SwapSpec]:
     swaps = []
-    for environment in study.environments:
+    for environment in (parse_environment(text).label for text in study.environments):
         for method in study.swap_methods:
             members = [r for r in runs if r.environment == environment and r.method == method]
             swaps.append(SwapSpec(environment, method, f"swap/{environment}/{parse_method(method).dir_name}",

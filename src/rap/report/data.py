@@ -65,14 +65,16 @@ def published_for_methods(entry: dict, methods: list[str]) -> dict:
 
 
 def method_label(config: dict) -> str:
-    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K`, `dr` or `dr-RANGE`, from a run's config.json."""
+    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K`, `rarl`, `rap-force-N`, `dr` or `dr-RANGE`, from a run's
+    config.json (one written before force adversaries has no adversary_kind: action)."""
     worst_k = config.get("worst_k") if config.get("sampling") == "worst-k" else None
     return method_name(int(config.get("num_adversaries", 0)), bool(config.get("domain_randomization")), worst_k,
-                       config.get("dr_friction_range"))
+                       config.get("dr_friction_range"), config.get("adversary_kind", "action"))
 
 
 def environment_label(config: dict) -> str:
-    """`hopper`, or `halfcheetah-good` where the run names a friction range."""
+    """`hopper`, or `halfcheetah-good` where the run names a friction range; a robot file's runs (whose robot is
+    the file's path) are labelled by the directory the study put them in, `runs/<label>/...`."""
     range_name = config.get("friction_range")
     return config["robot"] if range_name is None else f"{config['robot']}-{range_name}"
 
@@ -104,7 +106,10 @@ def discover_runs(study_dir: Path) -> pd.DataFrame:
         except json.JSONDecodeError as error:
             raise UserError(f"{config_path} is not valid JSON ({error.msg}); repair or remove that run") from None
         run_dir = config_path.parent
-        rows.append({"environment": environment_label(config), "robot": config["robot"],
+        label = environment_label(config)
+        if str(config["robot"]).lower().endswith(".toml"):  # runs/<label>/<method>/seed<k>: the study's label
+            label = run_dir.relative_to(study_dir / "runs").parts[0]
+        rows.append({"environment": label, "robot": config["robot"],
                      "friction_range": config.get("friction_range"), "method": method_label(config),
                      "num_adversaries": int(config.get("num_adversaries", 0)), "seed": int(config["seed"]),
                      "run_dir": run_dir.relative_to(study_dir).as_posix(),

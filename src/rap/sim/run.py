@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from rap.sim.batched import RobotBatch
+from rap.sim.generic import make_batch
 from rap.util.errors import UserError
 from rap.util.progress import progress_bar
 
@@ -19,7 +19,7 @@ def simulate_random(robot: str, *, num_envs: int, steps: int, num_threads: int |
     """
     if steps < 1:
         raise UserError(f"--steps must be >= 1, got {steps}")
-    sim = RobotBatch(robot, num_envs, num_threads=num_threads, seed=seed)
+    sim = make_batch(robot, num_envs, num_threads=num_threads, seed=seed)
     sim.reset()
     rng = np.random.default_rng(seed)
     returns = []

@@ -287,7 +287,7 @@ def make_config(robot: str, *, num_adversaries: int = 0, total_steps: int = 1_00
                 preset: str = "fast", domain_randomization: bool = False, friction_range: str | None = None,
                 **overrides) -> TrainConfig:
     """The full config of a run from a preset; `overrides` replace any TrainConfig field."""
-    robot = get_robot(robot).name
+    robot = get_robot(robot).key  # a robot file's path, so that a resumed run finds it again
     if preset not in PRESETS:
         raise UserError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     if isinstance(num_adversaries, bool) or not isinstance(num_adversaries, int) or num_adversaries < 0:

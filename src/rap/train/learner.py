@@ -70,6 +70,9 @@ def pack_steps(steps: tuple[ActStep, ...]):
     return jnp.concatenate([field.reshape(field.shape[0], -1) for step in steps for field in step], axis=1)
 
 
+SCALAR_FIELDS = (2, 3, 6)  # the ActStep fields of shape [E]: log_probs, values, final_values
+
+
 def unpack_steps(packed: np.ndarray, obs_dim: int, action_dims: tuple[int, ...]) -> list[ActStep]:
     """Inverse of `pack_steps` for the steps of learners with action sizes ``action_dims`` (one per learner: a
     force adversary's differs from the agent's) and observation size ``obs_dim`` (views into ``packed``)."""
@@ -81,7 +84,8 @@ def unpack_steps(packed: np.ndarray, obs_dim: int, action_dims: tuple[int, ...])
         widths = [obs_dim, action_dim, 1, 1, action_dim, action_dim, 1]
         bounds = start + np.cumsum([0] + widths)
         fields = [packed[:, lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
-        steps.append(ActStep(*(f[:, 0] if w == 1 else f for f, w in zip(fields, widths))))
+        # log_probs, values and final_values are [E]; the others keep their column axis (an action of size 1 too)
+        steps.append(ActStep(*(f[:, 0] if k in SCALAR_FIELDS else f for k, f in enumerate(fields))))
         start = bounds[-1]
     return steps
 

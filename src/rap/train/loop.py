@@ -32,7 +32,7 @@ from rap.envs.dynamics import DomainRandomization
 from rap.envs.robots import get_robot
 from rap.nets import PolicySpec
 from rap.ppo import PPOBatch, compute_gae
-from rap.sim.batched import RobotBatch
+from rap.sim.generic import make_batch
 from rap.train.config import TrainConfig
 from rap.train.learner import ActStep, Learner, act_members, pack_steps, unpack_steps
 from rap.train.sampling import AdversarySampler
@@ -144,7 +144,7 @@ class Trainer:
         robot = get_robot(config.robot)
         dynamics = (DomainRandomization.for_robot(robot, config.training_friction_range)
                     if config.domain_randomization else None)
-        self.sim = RobotBatch(robot, config.num_envs, dynamics=dynamics,
+        self.sim = make_batch(robot, config.num_envs, dynamics=dynamics,
                               adversary_strength=config.resolved_adversary_strength,
                               observe_previous_action=config.observe_previous_action,
                               max_episode_steps=config.max_episode_steps, num_threads=config.physics_threads,

@@ -160,14 +160,17 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
         name = f"adversary_{k}.onnx"
         trainer.adversaries.export(k, str(run_dir / name), action_bound=adversary_bound)
         adversary_files.append(name)
-    layout = [[f"qpos[{robot.qpos_skip}:]", trainer.sim.nq - robot.qpos_skip],
-              ["qvel" + (f" (clipped to +-{robot.qvel_clip:g})" if robot.qvel_clip else ""), trainer.sim.nv]]
-    layout += [[f"{name}[{first}:]", trainer.sim.physics.field(name)[0, first:].size]
-               for name, first in robot.obs_data_fields]
+    if robot.generic:  # a robot file's env makes its own observation
+        layout = [[f"{robot.gymnasium_id}'s observation", trainer.sim.gym_obs_dim]]
+    else:
+        layout = [[f"qpos[{robot.qpos_skip}:]", trainer.sim.nq - robot.qpos_skip],
+                  ["qvel" + (f" (clipped to +-{robot.qvel_clip:g})" if robot.qvel_clip else ""), trainer.sim.nv]]
+        layout += [[f"{name}[{first}:]", trainer.sim.physics.field(name)[0, first:].size]
+                   for name, first in robot.obs_data_fields]
     if config.observe_previous_action:
         layout.append(["previous perturbed action", trainer.action_dim])
     policy = {
-        "format": POLICY_FORMAT, "robot": robot.name, "gymnasium_id": robot.gymnasium_id,
+        "format": POLICY_FORMAT, "robot": robot.key, "gymnasium_id": robot.gymnasium_id,
         "obs_dim": trainer.obs_dim, "action_dim": trainer.action_dim, "observation_layout": layout,
         "observe_previous_action": config.observe_previous_action, "action_bound": robot.action_bound,
         "agent": "agent.onnx",
