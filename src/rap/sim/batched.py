@@ -397,25 +397,33 @@ class RobotBatch:
                 contact_cost = np.clip(contact_cost, *robot.contact_cost_range)
             reward = reward - contact_cost
         reward = np.where(stepped, reward, 0.0)
-
-        self._prev_action = np.where(stepped[:, None], action, self._prev_action)
-        self._episode_return += reward
-        self._episode_length += stepped
-        truncated = (self._episode_length >= self.max_episode_steps) & stepped
-        obs = self.observe()
-        done = terminated | truncated
-        episode_return = np.where(done, self._episode_return, 0.0)
-        episode_length = np.where(done, self._episode_length, 0)
-        final_obs = obs
-        if done.any():
-            final_obs = obs.copy()
-            ids = np.flatnonzero(done)
-            if self.autoreset:
-                self._reset_envs(ids)
-                obs[ids] = self.observe()[ids]
-            else:
-                self._episode_running[ids] = False
-        return BatchStep(obs, reward, terminated, truncated, final_obs, episode_return, episode_length)
+        return finish_step(self, action, reward, terminated, stepped)
 
     def close(self) -> None:
         self.physics.close()
+
+
+def finish_step(batch, action: np.ndarray, reward: np.ndarray, terminated: np.ndarray,
+                stepped: np.ndarray) -> BatchStep:
+    """The end of a step that every batch shares (this one and `rap.sim.generic.GenericBatch`): remember the
+    perturbed `action` `[N, A]` for the observation, add `reward` `[N]` to the episode totals, truncate at the
+    time limit, and reset the envs whose episode ended (`terminated` `[N]`) or leave them out (autoreset=False),
+    keeping their final observation. `stepped` `[N]` are the envs this step advanced."""
+    batch._prev_action = np.where(stepped[:, None], action, batch._prev_action)
+    batch._episode_return += reward
+    batch._episode_length += stepped
+    truncated = (batch._episode_length >= batch.max_episode_steps) & stepped
+    obs = batch.observe()
+    done = terminated | truncated
+    episode_return = np.where(done, batch._episode_return, 0.0)
+    episode_length = np.where(done, batch._episode_length, 0)
+    final_obs = obs
+    if done.any():
+        final_obs = obs.copy()
+        ids = np.flatnonzero(done)
+        if batch.autoreset:
+            batch._reset_envs(ids)
+            obs[ids] = batch.observe()[ids]
+        else:
+            batch._episode_running[ids] = False
+    return BatchStep(obs, reward, terminated, truncated, final_obs, episode_return, episode_length)

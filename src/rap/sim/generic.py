@@ -31,7 +31,7 @@ from rap.envs.adversaries import ForceAdversary
 from rap.envs.dynamics import (DynamicsSampler, DynamicsSetting, FixedDynamics, apply_setting, per_env_samplers)
 from rap.envs.robot_file import make_user_env
 from rap.envs.robots import RobotSpec, get_robot
-from rap.sim.batched import BatchStep, RobotBatch
+from rap.sim.batched import BatchStep, RobotBatch, finish_step
 from rap.util.errors import UserError
 
 __all__ = ["GenericBatch", "make_batch"]
@@ -187,24 +187,7 @@ class GenericBatch:
                 if push is not None:
                     env.data.xfrc_applied[self._force_ids] = 0.0
             self._obs[i] = obs
-        self._prev_action = np.where(stepped[:, None], action, self._prev_action)
-        self._episode_return += reward
-        self._episode_length += stepped
-        truncated = (self._episode_length >= self.max_episode_steps) & stepped
-        obs = self.observe()
-        done = terminated | truncated
-        episode_return = np.where(done, self._episode_return, 0.0)
-        episode_length = np.where(done, self._episode_length, 0)
-        final_obs = obs
-        if done.any():
-            final_obs = obs.copy()
-            ids = np.flatnonzero(done)
-            if self.autoreset:
-                self._reset_envs(ids)
-                obs[ids] = self.observe()[ids]
-            else:
-                self._episode_running[ids] = False
-        return BatchStep(obs, reward, terminated, truncated, final_obs, episode_return, episode_length)
+        return finish_step(self, action, reward, terminated, stepped)
 
     def close(self) -> None:
         for env in self.envs:
