@@ -285,3 +285,13 @@ def test_a_force_attacker_on_an_agent_without_adversaries_takes_the_robots_defau
     attacker = train_attacker(load_run(plain), steps=512, seed=0, progress=False, physics_threads=1, kind="force")
     assert attacker.force_adversary == HOPPER_FORCE and attacker.action_dim == 2
     assert np.all(np.abs(attacker.act(np.zeros((3, 14)))) <= 1.0)
+
+
+def test_a_worst_k_run_exports_an_agent_that_runs_in_gymnasiums_hopper(tmp_path):
+    run = _train(tmp_path, "worst", "--num-adversaries", "5", "--sampling", "worst-k", "--worst-k", "2")
+    policy = json.loads((run / "policy.json").read_text())
+    assert policy["num_adversaries"] == 5 and len(policy["adversaries"]) == 5
+    env = gym.make("Hopper-v5")
+    returns = gymnasium_returns(OnnxPolicy(run / "agent.onnx"), env, episodes=2, first_seed=3)
+    env.close()
+    assert all(np.isfinite(returns)) and min(returns) > 0
