@@ -112,7 +112,7 @@ def test_mp4_when_its_writer_is_installed(tmp_path):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--policy", RAP3 / "agent.onnx", "--env", "walker"], "Invalid value for '--env': 'walker' is not one of"),
+    (["--policy", RAP3 / "agent.onnx", "--env", "walker"], "Invalid value for '--env': 'walker' is neither a robot"),
     ([RUNS / "no-such-run"], "does not exist"),
     ([RAP3, "--adversary", 3], "--adversary 3 is out of range"),
     ([RAP3, "--adversary", -1], "--adversary -1 is out of range"),
