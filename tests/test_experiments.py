@@ -469,4 +469,5 @@ def test_a_study_evaluates_uncertainty_sets_and_noise_and_reports_them(tmp_path)
     assert bad.exit_code != 0 and "unknown uncertainty set 'm2td3-9d' for hopper" in bad.output
     other = invoke("experiment", write_study(tmp_path / "bad2.json", suites=["grid:m2td3-1d"], swap_methods=[]),
                    "--out", tmp_path / "bad2")
-    assert other.exit_code != 0 and "only uncertainty takes an argument" in other.output
+    assert other.exit_code != 0
+    assert "only uncertainty (uncertainty:SET) and attack (attack:force) take an argument" in other.output

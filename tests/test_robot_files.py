@@ -99,8 +99,10 @@ friction_range = [0.7, 1.3]
 @pytest.mark.parametrize("change,message", [
     (lambda t: t.replace('torso_body = "pole"\n', ""), "the field rap.torso_body is missing"),
     (lambda t: t.replace('"pole"', '"wing"'), "rap.torso_body 'wing' is not a body"),
-    (lambda t: t.replace("mass_range = [0.7, 1.3]", "mass_range = [1.3, 0.7]"), "rap.mass_range = [1.3, 0.7] is empty or inverted"),
-    (lambda t: t.replace("friction_range = [0.7, 1.3]", "friction_range = [0.7]"), "rap.friction_range must be [low, high]"),
+    (lambda t: t.replace("mass_range = [0.7, 1.3]", "mass_range = [1.3, 0.7]"),
+     "rap.mass_range = [1.3, 0.7] is empty or inverted"),
+    (lambda t: t.replace("friction_range = [0.7, 1.3]", "friction_range = [0.7]"),
+     "rap.friction_range must be [low, high]"),
     (lambda t: t + '[rap.holdouts]\nA = ["cart", "cart"]\n', "names a geom twice"),
     (lambda t: t + '[rap.holdouts]\nA = ["hull"]\n', "names 'hull', which is not a geom"),
     (lambda t: t.replace('"InvertedDoublePendulum-v5"', '"CartPole-v1"'), "is not a MuJoCo env"),

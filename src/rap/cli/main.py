@@ -153,8 +153,8 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
 @quiet_option()
 @click.pass_context
 def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
-          dr_friction_range, num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation, sampling,
-          worst_k, adversary_kind, force_bodies, force_bound, resume_dir, quiet) -> None:
+          dr_friction_range, num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation,
+          sampling, worst_k, adversary_kind, force_bodies, force_bound, resume_dir, quiet) -> None:
     """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies."""
     from rap.train.config import make_config
     from rap.train.run import finished_env_steps, resume_run, start_run
