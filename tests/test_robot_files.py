@@ -158,10 +158,10 @@ def test_a_bad_robot_file_on_the_command_line_is_one_line_and_writes_nothing(tmp
 
 
 @pytest.mark.slow
-def test_a_robot_file_takes_part_in_a_tiny_study_and_its_report(tmp_path):
+def test_both_example_robot_files_take_part_in_a_tiny_study_and_its_report(tmp_path):
     folder = tmp_path / "my_robot"
     shutil.copytree(EXAMPLES / "my_robot", folder)
-    study = {"name": "tiny-sled", "environments": [str(folder / "sled.toml")], "methods": ["ppo", "rap-2"],
+    study = {"name": "tiny-robots", "environments": [str(folder / "sled.toml"), IDP], "methods": ["ppo", "rap-2"],
              "seeds": [0], "total_steps": 512, "episodes": 1, "suites": ["nominal", "grid", "holdout"],
              "attack_methods": ["ppo"], "attack_steps": 256, "attack_seeds": 1, "swap_methods": ["rap-2"],
              "train_overrides": {"physics_threads": 1, "num_envs": 4, "rollout_len": 64}}
@@ -170,9 +170,11 @@ def test_a_robot_file_takes_part_in_a_tiny_study_and_its_report(tmp_path):
     out = tmp_path / "study"
     result = _cli("experiment", study_file, "--out", out, "--workers", "1", "--quiet")
     assert result.exit_code == 0, result.output
-    assert (out / "runs" / "sled" / "rap2" / "seed0" / "eval" / "holdout.json").is_file()
+    for label in ("sled", "inverted-double-pendulum"):
+        assert (out / "runs" / label / "rap2" / "seed0" / "eval" / "holdout.json").is_file()
+        assert (out / "swap" / label / "rap2" / "swap.csv").is_file()
     report = (out / "report.md").read_text()
-    assert "sled" in report
+    assert "## sled" in report and "## inverted-double-pendulum" in report
     # re-running finds every run finished
     result = _cli("experiment", study_file, "--out", out, "--workers", "1", "--quiet")
     assert result.exit_code == 0, result.output
