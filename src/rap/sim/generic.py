@@ -124,13 +124,9 @@ class GenericBatch:
         self._episode_return[ids] = 0.0
         self._episode_length[ids] = 0
 
-    def reset(self, seed: int | None = None) -> np.ndarray:
-        """Reset every copy (drawing new dynamics); returns the observation `[N, obs_dim]`."""
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        self._reset_envs(np.arange(self.num_envs), first=True)
-        self._episode_running[:] = True
-        return self.observe()
+    # the same on both batches: they keep the same episode state (`_rng`, `_reset_envs`, `_episode_running`)
+    reset = RobotBatch.reset
+    _active_mask = RobotBatch._active_mask
 
     def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Every copy's `set_state(qpos[i], qvel[i])` (`[N, nq]`, `[N, nv]`); the observation follows."""
@@ -157,12 +153,7 @@ class GenericBatch:
         agent_action = np.asarray(agent_action, dtype=np.float64)
         if agent_action.shape != (self.num_envs, self.action_dim):
             raise ValueError(f"agent actions must be [{self.num_envs}, {self.action_dim}], got {agent_action.shape}")
-        stepped = np.ones(self.num_envs, dtype=bool) if active is None else np.asarray(active)
-        if stepped.dtype != bool or stepped.shape != (self.num_envs,):
-            raise ValueError(f"active must be a bool mask of shape [{self.num_envs}]")
-        waiting = np.flatnonzero(stepped & ~self._episode_running)
-        if len(waiting):
-            raise RuntimeError(f"call reset() before step(): env(s) {waiting[:8].tolist()} have no episode running")
+        stepped = self._active_mask(active)
         action = np.clip(agent_action, self._low, self._high)
         push = None
         if adversary_action is not None:
