@@ -30,6 +30,7 @@ from rap.ppo import (
     ppo_member_loss,
     ppo_update,
     ppo_update_with_orders,
+    rows_per_step,
     update_kl_coef,
 )
 
@@ -276,7 +277,9 @@ def test_member_loss_ignores_padded_slots():
             np.testing.assert_allclose(float(padded_diagnostics[name]), float(diagnostics[name]), rtol=1e-6,
                                        atol=1e-7)
         for grad, padded_grad in zip(leaves(grads), leaves(padded_grads)):
-            np.testing.assert_allclose(padded_grad, grad, rtol=1e-5, atol=1e-7)
+            # float32 sums of 4 and of 7 terms round differently, by how much depends on the CPU's kernels (2e-7
+            # on an AMD EPYC); a leak of the garbage would be of order 1
+            np.testing.assert_allclose(padded_grad, grad, rtol=1e-5, atol=1e-6)
     # the garbage is large enough to show: given a tiny weight it would swamp the loss
     leaky = weights + np.array([0, 0, 0, 0, 1e-3, 1e-3, 1e-3], np.float32)
     (leaky_loss, _), _ = loss_and_grad(params, padded, leaky)
@@ -575,6 +578,62 @@ def test_member_with_fewer_minibatches_trains_as_its_own_learner():
         np.testing.assert_allclose(diagnostics[name][:1], alone_diagnostics[name], atol=1e-7, rtol=1e-6)
     assert not np.allclose(np.asarray(new_state.params["value"]["net"]["weights"][0][0]),
                            params["value"]["net"]["weights"][0][0])
+
+
+def packed_case():
+    """Five members with 0, 3, 14, 9 and 26 samples, minibatches of 4: K_p = 0, 1, 4, 3, 7 (15 in all)."""
+    counts = (0, 3, 14, 9, 26)
+    hp = dataclasses.replace(MAIN_HP, epochs=2, minibatch_size=4)
+    params = make_params(len(counts), seed=12)
+    batch = make_batch([member_samples(params, member, count, seed=50 + member)
+                        for member, count in enumerate(counts) if count], interleave_seed=51)
+    orders = member_major_orders(np.asarray(batch.member_index), len(counts), hp.epochs, seed=52)
+    state = init_ppo_state(params, hp, initial_kl_coef=0.2)
+    return params, batch, orders, state, hp, counts
+
+
+@pytest.mark.parametrize("num_rows", [1, 2, 3, 4])
+def test_packed_rows_train_each_member_as_the_lockstep_layout_does(num_rows):
+    # R = 5 is the lockstep layout (step j: every member's minibatch j, 7 steps of 5 rows); R = 2 packs the 15
+    # minibatches onto 2 rows of max(7, ceil(15 / 2)) = 8 steps, members 3 and 4 wrapping from one row to the
+    # next; R = 1 runs them one after another. Each member must take the same steps in the same order.
+    params, batch, orders, state, hp, counts = packed_case()
+    lockstep, lockstep_diagnostics = ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp,
+                                                            num_rows=len(counts))
+    packed, diagnostics = ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp, num_rows=num_rows)
+    np.testing.assert_array_equal(adam_count(packed), [hp.epochs * math.ceil(count / 4) for count in counts])
+    for (path, leaf), lockstep_leaf in zip(jax.tree_util.tree_leaves_with_path(packed), leaves(lockstep)):
+        np.testing.assert_allclose(np.asarray(leaf), lockstep_leaf, rtol=1e-5, atol=1e-7,
+                                   err_msg=jax.tree_util.keystr(path))
+    for name in diagnostics:
+        np.testing.assert_allclose(diagnostics[name], lockstep_diagnostics[name], rtol=1e-5, atol=1e-7, err_msg=name)
+    for new, old in zip(leaves(packed.params), leaves(params)):
+        np.testing.assert_array_equal(new[0], old[0])  # member 0 has no samples: untouched, wherever rows fall
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # member 0: no steps, mean of none
+def test_packed_rows_equal_plain_per_member_adam_steps():
+    # the packed layout against the numpy reference itself (each member a separate learner), one row a step
+    params, batch, orders, state, hp, counts = packed_case()
+    kl_coef = np.full(len(counts), 0.2, np.float32)
+    packed, diagnostics = ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp, num_rows=2)
+    expected_params, expected = reference_update(params, batch, orders, 1e-2, hp, kl_coef)
+    for (path, leaf), reference in zip(jax.tree_util.tree_leaves_with_path(packed.params), leaves(expected_params)):
+        np.testing.assert_allclose(np.asarray(leaf)[1:], reference[1:], atol=2e-6, rtol=1e-5,
+                                   err_msg=jax.tree_util.keystr(path))
+    for name in ("policy_loss", "value_loss", "grad_norm"):
+        np.testing.assert_allclose(np.asarray(diagnostics[name])[1:], expected[name][1:], rtol=1e-5, atol=1e-6)
+
+
+def test_rows_per_step_follows_the_member_shares():
+    assert rows_per_step(2048, 64, 1) == 1
+    assert rows_per_step(2048, 64, 3) == 2  # the fast preset's RAP-3: 1.5 * (1 + 192 / 2048), rounded up
+    assert rows_per_step(2048, 64, 11) == 8  # 5.5 * (1 + 704 / 2048) = 7.4
+    assert rows_per_step(100_000, 640, 3) == 2  # the paper preset
+    assert rows_per_step(30, 64, 5) == 5  # never more rows than members
+    with pytest.raises(ValueError, match="num_rows must be in"):
+        params, batch, orders, state, hp, _ = packed_case()
+        ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp, num_rows=6)
 
 
 # ---- shuffles and the minibatch split ----

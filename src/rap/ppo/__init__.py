@@ -4,7 +4,7 @@ from rap.ppo.gae import compute_gae
 from rap.ppo.kl_control import update_kl_coef
 from rap.ppo.losses import DIAGNOSTICS, LossTerms, ppo_member_loss
 from rap.ppo.update import (PPOBatch, PPOHyperParams, PPOState, init_ppo_state, make_optimizer, member_shuffles,
-                            ppo_update, ppo_update_with_orders)
+                            ppo_update, ppo_update_with_orders, rows_per_step)
 
 __all__ = [
     "DIAGNOSTICS",
@@ -19,5 +19,6 @@ __all__ = [
     "ppo_member_loss",
     "ppo_update",
     "ppo_update_with_orders",
+    "rows_per_step",
     "update_kl_coef",
 ]

@@ -9,15 +9,25 @@ iterations, not minibatches (DESIGN decision 8).
 
 Fixed shapes, variable counts. A compiled function is specialised on its input shapes, and one adversary is
 drawn per episode (REFERENCE 1), so each member's share of an iteration's N samples varies from iteration to
-iteration. Every array here is sized by N and the minibatch size M, never by a member's count: member p splits
+iteration. Every array here is sized by N, the minibatch size M and P, never by a member's count: member p splits
 its n_p samples into K_p = ceil(n_p / M) minibatches (sizes differ by at most one, as `numpy.array_split`
-splits them), and the loop runs max_p K_p steps (a `fori_loop` whose trip count is a traced value), each over
-all P rows of M slots with a mask. So the work is about N samples per epoch whatever P is, and no
-iteration recompiles.
+splits them), and each step of the loop (a `fori_loop` whose trip count is a traced value) runs R rows of M
+slots with a mask. So no iteration recompiles.
+
+Packed rows. A member's minibatches must run one after another (each is an Adam step from the last one's
+weights), but different members' are independent, so a step's R rows may hold any R different members. Laying
+the members' minibatches end to end (K_0 of member 0, then K_1 of member 1, ...) and wrapping that line onto R
+rows of S = max(max_p K_p, ceil(sum_p K_p / R)) steps (McNaughton's wrap-around rule for preemptive scheduling)
+puts no member twice in one step, since K_p <= S; each member's minibatches keep their order because each one
+is given the minibatch index of its step's rank among the member's steps. With R = P and no wrapping this is
+the lockstep layout (step j holds every member's minibatch j); the default R (`rows_per_step`) is about half
+of P, because members' counts differ: at P = 11 on the fast preset K_p runs from 2 to 6 and lockstep rows hold
+real samples in only about half their slots (BENCHMARKS.md, training throughput).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import partial
 from typing import NamedTuple
@@ -32,7 +42,7 @@ from rap.ppo.losses import DIAGNOSTICS, LossTerms, ppo_member_loss
 from rap.util.errors import UserError
 
 __all__ = ["PPOBatch", "PPOHyperParams", "PPOState", "init_ppo_state", "make_optimizer", "member_shuffles",
-           "ppo_update", "ppo_update_with_orders"]
+           "ppo_update", "ppo_update_with_orders", "rows_per_step"]
 
 # RLlib 0.8 standardises advantages with std floored at 1e-4 (REFERENCE 2: the paper ran RLlib 0.8 PPO).
 _ADVANTAGE_STD_FLOOR = 1e-4
@@ -171,25 +181,50 @@ def _standardized_advantages(advantages, member_index, counts):
     return centred / jnp.maximum(std, _ADVANTAGE_STD_FLOOR)[member_index]
 
 
-def _select_members(active, new, old):
-    """Leaf by leaf: member p's slice from ``new`` where ``active[p]``, else from ``old`` (leaves ``[P, ...]``)."""
-    def pick(a, b):
-        return jnp.where(active.reshape(-1, *([1] * (a.ndim - 1))), a, b)
-    return jax.tree_util.tree_map(pick, new, old)
+def rows_per_step(num_samples: int, minibatch_size: int, num_members: int) -> int:
+    """The default R of the packed layout: ``min(P, ceil(P / 2 * (1 + P * M / N)))``.
+
+    R rows hold at most R * S = R * max(max_p K_p, ceil(sum_p K_p / R)) minibatches an epoch, with
+    sum_p K_p <= N / M + P. Rows are the expensive part of a step (a row costs about three times a step's fixed
+    work at M = 64), so R should be as small as keeps S at max_p K_p: R = sum_p K_p / max_p K_p. Taking the
+    largest member's share as twice the mean, N / (M P), gives the formula; it is 8 of 11 on the fast preset
+    (32 x 64 samples, M = 64), 2 of 3 on both presets, 1 of 1. A larger largest share only means S = max_p K_p
+    steps of R rows, still no more slots than the lockstep layout's P * max_p K_p.
+    """
+    if num_members <= 1:
+        return 1
+    rows = math.ceil(num_members / 2 * (1 + num_members * minibatch_size / max(num_samples, 1)))
+    return max(1, min(num_members, rows))
 
 
-@partial(jax.jit, static_argnames=("spec", "hp"))
+def _gather(tree, index):
+    """Rows ``index`` ``[R]`` of every leaf ``[P, ...]`` (indices past the end read member P - 1)."""
+    return jax.tree_util.tree_map(lambda x: x[jnp.minimum(index, x.shape[0] - 1)], tree)
+
+
+def _scatter(tree, index, rows):
+    """Every leaf of ``tree`` ``[P, ...]`` with ``rows`` ``[R, ...]`` written at ``index`` ``[R]``; an index of P
+    (a padded row) writes nothing. The indices of real rows are distinct (one row per member a step)."""
+    return jax.tree_util.tree_map(lambda x, r: x.at[index].set(r, mode="drop"), tree, rows)
+
+
+@partial(jax.jit, static_argnames=("spec", "hp", "num_rows"))
 def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_rate, *, spec: PolicySpec,
-                           hp: PPOHyperParams):
+                           hp: PPOHyperParams, num_rows: int | None = None):
     """`ppo_update` with the epochs' sample orders given (``[epochs, N]``, as `member_shuffles` makes them).
 
-    Returns ``(state, diagnostics)``; diagnostics are each ``[P]``: the sample-weighted means over all steps of
-    the loss's `DIAGNOSTICS`, and ``grad_norm``, the mean norm before clipping over the steps where the member
-    had samples. NaN for a member without samples.
+    ``num_rows`` is R, the members a step trains at once (default `rows_per_step`; P gives the lockstep
+    layout); the result does not depend on it beyond rounding. Returns ``(state, diagnostics)``; diagnostics
+    are each ``[P]``: the sample-weighted means over all steps of the loss's `DIAGNOSTICS`, and ``grad_norm``,
+    the mean norm before clipping over the steps where the member had samples. NaN for a member without samples.
     """
     num_members = state.kl_coef.shape[0]
     num_samples = batch.obs.shape[0]
     size = hp.minibatch_size
+    if num_rows is None:
+        num_rows = rows_per_step(num_samples, size, num_members)
+    if not 1 <= num_rows <= num_members:
+        raise ValueError(f"num_rows must be in [1, {num_members}] (the members), got {num_rows}")
     dtype = batch.log_probs.dtype
     optimizer = make_optimizer(hp)
     member_index = batch.member_index.astype(jnp.int32)
@@ -207,39 +242,55 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
                                     batch._replace(advantages=advantages))
     slots = jnp.arange(size)
 
+    # The wrap-around layout (module docstring): member p's minibatches are slots [first_p, first_p + K_p) of a
+    # line cut into rows of num_steps; slot t sits at row t // num_steps, step t % num_steps.
+    total_parts = num_parts.sum()
+    num_steps = jnp.maximum(num_parts.max(), (total_parts + num_rows - 1) // num_rows)
+    part_ends = jnp.cumsum(num_parts)  # [P]
+    first_slot = part_ends - num_parts  # [P]
+    first_step = first_slot % num_steps  # [P], the step of member p's first slot
+    wrapped = jnp.maximum(first_step + num_parts - num_steps, 0)  # [P], its minibatches in the row below
+
     member_grad = jax.vmap(jax.value_and_grad(partial(ppo_member_loss, spec=spec, terms=hp.loss_terms),
                                               has_aux=True))
     member_step = jax.vmap(optimizer.update)
 
     def minibatch_step(step, carry):
         params, opt_state, totals, norm_total, order = carry
-        # Phase 3: where every slot of this step reads from, and which slots are real (mask [P, M]).
-        sizes = jnp.where(step < num_parts, base + (step < extra), 0)  # [P]
-        starts = member_starts + step * base + jnp.minimum(step, extra)  # [P]
-        mask = slots < sizes[:, None]  # [P, M]
+        # Phase 3: which member each row trains (P for a padded row), which of its minibatches, where every slot
+        # reads from, and which slots are real (mask [R, M]).
+        slot = jnp.arange(num_rows) * num_steps + step  # [R]
+        real = slot < total_parts
+        member = jnp.where(real, jnp.searchsorted(part_ends, slot, side="right"), num_members)  # [R]
+        own = jnp.minimum(member, num_members - 1)
+        in_first_row = slot // num_steps == first_slot[own] // num_steps
+        part = jnp.where(in_first_row, step - first_step[own] + wrapped[own], step)  # [R], in 0 .. K_p - 1
+        sizes = jnp.where(real, base[own] + (part < extra[own]), 0)  # [R]
+        starts = member_starts[own] + part * base[own] + jnp.minimum(part, extra[own])  # [R]
+        mask = slots < sizes[:, None]  # [R, M]
         positions = jnp.clip(starts[:, None] + slots, 0, num_samples - 1)
-        rows = jnp.where(mask, order[positions], num_samples)  # [P, M]
-        minibatch = jax.tree_util.tree_map(lambda x: x[rows], padded)  # [P, M, ...]
+        rows = jnp.where(mask, order[positions], num_samples)  # [R, M]
+        minibatch = jax.tree_util.tree_map(lambda x: x[rows], padded)  # [R, M, ...]
         weights = mask.astype(dtype) / jnp.maximum(sizes, 1).astype(dtype)[:, None]
 
-        # Phase 4: every member's loss gradient, clipped per member, one Adam step per member that has samples.
-        (_, diagnostics), grads = member_grad(params, minibatch, weights, state.kl_coef)
-        updates, new_opt_state = member_step(grads, opt_state, params)
-        new_params = jax.tree_util.tree_map(lambda p, u: p - learning_rate * u, params, updates)
-        active = sizes > 0
-        params = _select_members(active, new_params, params)
-        opt_state = _select_members(active, new_opt_state, opt_state)
+        # Phase 4: each row's member's loss gradient, clipped per member, one Adam step per real row.
+        row_params, row_opt_state = _gather(params, member), _gather(opt_state, member)
+        (_, diagnostics), grads = member_grad(row_params, minibatch, weights, state.kl_coef[own])
+        updates, row_opt_state = member_step(grads, row_opt_state, row_params)
+        row_params = jax.tree_util.tree_map(lambda p, u: p - learning_rate * u, row_params, updates)
+        params, opt_state = _scatter(params, member, row_params), _scatter(opt_state, member, row_opt_state)
 
-        # Phase 5: sample-weighted running sums of the diagnostics.
-        totals = totals + jnp.stack([diagnostics[name] for name in DIAGNOSTICS]) * sizes.astype(dtype)
-        norm_total = norm_total + jax.vmap(optax.tree.norm)(grads) * active
+        # Phase 5: sample-weighted running sums of the diagnostics, per member.
+        row_totals = jnp.stack([diagnostics[name] for name in DIAGNOSTICS]) * sizes.astype(dtype)  # [D, R]
+        totals = totals.at[:, member].add(row_totals, mode="drop")
+        norm_total = norm_total.at[member].add(jax.vmap(optax.tree.norm)(grads), mode="drop")
         return params, opt_state, totals, norm_total, order
 
     def epoch(index, carry):
         params, opt_state, totals, norm_total = carry
-        # Phase 2: this epoch's member-major shuffled order; max_p K_p steps cover every member's minibatches.
+        # Phase 2: this epoch's member-major shuffled order; num_steps steps cover every member's minibatches.
         carry = (params, opt_state, totals, norm_total, orders[index])
-        params, opt_state, totals, norm_total, _ = jax.lax.fori_loop(0, num_parts.max(), minibatch_step, carry)
+        params, opt_state, totals, norm_total, _ = jax.lax.fori_loop(0, num_steps, minibatch_step, carry)
         return params, opt_state, totals, norm_total
 
     zeros = (jnp.zeros((len(DIAGNOSTICS), num_members), dtype), jnp.zeros((num_members,), dtype))
@@ -253,8 +304,9 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
     return PPOState(params, opt_state, kl_coef), diagnostics
 
 
-@partial(jax.jit, static_argnames=("spec", "hp"))
-def ppo_update(state: PPOState, batch: PPOBatch, key, learning_rate, *, spec: PolicySpec, hp: PPOHyperParams):
+@partial(jax.jit, static_argnames=("spec", "hp", "num_rows"))
+def ppo_update(state: PPOState, batch: PPOBatch, key, learning_rate, *, spec: PolicySpec, hp: PPOHyperParams,
+               num_rows: int | None = None):
     """One PPO update of a learner's P members on a batch of N samples: shuffle, then `ppo_update_with_orders`.
 
     Each member trains as its own PPO learner would, as RLlib 0.8 trains each policy of a multi-agent run on
@@ -262,7 +314,8 @@ def ppo_update(state: PPOState, batch: PPOBatch, key, learning_rate, *, spec: Po
     ceil(n_p / minibatch_size) minibatches and takes one optimizer step on each; the member losses are summed
     (DESIGN decision 2) and a member without a minibatch at a step is left out of that step, so a member's
     weights depend only on its own samples and its own shuffle. ``key`` is a JAX PRNG key; ``learning_rate``
-    a scalar (annealed by the caller). Returns ``(state, diagnostics)`` (see `ppo_update_with_orders`).
+    a scalar (annealed by the caller); ``num_rows`` the packed layout's R (see `ppo_update_with_orders`). Returns
+    ``(state, diagnostics)`` (see `ppo_update_with_orders`).
     """
     orders = member_shuffles(key, batch.member_index, num_members=state.kl_coef.shape[0], epochs=hp.epochs)
-    return ppo_update_with_orders(state, batch, orders, learning_rate, spec=spec, hp=hp)
+    return ppo_update_with_orders(state, batch, orders, learning_rate, spec=spec, hp=hp, num_rows=num_rows)
