@@ -73,6 +73,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=20, help="training iterations before batches are kept")
     parser.add_argument("--batches", type=int, default=8)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--rows", type=int, nargs="*", default=[], help="also time these R (at most P)")
     args = parser.parse_args()
     print(f"# update_packing: hopper RAP-n, fast preset, seed 0; population batches of iterations "
           f"{args.warmup + 1}-{args.warmup + args.batches}; {args.repeats} interleaved repeats per batch (medians); "
@@ -80,8 +81,9 @@ def main() -> None:
     for num_members in args.members:
         learner, batches = collect_batches(num_members, args.warmup, args.batches)
         size = learner.hyperparams.minibatch_size
-        packed_rows = rows_per_step(batches[0].obs.shape[0], size, num_members)
+        packed_rows = rows_per_step(num_members)
         layouts = {"lockstep": num_members, "packed": packed_rows}
+        layouts.update({f"R={rows}": rows for rows in args.rows if rows <= num_members and rows != packed_rows})
         times: dict[str, list[float]] = {name: [] for name in layouts}
         for rows in layouts.values():  # compile both
             time_update(learner, batches[0], rows)
@@ -96,8 +98,8 @@ def main() -> None:
         print(f"\nn = {num_members}: K_p per member from {min(map(min, parts))} to {max(map(max, parts))}, "
               f"{min(map(sum, parts))}-{max(map(sum, parts))} minibatches an epoch")
         for name, rows in layouts.items():
-            print(f"  {name:8s} R = {rows:2d}: {medians[name] * 1e3:7.1f} ms per update, "
-                  f"{shares[name]:.0%} of slots hold samples")
+            print(f"  {name:8s} R = {rows:2d}: {medians[name] * 1e3:7.1f} ms per update "
+                  f"({medians[name] / medians['lockstep']:.2f} of lockstep), {shares[name]:.0%} of slots hold samples")
         print(f"  packed / lockstep: {medians['packed'] / medians['lockstep']:.2f}")
 
 

@@ -625,12 +625,8 @@ def test_packed_rows_equal_plain_per_member_adam_steps():
         np.testing.assert_allclose(np.asarray(diagnostics[name])[1:], expected[name][1:], rtol=1e-5, atol=1e-6)
 
 
-def test_rows_per_step_follows_the_member_shares():
-    assert rows_per_step(2048, 64, 1) == 1
-    assert rows_per_step(2048, 64, 3) == 2  # the fast preset's RAP-3: 1.5 * (1 + 192 / 2048), rounded up
-    assert rows_per_step(2048, 64, 11) == 8  # 5.5 * (1 + 704 / 2048) = 7.4
-    assert rows_per_step(100_000, 640, 3) == 2  # the paper preset
-    assert rows_per_step(30, 64, 5) == 5  # never more rows than members
+def test_rows_per_step_is_half_the_members_and_at_least_two():
+    assert [rows_per_step(members) for members in (1, 2, 3, 4, 5, 11)] == [1, 2, 2, 2, 3, 6]
     with pytest.raises(ValueError, match="num_rows must be in"):
         params, batch, orders, state, hp, _ = packed_case()
         ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp, num_rows=6)

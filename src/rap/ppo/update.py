@@ -21,8 +21,8 @@ rows of S = max(max_p K_p, ceil(sum_p K_p / R)) steps (McNaughton's wrap-around 
 puts no member twice in one step, since K_p <= S; each member's minibatches keep their order because each one
 is given the minibatch index of its step's rank among the member's steps. With R = P and no wrapping this is
 the lockstep layout (step j holds every member's minibatch j); the default R (`rows_per_step`) is about half
-of P, because members' counts differ: at P = 11 on the fast preset K_p runs from 2 to 6 and lockstep rows hold
-real samples in only about half their slots (BENCHMARKS.md, training throughput).
+of P, because members' counts differ: at P = 11 on the fast preset K_p runs from 0 to 7 and lockstep rows hold
+real samples in only about half their slots (BENCHMARKS.md, the update's packed rows).
 """
 
 from __future__ import annotations
@@ -181,20 +181,17 @@ def _standardized_advantages(advantages, member_index, counts):
     return centred / jnp.maximum(std, _ADVANTAGE_STD_FLOOR)[member_index]
 
 
-def rows_per_step(num_samples: int, minibatch_size: int, num_members: int) -> int:
-    """The default R of the packed layout: ``min(P, ceil(P / 2 * (1 + P * M / N)))``.
+def rows_per_step(num_members: int) -> int:
+    """The default R of the packed layout: half the members, rounded up, and at least 2 (at most P).
 
-    R rows hold at most R * S = R * max(max_p K_p, ceil(sum_p K_p / R)) minibatches an epoch, with
-    sum_p K_p <= N / M + P. Rows are the expensive part of a step (a row costs about three times a step's fixed
-    work at M = 64), so R should be as small as keeps S at max_p K_p: R = sum_p K_p / max_p K_p. Taking the
-    largest member's share as twice the mean, N / (M P), gives the formula; it is 8 of 11 on the fast preset
-    (32 x 64 samples, M = 64), 2 of 3 on both presets, 1 of 1. A larger largest share only means S = max_p K_p
-    steps of R rows, still no more slots than the lockstep layout's P * max_p K_p.
+    R rows of S = max(max_p K_p, ceil(sum_p K_p / R)) steps hold every member's minibatches. A step's cost
+    grows with its rows, and each step has a fixed part too (gathering and scattering the rows' weights and
+    optimizer states, the loop): fewer rows fill more slots but take more steps. Measured on Hopper's own
+    batches (`benchmarks/update_packing.py`, BENCHMARKS.md): at P = 11 (K_p from 0 to 7, 36-39 minibatches an
+    epoch) R = 4-6 cost 0.62-0.66 of the lockstep R = 11 and R = 8 0.76; at P = 3, R = 2 costs 0.77 and R = 1
+    1.13, one-row steps paying their fixed part 34 times an epoch.
     """
-    if num_members <= 1:
-        return 1
-    rows = math.ceil(num_members / 2 * (1 + num_members * minibatch_size / max(num_samples, 1)))
-    return max(1, min(num_members, rows))
+    return min(num_members, max(2, math.ceil(num_members / 2)))
 
 
 def _gather(tree, index):
@@ -222,7 +219,7 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
     num_samples = batch.obs.shape[0]
     size = hp.minibatch_size
     if num_rows is None:
-        num_rows = rows_per_step(num_samples, size, num_members)
+        num_rows = rows_per_step(num_members)
     if not 1 <= num_rows <= num_members:
         raise ValueError(f"num_rows must be in [1, {num_members}] (the members), got {num_rows}")
     dtype = batch.log_probs.dtype
