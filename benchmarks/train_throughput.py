@@ -16,10 +16,13 @@
 Runs are interleaved and the medians reported, so that load on a shared machine hits every variant alike; each
 timed trainer first runs one warm-up iteration (compilation, first-touch allocations).
 
-    python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases] [--paper] [--force] [--full-run]
+    python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases] [--lockstep] [--paper] [--force]
+                                         [--full-run]
 
 `--phases` also prints where an iteration's time goes for n = 1 and n = 11 (rollout, physics within it, update),
-from the timing columns `Trainer.iterate` writes into metrics.csv.
+from the timing columns `Trainer.iterate` writes into metrics.csv. `--lockstep` also times n = 11 with the
+population's update in the lockstep layout (one row per member, `Learner.num_rows = P`), interleaved with the
+others: the baseline of the packed rows (`rap.ppo.update`), in the same process.
 """
 
 from __future__ import annotations
@@ -39,11 +42,14 @@ from rap.train.run import start_run
 from physics_baseline import time_rollout
 
 
-def time_training(num_adversaries: int, iterations: int, preset: str = "fast",
-                  adversary_kind: str = "action") -> tuple[float, float, list[dict]]:
-    """(env steps per second, wall seconds, metrics rows) over `iterations` iterations after one warm-up."""
+def time_training(num_adversaries: int, iterations: int, preset: str = "fast", adversary_kind: str = "action",
+                  lockstep: bool = False) -> tuple[float, float, list[dict]]:
+    """(env steps per second, wall seconds, metrics rows) over `iterations` iterations after one warm-up;
+    `lockstep`: the population's update with one row per member (R = P), the layout before packed rows."""
     trainer = Trainer(make_config("hopper", num_adversaries=num_adversaries, preset=preset, total_steps=10**9,
                                   seed=0, adversary_kind=adversary_kind))
+    if lockstep and trainer.adversaries is not None:
+        trainer.adversaries.num_rows = num_adversaries
     trainer.iterate()
     start = time.perf_counter()
     rows = [trainer.iterate() for _ in range(iterations)]
@@ -68,6 +74,8 @@ def main() -> None:
     parser.add_argument("--force", action="store_true", help="also compare RAP-3 force adversaries with action ones")
     parser.add_argument("--full-run", action="store_true", help="also time a whole 1M-step RAP-3 fast run")
     parser.add_argument("--only-force", action="store_true", help="measure only the --force comparison")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="also time n = 11 with the lockstep update (R = P), interleaved with the packed one")
     args = parser.parse_args()
     config = make_config("hopper", num_adversaries=3, preset="fast")
     print(f"# train_throughput: hopper, fast preset: {config.num_envs} envs x {config.rollout_len} steps = "
@@ -86,13 +94,14 @@ def main() -> None:
         if args.only_force:
             return
     rates = {"rap3": [], "physics": []}
-    walls = {1: [], 11: []}
-    rows = {1: [], 11: []}
+    walls = {1: [], 11: [], "11-lockstep": []}
+    rows = {1: [], 11: [], "11-lockstep": []}
     for _ in range(args.repeats):
         rates["rap3"].append(time_training(3, args.iterations)[0])
         rates["physics"].append(time_rollout("hopper", config.num_envs, config.physics_threads, 300))
-        for n in (1, 11):
-            _, wall, n_rows = time_training(n, args.iterations)
+        for n in (1, 11, "11-lockstep") if args.lockstep else (1, 11):
+            _, wall, n_rows = time_training(11 if n == "11-lockstep" else n, args.iterations,
+                                            lockstep=n == "11-lockstep")
             walls[n].append(wall)
             rows[n].extend(n_rows)
     rap3, physics = np.median(rates["rap3"]), np.median(rates["physics"])
@@ -101,8 +110,12 @@ def main() -> None:
           f"{physics:,.0f}; ratio {rap3 / physics:.2f}")
     print(f"wall time for {args.iterations} iterations: n=1 {wall1:.2f} s, n=11 {wall11:.2f} s; "
           f"ratio n=11/n=1 {wall11 / wall1:.2f}")
+    if args.lockstep:
+        lockstep = np.median(walls["11-lockstep"])
+        print(f"n=11 with the lockstep update (R = 11): {lockstep:.2f} s; ratio to n=1 {lockstep / wall1:.2f}; "
+              f"packed / lockstep {wall11 / lockstep:.2f}")
     if args.phases:
-        for n in (1, 11):
+        for n in (1, 11, "11-lockstep") if args.lockstep else (1, 11):
             phases = phases_of(rows[n], config.samples_per_iteration)
             print(f"phases, n={n}: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
     if args.paper:

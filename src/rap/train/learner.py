@@ -106,6 +106,7 @@ class Learner:
         self.normalizer = RunningMeanStd(num_members, obs_dim)
         self.key = jax.random.PRNGKey(seed + 1)  # the update's shuffles
         self.learning_rate = config.learning_rate
+        self.num_rows: int | None = None  # the update's members per step (None: rap.ppo.rows_per_step)
 
     def set_learning_rate(self, fraction_done: float) -> float:
         """Linear annealing to 0 over the run when the preset asks for it; returns the rate in use."""
@@ -121,7 +122,7 @@ class Learner:
         """One compiled PPO update on flat samples (`rap.ppo.ppo_update`); per-member diagnostics ``[P]``."""
         self.key, key = jax.random.split(self.key)
         self.state, diagnostics = ppo_update(self.state, batch, key, self.learning_rate, spec=self.spec,
-                                             hp=self.hyperparams)
+                                             hp=self.hyperparams, num_rows=self.num_rows)
         return jax.device_get(diagnostics)
 
     def update_filter(self, raw_obs: np.ndarray, member_index: np.ndarray) -> None:
