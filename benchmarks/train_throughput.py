@@ -94,12 +94,13 @@ def main() -> None:
         if args.only_force:
             return
     rates = {"rap3": [], "physics": []}
-    walls = {1: [], 11: [], "11-lockstep": []}
-    rows = {1: [], 11: [], "11-lockstep": []}
+    variants = (1, 11, "11-lockstep") if args.lockstep else (1, 11)
+    walls = {n: [] for n in variants}
+    rows = {n: [] for n in variants}
     for _ in range(args.repeats):
         rates["rap3"].append(time_training(3, args.iterations)[0])
         rates["physics"].append(time_rollout("hopper", config.num_envs, config.physics_threads, 300))
-        for n in (1, 11, "11-lockstep") if args.lockstep else (1, 11):
+        for n in variants:
             _, wall, n_rows = time_training(11 if n == "11-lockstep" else n, args.iterations,
                                             lockstep=n == "11-lockstep")
             walls[n].append(wall)
@@ -115,7 +116,7 @@ def main() -> None:
         print(f"n=11 with the lockstep update (R = 11): {lockstep:.2f} s; ratio to n=1 {lockstep / wall1:.2f}; "
               f"packed / lockstep {wall11 / lockstep:.2f}")
     if args.phases:
-        for n in (1, 11, "11-lockstep") if args.lockstep else (1, 11):
+        for n in variants:
             phases = phases_of(rows[n], config.samples_per_iteration)
             print(f"phases, n={n}: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
     if args.paper:

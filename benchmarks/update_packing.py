@@ -7,12 +7,12 @@ so this benchmark compares only their cost, in one process, on the same batches:
 
 1. a Hopper RAP-n trainer (`fast` preset, seed 0) runs `--warmup` iterations, then `--batches` more, and the
    population's batch of each of those is kept (the member counts of one adversary per episode, REFERENCE 1);
-2. each kept batch is updated with R = P and with the default R, interleaved, `--repeats` times (every call
-   after a compiling one), one thread (`taskset -c 1` recommended);
+2. each kept batch is updated with R = P, with the default R and with each R of `--rows`, interleaved,
+   `--repeats` times (every call after a compiling one), one thread (`taskset -c 1` recommended);
 3. printed per n: the member minibatch counts K_p seen, the share of slots that hold samples in each layout, and
    the median wall time per update in each; their ratio is the figure.
 
-    python benchmarks/update_packing.py [--members 3 11] [--warmup 20] [--batches 8] [--repeats 5]
+    python benchmarks/update_packing.py [--members 3 11] [--warmup 20] [--batches 8] [--repeats 5] [--rows 1 4 8]
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ def main() -> None:
         layouts = {"lockstep": num_members, "packed": packed_rows}
         layouts.update({f"R={rows}": rows for rows in args.rows if rows <= num_members and rows != packed_rows})
         times: dict[str, list[float]] = {name: [] for name in layouts}
-        for rows in layouts.values():  # compile both
+        for rows in layouts.values():  # compile every layout
             time_update(learner, batches[0], rows)
         for batch in batches:
             for _ in range(args.repeats):

@@ -613,7 +613,7 @@ def test_packed_rows_train_each_member_as_the_lockstep_layout_does(num_rows):
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # member 0: no steps, mean of none
 def test_packed_rows_equal_plain_per_member_adam_steps():
-    # the packed layout against the numpy reference itself (each member a separate learner), one row a step
+    # the packed layout against the numpy reference itself (each member a separate learner), two rows a step
     params, batch, orders, state, hp, counts = packed_case()
     kl_coef = np.full(len(counts), 0.2, np.float32)
     packed, diagnostics = ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp, num_rows=2)
@@ -627,8 +627,8 @@ def test_packed_rows_equal_plain_per_member_adam_steps():
 
 def test_rows_per_step_is_half_the_members_and_at_least_two():
     assert [rows_per_step(members) for members in (1, 2, 3, 4, 5, 11)] == [1, 2, 2, 2, 3, 6]
+    params, batch, orders, state, hp, _ = packed_case()
     with pytest.raises(ValueError, match="num_rows must be in"):
-        params, batch, orders, state, hp, _ = packed_case()
         ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp, num_rows=6)
 
 

@@ -188,8 +188,8 @@ def rows_per_step(num_members: int) -> int:
     grows with its rows, and each step has a fixed part too (gathering and scattering the rows' weights and
     optimizer states, the loop): fewer rows fill more slots but take more steps. Measured on Hopper's own
     batches (`benchmarks/update_packing.py`, BENCHMARKS.md): at P = 11 (K_p from 0 to 7, 36-39 minibatches an
-    epoch) R = 4-6 cost 0.62-0.66 of the lockstep R = 11 and R = 8 0.76; at P = 3, R = 2 costs 0.77 and R = 1
-    1.13, one-row steps paying their fixed part 34 times an epoch.
+    epoch) R = 4-6 cost 0.62-0.66 of the lockstep R = 11 and R = 8 0.76; at P = 3, R = 2 costs 0.77-0.89 and
+    R = 1 1.13-1.14, one-row steps paying their fixed part 34 times an epoch.
     """
     return min(num_members, max(2, math.ceil(num_members / 2)))
 
@@ -245,8 +245,9 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
     num_steps = jnp.maximum(num_parts.max(), (total_parts + num_rows - 1) // num_rows)
     part_ends = jnp.cumsum(num_parts)  # [P]
     first_slot = part_ends - num_parts  # [P]
-    first_step = first_slot % num_steps  # [P], the step of member p's first slot
+    first_row, first_step = first_slot // num_steps, first_slot % num_steps  # [P], where member p's first slot sits
     wrapped = jnp.maximum(first_step + num_parts - num_steps, 0)  # [P], its minibatches in the row below
+    row_index = jnp.arange(num_rows)
 
     member_grad = jax.vmap(jax.value_and_grad(partial(ppo_member_loss, spec=spec, terms=hp.loss_terms),
                                               has_aux=True))
@@ -256,12 +257,11 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
         params, opt_state, totals, norm_total, order = carry
         # Phase 3: which member each row trains (P for a padded row), which of its minibatches, where every slot
         # reads from, and which slots are real (mask [R, M]).
-        slot = jnp.arange(num_rows) * num_steps + step  # [R]
+        slot = row_index * num_steps + step  # [R]
         real = slot < total_parts
         member = jnp.where(real, jnp.searchsorted(part_ends, slot, side="right"), num_members)  # [R]
         own = jnp.minimum(member, num_members - 1)
-        in_first_row = slot // num_steps == first_slot[own] // num_steps
-        part = jnp.where(in_first_row, step - first_step[own] + wrapped[own], step)  # [R], in 0 .. K_p - 1
+        part = jnp.where(row_index == first_row[own], step - first_step[own] + wrapped[own], step)  # [R], < K_p
         sizes = jnp.where(real, base[own] + (part < extra[own]), 0)  # [R]
         starts = member_starts[own] + part * base[own] + jnp.minimum(part, extra[own])  # [R]
         mask = slots < sizes[:, None]  # [R, M]
