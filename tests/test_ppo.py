@@ -738,10 +738,10 @@ def test_no_recompilation_across_member_splits():
         params, batch = independence_batch(other_counts, other_seed)
         state = init_ppo_state(params, MAIN_HP)
         jax.block_until_ready(ppo_update(state, batch, jax.random.PRNGKey(other_seed), 1e-2, spec=SPEC, hp=MAIN_HP))
-        sizes.append(ppo_update._cache_size())
+        sizes.append(ppo_update_with_orders._cache_size())
     assert sizes[0] == sizes[1] == sizes[2]
     # the probe sees compilations: another N is one more entry
     params, batch = independence_batch((7, 13), 400)
     jax.block_until_ready(ppo_update(init_ppo_state(params, MAIN_HP), batch, jax.random.PRNGKey(0), 1e-2, spec=SPEC,
                                      hp=MAIN_HP))
-    assert ppo_update._cache_size() == sizes[-1] + 1
+    assert ppo_update_with_orders._cache_size() == sizes[-1] + 1

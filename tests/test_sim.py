@@ -344,3 +344,44 @@ def test_new_gymnasium_ids_make_and_step(env_id):
     obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
     assert obs.shape == (sizes[env_id],) and np.isfinite(reward)
     env.close()
+
+
+@pytest.mark.parametrize("robot_name,track", [("hopper", None), ("halfcheetah", "torso")])
+def test_batch_reset_by_saved_rows_equals_mujocos_reset(robot_name, track):
+    """BatchPhysics.reset copies saved default state rows instead of calling the C reset (and skips the forward
+    when no derived field is read); the states, and the tracked body's xpos, must stay bit-identical to
+    Batch.reset + state writes + forward, through resets mid-rollout and under changed dynamics."""
+    from mujoco.batch import Batch
+
+    from rap.sim.physics import BatchPhysics
+
+    model = nominal_model(robot_name)
+    track_id = None if track is None else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, track)
+    ours = BatchPhysics(model, 6, 2, track_body=track_id)
+    reference = Batch(model, nsim=6, nthread=2)
+    ref_qpos, ref_qvel, ref_ctrl = reference.bind("qpos"), reference.bind("qvel"), reference.bind("ctrl")
+    ref_xpos = reference.bind("xpos")
+    reference.reset()
+    friction = np.tile(model.geom_friction * 0.6, (3, 1, 1))
+    ours.set_dynamics(np.array([0, 2, 4]), {"geom_friction": friction})
+    reference.expand("geom_friction")[[0, 2, 4]] = friction
+    rng = np.random.default_rng(0)
+    stepped = 0
+    for t in range(40):
+        ctrl = rng.uniform(-1, 1, size=(6, model.nu))
+        ours.step(ctrl, 4)
+        ref_ctrl[:] = ctrl
+        reference.step(nstep=4)
+        if t % 7 == 3:  # reset a changing subset, as a rollout's finished episodes are
+            ids = np.flatnonzero(rng.random(6) < 0.5)
+            qpos = model.qpos0 + rng.uniform(-0.1, 0.1, size=(len(ids), model.nq))
+            qvel = rng.uniform(-0.1, 0.1, size=(len(ids), model.nv))
+            ours.reset(ids, qpos, qvel)
+            reference.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
+            ref_qpos[ids], ref_qvel[ids] = qpos, qvel
+            reference.forward(ids)
+            stepped += len(ids)
+        np.testing.assert_array_equal(ours._state, reference.state)
+        if track_id is not None:
+            np.testing.assert_array_equal(ours.body_xpos(), ref_xpos[:, track_id])
+    assert stepped > 0

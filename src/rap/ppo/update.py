@@ -4,8 +4,9 @@ Read top to bottom in phases (PureJaxRL style): normalise advantages per member;
 shuffled samples; per minibatch step, gather every member's minibatch into the stacked layout ``[P, M, ...]``,
 take each member's loss gradient (`jax.grad`, mapped over members with `jax.vmap`), clip it per member and step
 Adam per member (optax, also mapped over members), keeping the members without a minibatch at this step as they
-were; last, average the diagnostics and adapt the KL coefficients. `ppo_update` is jitted whole, so Python drives
-iterations, not minibatches (DESIGN decision 8).
+were; last, average the diagnostics and adapt the KL coefficients. `ppo_update_with_orders` is jitted whole, so
+Python drives iterations, not minibatches (DESIGN decision 8); `ppo_update` draws the epochs' shuffles on the
+host and makes that one call.
 
 Fixed shapes, variable counts. A compiled function is specialised on its input shapes, and one adversary is
 drawn per episode (REFERENCE 1), so each member's share of an iteration's N samples varies from iteration to
@@ -34,6 +35,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from rap.nets import PolicySpec
@@ -147,28 +149,31 @@ def init_ppo_state(params: dict, hp: PPOHyperParams, initial_kl_coef: float = 0.
     return PPOState(params, opt_state, jnp.full((num_members,), initial_kl_coef, dtype))
 
 
-@partial(jax.jit, static_argnames=("num_members", "epochs"))
-def member_shuffles(key, member_index, *, num_members: int, epochs: int):
-    """Each epoch's sample order: ``[epochs, N]`` int32 indices into the batch, member-major.
+def member_shuffles(key, member_index, *, num_members: int, epochs: int) -> np.ndarray:
+    """Each epoch's sample order: ``[epochs, N]`` int32 indices into the batch, member-major, drawn on the host.
 
-    Row e lists member 0's samples in a random order, then member 1's, and so on. Each sample's sort key is a
-    hash of (key, epoch, its member, its rank among that member's samples), so member p's order depends only on
-    its own sample count, never on the other members' (members stay independent, DESIGN decision 2); a draw of
-    shape ``[epochs, N]`` would not do, as its entries depend on N.
+    Row e lists member 0's samples in a random order, then member 1's, and so on. Member p's permutation of its
+    own samples comes from a numpy generator seeded by (``key``'s words, p), which draws epoch after epoch, and
+    depends only on its own sample count, never on the other members' (members stay independent, DESIGN decision 2). Drawn with numpy,
+    not in the compiled update: XLA's CPU sort took 0.4 s of a 2.9 s `paper` update to order 10 x 100k sort keys,
+    numpy's permutations take milliseconds (BENCHMARKS.md, the update's shuffles). ``key`` is a JAX PRNG key
+    (raw ``uint32[2]`` or typed); ``member_index`` ``[N]`` ints in [0, num_members).
     """
-    num_samples = member_index.shape[0]
-    member_index = member_index.astype(jnp.int32)
-    one_hot = member_index[:, None] == jnp.arange(num_members)  # [N, P]
-    rank = (jnp.cumsum(one_hot, axis=0) - 1)[jnp.arange(num_samples), member_index]  # [N], within the member
-
-    def sample_key(epoch_key, member, position):
-        return jax.random.bits(jax.random.fold_in(jax.random.fold_in(epoch_key, member), position), (), jnp.uint32)
-
-    def epoch_order(epoch):
-        draws = jax.vmap(sample_key, in_axes=(None, 0, 0))(jax.random.fold_in(key, epoch), member_index, rank)
-        return jnp.lexsort((draws, member_index))
-
-    return jax.vmap(epoch_order)(jnp.arange(epochs)).astype(jnp.int32)
+    key = jnp.asarray(key)
+    words = np.asarray(jax.random.key_data(key) if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key)
+    seed = [int(word) for word in words.reshape(-1)]
+    member_index = np.asarray(member_index)
+    own = np.argsort(member_index, kind="stable")  # member-major, each member's samples in batch order
+    counts = np.bincount(member_index, minlength=num_members)[:num_members]
+    ends = np.cumsum(counts)
+    orders = np.empty((epochs, len(member_index)), np.int32)
+    for member in range(num_members):
+        lo, hi = ends[member] - counts[member], ends[member]
+        if hi > lo:  # every epoch's permutation of the member's own samples, from its own generator
+            generator = np.random.default_rng([*seed, member])
+            for epoch in range(epochs):
+                orders[epoch, lo:hi] = own[lo:hi][generator.permutation(hi - lo)]
+    return orders
 
 
 def _standardized_advantages(advantages, member_index, counts):
@@ -301,10 +306,10 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
     return PPOState(params, opt_state, kl_coef), diagnostics
 
 
-@partial(jax.jit, static_argnames=("spec", "hp", "num_rows"))
 def ppo_update(state: PPOState, batch: PPOBatch, key, learning_rate, *, spec: PolicySpec, hp: PPOHyperParams,
                num_rows: int | None = None):
-    """One PPO update of a learner's P members on a batch of N samples: shuffle, then `ppo_update_with_orders`.
+    """One PPO update of a learner's P members on a batch of N samples: shuffle on the host (`member_shuffles`),
+    then one compiled call (`ppo_update_with_orders`).
 
     Each member trains as its own PPO learner would, as RLlib 0.8 trains each policy of a multi-agent run on
     its own batch (REFERENCE 2: SGD minibatch 640): every epoch splits its shuffled samples into
@@ -315,4 +320,5 @@ def ppo_update(state: PPOState, batch: PPOBatch, key, learning_rate, *, spec: Po
     ``(state, diagnostics)`` (see `ppo_update_with_orders`).
     """
     orders = member_shuffles(key, batch.member_index, num_members=state.kl_coef.shape[0], epochs=hp.epochs)
-    return ppo_update_with_orders(state, batch, orders, learning_rate, spec=spec, hp=hp, num_rows=num_rows)
+    return ppo_update_with_orders(state, batch, jnp.asarray(orders), learning_rate, spec=spec, hp=hp,
+                                  num_rows=num_rows)

@@ -55,6 +55,13 @@ class BatchPhysics:
         # two from the start, any other (rap.envs.dynamics.DYNAMICS_FIELDS) when a setting first writes it
         self._expanded = {name: self._batch.expand(name) for name in ("geom_friction", "body_mass")}
         self._batch.reset()
+        # every simulation's state row as mj_resetData leaves it (the model's defaults: qpos0, zero velocities,
+        # warm start, controls and applied forces, time 0); `reset` copies rows of it instead of calling the C
+        # reset, which costs about 110 us a simulation on a cold cache, most of a rollout's reset time
+        # (BENCHMARKS.md, the reset path). None of the fields a dynamics setting writes (DYNAMICS_FIELDS)
+        # enters those defaults, so one copy serves every setting.
+        self._state = self._batch.state
+        self._reset_rows = self._state.copy()
 
     def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None, forces: np.ndarray | None = None,
              bodies: np.ndarray | None = None) -> None:
@@ -83,9 +90,14 @@ class BatchPhysics:
                 self._xfrc[:, bodies] = 0.0
 
     def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        """`mj_resetData`, then set `qpos` `[n, nq]`, `qvel` `[n, nv]` and run `mj_forward` (Gymnasium's reset)."""
-        self._batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
-        self.set_state(ids, qpos, qvel)
+        """Gymnasium's reset of the envs `ids`: `mj_resetData` (the saved default rows), then `qpos` `[n, nq]`,
+        `qvel` `[n, nv]` and `mj_forward`. The forward only refreshes derived fields, never the state row, so it
+        runs only when one is read (the tracked body's xpos); the next step starts from the row either way."""
+        self._state[ids] = self._reset_rows[ids]
+        self.qpos[ids] = qpos
+        self.qvel[ids] = qvel
+        if self._xpos is not None:
+            self._batch.forward(ids)
 
     def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Gymnasium's `MujocoEnv.set_state` for the envs `ids`: write qpos/qvel, then `mj_forward`."""
