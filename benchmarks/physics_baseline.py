@@ -40,3 +40,41 @@ def time_rollout(robot: str, num_envs: int, threads: int, steps: int) -> float:
             state[:] = out[:, -1]
         elapsed = time.perf_counter() - start
     return num_envs * steps / elapsed
+
+
+class StealMeter:
+    """The share of CPU time the hypervisor gave other guests (`steal` in /proc/stat) while a block ran.
+
+    On a shared virtual machine a burst of steal slows physics on both threads far more than a one-thread
+    update, so a ratio whose two rates met different steal is not a measurement of the code; the benchmarks print
+    this beside each figure. `fraction` is None where /proc/stat is missing (not Linux).
+
+        with StealMeter() as steal:
+            ...
+        steal.fraction  # e.g. 0.02
+    """
+
+    def __enter__(self) -> StealMeter:
+        self._start = _cpu_jiffies()
+        self.fraction: float | None = None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        end = _cpu_jiffies()
+        if self._start is not None and end is not None:
+            total = sum(end) - sum(self._start)
+            self.fraction = (end[7] - self._start[7]) / total if total > 0 else 0.0
+
+
+def _cpu_jiffies() -> list[int] | None:
+    """The machine's cumulative CPU times (user, nice, system, idle, iowait, irq, softirq, steal, ...)."""
+    try:
+        with open("/proc/stat") as stat:
+            fields = stat.readline().split()
+    except OSError:
+        return None
+    return [int(value) for value in fields[1:]] if fields[:1] == ["cpu"] and len(fields) > 8 else None
+
+
+def steal_text(fraction: float | None) -> str:
+    return "steal n/a" if fraction is None else f"steal {100 * fraction:.0f}%"

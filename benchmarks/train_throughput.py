@@ -17,7 +17,12 @@ Runs are interleaved and the medians reported, so that load on a shared machine 
 timed trainer first runs one warm-up iteration (compilation, first-touch allocations).
 
     python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases] [--lockstep] [--paper] [--force]
-                                         [--full-run]
+                                         [--full-run] [--only-paper] [--only-force]
+
+Each paper repeat prints its own ratio and the hypervisor's steal during its two halves, and the command ends with
+the steal over all of it (`physics_baseline.StealMeter`): on a shared virtual machine a burst of steal slows the
+two-thread physics far more than the updates, so a ratio taken under it says more about the machine than the
+code.
 
 `--phases` also prints where an iteration's time goes for n = 1 and n = 11 (rollout, physics within it, update),
 from the timing columns `Trainer.iterate` writes into metrics.csv. `--lockstep` also times n = 11 with the
@@ -39,7 +44,7 @@ from rap.train.config import make_config
 from rap.train.loop import Trainer
 from rap.train.run import start_run
 
-from physics_baseline import time_rollout
+from physics_baseline import StealMeter, steal_text, time_rollout
 
 
 def time_training(num_adversaries: int, iterations: int, preset: str = "fast", adversary_kind: str = "action",
@@ -74,9 +79,17 @@ def main() -> None:
     parser.add_argument("--force", action="store_true", help="also compare RAP-3 force adversaries with action ones")
     parser.add_argument("--full-run", action="store_true", help="also time a whole 1M-step RAP-3 fast run")
     parser.add_argument("--only-force", action="store_true", help="measure only the --force comparison")
+    parser.add_argument("--only-paper", action="store_true", help="measure only the paper preset (--paper alone)")
     parser.add_argument("--lockstep", action="store_true",
                         help="also time n = 11 with the lockstep update (R = P), interleaved with the packed one")
     args = parser.parse_args()
+    with StealMeter() as steal:
+        measure(args)
+    print(f"the hypervisor's steal over the whole command: {steal_text(steal.fraction)} (figures taken under "
+          "more than a few percent are the machine's, not the code's)")
+
+
+def measure(args: argparse.Namespace) -> None:
     config = make_config("hopper", num_adversaries=3, preset="fast")
     print(f"# train_throughput: hopper, fast preset: {config.num_envs} envs x {config.rollout_len} steps = "
           f"{config.samples_per_iteration} samples/iteration, {config.agent.epochs} epochs x "
@@ -93,40 +106,47 @@ def main() -> None:
               f"{action:,.0f}; ratio force/action {force / action:.2f}")
         if args.only_force:
             return
-    rates = {"rap3": [], "physics": []}
-    variants = (1, 11, "11-lockstep") if args.lockstep else (1, 11)
-    walls = {n: [] for n in variants}
-    rows = {n: [] for n in variants}
-    for _ in range(args.repeats):
-        rates["rap3"].append(time_training(3, args.iterations)[0])
-        rates["physics"].append(time_rollout("hopper", config.num_envs, config.physics_threads, 300))
-        for n in variants:
-            _, wall, n_rows = time_training(11 if n == "11-lockstep" else n, args.iterations,
-                                            lockstep=n == "11-lockstep")
-            walls[n].append(wall)
-            rows[n].extend(n_rows)
-    rap3, physics = np.median(rates["rap3"]), np.median(rates["physics"])
-    wall1, wall11 = np.median(walls[1]), np.median(walls[11])
-    print(f"fast RAP-3 training: {rap3:,.0f} env steps/s; physics only (mujoco.rollout, same batch): "
-          f"{physics:,.0f}; ratio {rap3 / physics:.2f}")
-    print(f"wall time for {args.iterations} iterations: n=1 {wall1:.2f} s, n=11 {wall11:.2f} s; "
-          f"ratio n=11/n=1 {wall11 / wall1:.2f}")
-    if args.lockstep:
-        lockstep = np.median(walls["11-lockstep"])
-        print(f"n=11 with the lockstep update (R = 11): {lockstep:.2f} s; ratio to n=1 {lockstep / wall1:.2f}; "
-              f"packed / lockstep {wall11 / lockstep:.2f}")
-    if args.phases:
-        for n in variants:
-            phases = phases_of(rows[n], config.samples_per_iteration)
-            print(f"phases, n={n}: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
-    if args.paper:
+    if not args.only_paper:
+        rates = {"rap3": [], "physics": []}
+        variants = (1, 11, "11-lockstep") if args.lockstep else (1, 11)
+        walls = {n: [] for n in variants}
+        rows = {n: [] for n in variants}
+        for _ in range(args.repeats):
+            rates["rap3"].append(time_training(3, args.iterations)[0])
+            rates["physics"].append(time_rollout("hopper", config.num_envs, config.physics_threads, 300))
+            for n in variants:
+                _, wall, n_rows = time_training(11 if n == "11-lockstep" else n, args.iterations,
+                                                lockstep=n == "11-lockstep")
+                walls[n].append(wall)
+                rows[n].extend(n_rows)
+        rap3, physics = np.median(rates["rap3"]), np.median(rates["physics"])
+        wall1, wall11 = np.median(walls[1]), np.median(walls[11])
+        print(f"fast RAP-3 training: {rap3:,.0f} env steps/s; physics only (mujoco.rollout, same batch): "
+              f"{physics:,.0f}; ratio {rap3 / physics:.2f}")
+        print(f"wall time for {args.iterations} iterations: n=1 {wall1:.2f} s, n=11 {wall11:.2f} s; "
+              f"ratio n=11/n=1 {wall11 / wall1:.2f}")
+        if args.lockstep:
+            lockstep = np.median(walls["11-lockstep"])
+            print(f"n=11 with the lockstep update (R = 11): {lockstep:.2f} s; ratio to n=1 {lockstep / wall1:.2f}; "
+                  f"packed / lockstep {wall11 / lockstep:.2f}")
+        if args.phases:
+            for n in variants:
+                phases = phases_of(rows[n], config.samples_per_iteration)
+                print(f"phases, n={n}: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
+    if args.paper or args.only_paper:
         paper = make_config("hopper", num_adversaries=3, preset="paper")
         paper_rates, paper_physics, paper_rows = [], [], []
-        for _ in range(args.repeats):
-            rate, _, p_rows = time_training(3, max(1, args.iterations // 2), preset="paper")
+        for repeat in range(args.repeats):
+            with StealMeter() as train_steal:
+                rate, _, p_rows = time_training(3, max(1, args.iterations // 2), preset="paper")
+            with StealMeter() as physics_steal:
+                physics = time_rollout("hopper", paper.num_envs, paper.physics_threads, 100)
             paper_rates.append(rate)
             paper_rows.extend(p_rows)
-            paper_physics.append(time_rollout("hopper", paper.num_envs, paper.physics_threads, 100))
+            paper_physics.append(physics)
+            # each repeat's own ratio, with the steal its two halves met: a burst in one half skews its ratio
+            print(f"  paper repeat {repeat}: training {rate:,.0f} ({steal_text(train_steal.fraction)}), physics "
+                  f"only {physics:,.0f} ({steal_text(physics_steal.fraction)}), ratio {rate / physics:.2f}")
         rate, physics = np.median(paper_rates), np.median(paper_physics)
         print(f"paper RAP-3 training ({paper.num_envs} envs x {paper.rollout_len} steps): {rate:,.0f} env steps/s; "
               f"physics only: {physics:,.0f}; ratio {rate / physics:.2f}")
@@ -134,12 +154,12 @@ def main() -> None:
         print("phases, paper n=3: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
     if args.full_run:
         run_config = make_config("hopper", num_adversaries=3, preset="fast", total_steps=1_000_000, seed=0)
-        with tempfile.TemporaryDirectory() as folder:
+        with tempfile.TemporaryDirectory() as folder, StealMeter() as run_steal:
             start = time.perf_counter()
             start_run(run_config, f"{folder}/run", progress=False)
             wall = time.perf_counter() - start
         print(f"full run: rap train hopper RAP-3 fast, {run_config.num_iterations * run_config.samples_per_iteration:,} "
-              f"env steps: {wall:.1f} s wall, compilation and export included")
+              f"env steps: {wall:.1f} s wall, compilation and export included ({steal_text(run_steal.fraction)})")
 
 
 if __name__ == "__main__":
