@@ -158,8 +158,9 @@ def measure(args: argparse.Namespace) -> None:
             start = time.perf_counter()
             start_run(run_config, f"{folder}/run", progress=False)
             wall = time.perf_counter() - start
-        print(f"full run: rap train hopper RAP-3 fast, {run_config.num_iterations * run_config.samples_per_iteration:,} "
-              f"env steps: {wall:.1f} s wall, compilation and export included ({steal_text(run_steal.fraction)})")
+        steps = run_config.num_iterations * run_config.samples_per_iteration
+        print(f"full run: rap train hopper RAP-3 fast, {steps:,} env steps: {wall:.1f} s wall, compilation and "
+              f"export included ({steal_text(run_steal.fraction)})")
 
 
 if __name__ == "__main__":

@@ -152,12 +152,13 @@ def init_ppo_state(params: dict, hp: PPOHyperParams, initial_kl_coef: float = 0.
 def member_shuffles(key, member_index, *, num_members: int, epochs: int) -> np.ndarray:
     """Each epoch's sample order: ``[epochs, N]`` int32 indices into the batch, member-major, drawn on the host.
 
-    Row e lists member 0's samples in a random order, then member 1's, and so on. Member p's permutation of its
-    own samples comes from a numpy generator seeded by (``key``'s words, p), which draws epoch after epoch, and
-    depends only on its own sample count, never on the other members' (members stay independent, DESIGN decision 2). Drawn with numpy,
-    not in the compiled update: XLA's CPU sort took 0.4 s of a 2.9 s `paper` update to order 10 x 100k sort keys,
-    numpy's permutations take milliseconds (BENCHMARKS.md, the update's shuffles). ``key`` is a JAX PRNG key
-    (raw ``uint32[2]`` or typed); ``member_index`` ``[N]`` ints in [0, num_members).
+    Row e lists member 0's samples in a random order, then member 1's, and so on. Member p's permutations of its
+    own samples come from a numpy generator seeded by (``key``'s words, p), one epoch after another, so they
+    depend only on its own sample count, never on the other members' (members stay independent, DESIGN
+    decision 2). Drawn with numpy, not in the compiled update: XLA's CPU sort took 0.4 s of a 3.6 s profiled
+    `paper` update to order 10 x 100k keys, numpy takes 26 ms (BENCHMARKS.md, "The paper preset's remaining
+    overheads"). ``key`` is a JAX PRNG key (raw ``uint32[2]`` or typed); ``member_index`` ``[N]`` ints in
+    [0, num_members).
     """
     key = jnp.asarray(key)
     words = np.asarray(jax.random.key_data(key) if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key)

@@ -58,8 +58,8 @@ class BatchPhysics:
         # every simulation's state row as mj_resetData leaves it (the model's defaults: qpos0, zero velocities,
         # warm start, controls and applied forces, time 0); `reset` copies rows of it instead of calling the C
         # reset, which costs about 110 us a simulation on a cold cache, most of a rollout's reset time
-        # (BENCHMARKS.md, the reset path). None of the fields a dynamics setting writes (DYNAMICS_FIELDS)
-        # enters those defaults, so one copy serves every setting.
+        # (BENCHMARKS.md, "The paper preset's remaining overheads"). None of the fields a dynamics setting
+        # writes (DYNAMICS_FIELDS) enters those defaults, so one copy serves every setting.
         self._state = self._batch.state
         self._reset_rows = self._state.copy()
 
