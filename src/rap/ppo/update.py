@@ -23,7 +23,7 @@ puts no member twice in one step, since K_p <= S; each member's minibatches keep
 is given the minibatch index of its step's rank among the member's steps. With R = P and no wrapping this is
 the lockstep layout (step j holds every member's minibatch j); the default R (`rows_per_step`) is about half
 of P, because members' counts differ: at P = 11 on the fast preset K_p runs from 0 to 7 and lockstep rows hold
-real samples in only about half their slots (BENCHMARKS.md, the update's packed rows).
+real samples in only about half their slots (BENCHMARKS.md, "Packed rows in the population's update").
 """
 
 from __future__ import annotations
