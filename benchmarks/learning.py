@@ -6,9 +6,10 @@ nominal robot, deterministic actions, 10 episodes. Prints one line per configura
 1M-step PPO numbers of REFERENCE 6 (CleanRL v4, 3 seeds, training-episode returns; rl-baselines3-zoo, one run).
 
     python benchmarks/learning.py --configs hopper:0 halfcheetah:0 ant:0 hopper:3 --seeds 0 1 2 3 4
-                                  [--out runs/learning] [--physics-threads 2]
+                                  [--out runs/learning] [--physics-threads 2] [--no-previous-action]
 
 `--physics-threads 1` lets two of these share a 2-core machine; the thread count changes speed, not results.
+`--no-previous-action` is the ablation of `rap train --no-previous-action` (run directories `..._noprev`).
 """
 
 from __future__ import annotations
@@ -30,13 +31,14 @@ PUBLISHED = {"hopper": "CleanRL 2383 +- 272, zoo 2410", "halfcheetah": "CleanRL 
 
 
 def run_and_evaluate(robot: str, num_adversaries: int, seed: int, steps: int, out: Path,
-                     physics_threads: int) -> float:
-    run_dir = out / f"{robot}_n{num_adversaries}_s{seed}"
+                     physics_threads: int, observe_previous_action: bool = True) -> float:
+    run_dir = out / f"{robot}_n{num_adversaries}_s{seed}{'' if observe_previous_action else '_noprev'}"
     if run_dir.exists():
         resume_run(run_dir, progress=False)
     else:
         start_run(make_config(robot, num_adversaries=num_adversaries, total_steps=steps, seed=seed,
-                              physics_threads=physics_threads), run_dir, progress=False)
+                              physics_threads=physics_threads, observe_previous_action=observe_previous_action),
+                  run_dir, progress=False)
     result = run_suite(load_run(str(run_dir)), "nominal", SuiteOptions(episodes=10, seed=1000 + seed),
                        progress=False)
     score = float(result.episodes["return"].mean())
@@ -52,6 +54,8 @@ def main() -> None:
     parser.add_argument("--total-steps", type=int, default=1_000_000)
     parser.add_argument("--out", default="runs/learning")
     parser.add_argument("--physics-threads", type=int, default=make_config("hopper").physics_threads)
+    parser.add_argument("--no-previous-action", action="store_true",
+                        help="the policies do not observe the previous perturbed action (an ablation)")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -60,9 +64,11 @@ def main() -> None:
     for item in args.configs:
         robot, n = item.split(":")
         start = time.perf_counter()
-        scores = [run_and_evaluate(robot, int(n), seed, args.total_steps, out, args.physics_threads)
+        scores = [run_and_evaluate(robot, int(n), seed, args.total_steps, out, args.physics_threads,
+                                   observe_previous_action=not args.no_previous_action)
                   for seed in args.seeds]
         label = "PPO" if n == "0" else f"RAP-{n}" if int(n) > 1 else "1 adversary"
+        label += " no-prev" if args.no_previous_action else ""
         print(f"{robot:<12} {label:<12} mean {np.mean(scores):7.0f} +- {np.std(scores):5.0f} over "
               f"{len(scores)} seeds  per seed {[round(s) for s in scores]}  "
               f"({time.perf_counter() - start:.0f} s)  published PPO@1M: {PUBLISHED.get(robot, '-')}",

@@ -17,6 +17,7 @@ import pytest
 from click.testing import CliRunner
 
 from rap.cli.main import cli
+from rap.eval.policy import OnnxPolicy
 from rap.nets import member_distribution
 from rap.train.config import PAPER_LAMBDA_LR, config_from_dict, make_config
 from rap.train.loop import Trainer
@@ -363,12 +364,28 @@ def test_resuming_a_finished_run_says_already_finished_and_touches_nothing(finis
     ["--env", "hopper"], ["--out", "elsewhere"], ["--num-adversaries", 2], ["--preset", "paper"], ["--seed", 3],
     ["--num-envs", 8], ["--rollout-len", 8], ["--physics-threads", 2], ["--checkpoint-every", 5],
     ["--domain-randomization"], ["--friction-range", "bad"], ["--no-bootstrap-truncation"],
+    ["--no-previous-action"],
 ], ids=lambda option: option[0])
 def test_resume_refuses_every_option_it_cannot_change(finished_run, option):
     before = tree_digest(finished_run)
     line = one_line_error(invoke("train", "--resume", finished_run, *option, "--quiet"))
     assert option[0] in line and "--total-steps" in line, line
     assert tree_digest(finished_run) == before
+
+
+def test_no_previous_action_trains_and_evaluates_policies_without_it(tmp_path):
+    run_dir = tmp_path / "noprev"
+    result = invoke("train", "--env", "hopper", "--num-adversaries", 2, "--total-steps", 64, "--out", run_dir,
+                    "--no-previous-action", "--quiet", *TINY_ARGS)
+    assert result.exit_code == 0, (result.output, result.exception)
+    config, policy = (json.loads((run_dir / name).read_text()) for name in ("config.json", "policy.json"))
+    assert config["observe_previous_action"] is False and policy["observe_previous_action"] is False
+    assert policy["obs_dim"] == 11 and [part[0] for part in policy["observation_layout"]] == ["qpos[1:]",
+                                                                                              "qvel (clipped to +-10)"]
+    for name in ("agent.onnx", "adversary_0.onnx", "adversary_1.onnx"):
+        assert OnnxPolicy(run_dir / name).obs_dim == 11, name
+    result = invoke("eval", run_dir, "--suite", "adversaries", "--episodes", 1, "--physics-threads", 1, "--quiet")
+    assert result.exit_code == 0, (result.output, result.exception)
 
 
 def test_total_steps_rounding_is_said_in_the_help_and_the_first_line(tmp_path):

@@ -135,6 +135,9 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
 @click.option("--checkpoint-every", type=int, default=None, help="iterations between checkpoints")
 @click.option("--no-bootstrap-truncation", is_flag=True,
               help="treat the time limit as terminal, as the released code did")
+@click.option("--no-previous-action", is_flag=True,
+              help="an ablation: the policies observe only the robot's observation, not the previous perturbed "
+                   "action the paper appends (docs/REFERENCE.md section 1, Observation)")
 @click.option("--sampling", type=click.Choice(["uniform", "worst-k"]), default="uniform", show_default=True,
               help="each episode's adversary: uniform over the population (the paper), or worst-k (mostly the K "
                    "members the agent does worst against, with a uniform floor; docs: rap/train/sampling.py)")
@@ -154,7 +157,7 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
 @click.pass_context
 def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
           dr_friction_range, num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation,
-          sampling, worst_k, adversary_kind, force_bodies, force_bound, resume_dir, quiet) -> None:
+          no_previous_action, sampling, worst_k, adversary_kind, force_bodies, force_bound, resume_dir, quiet) -> None:
     """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies."""
     from rap.train.config import make_config
     from rap.train.run import finished_env_steps, resume_run, start_run
@@ -182,6 +185,8 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
                      if value is not None}
         if no_bootstrap_truncation:
             overrides["bootstrap_truncation"] = False
+        if no_previous_action:
+            overrides["observe_previous_action"] = False
         if sampling != "uniform" or worst_k is not None:
             overrides.update(sampling=sampling, worst_k=worst_k)
         if dr_friction_range is not None:
