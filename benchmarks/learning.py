@@ -2,8 +2,10 @@
 
 Trains each configuration with `rap train`'s own code (one run directory per seed under --out, resumable:
 finished runs are skipped, killed ones resume) and evaluates each final agent.onnx with `rap.eval` on the
-nominal robot, deterministic actions, 10 episodes. Prints one line per configuration beside the published
-1M-step PPO numbers of REFERENCE 6 (CleanRL v4, 3 seeds, training-episode returns; rl-baselines3-zoo, one run).
+nominal robot, 10 episodes, with deterministic actions (the figure the targets use) and again with sampled
+actions (a ~ N(mean, std), as training acts). Prints one line per configuration beside the published
+1M-step PPO numbers of REFERENCE 6 (CleanRL v4, 3 seeds, training-episode returns; rl-baselines3-zoo, one run),
+and writes both figures to each run's `learning_eval.json`.
 
     python benchmarks/learning.py --configs hopper:0 halfcheetah:0 ant:0 hopper:3 --seeds 0 1 2 3 4
                                   [--out runs/learning] [--physics-threads 2] [--no-previous-action]
@@ -31,7 +33,8 @@ PUBLISHED = {"hopper": "CleanRL 2383 +- 272, zoo 2410", "halfcheetah": "CleanRL 
 
 
 def run_and_evaluate(robot: str, num_adversaries: int, seed: int, steps: int, out: Path,
-                     physics_threads: int, observe_previous_action: bool = True) -> float:
+                     physics_threads: int, observe_previous_action: bool = True) -> tuple[float, float]:
+    """(deterministic, sampled-action) mean nominal return of the run's final agent, 10 episodes each."""
     run_dir = out / f"{robot}_n{num_adversaries}_s{seed}{'' if observe_previous_action else '_noprev'}"
     if run_dir.exists():
         resume_run(run_dir, progress=False)
@@ -39,11 +42,13 @@ def run_and_evaluate(robot: str, num_adversaries: int, seed: int, steps: int, ou
         start_run(make_config(robot, num_adversaries=num_adversaries, total_steps=steps, seed=seed,
                               physics_threads=physics_threads, observe_previous_action=observe_previous_action),
                   run_dir, progress=False)
-    result = run_suite(load_run(str(run_dir)), "nominal", SuiteOptions(episodes=10, seed=1000 + seed),
-                       progress=False)
-    score = float(result.episodes["return"].mean())
-    atomic_write_text(run_dir / "learning_eval.json", json.dumps({"nominal_deterministic_return": score}))
-    return score
+    target = load_run(str(run_dir))
+    scores = tuple(float(run_suite(target, "nominal", SuiteOptions(episodes=10, seed=1000 + seed, stochastic=sampled),
+                                   progress=False).episodes["return"].mean())
+                   for sampled in (False, True))
+    atomic_write_text(run_dir / "learning_eval.json", json.dumps({"nominal_deterministic_return": scores[0],
+                                                                  "nominal_stochastic_return": scores[1]}))
+    return scores
 
 
 def main() -> None:
@@ -64,15 +69,18 @@ def main() -> None:
     for item in args.configs:
         robot, n = item.split(":")
         start = time.perf_counter()
-        scores = [run_and_evaluate(robot, int(n), seed, args.total_steps, out, args.physics_threads,
-                                   observe_previous_action=not args.no_previous_action)
-                  for seed in args.seeds]
+        both = [run_and_evaluate(robot, int(n), seed, args.total_steps, out, args.physics_threads,
+                                 observe_previous_action=not args.no_previous_action)
+                for seed in args.seeds]
+        scores, sampled = [b[0] for b in both], [b[1] for b in both]
         label = "PPO" if n == "0" else f"RAP-{n}" if int(n) > 1 else "1 adversary"
         label += " no-prev" if args.no_previous_action else ""
         print(f"{robot:<12} {label:<12} mean {np.mean(scores):7.0f} +- {np.std(scores):5.0f} over "
               f"{len(scores)} seeds  per seed {[round(s) for s in scores]}  "
               f"({time.perf_counter() - start:.0f} s)  published PPO@1M: {PUBLISHED.get(robot, '-')}",
               flush=True)
+        print(f"{'':<12} {'':<12} sampled actions: mean {np.mean(sampled):7.0f} +- {np.std(sampled):5.0f}  "
+              f"per seed {[round(s) for s in sampled]}", flush=True)
 
 
 if __name__ == "__main__":
