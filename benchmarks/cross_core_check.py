@@ -27,8 +27,8 @@ Run (the old core needs torch and its own source tree; about 1 min each on 2 cor
 replays the agent's last update as a plain loop (one `jax.grad` of `rap.ppo.losses.ppo_member_loss` and one
 optax step per minibatch, no packing): the compiled update must equal that loop, and where the PyTorch core
 parts from it the script names the first optimizer step that does and how close that minibatch's samples sit to
-a clipping boundary, where float32 rounding picks the branch (BENCHMARKS.md, "The JAX core against the PyTorch
-core, whole iterations").
+a clipping boundary, where float32 rounding picks the branch (BENCHMARKS.md, "The PyTorch core on more seeds,
+and the two cores compared a whole iteration at a time").
 """
 
 from __future__ import annotations
