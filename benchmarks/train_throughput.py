@@ -6,7 +6,9 @@
    (benchmarks/physics_baseline.py).
 2. The wall time of n = 11 adversaries against n = 1 for the same number of steps: the population is a tensor
    axis, so RAP-11 should cost about what RAP-1 costs (DESIGN decision 2).
-3. With `--paper`: the same ratio for the `paper` preset (100 envs x 1000 steps = 100k samples per iteration).
+3. With `--paper`: the same ratio for the `paper` preset (100 envs x 1000 steps = 100k samples per iteration),
+   each training iteration timed between two physics-only runs of the batch (`time_paper_interleaved`); the
+   median over iterations is reported.
 4. With `--force`: RAP-3 with force adversaries (`--adversary force`, Hopper's default: the torso pushed in x and
    z, rap.envs.adversaries) against RAP-3 with the paper's action adversaries, interleaved: the ratio of their
    training rates (issue 12 asks for force within 10% of action).
@@ -19,10 +21,10 @@ timed trainer first runs one warm-up iteration (compilation, first-touch allocat
     python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases] [--lockstep] [--paper] [--force]
                                          [--full-run] [--only-paper] [--only-force]
 
-Each paper repeat prints its own ratio and the hypervisor's steal during its two halves, and the command ends with
-the steal over all of it (`physics_baseline.StealMeter`): on a shared virtual machine a burst of steal slows the
-two-thread physics far more than the updates, so a ratio taken under it says more about the machine than the
-code.
+Each paper iteration prints its own ratio and the hypervisor's steal while it and its physics ran, and the
+command ends with the steal over all of it (`physics_baseline.StealMeter`): on a shared virtual machine a burst
+of steal slows the two-thread physics far more than the updates, so a ratio taken under it says more about the
+machine than the code.
 
 `--phases` also prints where an iteration's time goes for n = 1 and n = 11 (rollout, physics within it, update),
 from the timing columns `Trainer.iterate` writes into metrics.csv. `--lockstep` also times n = 11 with the
@@ -61,6 +63,42 @@ def time_training(num_adversaries: int, iterations: int, preset: str = "fast", a
     elapsed = time.perf_counter() - start
     trainer.close()
     return iterations * trainer.config.samples_per_iteration / elapsed, elapsed, rows
+
+
+PAPER_PHYSICS_STEPS = 200  # 200 steps of the 100 envs, about 1.5 s: long enough to average, short enough to repeat
+
+
+def time_paper_interleaved(iterations: int) -> list[dict]:
+    """RAP-3 `paper` iterations, each between two physics-only runs of the same batch in the same process.
+
+    Each iteration's ratio is its training rate over the mean of the physics rates just before and just after
+    it, so that the machine's drift (a third between runs minutes apart on a shared VM) falls on both sides of
+    the ratio alike. The baseline's random controls are not the policy's gait, so the iteration's own
+    `sim.step` time over its wall time (``share``: the same batch's physics, with the observation, reward and
+    resets, at the same moment) is returned beside it. Returns per iteration: ``rate``, ``physics``, ``ratio``,
+    ``share``, ``steal`` and its metrics ``row``.
+    """
+    config = make_config("hopper", num_adversaries=3, preset="paper", total_steps=10**9, seed=0)
+    trainer = Trainer(config)
+    trainer.iterate()  # warm-up: compilation, first-touch allocations
+
+    def physics_rate() -> float:
+        return time_rollout("hopper", config.num_envs, config.physics_threads, PAPER_PHYSICS_STEPS)
+
+    before, out = physics_rate(), []
+    for _ in range(iterations):
+        with StealMeter() as steal:
+            start = time.perf_counter()
+            row = trainer.iterate()
+            rate = config.samples_per_iteration / (time.perf_counter() - start)
+            after = physics_rate()
+        physics = (before + after) / 2
+        share = row["physics_seconds"] * rate / config.samples_per_iteration  # sim.step's part of the iteration
+        out.append(dict(rate=rate, physics=physics, ratio=rate / physics, share=share, steal=steal.fraction,
+                        row=row))
+        before = after
+    trainer.close()
+    return out
 
 
 def phases_of(rows: list[dict], samples_per_iteration: int) -> dict[str, float]:
@@ -135,21 +173,22 @@ def measure(args: argparse.Namespace) -> None:
                 print(f"phases, n={n}: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
     if args.paper or args.only_paper:
         paper = make_config("hopper", num_adversaries=3, preset="paper")
-        paper_rates, paper_physics, paper_rows = [], [], []
+        ratios, shares, rates, physics_rates, paper_rows = [], [], [], [], []
         for repeat in range(args.repeats):
-            with StealMeter() as train_steal:
-                rate, _, p_rows = time_training(3, max(1, args.iterations // 2), preset="paper")
-            with StealMeter() as physics_steal:
-                physics = time_rollout("hopper", paper.num_envs, paper.physics_threads, 100)
-            paper_rates.append(rate)
-            paper_rows.extend(p_rows)
-            paper_physics.append(physics)
-            # each repeat's own ratio, with the steal its two halves met: a burst in one half skews its ratio
-            print(f"  paper repeat {repeat}: training {rate:,.0f} ({steal_text(train_steal.fraction)}), physics "
-                  f"only {physics:,.0f} ({steal_text(physics_steal.fraction)}), ratio {rate / physics:.2f}")
-        rate, physics = np.median(paper_rates), np.median(paper_physics)
-        print(f"paper RAP-3 training ({paper.num_envs} envs x {paper.rollout_len} steps): {rate:,.0f} env steps/s; "
-              f"physics only: {physics:,.0f}; ratio {rate / physics:.2f}")
+            for item in time_paper_interleaved(max(1, args.iterations // 2)):
+                ratios.append(item["ratio"])
+                shares.append(item["share"])
+                rates.append(item["rate"])
+                physics_rates.append(item["physics"])
+                paper_rows.append(item["row"])
+                # each iteration's own ratio, with the steal it met: a burst skews the ratio it falls in
+                print(f"  paper repeat {repeat}: training {item['rate']:,.0f}, physics only {item['physics']:,.0f} "
+                      f"(before and after), ratio {item['ratio']:.2f}; sim.step's share of the iteration "
+                      f"{item['share']:.2f} ({steal_text(item['steal'])})")
+        print(f"paper RAP-3 training ({paper.num_envs} envs x {paper.rollout_len} steps): {np.median(rates):,.0f} "
+              f"env steps/s; physics only: {np.median(physics_rates):,.0f}; ratio, median of {len(ratios)} "
+              f"iterations: {np.median(ratios):.2f} (quartiles {np.quantile(ratios, 0.25):.2f}-"
+              f"{np.quantile(ratios, 0.75):.2f}); sim.step's share, median {np.median(shares):.2f}")
         phases = phases_of(paper_rows, paper.samples_per_iteration)
         print("phases, paper n=3: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
     if args.full_run:
