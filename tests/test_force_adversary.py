@@ -155,6 +155,18 @@ def test_unpack_steps_reads_learners_of_different_action_sizes():
         unpack_steps(np.asarray(pack_steps(steps)), 5, (3, 3))
 
 
+def test_unpack_steps_of_a_stacked_rollout_equals_unpacking_each_step():
+    # the rollout keeps every call's packed outputs [T + 1, E, K] and unpacks them once (rap.train.loop)
+    rng = np.random.default_rng(1)
+    stacked = rng.normal(size=(6, 4, (5 + 3 * 3 + 3) + (5 + 3 * 2 + 3))).astype(np.float32)
+    whole = unpack_steps(stacked, 5, (3, 2))
+    for t in range(stacked.shape[0]):
+        for learner, step in enumerate(unpack_steps(stacked[t], 5, (3, 2))):
+            for name, field in zip(step._fields, step):
+                assert np.array_equal(getattr(whole[learner], name)[t], field), (t, learner, name)
+    assert whole[0].log_probs.shape == (6, 4) and whole[1].mean.shape == (6, 4, 2)
+
+
 def test_config_refusals_are_one_line_user_errors():
     with pytest.raises(UserError, match="give --num-adversaries >= 1"):
         make_config("hopper", num_adversaries=0, adversary_kind="force")

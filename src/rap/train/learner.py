@@ -75,17 +75,20 @@ SCALAR_FIELDS = (2, 3, 6)  # the ActStep fields of shape [E]: log_probs, values,
 
 def unpack_steps(packed: np.ndarray, obs_dim: int, action_dims: tuple[int, ...]) -> list[ActStep]:
     """Inverse of `pack_steps` for the steps of learners with action sizes ``action_dims`` (one per learner: a
-    force adversary's differs from the agent's) and observation size ``obs_dim`` (views into ``packed``)."""
+    force adversary's differs from the agent's) and observation size ``obs_dim`` (views into ``packed``).
+
+    ``packed`` is ``[E, K]`` (one step) or ``[..., E, K]`` (steps stacked in front, as a rollout keeps them);
+    every field keeps the leading axes."""
     expected = sum(obs_dim + 3 * action_dim + 3 for action_dim in action_dims)
-    if expected != packed.shape[1]:
-        raise ValueError(f"packed steps have {packed.shape[1]} columns, the sizes give {expected}")
+    if expected != packed.shape[-1]:
+        raise ValueError(f"packed steps have {packed.shape[-1]} columns, the sizes give {expected}")
     steps, start = [], 0
     for action_dim in action_dims:
         widths = [obs_dim, action_dim, 1, 1, action_dim, action_dim, 1]
         bounds = start + np.cumsum([0] + widths)
-        fields = [packed[:, lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
+        fields = [packed[..., lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
         # log_probs, values and final_values are [E]; the others keep their column axis (an action of size 1 too)
-        steps.append(ActStep(*(f[:, 0] if k in SCALAR_FIELDS else f for k, f in enumerate(fields))))
+        steps.append(ActStep(*(f[..., 0] if k in SCALAR_FIELDS else f for k, f in enumerate(fields))))
         start = bounds[-1]
     return steps
 

@@ -56,16 +56,14 @@ class Rollout:
     member_index: np.ndarray  # [T, E] int32
 
     @classmethod
-    def empty(cls, steps: int, num_envs: int, obs_dim: int, action_dim: int) -> Rollout:
-        def z(*shape, dtype=np.float32):
-            return np.zeros((steps, num_envs, *shape), dtype=dtype)
-        return cls(z(obs_dim), z(obs_dim, dtype=np.float64), z(action_dim), z(), z(), z(), z(action_dim),
-                   z(action_dim), z(dtype=np.int32))
-
-    def store(self, t: int, step: ActStep, raw_obs: np.ndarray, members: np.ndarray) -> None:
-        self.obs[t], self.raw_obs[t], self.actions[t] = step.obs, raw_obs, step.actions
-        self.log_probs[t], self.values[t] = step.log_probs, step.values
-        self.mean[t], self.log_std[t], self.member_index[t] = step.mean, step.log_std, members
+    def from_steps(cls, step: ActStep, raw_obs: np.ndarray, members: np.ndarray, ended: np.ndarray) -> Rollout:
+        """A rollout from its learner's `ActStep` fields stacked over the T + 1 calls ``[T + 1, E, ...]``, the raw
+        observations ``[T, E, D]``, the members that acted ``[T, E]`` and the episodes that ended at each step
+        ``[T, E]`` bool. Call t + 1 gives the value after step t: of the next observation where the episode goes
+        on, of the episode's final observation where it ended (the truncation bootstrap)."""
+        return cls(obs=step.obs[:-1], raw_obs=raw_obs, actions=step.actions[:-1], log_probs=step.log_probs[:-1],
+                   values=step.values[:-1], next_values=np.where(ended, step.final_values[1:], step.values[1:]),
+                   mean=step.mean[:-1], log_std=step.log_std[:-1], member_index=members)
 
     def batch(self, advantages, returns) -> PPOBatch:
         """Flatten ``[T, E]`` into N = T * E samples, the layout `rap.ppo.ppo_update` takes."""
@@ -203,51 +201,53 @@ class Trainer:
         specs = tuple(learner.spec for _, learner in learning)
         inputs = [learner.act_inputs() for _, learner in learning]
         action_dims = tuple(learner.spec.act_dim for _, learner in learning)
-        rollouts = {name: Rollout.empty(steps, num_envs, self.obs_dim, dim)
-                    for (name, _), dim in zip(learning, action_dims)}
         rewards = np.zeros((steps, num_envs))
         terminated = np.zeros((steps, num_envs), dtype=bool)
         truncated = np.zeros((steps, num_envs), dtype=bool)
+        ended_at = np.zeros((steps, num_envs), dtype=bool)  # episodes that ended at step t
+        raw_obs = np.zeros((steps, num_envs, self.obs_dim))
+        adversary_of_step = np.zeros((steps, num_envs), dtype=np.int32)
         agent_members = np.zeros(num_envs, dtype=np.int32)
         physics_seconds = 0.0
+        # every call's packed outputs, kept whole and unpacked once after the rollout: a per-step unpacking
+        # into seven arrays per learner cost more than the copy (BENCHMARKS.md, "The paper preset's remaining
+        # overheads")
+        width = sum(self.obs_dim + 3 * dim + 3 for dim in action_dims)
+        packed_steps = np.zeros((steps + 1, num_envs, width), dtype=np.float32)
+        columns, start = {}, 0
+        for (name, _), dim in zip(learning, action_dims):  # each learner's action columns, as pack_steps lays them
+            columns[name] = slice(start + self.obs_dim, start + self.obs_dim + dim)
+            start += self.obs_dim + 3 * dim + 3
 
-        def act(final_obs: np.ndarray, final_adversaries: np.ndarray, ended: np.ndarray) -> list[ActStep]:
+        def act(t: int, final_obs: np.ndarray, final_adversaries: np.ndarray, ended: np.ndarray) -> None:
             """Every learning learner acts on `self.obs` and values the final observations of the episodes that
-            `ended` at the previous step, under the members that ran them."""
+            `ended` at the previous step, under the members that ran them; the outputs go to row t."""
             members = {"agent": (agent_members, agent_members), "adversaries": (self.adversary_of_env,
                                                                                 final_adversaries)}
             self.key, packed = rollout_step(specs, tuple((*inputs[i], *members[name]) for i, (name, _) in
                                                          enumerate(learning)),
                                             self.obs.astype(np.float32), final_obs, np.bool_(ended.any()), self.key)
-            return unpack_steps(np.asarray(packed), self.obs_dim, action_dims)
+            packed_steps[t] = packed
 
-        # step t's call also gives the values after step t - 1: of the next observation where the episode goes on,
-        # of the episode's final observation where it ended (the truncation bootstrap); a last call after the
-        # rollout gives the values after its last step
         final_obs, final_adversaries = self.obs.astype(np.float32), self.adversary_of_env.copy()
         ended = np.zeros(num_envs, dtype=bool)
         for t in range(steps + 1):
-            acted = act(final_obs, final_adversaries, ended) if learning else []
-            for (name, _), step in zip(learning, acted):
-                if t > 0:
-                    rollouts[name].next_values[t - 1] = np.where(ended, step.final_values, step.values)
-                if t < steps:
-                    members = agent_members if name == "agent" else self.adversary_of_env
-                    rollouts[name].store(t, step, self.obs, members)
+            if learning:
+                act(t, final_obs, final_adversaries, ended)
             if t == steps:
-                break
-            by_name = dict(zip((name for name, _ in learning), acted))
+                break  # the last call only gives the values after the last step
+            raw_obs[t], adversary_of_step[t] = self.obs, self.adversary_of_env
             if self.frozen_agent is None:
-                agent_action = np.asarray(by_name["agent"].actions, dtype=np.float64)
+                agent_action = packed_steps[t, :, columns["agent"]].astype(np.float64)
             else:
                 agent_action = np.asarray(self.frozen_agent(self.obs), dtype=np.float64)
-            adversary_action = (np.asarray(by_name["adversaries"].actions, dtype=np.float64)
+            adversary_action = (packed_steps[t, :, columns["adversaries"]].astype(np.float64)
                                 if self.adversaries is not None else None)
             tick = time.perf_counter()
             result = self.sim.step(agent_action, adversary_action)
             physics_seconds += time.perf_counter() - tick
             rewards[t], terminated[t], truncated[t] = result.reward, result.terminated, result.truncated
-            ended = result.done
+            ended = ended_at[t] = result.done
             final_obs, final_adversaries = result.final_obs.astype(np.float32), self.adversary_of_env.copy()
             if ended.any():
                 finished = np.flatnonzero(ended)
@@ -257,6 +257,9 @@ class Trainer:
                 self.sampler.observe(self.adversary_of_env[finished], result.episode_return[finished])
                 self.adversary_of_env[finished] = self._draw_adversaries(len(finished))
             self.obs = result.obs
+        members_of = {"agent": np.zeros((steps, num_envs), dtype=np.int32), "adversaries": adversary_of_step}
+        rollouts = {name: Rollout.from_steps(step, raw_obs, members_of[name], ended_at)
+                    for (name, _), step in zip(learning, unpack_steps(packed_steps, self.obs_dim, action_dims))}
         return (rollouts.get("agent"), rollouts.get("adversaries"), rewards, terminated, truncated,
                 {"physics_seconds": physics_seconds})
 
