@@ -136,13 +136,19 @@ def record(out_path: str, iterations: int) -> None:
 
 
 # --------------------------------------------------------------------------------------------- the new core
-def member_rows_of(params, num_members: int) -> np.ndarray:
-    """Every weight of each member as one row ``[P, S]``, in the PyTorch core's parameter order (log-std, the
-    policy's weights then biases, the value's weights then biases)."""
+def flat_weights(params) -> np.ndarray:
+    """One member's weights as one row ``[S]``, in the PyTorch core's parameter order (log-std, the policy's
+    weights then biases, the value's weights then biases)."""
     policy, value = params["policy"], params["value"]
     leaves = [policy["log_std"], *policy["net"]["weights"], *policy["net"]["biases"], *value["net"]["weights"],
               *value["net"]["biases"]]
-    return np.stack([np.concatenate([np.asarray(leaf[p]).ravel() for leaf in leaves]) for p in range(num_members)])
+    return np.concatenate([np.asarray(leaf).ravel() for leaf in leaves])
+
+
+def member_rows_of(params, num_members: int) -> np.ndarray:
+    """Every member's `flat_weights` of stacked ``[P, ...]`` params: ``[P, S]``."""
+    import jax
+    return np.stack([flat_weights(jax.tree_util.tree_map(lambda x: x[p], params)) for p in range(num_members)])
 
 
 def compare(record_path: str) -> None:
@@ -234,14 +240,14 @@ def replay_agent_update(ref, call: dict, agent) -> None:
     from rap.nets.distributions import gaussian_log_prob
     from rap.nets.policies import member_distribution, member_value
     from rap.ppo.losses import ppo_member_loss
-    from rap.ppo.update import make_optimizer
+    from rap.ppo.update import _standardized_advantages, make_optimizer
 
     hp, spec, iteration = agent.hyperparams, agent.spec, call["iteration"]
     batch = jax.tree_util.tree_map(np.asarray, call["batch"])
-    advantages = batch.advantages
-    if hp.normalize_advantages:  # per member over the whole batch; the agent is one member
-        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-    batch = batch._replace(advantages=advantages)
+    if hp.normalize_advantages:  # the update's own standardisation (over the whole batch; one member)
+        count = len(batch.advantages)
+        batch = batch._replace(advantages=np.asarray(_standardized_advantages(
+            jnp.asarray(batch.advantages), jnp.zeros(count, jnp.int32), jnp.array([count]))))
     orders = np.stack([ref[f"orders/{iteration}/0/{e}"] for e in range(hp.epochs)])
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x[0]), call["state"].params)
     opt_state = jax.tree_util.tree_map(lambda x: jnp.asarray(x[0]), call["state"].opt_state)
@@ -265,9 +271,7 @@ def replay_agent_update(ref, call: dict, agent) -> None:
             minibatch = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows]), batch)
             minibatches.append((params, minibatch))
             params, opt_state = step(params, opt_state, minibatch)
-            wrapped = {"policy": jax.tree_util.tree_map(lambda x: x[None], params["policy"]),
-                       "value": jax.tree_util.tree_map(lambda x: x[None], params["value"])}
-            trace.append(member_rows_of(wrapped, 1)[0])
+            trace.append(flat_weights(params))
     compiled = member_rows_of(jax.tree_util.tree_map(np.asarray, agent.state.params), 1)[0]
     print(f"\nthe agent's update of iteration {iteration} as a plain loop ({len(trace)} optimizer steps): "
           f"compiled update - plain loop, max {np.abs(compiled - trace[-1]).max():.3g}")

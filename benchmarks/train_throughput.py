@@ -90,12 +90,11 @@ def time_paper_interleaved(iterations: int) -> list[dict]:
         with StealMeter() as steal:
             start = time.perf_counter()
             row = trainer.iterate()
-            rate = config.samples_per_iteration / (time.perf_counter() - start)
+            seconds = time.perf_counter() - start
             after = physics_rate()
-        physics = (before + after) / 2
-        share = row["physics_seconds"] * rate / config.samples_per_iteration  # sim.step's part of the iteration
-        out.append(dict(rate=rate, physics=physics, ratio=rate / physics, share=share, steal=steal.fraction,
-                        row=row))
+        physics, rate = (before + after) / 2, config.samples_per_iteration / seconds
+        out.append(dict(rate=rate, physics=physics, ratio=rate / physics, share=row["physics_seconds"] / seconds,
+                        steal=steal.fraction, row=row))
         before = after
     trainer.close()
     return out

@@ -19,7 +19,7 @@ from rap.nets.export import export_member_onnx
 from rap.ppo import PPOBatch, PPOState, init_ppo_state, ppo_update
 from rap.train.config import PPOConfig
 
-__all__ = ["ActStep", "Learner", "act_members", "pack_steps", "unpack_steps"]
+__all__ = ["ActStep", "Learner", "act_members", "pack_steps", "packed_width", "unpack_steps"]
 
 
 class ActStep(NamedTuple):
@@ -73,13 +73,19 @@ def pack_steps(steps: tuple[ActStep, ...]):
 SCALAR_FIELDS = (2, 3, 6)  # the ActStep fields of shape [E]: log_probs, values, final_values
 
 
+def packed_width(obs_dim: int, action_dims: tuple[int, ...]) -> int:
+    """K, the columns of `pack_steps`' output for learners with action sizes ``action_dims``: per learner obs,
+    actions, log-prob, value, mean, log-std and final value."""
+    return sum(obs_dim + 3 * action_dim + 3 for action_dim in action_dims)
+
+
 def unpack_steps(packed: np.ndarray, obs_dim: int, action_dims: tuple[int, ...]) -> list[ActStep]:
     """Inverse of `pack_steps` for the steps of learners with action sizes ``action_dims`` (one per learner: a
     force adversary's differs from the agent's) and observation size ``obs_dim`` (views into ``packed``).
 
     ``packed`` is ``[E, K]`` (one step) or ``[..., E, K]`` (steps stacked in front, as a rollout keeps them);
     every field keeps the leading axes."""
-    expected = sum(obs_dim + 3 * action_dim + 3 for action_dim in action_dims)
+    expected = packed_width(obs_dim, action_dims)
     if expected != packed.shape[-1]:
         raise ValueError(f"packed steps have {packed.shape[-1]} columns, the sizes give {expected}")
     steps, start = [], 0

@@ -34,7 +34,7 @@ from rap.nets import PolicySpec
 from rap.ppo import PPOBatch, compute_gae
 from rap.sim.generic import make_batch
 from rap.train.config import TrainConfig
-from rap.train.learner import ActStep, Learner, act_members, pack_steps, unpack_steps
+from rap.train.learner import ActStep, Learner, act_members, pack_steps, packed_width, unpack_steps
 from rap.train.sampling import AdversarySampler
 from rap.util.errors import UserError
 
@@ -209,15 +209,12 @@ class Trainer:
         adversary_of_step = np.zeros((steps, num_envs), dtype=np.int32)
         agent_members = np.zeros(num_envs, dtype=np.int32)
         physics_seconds = 0.0
-        # every call's packed outputs, kept whole and unpacked once after the rollout: a per-step unpacking
-        # into seven arrays per learner cost more than the copy (BENCHMARKS.md, "The paper preset's remaining
-        # overheads")
-        width = sum(self.obs_dim + 3 * dim + 3 for dim in action_dims)
-        packed_steps = np.zeros((steps + 1, num_envs, width), dtype=np.float32)
-        columns, start = {}, 0
-        for (name, _), dim in zip(learning, action_dims):  # each learner's action columns, as pack_steps lays them
-            columns[name] = slice(start + self.obs_dim, start + self.obs_dim + dim)
-            start += self.obs_dim + 3 * dim + 3
+        # every call's packed outputs, kept whole, and each learner's fields as views of them ([T + 1, E, ...]),
+        # filled row by row: unpacking seven arrays per learner at every step cost more than the one copy
+        # (BENCHMARKS.md, "The paper preset's remaining overheads")
+        packed_steps = np.zeros((steps + 1, num_envs, packed_width(self.obs_dim, action_dims)), dtype=np.float32)
+        stacked = {name: step for (name, _), step in
+                   zip(learning, unpack_steps(packed_steps, self.obs_dim, action_dims))}
 
         def act(t: int, final_obs: np.ndarray, final_adversaries: np.ndarray, ended: np.ndarray) -> None:
             """Every learning learner acts on `self.obs` and values the final observations of the episodes that
@@ -238,10 +235,10 @@ class Trainer:
                 break  # the last call only gives the values after the last step
             raw_obs[t], adversary_of_step[t] = self.obs, self.adversary_of_env
             if self.frozen_agent is None:
-                agent_action = packed_steps[t, :, columns["agent"]].astype(np.float64)
+                agent_action = stacked["agent"].actions[t].astype(np.float64)
             else:
                 agent_action = np.asarray(self.frozen_agent(self.obs), dtype=np.float64)
-            adversary_action = (packed_steps[t, :, columns["adversaries"]].astype(np.float64)
+            adversary_action = (stacked["adversaries"].actions[t].astype(np.float64)
                                 if self.adversaries is not None else None)
             tick = time.perf_counter()
             result = self.sim.step(agent_action, adversary_action)
@@ -259,7 +256,7 @@ class Trainer:
             self.obs = result.obs
         members_of = {"agent": np.zeros((steps, num_envs), dtype=np.int32), "adversaries": adversary_of_step}
         rollouts = {name: Rollout.from_steps(step, raw_obs, members_of[name], ended_at)
-                    for (name, _), step in zip(learning, unpack_steps(packed_steps, self.obs_dim, action_dims))}
+                    for name, step in stacked.items()}
         return (rollouts.get("agent"), rollouts.get("adversaries"), rewards, terminated, truncated,
                 {"physics_seconds": physics_seconds})
 
