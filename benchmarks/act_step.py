@@ -1,5 +1,6 @@
 """Cost of one compiled rollout step (`rap.train.loop.rollout_step`): the agent and an adversary population act
-on a batch of envs in one call, packed outputs fetched to the host.
+on a batch of envs in one call, packed outputs fetched to the host. The step runs the policies only (the values
+are taken after the rollout, `rap.train.learner.Learner.values`) on host-drawn noise.
 
 Compares, in one process each (the dispatch mode is a process-wide JAX setting, so each mode runs in its own
 subprocess of this script):
@@ -43,37 +44,34 @@ def measure(async_dispatch: bool, num_envs: int, steps: int, repeats: int) -> di
         return (jax.tree_util.tree_map(jnp.asarray, params), jnp.zeros((members, 14)), jnp.ones((members, 14)))
 
     @jax.jit
-    def gathered_step(params, obs, members, key):
+    def gathered_step(params, obs, members, noise):
         """The alternative: each env's member weights gathered, then one batched product per env."""
         policy = jax.tree_util.tree_map(lambda x: x[members], params["policy"])
-        value = jax.tree_util.tree_map(lambda x: x[members], params["value"])
         mean = jax.vmap(lambda p, x: mlp_forward(p["net"], x))(policy, obs)
-        values = jax.vmap(lambda p, x: mlp_forward(p["net"], x)[0])(value, obs)
-        actions = mean + jnp.exp(policy["log_std"]) * jax.random.normal(key, mean.shape)
-        return jnp.concatenate([actions, values[:, None]], 1)
+        actions = mean + jnp.exp(policy["log_std"]) * noise
+        return jnp.concatenate([actions, mean], 1)
 
     out = {}
     obs = rng.normal(size=(num_envs, 14)).astype(np.float32)
-    key = jax.random.PRNGKey(0)
+    noise = rng.standard_normal((num_envs, 3), dtype=np.float32)  # drawn on the host, as rap does
     for members in (1, 3, 11):
         adversaries = learner(members)
         assignment = rng.integers(members, size=num_envs).astype(np.int32)
-        args = (((*adversaries, assignment, assignment),), obs, obs, np.bool_(False))
+        args = (((*adversaries, assignment),), obs)
 
-        def compiled_step(key):
-            key, packed = rollout_step((spec,), *args, key)
-            return key, np.asarray(packed)
+        def compiled_step(noise):
+            return np.asarray(rollout_step((spec,), *args, noise))
 
-        def gather_step(key):
-            return key, np.asarray(gathered_step(adversaries[0], obs, assignment, key))
+        def gather_step(noise):
+            return np.asarray(gathered_step(adversaries[0], obs, assignment, noise))
 
         for name, step in (("all members", compiled_step), ("gathered", gather_step)):
-            step(key)
+            step(noise)
             blocks = []
             for _ in range(repeats):
                 start = time.perf_counter()
                 for _ in range(steps):
-                    step(key)
+                    step(noise)
                 blocks.append(1e6 * (time.perf_counter() - start) / steps)
             out[f"P={members} {name}"] = float(np.median(blocks))
     return out

@@ -9,8 +9,7 @@ orders, and every iteration's batches, weights, Adam moments and filters are com
 The only randomness of an iteration is replaced, in both cores, by one shared stream:
 
 - action noise: one numpy stream (seed 123) drawn in call order, the agent's ``[E, A]`` then the adversaries'
-  at every step. The JAX loop asks for actions T + 1 times a rollout (the last call gives the bootstrap values
-  and its actions are discarded), so the record consumes two more draws after each rollout to stay in step;
+  at every step (the JAX loop's `Trainer.action_noise`, replaced; both loops act T times a rollout);
 - minibatch orders: recorded from the PyTorch core (each member's rows permuted by
   ``numpy.random.default_rng([learner, iteration, epoch, member])``) and handed to the JAX update.
 
@@ -114,15 +113,6 @@ def record(out_path: str, iterations: int) -> None:
             return update(batch)
 
         learner.update = recorded_update
-    collect = trainer.collect
-
-    def collect_in_step():
-        result = collect()
-        shape = (trainer.config.num_envs, trainer.action_dim)
-        noise.standard_normal(shape), noise.standard_normal(shape)  # the JAX loop's discarded act at t = T
-        return result
-
-    trainer.collect = collect_in_step
     for iteration in range(iterations):
         trainer.iterate()
         weights(f"after/{iteration}")
@@ -154,7 +144,6 @@ def member_rows_of(params, num_members: int) -> np.ndarray:
 def compare(record_path: str) -> None:
     import jax
     import jax.numpy as jnp
-    from jax.experimental import io_callback
 
     import rap.ppo.update as new_update
 
@@ -173,12 +162,12 @@ def compare(record_path: str) -> None:
 
     noise = np.random.default_rng(NOISE_SEED)
 
-    def shared_normal(key, shape=(), dtype=jnp.float32):
-        # ordered: the agent's draw, then the adversaries', as the rollout step calls them
-        return io_callback(lambda: noise.standard_normal(shape).astype(np.float32),
-                           jax.ShapeDtypeStruct(shape, jnp.float32), ordered=True)
+    def shared_noise(num_envs, action_dims):
+        # the agent's draw, then the adversaries', each in float64 as the PyTorch core's recorded stream drew them
+        return np.concatenate([noise.standard_normal((num_envs, dim)) for dim in action_dims],
+                              axis=1).astype(np.float32)
 
-    jax.random.normal = shared_normal
+    trainer.action_noise = shared_noise
 
     def recorded_orders(key, member_index, *, num_members, epochs):
         learner = 0 if num_members == 1 else 1

@@ -144,7 +144,7 @@ def test_unpack_steps_reads_learners_of_different_action_sizes():
 
     def step(action_dim):
         return ActStep(*(rng.normal(size=shape).astype(np.float32) for shape in
-                         [(4, 5), (4, action_dim), (4,), (4,), (4, action_dim), (4, action_dim), (4,)]))
+                         [(4, 5), (4, action_dim), (4,), (4, action_dim), (4, action_dim)]))
 
     steps = (step(3), step(2))
     unpacked = unpack_steps(np.asarray(pack_steps(steps)), 5, (3, 2))
@@ -156,9 +156,9 @@ def test_unpack_steps_reads_learners_of_different_action_sizes():
 
 
 def test_unpack_steps_of_a_stacked_rollout_equals_unpacking_each_step():
-    # the rollout keeps every call's packed outputs [T + 1, E, K] and unpacks them once (rap.train.loop)
+    # the rollout keeps every call's packed outputs [T, E, K] and unpacks them once (rap.train.loop)
     rng = np.random.default_rng(1)
-    stacked = rng.normal(size=(6, 4, (5 + 3 * 3 + 3) + (5 + 3 * 2 + 3))).astype(np.float32)
+    stacked = rng.normal(size=(6, 4, (5 + 3 * 3 + 1) + (5 + 3 * 2 + 1))).astype(np.float32)
     whole = unpack_steps(stacked, 5, (3, 2))
     for t in range(stacked.shape[0]):
         for learner, step in enumerate(unpack_steps(stacked[t], 5, (3, 2))):

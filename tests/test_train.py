@@ -21,7 +21,7 @@ from rap.eval.policy import OnnxPolicy
 from rap.nets import member_distribution
 from rap.train.config import PAPER_LAMBDA_LR, config_from_dict, make_config
 from rap.train.loop import Trainer
-from rap.train.run import load_checkpoint, read_metrics, restore, start_run
+from rap.train.run import load_checkpoint, read_metrics, restore, save_checkpoint, start_run
 from rap.util.errors import UserError
 from process_helpers import wait_until_stopped
 
@@ -323,6 +323,64 @@ def test_a_run_killed_before_its_first_checkpoint_restarts_from_zero(finished_ru
     assert [row["iteration"] for row in rows] == [1, 2, 3]
     for row, want in zip(rows, expected):
         assert all(row[k] == want[k] or (np.isnan(row[k]) and np.isnan(want[k])) for k in row if k not in TIMING)
+
+
+def learned_fields(row: dict) -> dict:
+    return {k: v for k, v in row.items() if k not in TIMING}
+
+
+def same_rows(a: list[dict], b: list[dict]) -> bool:
+    return len(a) == len(b) and all(
+        learned_fields(x).keys() == learned_fields(y).keys()
+        and all(x[k] == y[k] or (np.isnan(x[k]) and np.isnan(y[k])) for k in learned_fields(x))
+        for x, y in zip(a, b))
+
+
+def test_a_checkpoint_carries_the_action_noise_and_a_resume_repeats_itself(tmp_path):
+    """The rollout's noise generator is saved with the checkpoint and restored from it; a resume (new episodes,
+    seeded by the run's seed and iteration) gives the same iterations every time, and other ones when the noise
+    starts over, so the saved state is what the resumed rollouts draw from."""
+    config = tiny_config(total_steps=4 * 16 * 4)
+    first = Trainer(config)
+    rows_before = [first.iterate() for _ in range(2)]
+    save_checkpoint(first, tmp_path, rows_before)
+    saved_noise = first.noise_rng.bit_generator.state
+    first.close()
+    assert load_checkpoint(tmp_path)["meta"]["action_noise_rng"] == saved_noise
+
+    def resume(fresh_noise: bool = False) -> list[dict]:
+        trainer = Trainer(config)
+        restore(trainer, load_checkpoint(tmp_path))
+        if fresh_noise:
+            trainer.noise_rng = np.random.default_rng(config.seed + 3000)
+        rows = [trainer.iterate() for _ in range(2)]
+        trainer.close()
+        return rows
+
+    resumed = resume()
+    assert [row["iteration"] for row in resumed] == [3, 4]
+    assert same_rows(resumed, resume())
+    assert not same_rows(resumed, resume(fresh_noise=True))
+
+
+def test_a_checkpoint_from_before_host_noise_resumes_deterministically(tmp_path):
+    """Checkpoints written before the action noise was drawn on the host hold a JAX key (`rollout_key`) and no
+    generator state; they resume on a generator seeded by the key, the same way every time."""
+    config = tiny_config()
+    trainer = Trainer(config)
+    rows = [trainer.iterate()]
+    save_checkpoint(trainer, tmp_path, rows)
+    trainer.close()
+    state = load_checkpoint(tmp_path)
+    del state["meta"]["action_noise_rng"]
+    state["rollout_key"] = np.array([0, 3000], dtype=np.uint32)  # jax.random.PRNGKey(3000)
+    resumed = []
+    for _ in range(2):
+        old = Trainer(config)
+        restore(old, state)
+        resumed.append([old.iterate()])
+        old.close()
+    assert same_rows(*resumed)
 
 
 def test_resume_with_more_total_steps_extends_a_finished_run(finished_run, tmp_path):

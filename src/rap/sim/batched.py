@@ -157,6 +157,8 @@ class RobotBatch:
         self._episode_length = np.zeros(self.num_envs, dtype=np.int64)
         # False before the first reset, and (autoreset=False) from an episode's end until the next reset
         self._episode_running = np.zeros(self.num_envs, dtype=bool)
+        self._all_envs = np.ones(self.num_envs, dtype=bool)
+        self._all_envs.flags.writeable = False
 
     def _resolve_force_bodies(self, model: mujoco.MjModel, names: Sequence[str]) -> tuple[tuple[str, ...], np.ndarray]:
         """The names of `force_bodies` as a tuple and their body ids `[K]`; UserError on an unknown or repeated
@@ -313,6 +315,8 @@ class RobotBatch:
     def _active_mask(self, active: np.ndarray | None) -> np.ndarray:
         """`[N]` bool: the envs this step advances (all when `active` is None)."""
         if active is None:
+            if self._episode_running.all():  # the training loop's case: one check, the shared all-True mask
+                return self._all_envs
             mask = np.ones(self.num_envs, dtype=bool)
         else:
             mask = np.asarray(active)
@@ -383,10 +387,11 @@ class RobotBatch:
         self._forward_position = forward_position
         # the control cost is on the perturbed, unclipped sum (REFERENCE 1)
         reward = robot.forward_reward_weight * forward_velocity - robot.ctrl_cost_weight * np.sum(action**2, axis=1)
+        every = active is None  # all envs stepped: no row to mask (the rollout's case, at every step)
         if robot.health is not None:
             healthy = self._healthy()
             reward = reward + robot.healthy_reward * healthy
-            terminated = ~healthy & stepped
+            terminated = ~healthy if every else ~healthy & stepped
         else:
             terminated = np.zeros(self.num_envs, dtype=bool)
         if robot.uses_contact_forces:
@@ -396,8 +401,9 @@ class RobotBatch:
             if robot.contact_cost_range != (-np.inf, np.inf):  # Humanoid-v5 clips the whole cost
                 contact_cost = np.clip(contact_cost, *robot.contact_cost_range)
             reward = reward - contact_cost
-        reward = np.where(stepped, reward, 0.0)
-        return finish_step(self, action, reward, terminated, stepped)
+        if not every:
+            reward = np.where(stepped, reward, 0.0)
+        return finish_step(self, action, reward, terminated, None if every else stepped)
 
     def close(self) -> None:
         self.physics.close()
@@ -408,11 +414,19 @@ def finish_step(batch, action: np.ndarray, reward: np.ndarray, terminated: np.nd
     """The end of a step that every batch shares (this one and `rap.sim.generic.GenericBatch`): remember the
     perturbed `action` `[N, A]` for the observation, add `reward` `[N]` to the episode totals, truncate at the
     time limit, and reset the envs whose episode ended (`terminated` `[N]`) or leave them out (autoreset=False),
-    keeping their final observation. `stepped` `[N]` are the envs this step advanced."""
-    batch._prev_action = np.where(stepped[:, None], action, batch._prev_action)
-    batch._episode_return += reward
-    batch._episode_length += stepped
-    truncated = (batch._episode_length >= batch.max_episode_steps) & stepped
+    keeping their final observation. `stepped` `[N]` are the envs this step advanced, None for all of them (the
+    rollout's case, which skips the masking: a step costs some 40 small numpy calls, each several times slower
+    after the physics than warm, BENCHMARKS.md "The paper preset's remaining overheads")."""
+    if stepped is None:
+        batch._prev_action = action
+        batch._episode_return += reward
+        batch._episode_length += 1
+        truncated = batch._episode_length >= batch.max_episode_steps
+    else:
+        batch._prev_action = np.where(stepped[:, None], action, batch._prev_action)
+        batch._episode_return += reward
+        batch._episode_length += stepped
+        truncated = (batch._episode_length >= batch.max_episode_steps) & stepped
     obs = batch.observe()
     done = terminated | truncated
     episode_return = np.where(done, batch._episode_return, 0.0)

@@ -7,6 +7,7 @@ trains all members, each on its own samples (`rap.ppo.ppo_update`).
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -14,12 +15,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from rap.nets import (PolicySpec, RunningMeanStd, gaussian_log_prob, init_population_policy, init_population_value,
-                      population_distribution, population_values)
+                      member_value, population_distribution)
 from rap.nets.export import export_member_onnx
 from rap.ppo import PPOBatch, PPOState, init_ppo_state, ppo_update
 from rap.train.config import PPOConfig
 
-__all__ = ["ActStep", "Learner", "act_members", "pack_steps", "packed_width", "unpack_steps"]
+__all__ = ["ActStep", "Learner", "act_members", "member_values", "pack_steps", "packed_width", "unpack_steps"]
 
 
 class ActStep(NamedTuple):
@@ -28,40 +29,41 @@ class ActStep(NamedTuple):
     obs: jax.Array  # [E, D] normalised by each env's member's filter, as the policy saw it
     actions: jax.Array  # [E, A]
     log_probs: jax.Array  # [E]
-    values: jax.Array  # [E]
     mean: jax.Array  # [E, A]
     log_std: jax.Array  # [E, A]
-    final_values: jax.Array  # [E] values of the given final observations (see act_members)
 
 
-def act_members(spec: PolicySpec, params: dict, obs_mean, obs_inv_std, obs, members, final_obs, final_members,
-                any_ended, key) -> ActStep:
-    """Sample actions for raw observations ``obs`` ``[E, D]``, env e through member ``members[e]``.
+def _normalised(obs_mean, obs_inv_std, obs):
+    """``[B, D]`` raw observations -> ``[P, B, D]``, through every member's filter ``[P, D]``."""
+    return (obs[None] - obs_mean[:, None]) * obs_inv_std[:, None]
+
+
+def act_members(spec: PolicySpec, params: dict, obs_mean, obs_inv_std, obs, members, noise) -> ActStep:
+    """Sample actions for raw observations ``obs`` ``[E, D]``, env e through member ``members[e]``, from standard
+    normal ``noise`` ``[E, A]`` (action = mean + std * noise).
 
     Every member runs on every env (``[P, E, ...]``) and each env keeps its member's row: for the paper's
     population sizes (P <= 11) this is as cheap as gathering each env's weights or cheaper (32 envs: 119 against
     192 us a step at P = 3, 215 against 210 at P = 11; benchmarks/act_step.py), and it is exactly the
-    per-member computation. ``obs_mean``, ``obs_inv_std``
-    ``[P, D]`` are the members' filters. The same call gives the values of ``final_obs`` ``[E, D]`` under
-    ``final_members`` ``[E]`` (the last observations of the episodes that ended at the previous step, for the
-    truncation bootstrap), so a rollout step is one compiled call; when ``any_ended`` (a bool scalar) is False,
-    no episode ended and that forward is skipped (zeros).
+    per-member computation. ``obs_mean``, ``obs_inv_std`` ``[P, D]`` are the members' filters. Only the policy
+    runs here: the values of a rollout's observations are taken after it, all at once (`member_values`).
     """
     envs = jnp.arange(obs.shape[0])
-
-    def normalised(x):  # [E, D] -> [P, E, D], through every member's filter
-        return (x[None] - obs_mean[:, None]) * obs_inv_std[:, None]
-
-    obs_all = normalised(obs)
+    obs_all = _normalised(obs_mean, obs_inv_std, obs)
     mean_all, log_std_all = population_distribution(spec, params["policy"], obs_all)
-    values_all = population_values(spec, params["value"], obs_all)
     mean, log_std = mean_all[members, envs], log_std_all[members, envs]
-    actions = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape, mean.dtype)
-    final_values = jax.lax.cond(
-        any_ended, lambda: population_values(spec, params["value"], normalised(final_obs))[final_members, envs],
-        lambda: jnp.zeros(obs.shape[:1], values_all.dtype))
-    return ActStep(obs_all[members, envs], actions, gaussian_log_prob(mean, log_std, actions),
-                   values_all[members, envs], mean, log_std, final_values)
+    actions = mean + jnp.exp(log_std) * noise
+    return ActStep(obs_all[members, envs], actions, gaussian_log_prob(mean, log_std, actions), mean, log_std)
+
+
+@partial(jax.jit, static_argnames=("spec",))
+def member_values(spec: PolicySpec, params: dict, obs_mean, obs_inv_std, obs, member):
+    """Values ``[B]`` of raw observations ``obs`` ``[B, D]`` float32 under member ``member`` (an int32 scalar, so
+    one compiled function serves every member), normalised by that member's filter as the policy's input was."""
+    def row(x):
+        return jax.tree_util.tree_map(lambda leaf: leaf[member], x)
+    normalised = (obs - obs_mean[member]) * obs_inv_std[member]
+    return member_value(spec, row(params["value"]), normalised)
 
 
 def pack_steps(steps: tuple[ActStep, ...]):
@@ -70,13 +72,13 @@ def pack_steps(steps: tuple[ActStep, ...]):
     return jnp.concatenate([field.reshape(field.shape[0], -1) for step in steps for field in step], axis=1)
 
 
-SCALAR_FIELDS = (2, 3, 6)  # the ActStep fields of shape [E]: log_probs, values, final_values
+SCALAR_FIELDS = (2,)  # the ActStep fields of shape [E]: log_probs
 
 
 def packed_width(obs_dim: int, action_dims: tuple[int, ...]) -> int:
     """K, the columns of `pack_steps`' output for learners with action sizes ``action_dims``: per learner obs,
-    actions, log-prob, value, mean, log-std and final value."""
-    return sum(obs_dim + 3 * action_dim + 3 for action_dim in action_dims)
+    actions, log-prob, mean and log-std."""
+    return sum(obs_dim + 3 * action_dim + 1 for action_dim in action_dims)
 
 
 def unpack_steps(packed: np.ndarray, obs_dim: int, action_dims: tuple[int, ...]) -> list[ActStep]:
@@ -90,13 +92,17 @@ def unpack_steps(packed: np.ndarray, obs_dim: int, action_dims: tuple[int, ...])
         raise ValueError(f"packed steps have {packed.shape[-1]} columns, the sizes give {expected}")
     steps, start = [], 0
     for action_dim in action_dims:
-        widths = [obs_dim, action_dim, 1, 1, action_dim, action_dim, 1]
+        widths = [obs_dim, action_dim, 1, action_dim, action_dim]
         bounds = start + np.cumsum([0] + widths)
         fields = [packed[..., lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
-        # log_probs, values and final_values are [E]; the others keep their column axis (an action of size 1 too)
+        # log_probs is [E]; the others keep their column axis (an action of size 1 too)
         steps.append(ActStep(*(f[..., 0] if k in SCALAR_FIELDS else f for k, f in enumerate(fields))))
         start = bounds[-1]
     return steps
+
+
+# rows per compiled value call: one shape for every rollout size, so no iteration recompiles
+VALUE_CHUNK = 1024
 
 
 class Learner:
@@ -126,6 +132,29 @@ class Learner:
         """What `act_members` needs of this learner: (params, obs_mean, obs_inv_std), as device arrays."""
         mean, inv_std = self.normalizer.affine()
         return self.state.params, jnp.asarray(mean), jnp.asarray(inv_std)
+
+    def values(self, raw_obs: np.ndarray, members: np.ndarray) -> np.ndarray:
+        """Values ``[M]`` float32 of raw observations ``[M, D]`` under the members ``[M]`` that ran them, with the
+        current filters (those the rollout acted with).
+
+        A rollout's values are taken here after its last step rather than at each step: one big product per
+        layer instead of T small ones, and a per-step call with only the policy in it (BENCHMARKS.md, "Host-drawn
+        action noise, values after the rollout"). Each member's rows go through its own network alone, in
+        compiled calls of `VALUE_CHUNK` rows (one shape for every rollout: no iteration recompiles)."""
+        params, mean, inv_std = self.act_inputs()
+        members = np.asarray(members)
+        out = np.empty(len(raw_obs), np.float32)
+        order = np.argsort(members, kind="stable") if self.num_members > 1 else np.arange(len(raw_obs))
+        bounds = np.concatenate([[0], np.cumsum(np.bincount(members, minlength=self.num_members))])
+        chunk = np.zeros((VALUE_CHUNK, raw_obs.shape[1]), np.float32)
+        for member in range(self.num_members):
+            rows = order[bounds[member]:bounds[member + 1]]
+            for lo in range(0, len(rows), VALUE_CHUNK):
+                block = rows[lo:lo + VALUE_CHUNK]
+                chunk[:len(block)] = raw_obs[block]
+                values = member_values(self.spec, params, mean, inv_std, chunk, np.int32(member))
+                out[block] = np.asarray(values)[:len(block)]
+        return out
 
     def update(self, batch: PPOBatch) -> dict[str, np.ndarray]:
         """One compiled PPO update on flat samples (`rap.ppo.ppo_update`); per-member diagnostics ``[P]``."""

@@ -56,14 +56,13 @@ class Rollout:
     member_index: np.ndarray  # [T, E] int32
 
     @classmethod
-    def from_steps(cls, step: ActStep, raw_obs: np.ndarray, members: np.ndarray, ended: np.ndarray) -> Rollout:
-        """A rollout from its learner's `ActStep` fields stacked over the T + 1 calls ``[T + 1, E, ...]``, the raw
-        observations ``[T, E, D]``, the members that acted ``[T, E]`` and the episodes that ended at each step
-        ``[T, E]`` bool. Call t + 1 gives the value after step t: of the next observation where the episode goes
-        on, of the episode's final observation where it ended (the truncation bootstrap)."""
-        return cls(obs=step.obs[:-1], raw_obs=raw_obs, actions=step.actions[:-1], log_probs=step.log_probs[:-1],
-                   values=step.values[:-1], next_values=np.where(ended, step.final_values[1:], step.values[1:]),
-                   mean=step.mean[:-1], log_std=step.log_std[:-1], member_index=members)
+    def from_steps(cls, step: ActStep, raw_obs: np.ndarray, members: np.ndarray, values: np.ndarray,
+                   next_values: np.ndarray) -> Rollout:
+        """A rollout from its learner's `ActStep` fields stacked over the T calls ``[T, E, ...]``, the raw
+        observations ``[T, E, D]``, the members that acted ``[T, E]`` and the values ``[T, E]`` of each step's
+        observation and of the one after it (`Trainer.collect`)."""
+        return cls(obs=step.obs, raw_obs=raw_obs, actions=step.actions, log_probs=step.log_probs, values=values,
+                   next_values=next_values, mean=step.mean, log_std=step.log_std, member_index=members)
 
     def batch(self, advantages, returns) -> PPOBatch:
         """Flatten ``[T, E]`` into N = T * E samples, the layout `rap.ppo.ppo_update` takes."""
@@ -74,19 +73,21 @@ class Rollout:
 
 
 @partial(jax.jit, static_argnames=("specs",))
-def rollout_step(specs: tuple[PolicySpec, ...], learners: tuple, obs, final_obs, any_ended, key):
+def rollout_step(specs: tuple[PolicySpec, ...], learners: tuple, obs, noise):
     """One compiled call per env step for every learning learner (the agent and/or the adversary population).
 
-    ``learners[i]`` is ``(params, obs_mean, obs_inv_std, members [E], final_members [E])`` of learner i, whose
-    network shapes are ``specs[i]``; ``obs`` and ``final_obs`` ``[E, D]`` float32 are shared (each adversary sees
-    exactly the agent's observation, REFERENCE 1); ``any_ended`` says whether any episode ended at the previous
-    step (else the final observations' values are not computed). Returns the next key and every learner's `ActStep`, packed
-    (`rap.train.learner.pack_steps`).
+    ``learners[i]`` is ``(params, obs_mean, obs_inv_std, members [E])`` of learner i, whose network shapes are
+    ``specs[i]``; ``obs`` ``[E, D]`` float32 is shared (each adversary sees exactly the agent's observation,
+    REFERENCE 1). ``noise`` ``[E, sum of the learners' A]`` float32 is standard normal, learner i's actions
+    reading its columns in order. It is drawn on the host (`Trainer.action_noise`): threefry's key split and
+    normal draw made up a third of this call's kernels and about a quarter of its time after a physics step
+    (BENCHMARKS.md, "Host-drawn action noise, values after the rollout"). Returns every learner's `ActStep`,
+    packed (`rap.train.learner.pack_steps`).
     """
-    key, *keys = jax.random.split(key, len(specs) + 1)
-    steps = tuple(act_members(spec, params, mean, inv_std, obs, members, final_obs, final_members, any_ended, k)
-                  for spec, (params, mean, inv_std, members, final_members), k in zip(specs, learners, keys))
-    return key, pack_steps(steps)
+    bounds = np.cumsum([0] + [spec.act_dim for spec in specs])
+    steps = tuple(act_members(spec, params, mean, inv_std, obs, members, noise[:, lo:hi])
+                  for spec, (params, mean, inv_std, members), lo, hi in zip(specs, learners, bounds[:-1], bounds[1:]))
+    return pack_steps(steps)
 
 
 class RewardScaler:
@@ -158,7 +159,7 @@ class Trainer:
         # which adversary each new episode runs (rap.train.sampling: the paper's uniform draw, or worst-k)
         self.sampler = AdversarySampler(config.num_adversaries, config.sampling, config.worst_k,
                                         config.sampling_floor)
-        self.key = jax.random.PRNGKey(config.seed + 3000)  # the rollout's action noise
+        self.noise_rng = np.random.default_rng(config.seed + 3000)  # the rollout's action noise
         # the agent's and the population's updates are compiled calls that release the GIL: they run at once
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="rap-update")
         self.iteration = 0
@@ -186,15 +187,20 @@ class Trainer:
     def _draw_adversaries(self, count: int) -> np.ndarray:
         return self.sampler.draw(self.rng, count)
 
+    def action_noise(self, num_envs: int, action_dims: tuple[int, ...]) -> np.ndarray:
+        """One rollout step's standard normal noise ``[E, sum(action_dims)]`` float32 for the learners acting
+        (their columns in order), from the run's own generator (saved in checkpoints)."""
+        return self.noise_rng.standard_normal((num_envs, sum(action_dims)), dtype=np.float32)
+
     def close(self) -> None:
         self._pool.shutdown(wait=True)
         self.sim.close()
 
     # -------------------------------------------------------------------------------------------- collect
     def collect(self) -> tuple[Rollout | None, Rollout | None, np.ndarray, np.ndarray, np.ndarray, dict]:
-        """Phase 1: step the batch `rollout_len` times. Returns the agent's and adversaries' rollouts (None for
-        a frozen agent or no adversary) and the raw rewards, terminated and truncated flags ``[T, E]``, plus
-        timing."""
+        """Phase 1: step the batch `rollout_len` times, then take the values of the rollout's observations. Returns
+        the agent's and adversaries' rollouts (None for a frozen agent or no adversary) and the raw rewards,
+        terminated and truncated flags ``[T, E]``, plus timing."""
         c = self.config
         steps, num_envs = c.rollout_len, c.num_envs
         learning = self.learning
@@ -205,35 +211,26 @@ class Trainer:
         terminated = np.zeros((steps, num_envs), dtype=bool)
         truncated = np.zeros((steps, num_envs), dtype=bool)
         ended_at = np.zeros((steps, num_envs), dtype=bool)  # episodes that ended at step t
-        raw_obs = np.zeros((steps, num_envs, self.obs_dim))
-        adversary_of_step = np.zeros((steps, num_envs), dtype=np.int32)
+        # the observations the learners act on at steps 0..T (row T: the next rollout's first), as they saw them
+        raw_obs = np.zeros((steps + 1, num_envs, self.obs_dim))
+        adversary_of_step = np.zeros((steps + 1, num_envs), dtype=np.int32)
+        final_obs, final_adversaries = [], []  # the last observation of each episode that ended, and its member
         agent_members = np.zeros(num_envs, dtype=np.int32)
         physics_seconds = 0.0
-        # every call's packed outputs, kept whole, and each learner's fields as views of them ([T + 1, E, ...]),
-        # filled row by row: unpacking seven arrays per learner at every step cost more than the one copy
-        # (BENCHMARKS.md, "The paper preset's remaining overheads")
-        packed_steps = np.zeros((steps + 1, num_envs, packed_width(self.obs_dim, action_dims)), dtype=np.float32)
+        # every call's packed outputs, kept whole, and each learner's fields as views of them ([T, E, ...]),
+        # filled row by row: unpacking the fields at every step cost more than the one copy (BENCHMARKS.md, "The
+        # paper preset's remaining overheads")
+        packed_steps = np.zeros((steps, num_envs, packed_width(self.obs_dim, action_dims)), dtype=np.float32)
         stacked = {name: step for (name, _), step in
                    zip(learning, unpack_steps(packed_steps, self.obs_dim, action_dims))}
-
-        def act(t: int, final_obs: np.ndarray, final_adversaries: np.ndarray, ended: np.ndarray) -> None:
-            """Every learning learner acts on `self.obs` and values the final observations of the episodes that
-            `ended` at the previous step, under the members that ran them; the outputs go to row t."""
-            members = {"agent": (agent_members, agent_members), "adversaries": (self.adversary_of_env,
-                                                                                final_adversaries)}
-            self.key, packed = rollout_step(specs, tuple((*inputs[i], *members[name]) for i, (name, _) in
-                                                         enumerate(learning)),
-                                            self.obs.astype(np.float32), final_obs, np.bool_(ended.any()), self.key)
-            packed_steps[t] = packed
-
-        final_obs, final_adversaries = self.obs.astype(np.float32), self.adversary_of_env.copy()
-        ended = np.zeros(num_envs, dtype=bool)
-        for t in range(steps + 1):
-            if learning:
-                act(t, final_obs, final_adversaries, ended)
-            if t == steps:
-                break  # the last call only gives the values after the last step
+        members_of = {"agent": agent_members, "adversaries": self.adversary_of_env}
+        for t in range(steps):
             raw_obs[t], adversary_of_step[t] = self.obs, self.adversary_of_env
+            if learning:
+                # every learning learner acts on self.obs; its outputs go to row t
+                packed_steps[t] = rollout_step(
+                    specs, tuple((*inputs[i], members_of[name]) for i, (name, _) in enumerate(learning)),
+                    self.obs.astype(np.float32), self.action_noise(num_envs, action_dims))
             if self.frozen_agent is None:
                 agent_action = stacked["agent"].actions[t].astype(np.float64)
             else:
@@ -245,18 +242,38 @@ class Trainer:
             physics_seconds += time.perf_counter() - tick
             rewards[t], terminated[t], truncated[t] = result.reward, result.terminated, result.truncated
             ended = ended_at[t] = result.done
-            final_obs, final_adversaries = result.final_obs.astype(np.float32), self.adversary_of_env.copy()
             if ended.any():
                 finished = np.flatnonzero(ended)
+                final_obs.append(result.final_obs[finished])
+                final_adversaries.append(self.adversary_of_env[finished])
                 self.recent_returns.extend(result.episode_return[finished].tolist())
                 self.recent_lengths.extend(result.episode_length[finished].tolist())
                 self.episodes_finished += len(finished)
                 self.sampler.observe(self.adversary_of_env[finished], result.episode_return[finished])
                 self.adversary_of_env[finished] = self._draw_adversaries(len(finished))
             self.obs = result.obs
-        members_of = {"agent": np.zeros((steps, num_envs), dtype=np.int32), "adversaries": adversary_of_step}
-        rollouts = {name: Rollout.from_steps(step, raw_obs, members_of[name], ended_at)
-                    for name, step in stacked.items()}
+        raw_obs[steps], adversary_of_step[steps] = self.obs, self.adversary_of_env
+        final_obs = np.concatenate(final_obs) if final_obs else np.zeros((0, self.obs_dim))
+        final_adversaries = (np.concatenate(final_adversaries) if final_adversaries
+                             else np.zeros(0, dtype=np.int32))
+        grid_members = {"agent": np.zeros((steps + 1, num_envs), dtype=np.int32), "adversaries": adversary_of_step}
+
+        def rollout_of(name: str, learner: Learner) -> Rollout:
+            """The values of every step's observation and of each ended episode's last one, in calls over the
+            whole rollout; a step's next value is the next observation's where its episode goes on, the final
+            observation's where it ended (the truncation bootstrap)."""
+            members = grid_members[name]
+            finals = final_adversaries if name == "adversaries" else np.zeros(len(final_obs), dtype=np.int32)
+            values = learner.values(np.concatenate([raw_obs.reshape(-1, self.obs_dim), final_obs]),
+                                    np.concatenate([members.reshape(-1), finals]))
+            grid = values[:raw_obs[:, :, 0].size].reshape(steps + 1, num_envs)
+            next_values = grid[1:].copy()
+            next_values[ended_at] = values[grid.size:]  # row-major over [T, E]: the order the episodes ended in
+            return Rollout.from_steps(stacked[name], raw_obs[:steps], members[:steps], grid[:steps], next_values)
+
+        # the two learners' values at once (compiled calls release the GIL)
+        futures = {name: self._pool.submit(rollout_of, name, learner) for name, learner in learning}
+        rollouts = {name: future.result() for name, future in futures.items()}
         return (rollouts.get("agent"), rollouts.get("adversaries"), rewards, terminated, truncated,
                 {"physics_seconds": physics_seconds})
 

@@ -68,7 +68,6 @@ def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
     if trainer.reward_scaler is not None:
         arrays.update({f"reward_scaler/{name}": value
                        for name, value in trainer.reward_scaler.state_arrays().items()})
-    arrays["rollout_key"] = np.asarray(trainer.key)
     arrays.update({f"sampler/{name}": value for name, value in trainer.sampler.state_arrays().items()})
     meta = {
         "format": CHECKPOINT_FORMAT,
@@ -77,6 +76,7 @@ def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
         "wall_seconds": trainer.wall_seconds,
         "episodes_finished": trainer.episodes_finished,
         "rng": trainer.rng.bit_generator.state,
+        "action_noise_rng": trainer.noise_rng.bit_generator.state,
         "recent_returns": list(trainer.recent_returns),
         "recent_lengths": list(trainer.recent_lengths),
         "metrics": [{key: _plain(value) for key, value in row.items()} for row in rows],
@@ -127,7 +127,12 @@ def restore(trainer: Trainer, state: dict) -> list[dict]:
             trainer.adversaries.load_state_arrays(_prefixed(state, "adversaries"))
         if trainer.reward_scaler is not None:
             trainer.reward_scaler.load_state_arrays(_prefixed(state, "reward_scaler"))
-        trainer.key = np.asarray(state["rollout_key"], dtype=np.uint32)
+        if "action_noise_rng" in meta:
+            trainer.noise_rng.bit_generator.state = meta["action_noise_rng"]
+        else:
+            # a checkpoint from before the action noise was drawn on the host holds a JAX key instead: go on
+            # from a generator seeded by its words, deterministically, on a stream of its own
+            trainer.noise_rng = np.random.default_rng(np.asarray(state["rollout_key"], dtype=np.uint32))
         if "sampler/estimates" in state:
             trainer.sampler.load_state_arrays(_prefixed(state, "sampler"))
         trainer.rng.bit_generator.state = meta["rng"]
