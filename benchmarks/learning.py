@@ -64,8 +64,8 @@ def main() -> None:
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    print(f"# learning: fast preset, {args.total_steps:,} steps, seeds {args.seeds}, deterministic nominal "
-          "return over 10 episodes per seed")
+    print(f"# learning: fast preset, {args.total_steps:,} steps, seeds {args.seeds}; nominal return over 10 "
+          "episodes per seed, with deterministic actions (first line) and sampled ones (second line)")
     for item in args.configs:
         robot, n = item.split(":")
         start = time.perf_counter()

@@ -68,6 +68,11 @@ def time_training(num_adversaries: int, iterations: int, preset: str = "fast", a
 PAPER_PHYSICS_STEPS = 200  # 200 steps of the 100 envs, about 1.5 s: long enough to average, short enough to repeat
 
 
+def paper_config():
+    """RAP-3 Hopper with the `paper` preset, the configuration the paper ratio is measured on."""
+    return make_config("hopper", num_adversaries=3, preset="paper", total_steps=10**9, seed=0)
+
+
 def time_paper_interleaved(iterations: int) -> list[dict]:
     """RAP-3 `paper` iterations, each between two physics-only runs of the same batch in the same process.
 
@@ -78,7 +83,7 @@ def time_paper_interleaved(iterations: int) -> list[dict]:
     resets, at the same moment) is returned beside it. Returns per iteration: ``rate``, ``physics``, ``ratio``,
     ``share``, ``steal`` and its metrics ``row``.
     """
-    config = make_config("hopper", num_adversaries=3, preset="paper", total_steps=10**9, seed=0)
+    config = paper_config()
     trainer = Trainer(config)
     trainer.iterate()  # warm-up: compilation, first-touch allocations
 
@@ -171,7 +176,7 @@ def measure(args: argparse.Namespace) -> None:
                 phases = phases_of(rows[n], config.samples_per_iteration)
                 print(f"phases, n={n}: " + ", ".join(f"{name} {seconds:.3f} s" for name, seconds in phases.items()))
     if args.paper or args.only_paper:
-        paper = make_config("hopper", num_adversaries=3, preset="paper")
+        paper = paper_config()
         ratios, shares, rates, physics_rates, paper_rows = [], [], [], [], []
         for repeat in range(args.repeats):
             for item in time_paper_interleaved(max(1, args.iterations // 2)):

@@ -402,6 +402,22 @@ def test_resume_with_more_total_steps_extends_a_finished_run(finished_run, tmp_p
     assert not list(run_dir.glob(".*.tmp"))
 
 
+def test_each_training_session_records_its_versions_and_machine(finished_run, tmp_path):
+    import jax
+    import mujoco
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished_run, run_dir)
+    sessions = json.loads((run_dir / "environment.json").read_text())["sessions"]
+    assert len(sessions) == 1 and sessions[0]["from_iteration"] == 0
+    assert sessions[0]["packages"]["jax"] == jax.__version__ and sessions[0]["packages"]["mujoco"] == mujoco.__version__
+    assert sessions[0]["packages"]["rap-rl"] is not None and sessions[0]["cpus_available"] >= 1
+    result = invoke("train", "--resume", run_dir, "--total-steps", 64 * 4)
+    assert result.exit_code == 0, (result.output, result.exception)
+    sessions = json.loads((run_dir / "environment.json").read_text())["sessions"]
+    assert [s["from_iteration"] for s in sessions] == [0, 3], "a resume appends its own session"
+
+
 def test_resume_with_fewer_total_steps_than_trained_is_refused(finished_run):
     before = tree_digest(finished_run)
     line = one_line_error(invoke("train", "--resume", finished_run, "--total-steps", 100, "--quiet"))

@@ -42,10 +42,10 @@ def act_members(spec: PolicySpec, params: dict, obs_mean, obs_inv_std, obs, memb
     """Sample actions for raw observations ``obs`` ``[E, D]``, env e through member ``members[e]``, from standard
     normal ``noise`` ``[E, A]`` (action = mean + std * noise).
 
-    Every member runs on every env (``[P, E, ...]``) and each env keeps its member's row: for the paper's
-    population sizes (P <= 11) this is as cheap as gathering each env's weights or cheaper (32 envs: 119 against
-    192 us a step at P = 3, 215 against 210 at P = 11; benchmarks/act_step.py), and it is exactly the
-    per-member computation. ``obs_mean``, ``obs_inv_std`` ``[P, D]`` are the members' filters. Only the policy
+    Every member runs on every env (``[P, E, ...]``) and each env keeps its member's row, exactly the per-member
+    computation. At the paper's P = 3 this is cheaper than gathering each env's weights (32 envs: 79 against 189
+    us a step); at P = 11 gathering is now the cheaper (99 against 140 us; benchmarks/act_step.py, BENCHMARKS.md
+    "One rollout step"). ``obs_mean``, ``obs_inv_std`` ``[P, D]`` are the members' filters. Only the policy
     runs here: the values of a rollout's observations are taken after it, all at once (`member_values`).
     """
     envs = jnp.arange(obs.shape[0])

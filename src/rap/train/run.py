@@ -30,6 +30,7 @@ from rap.util.errors import UserError
 from rap.util.files import atomic_write_bytes, atomic_write_text, check_output_dir
 from rap.util.names import CHECKPOINT_FORMAT, POLICY_FORMAT
 from rap.util.progress import progress_bar
+from rap.util.provenance import record_session
 from rap.util.tensorboard import ScalarWriter
 
 __all__ = ["budget_line", "export_policies", "finished_env_steps", "resume_run", "start_run"]
@@ -224,6 +225,7 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
     if log is not None:
         log(budget_line(config, trainer.iteration))
     pause_after = _pause_iteration(run_dir)
+    record_session(run_dir, trainer.iteration)  # the versions and machine this session trains with
     metrics_path = run_dir / "metrics.csv"
     atomic_write_text(metrics_path, metrics_csv(rows))
     # TensorBoard scalars (docs/RUN_DIR.md): `tensorboard --logdir <run or study dir>` plots them
