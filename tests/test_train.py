@@ -473,6 +473,29 @@ def test_total_steps_rounding_is_said_in_the_help_and_the_first_line(tmp_path):
     assert quiet.exit_code == 0 and "training" not in quiet.stdout
 
 
+def test_the_rollouts_compiled_calls_do_not_recompile_as_episode_ends_vary():
+    """The number of ended episodes (and each member's share of the rows) changes from rollout to rollout; the
+    per-step call and the value calls must keep one compiled shape each."""
+    from rap.train.learner import member_values
+    from rap.train.loop import rollout_step
+
+    trainer = Trainer(tiny_config(num_adversaries=3, num_envs=8, rollout_len=48, max_episode_steps=12))
+    trainer.iterate()
+    sizes = (rollout_step._cache_size(), member_values._cache_size())
+    episodes = []
+    for _ in range(3):
+        before = trainer.episodes_finished
+        trainer.iterate()
+        episodes.append(trainer.episodes_finished - before)
+    trainer.close()
+    assert len(set(episodes)) > 1, "the test needs rollouts whose episode ends differ in number"
+    assert (rollout_step._cache_size(), member_values._cache_size()) == sizes
+    # the probe sees compilations: a value call of another row count would be a new entry
+    learner = trainer.adversaries
+    member_values(learner.spec, *learner.act_inputs(), np.zeros((3, learner.spec.obs_dim), np.float32), np.int32(0))
+    assert member_values._cache_size() == sizes[1] + 1
+
+
 def test_rollout_values_and_bootstrap_values_are_those_of_the_right_observation_and_member():
     """values[t] is V(obs_t) and next_values[t] is V(obs_t+1), or V(final obs) of an episode that ended at t, both
     under the member that ran that env's episode (the adversary is redrawn at the reset): recomputed here from

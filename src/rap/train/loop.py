@@ -211,7 +211,7 @@ class Trainer:
         terminated = np.zeros((steps, num_envs), dtype=bool)
         truncated = np.zeros((steps, num_envs), dtype=bool)
         ended_at = np.zeros((steps, num_envs), dtype=bool)  # episodes that ended at step t
-        # the observations the learners act on at steps 0..T (row T: the next rollout's first), as they saw them
+        # the raw observations at steps 0..T (row T: after the last step, the next rollout's first) and their members
         raw_obs = np.zeros((steps + 1, num_envs, self.obs_dim))
         adversary_of_step = np.zeros((steps + 1, num_envs), dtype=np.int32)
         final_obs, final_adversaries = [], []  # the last observation of each episode that ended, and its member
@@ -266,7 +266,7 @@ class Trainer:
             finals = final_adversaries if name == "adversaries" else np.zeros(len(final_obs), dtype=np.int32)
             values = learner.values(np.concatenate([raw_obs.reshape(-1, self.obs_dim), final_obs]),
                                     np.concatenate([members.reshape(-1), finals]))
-            grid = values[:raw_obs[:, :, 0].size].reshape(steps + 1, num_envs)
+            grid = values[:(steps + 1) * num_envs].reshape(steps + 1, num_envs)
             next_values = grid[1:].copy()
             next_values[ended_at] = values[grid.size:]  # row-major over [T, E]: the order the episodes ended in
             return Rollout.from_steps(stacked[name], raw_obs[:steps], members[:steps], grid[:steps], next_values)
