@@ -479,7 +479,7 @@ def test_the_rollouts_compiled_calls_do_not_recompile_as_episode_ends_vary():
     from rap.train.learner import member_values
     from rap.train.loop import rollout_step
 
-    trainer = Trainer(tiny_config(num_adversaries=3, num_envs=8, rollout_len=48, max_episode_steps=12))
+    trainer = Trainer(tiny_config(num_adversaries=3, num_envs=8, rollout_len=48, max_episode_steps=40))
     trainer.iterate()
     sizes = (rollout_step._cache_size(), member_values._cache_size())
     episodes = []
