@@ -137,8 +137,8 @@ class Learner:
         """Values ``[M]`` float32 of raw observations ``[M, D]`` under the members ``[M]`` that ran them, with the
         current filters (those the rollout acted with).
 
-        A rollout's values are taken here after its last step rather than at each step: one big product per
-        layer instead of T small ones, and a per-step call with only the policy in it (BENCHMARKS.md, "Host-drawn
+        A rollout's values are taken here after its last step rather than at each step: products of 1024 rows
+        instead of T products of E, and a per-step call with only the policy in it (BENCHMARKS.md, "Host-drawn
         action noise, values after the rollout"). Each member's rows go through its own network alone, in
         compiled calls of `VALUE_CHUNK` rows (one shape for every rollout: no iteration recompiles)."""
         params, mean, inv_std = self.act_inputs()
