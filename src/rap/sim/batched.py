@@ -157,8 +157,6 @@ class RobotBatch:
         self._episode_length = np.zeros(self.num_envs, dtype=np.int64)
         # False before the first reset, and (autoreset=False) from an episode's end until the next reset
         self._episode_running = np.zeros(self.num_envs, dtype=bool)
-        self._all_envs = np.ones(self.num_envs, dtype=bool)
-        self._all_envs.flags.writeable = False
 
     def _resolve_force_bodies(self, model: mujoco.MjModel, names: Sequence[str]) -> tuple[tuple[str, ...], np.ndarray]:
         """The names of `force_bodies` as a tuple and their body ids `[K]`; UserError on an unknown or repeated
@@ -315,9 +313,9 @@ class RobotBatch:
     def _active_mask(self, active: np.ndarray | None) -> np.ndarray:
         """`[N]` bool: the envs this step advances (all when `active` is None)."""
         if active is None:
-            if self._episode_running.all():  # the training loop's case: one check, the shared all-True mask
-                return self._all_envs
             mask = np.ones(self.num_envs, dtype=bool)
+            if self._episode_running.all():  # the training loop's case: nothing waits for a reset
+                return mask
         else:
             mask = np.asarray(active)
             if mask.dtype != bool or mask.shape != (self.num_envs,):
@@ -418,7 +416,7 @@ def finish_step(batch, action: np.ndarray, reward: np.ndarray, terminated: np.nd
     rollout's case, which skips the masking: a step costs some 40 small numpy calls, each several times slower
     after the physics than warm, BENCHMARKS.md "The paper preset's remaining overheads")."""
     if stepped is None:
-        batch._prev_action = action
+        batch._prev_action = action  # this step's own array (compose_action's), kept rather than copied
         batch._episode_return += reward
         batch._episode_length += 1
         truncated = batch._episode_length >= batch.max_episode_steps

@@ -105,8 +105,6 @@ class GenericBatch:
         self._episode_return = np.zeros(self.num_envs)
         self._episode_length = np.zeros(self.num_envs, dtype=np.int64)
         self._episode_running = np.zeros(self.num_envs, dtype=bool)
-        self._all_envs = np.ones(self.num_envs, dtype=bool)  # RobotBatch._active_mask's all-envs mask
-        self._all_envs.flags.writeable = False
 
     @property
     def adversary_dim(self) -> int:

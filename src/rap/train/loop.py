@@ -223,14 +223,15 @@ class Trainer:
         packed_steps = np.zeros((steps, num_envs, packed_width(self.obs_dim, action_dims)), dtype=np.float32)
         stacked = {name: step for (name, _), step in
                    zip(learning, unpack_steps(packed_steps, self.obs_dim, action_dims))}
+        # each learner's step inputs, built once: the members arrays are updated in place as episodes end
         members_of = {"agent": agent_members, "adversaries": self.adversary_of_env}
+        step_inputs = tuple((*inputs[i], members_of[name]) for i, (name, _) in enumerate(learning))
         for t in range(steps):
             raw_obs[t], adversary_of_step[t] = self.obs, self.adversary_of_env
             if learning:
                 # every learning learner acts on self.obs; its outputs go to row t
-                packed_steps[t] = rollout_step(
-                    specs, tuple((*inputs[i], members_of[name]) for i, (name, _) in enumerate(learning)),
-                    self.obs.astype(np.float32), self.action_noise(num_envs, action_dims))
+                packed_steps[t] = rollout_step(specs, step_inputs, self.obs.astype(np.float32),
+                                               self.action_noise(num_envs, action_dims))
             if self.frozen_agent is None:
                 agent_action = stacked["agent"].actions[t].astype(np.float64)
             else:
