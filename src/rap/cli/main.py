@@ -17,6 +17,8 @@ PRESET_CHOICES = ("fast", "paper")  # rap.train.config.PRESETS (a test keeps the
 FRICTION_RANGES = ("good", "bad")  # HalfCheetah's named ranges (REFERENCE 3)
 BACKENDS = ("local", "ray")
 RESUME_OPTIONS = {"resume_dir", "total_steps", "quiet"}  # the only `rap train` options that go with --resume
+# `rap train` options named otherwise than the config field they set (the rest are named as their fields)
+OPTION_FIELDS = {"no_bootstrap_truncation": "bootstrap_truncation", "no_previous_action": "observe_previous_action"}
 DEFAULTS = (None, click.core.ParameterSource.DEFAULT, click.core.ParameterSource.DEFAULT_MAP)
 
 
@@ -150,6 +152,13 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
               help="with --adversary force: the bodies pushed [default: the robot's]")
 @click.option("--force-bound", type=float, default=None, metavar="NEWTONS",
               help="with --adversary force: the largest force per axis, > 0 [default: the robot's]")
+@click.option("--set", "assignments", multiple=True, metavar="NAME=VALUE",
+              help="set any config field by name, after the preset (repeatable): e.g. --set agent.ent_coef=0.01 "
+                   "--set adversary.learning_rate=1e-4 --set normalize_rewards=false; `rap settings` lists every "
+                   "name with its default under each preset and its meaning")
+@click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None, metavar="FILE.toml",
+              help="settings from a TOML file: top-level fields and [agent] / [adversary] tables, by the names "
+                   "`rap settings` lists (examples/settings/); --set goes on top of it")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               help="continue the run in this directory from its last checkpoint (with its own config; only "
                    "--total-steps and --quiet may go with it)")
@@ -157,9 +166,14 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
 @click.pass_context
 def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
           dr_friction_range, num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation,
-          no_previous_action, sampling, worst_k, adversary_kind, force_bodies, force_bound, resume_dir, quiet) -> None:
-    """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies."""
-    from rap.train.config import make_config
+          no_previous_action, sampling, worst_k, adversary_kind, force_bodies, force_bound, assignments, config_file,
+          resume_dir, quiet) -> None:
+    """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies.
+
+    Every field of the config can be set by name with --set NAME=VALUE or --config FILE.toml (`rap settings`
+    lists them); config.json records what was set."""
+    from rap.train.config import check_settings, make_config
+    from rap.train.settings import parse_assignment, read_settings_file
     from rap.train.run import finished_env_steps, resume_run, start_run
 
     log = None if quiet else click.echo
@@ -177,6 +191,19 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
                        "than that to train it further")
             return
     else:
+        settings = check_settings(read_settings_file(config_file)) if config_file is not None else {}
+        typed = [parse_assignment(text) for text in assignments]
+        names = [name for name, _ in typed]
+        twice = sorted({name for name in names if names.count(name) > 1})
+        if twice:
+            raise UserError(f"--set gives {', '.join(twice)} more than once; give each setting once")
+        settings.update(check_settings(dict(typed), from_text=True))
+        for param in ctx.command.params:  # a field given by its own option and by name: which one was meant?
+            field_name = OPTION_FIELDS.get(param.name, param.name)
+            if field_name in settings and ctx.get_parameter_source(param.name) not in DEFAULTS:
+                raise UserError(f"{field_name} is given twice, by {param.opts[0]} and by --set/--config; give it "
+                                "once")
+        robot = robot if robot is not None else settings.get("robot")
         if robot is None or out_dir is None:
             raise UserError("give --env ROBOT and --out DIR (or --resume DIR to continue a run)")
         overrides = {key: value for key, value in dict(num_envs=num_envs, rollout_len=rollout_len,
@@ -197,9 +224,25 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
                                  name.strip() for name in force_bodies.split(",")))
         config = make_config(robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed,
                              preset=preset, domain_randomization=domain_randomization,
-                             friction_range=friction_range, **overrides)
+                             friction_range=friction_range, settings=settings, **overrides)
         run_dir = start_run(config, out_dir, progress=not quiet, log=log)
     click.echo(f"run finished: {run_dir} (agent.onnx, policy.json, metrics.csv)")
+
+
+@cli.command()
+@env_option("the robot whose paper-preset defaults are shown", default="hopper", show_default=True)
+@click.option("--num-adversaries", type=click.IntRange(min=0), default=0, show_default=True,
+              help="the population size whose paper-preset defaults are shown (REFERENCE 2 tunes lambda and lr per "
+                   "configuration)")
+def settings(robot: str, num_adversaries: int) -> None:
+    """List every config field that `rap train --set NAME=VALUE`, `--config FILE.toml` and a study file's
+    train_overrides / method_overrides accept: its default under each preset and its meaning."""
+    from rap.train.config import describe_settings
+
+    rows = [("name", "fast", "paper", "meaning"), *describe_settings(robot, num_adversaries)]
+    widths = [max(len(row[i]) for row in rows) for i in range(3)]
+    for row in rows:
+        click.echo("  ".join(cell.ljust(width) for cell, width in zip(row[:3], widths)) + "  " + row[3])
 
 
 @cli.command()

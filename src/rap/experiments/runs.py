@@ -153,6 +153,9 @@ def _check_config(spec: RunSpec, run_dir: Path) -> None:
     # a field added since the run was made reads as its default there (dr_friction_range, say)
     added = {key: value for key, value in _CONFIG_DEFAULTS.items() if key not in stored}
     stored = {**added, **stored}
+    # the record of named settings says how the config was made, not what it is: the fields themselves compare
+    stored.pop("settings", None)
+    wanted.pop("settings", None)
     differing = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
     if differing:
         raise UserError(f"{run_dir} holds a run with another config ({', '.join(differing)} differ); remove it "

@@ -28,7 +28,8 @@ from rap.envs.robot_file import is_robot_file
 from rap.envs.robots import ROBOTS, get_robot
 from rap.envs.uncertainty import load_set
 from rap.eval.suites import DEFAULT_EPISODES, SUITES, split_suite_spec
-from rap.train.config import PRESETS, TrainConfig, make_config
+from rap.train.config import PRESETS, TrainConfig, check_settings, make_config
+from rap.train.settings import flatten_table
 from rap.util.errors import UserError
 from rap.util.names import (ADVERSARY, DR, METHOD_FORMS, PPO, method_dir_name, method_name, parse_method_name,
                             split_adversary_kind, split_dr_range, split_schedule)
@@ -68,7 +69,6 @@ HPARAM_TRIAL_SEED = 0
 # fields of TrainConfig that the study itself sets for each run; a study file's train_overrides may set the rest
 STUDY_FIELDS = {"robot", "num_adversaries", "domain_randomization", "friction_range", "dr_friction_range",
                 "total_steps", "seed", "preset", "sampling", "worst_k", "adversary_kind"}  # set by a study's methods, never by its train_overrides
-PPO_FIELDS = {"agent", "adversary"}
 
 
 # ---------------------------------------------------------------------------------------------- names
@@ -201,7 +201,9 @@ class StudySpec:
             same initial states.
         select_hparams: choose (GAE lambda, learning rate) per environment and method on the validation grid
             first (REFERENCE 2 search grids, seed 0), then train the seeds with the choice.
-        train_overrides: further TrainConfig fields for every run (num_envs, rollout_len, physics_threads, ...).
+        train_overrides: settings for every run, by the names `rap settings` lists (`num_envs`,
+            `agent.ent_coef`, ...; rap.train.settings), applied after the preset.
+        method_overrides: settings per method, `{"rap-3": {"agent.ent_coef": 0.01}}`, on top of train_overrides.
     """
 
     name: str
@@ -221,6 +223,7 @@ class StudySpec:
     eval_seed: int = 0
     select_hparams: bool = False
     train_overrides: dict = field(default_factory=dict)
+    method_overrides: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("environments", "methods", "seeds", "suites", "swap_methods", "attack_methods",
@@ -277,12 +280,25 @@ class StudySpec:
             raise UserError(f"episodes per setting must be a positive integer, got {self.episodes!r}")
         if not isinstance(self.stochastic, bool) or not isinstance(self.select_hparams, bool):
             raise UserError("study fields stochastic and select_hparams must be true or false")
-        known = {f.name for f in dataclasses.fields(TrainConfig)}
-        for key in self.train_overrides:
-            if key in STUDY_FIELDS or key in PPO_FIELDS or key not in known:
-                settable = sorted(known - STUDY_FIELDS - PPO_FIELDS)
-                raise UserError(f"train_overrides cannot set {key!r}; it may set {', '.join(settable)} (the study "
-                                "sets robot, method, budget, seed and preset; PPO settings come from the preset)")
+        if not isinstance(self.train_overrides, dict) or not isinstance(self.method_overrides, dict):
+            raise UserError("study fields train_overrides and method_overrides must be JSON objects")
+        overrides = {"train_overrides": flatten_table(self.train_overrides)}
+        for method, settings in self.method_overrides.items():
+            if parse_method(method).name not in self.methods:
+                raise UserError(f"method_overrides names {method!r}, which is not among the study's methods "
+                                f"{list(self.methods)}")
+            if not isinstance(settings, dict):
+                raise UserError(f"method_overrides[{method!r}] must be a JSON object of settings, got {settings!r}")
+            overrides[f"method_overrides[{method!r}]"] = flatten_table(settings)
+        for where, settings in overrides.items():
+            for key in settings:
+                if key in STUDY_FIELDS:
+                    raise UserError(f"{where} cannot set {key!r}: the study sets robot, method, budget, seed and "
+                                    "preset; any other name `rap settings` lists may be set")
+            check_settings(settings)  # unknown names and wrong types, named
+        object.__setattr__(self, "train_overrides", overrides.pop("train_overrides"))
+        object.__setattr__(self, "method_overrides", {parse_method(method).name: settings for method, settings
+                                                      in zip(self.method_overrides, overrides.values())})
         plan_runs(self)  # every run's config is built once here, so a bad combination fails before any run
 
     def to_dict(self) -> dict:
@@ -410,9 +426,10 @@ class RunSpec:
 
 
 def _config(study: StudySpec, environment: Environment, method: Method, seed: int) -> TrainConfig:
+    settings = {**study.train_overrides, **study.method_overrides.get(method.name, {})}
     return make_config(environment.robot, num_adversaries=method.num_adversaries, total_steps=study.total_steps,
                        seed=seed, preset=study.preset, domain_randomization=method.domain_randomization,
-                       friction_range=environment.friction_range, **method.schedule, **study.train_overrides)
+                       friction_range=environment.friction_range, settings=settings, **method.schedule)
 
 
 def with_hparams(config: TrainConfig, gae_lambda: float, learning_rate: float) -> TrainConfig:

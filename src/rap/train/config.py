@@ -31,10 +31,12 @@ from dataclasses import dataclass, field
 from rap.envs.adversaries import ADVERSARY_KINDS, ForceAdversary, force_adversary_for
 from rap.envs.robots import get_robot
 from rap.ppo import PPOHyperParams
+from rap.train.settings import convert_value, field_types, suggest
 from rap.util.errors import UserError
 from rap.util.names import DR, method_family
 
-__all__ = ["PPOConfig", "TrainConfig", "PRESETS", "PAPER_LAMBDA_LR", "config_from_dict", "make_config"]
+__all__ = ["FIELD_HELP", "LEARNERS", "PPOConfig", "TrainConfig", "PRESETS", "PAPER_LAMBDA_LR", "apply_settings",
+           "config_from_dict", "describe_settings", "make_config", "setting_names"]
 
 PRESETS = ("fast", "paper")
 MAX_SEED = 2**31
@@ -74,6 +76,13 @@ class PPOConfig:
             (self.epochs >= 1, f"epochs must be >= 1, got {self.epochs}"),
             (self.minibatch_size >= 1, f"minibatch_size must be >= 1, got {self.minibatch_size}"),
             (self.clip_coef > 0, f"clip_coef must be > 0, got {self.clip_coef}"),
+            (self.vf_coef >= 0, f"vf_coef must be >= 0, got {self.vf_coef}"),
+            (self.ent_coef >= 0, f"ent_coef must be >= 0 (a bonus for entropy), got {self.ent_coef}"),
+            (self.kl_coef is None or self.kl_coef >= 0, f"kl_coef must be >= 0 or none, got {self.kl_coef}"),
+            (self.kl_target > 0, f"kl_target must be > 0, got {self.kl_target}"),
+            (len(self.hidden_sizes) >= 1 and all(isinstance(size, numbers.Integral) and not isinstance(size, bool)
+                                                 and size >= 1 for size in self.hidden_sizes),
+             f"hidden_sizes must be one or more layer widths >= 1, got {list(self.hidden_sizes)}"),
             (self.init in ("orthogonal", "xavier"), f"init must be orthogonal or xavier, got {self.init!r}"),
             (self.log_std_mode in ("state_independent", "network"),
              f"log_std_mode must be state_independent or network, got {self.log_std_mode!r}"),
@@ -133,9 +142,13 @@ class TrainConfig:
     adversary_kind: str = "action"  # the paper's action adversary, or RARL's force adversary (rap.envs.adversaries)
     force_bodies: tuple[str, ...] | None = None  # with force: the bodies pushed (None: the robot's default)
     force_bound: float | None = None  # with force: the bound in newtons (None: the robot's default)
+    # what was set by name beyond the preset (rap.train.settings), sorted (name, value) pairs: config.json's record
+    settings: tuple[tuple[str, object], ...] = ()
 
     def __post_init__(self) -> None:
         get_robot(self.robot)
+        object.__setattr__(self, "settings", tuple(sorted((str(name), _frozen(value))
+                                                          for name, value in dict(self.settings).items())))
         if self.force_bodies is not None:  # a JSON list in config.json
             bodies = (self.force_bodies,) if isinstance(self.force_bodies, str) else self.force_bodies
             object.__setattr__(self, "force_bodies", tuple(bodies))
@@ -229,6 +242,12 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         data = dataclasses.asdict(self)
+        # the record of named settings, as a JSON object; left out when empty, so that a config of before it
+        # existed and one with nothing set read the same
+        data.pop("settings")
+        if self.settings:
+            data["settings"] = {name: list(value) if isinstance(value, tuple) else value
+                                for name, value in self.settings}
         data["method"] = self.method
         data["samples_per_iteration"] = self.samples_per_iteration
         data["num_iterations"] = self.num_iterations
@@ -253,6 +272,8 @@ def config_from_dict(data: dict) -> TrainConfig:
         values = {k: v for k, v in data.items() if k in known}
         values["agent"] = PPOConfig(**values["agent"])
         values["adversary"] = PPOConfig(**values["adversary"])
+        if not isinstance(values.get("settings", {}), dict):
+            raise TypeError("settings is not a JSON object")
         return TrainConfig(**values)
     except (KeyError, TypeError) as error:
         raise UserError(f"malformed run config ({error}); the run directory's config.json is damaged") from error
@@ -283,10 +304,162 @@ def _paper_ppo(robot: str, num_adversaries: int, domain_randomization: bool,
     )
 
 
+# ------------------------------------------------------------------------------------------- settings
+LEARNERS = ("agent", "adversary")  # the learners whose PPOConfig a setting names as `agent.FIELD`, `adversary.FIELD`
+# the run's identity, which make_config resolves the preset from: a setting of these is passed to it as an argument
+CORE_FIELDS = ("robot", "num_adversaries", "total_steps", "seed", "preset", "domain_randomization",
+               "friction_range", "dr_friction_range")
+
+# What each field means (`rap settings`); a test keeps every field of TrainConfig and PPOConfig described here.
+FIELD_HELP: dict[str, str] = {
+    # TrainConfig
+    "robot": "the robot (`rap robots`), or a robot file's path",
+    "num_adversaries": "0: plain PPO; 1: one adversary; n >= 2: RAP with a population of n",
+    "domain_randomization": "the DR baseline: a validation-grid cell per episode, no adversary (REFERENCE 3)",
+    "friction_range": "the robot's named friction range for evaluation and DR (HalfCheetah: bad or good)",
+    "dr_friction_range": "with DR: draw from this named friction range instead of friction_range",
+    "total_steps": "env steps to train, rounded up to whole iterations",
+    "seed": "seeds the weights, resets, adversary draws and action noise (0 <= seed < 2**31)",
+    "preset": "fast (our small-budget default) or paper (REFERENCE 2 exactly)",
+    "num_envs": "envs stepped together; samples per iteration = num_envs x rollout_len",
+    "rollout_len": "steps per env per iteration",
+    "adversary_strength": "the adversary's action bound eps (none: the robot's, REFERENCE 1)",
+    "observe_previous_action": "append the previous perturbed action to the observation, as the paper did",
+    "normalize_rewards": "divide rewards by the running std of the discounted return (learners only)",
+    "bootstrap_truncation": "a time-limit end bootstraps from the final observation's value (DESIGN decision 3)",
+    "max_episode_steps": "the time limit, in agent steps",
+    "physics_threads": "MuJoCo threads stepping the batch",
+    "checkpoint_every": "iterations between checkpoints",
+    "return_window": "episodes in the logged moving-average return",
+    "sampling": "each episode's adversary: uniform (the paper) or worst-k (rap.train.sampling)",
+    "worst_k": "with worst-k: how many of the hardest members the agent meets",
+    "sampling_floor": "with worst-k: the probability that an episode draws uniformly from all members",
+    "adversary_kind": "action (the paper's bounded action) or force (RARL's external forces)",
+    "force_bodies": "with force: the bodies pushed (none: the robot's default)",
+    "force_bound": "with force: the largest force per axis in newtons (none: the robot's default)",
+    # PPOConfig, for agent.FIELD and adversary.FIELD
+    "learning_rate": "Adam's learning rate (the initial one when annealed)",
+    "anneal_lr": "decay the learning rate linearly to 0 over the run's iterations",
+    "gamma": "discount factor",
+    "gae_lambda": "GAE's lambda",
+    "epochs": "passes over the iteration's samples",
+    "minibatch_size": "samples per minibatch, per member (each member splits its own samples)",
+    "clip_coef": "PPO's ratio clip epsilon",
+    "vf_clip": "clip the value around its old prediction by this much (none: unclipped)",
+    "vf_coef": "weight of the value loss",
+    "ent_coef": "weight of the entropy bonus (>= 0)",
+    "kl_coef": "initial adaptive-KL penalty coefficient (none: no KL penalty)",
+    "kl_target": "the adaptive KL penalty's target KL",
+    "max_grad_norm": "clip each member's gradient to this global norm (none: unclipped)",
+    "hidden_sizes": "hidden layer widths of the policy and value networks, e.g. 64,64",
+    "init": "weight initialisation: orthogonal (CleanRL) or xavier (RLlib)",
+    "log_std_mode": "state_independent (a learned vector) or network (the policy outputs it, RLlib)",
+    "initial_log_std": "the policy's initial log standard deviation",
+    "adam_eps": "Adam's epsilon",
+}
+
+
+def _frozen(value):
+    """A setting's value as a config holds it: lists become tuples, so that the config stays hashable."""
+    return tuple(value) if isinstance(value, list) else value
+
+
+def _setting_types() -> dict:
+    """Every settable dotted name and its type: TrainConfig's plain fields and each learner's PPO fields."""
+    top = {name: kind for name, kind in field_types(TrainConfig).items() if name != "settings"}
+    ppo = field_types(PPOConfig)
+    return {**top, **{f"{learner}.{name}": kind for learner in LEARNERS for name, kind in ppo.items()}}
+
+
+def setting_names() -> list[str]:
+    """Every name `--set`, `--config`, a study's overrides and `make_config(settings=...)` accept."""
+    return list(_setting_types())
+
+
+def check_settings(settings: dict, *, from_text: bool = False) -> dict:
+    """Settings (dotted name -> value) with each value converted to its field's type; UserError naming the
+    first unknown name or wrong type. `from_text`: the values are the command line's strings."""
+    types_by_name = _setting_types()
+    out = {}
+    for name, value in settings.items():
+        if name not in types_by_name:
+            raise UserError(f"unknown setting {name!r}{suggest(name, types_by_name)}; `rap settings` lists them")
+        out[name] = convert_value(name, value, types_by_name[name], from_text=from_text)
+    return out
+
+
+def apply_settings(config: TrainConfig, settings: dict, record: dict | None = None) -> TrainConfig:
+    """`config` with the named settings replaced (typed values; `check_settings` converts), recorded in
+    `config.settings` (with `record`, those instead: make_config also records the identity settings it took as
+    arguments). Range errors are the configs' own checks, named by the setting's learner."""
+    settings = check_settings(settings)
+    top = {name: value for name, value in settings.items() if "." not in name}
+    learners = {}
+    for learner in LEARNERS:
+        fields = {name.split(".", 1)[1]: value for name, value in settings.items()
+                  if name.startswith(learner + ".")}
+        if fields:
+            try:
+                learners[learner] = dataclasses.replace(getattr(config, learner), **fields)
+            except UserError as error:
+                raise UserError(f"{learner}.{error}") from None
+    record = {**dict(config.settings), **(settings if record is None else record)}
+    return dataclasses.replace(config, **top, **learners, settings=tuple(record.items()))
+
+
+def describe_settings(robot: str = "hopper", num_adversaries: int = 0) -> list[tuple[str, str, str, str]]:
+    """(name, fast default, paper default, meaning) of every setting; the paper preset's (GAE lambda, learning
+    rate) depend on the robot and the number of adversaries (REFERENCE 2)."""
+    fast = make_config(robot, num_adversaries=num_adversaries, preset="fast")
+    try:
+        paper = make_config(robot, num_adversaries=num_adversaries, preset="paper")
+    except UserError:  # a robot the paper did not run has no paper preset
+        paper = None
+
+    def value_of(config, name):
+        if config is None:
+            return "-"
+        learner, _, field_name = name.rpartition(".")
+        value = getattr(getattr(config, learner) if learner else config, field_name)
+        if isinstance(value, tuple):
+            return ",".join(map(str, value))
+        return "none" if value is None else str(value).lower() if isinstance(value, bool) else f"{value:g}" \
+            if isinstance(value, float) else str(value)
+
+    return [(name, value_of(fast, name), value_of(paper, name), FIELD_HELP[name.rpartition(".")[2]])
+            for name in setting_names()]
+
+
 def make_config(robot: str, *, num_adversaries: int = 0, total_steps: int = 1_000_000, seed: int = 0,
                 preset: str = "fast", domain_randomization: bool = False, friction_range: str | None = None,
-                **overrides) -> TrainConfig:
-    """The full config of a run from a preset; `overrides` replace any TrainConfig field."""
+                settings: dict | None = None, **overrides) -> TrainConfig:
+    """The full config of a run from a preset.
+
+    `settings` (dotted names, `{"agent.ent_coef": 0.01, "num_envs": 16}`; `rap settings` lists them) replace
+    fields after the preset is resolved and are recorded in the config; a setting of the run's identity
+    (`num_adversaries`, `seed`, ...) counts as the argument of that name. `overrides` replace any TrainConfig
+    field (whole `agent=PPOConfig(...)` values included) without being recorded; a dotted name there is a
+    setting. Unknown names are a UserError naming them."""
+    settings = dict(settings or {})
+    settings.update({name: overrides.pop(name) for name in [k for k in overrides if "." in k]})
+    settings = check_settings(settings)
+    known = {f.name for f in dataclasses.fields(TrainConfig)} - {"settings"}
+    for name in overrides:
+        if name not in known:
+            raise UserError(f"unknown config field {name!r}{suggest(name, [*known, *setting_names()])}; "
+                            "`rap settings` lists them")
+    core = dict(robot=robot, num_adversaries=num_adversaries, total_steps=total_steps, seed=seed, preset=preset,
+                domain_randomization=domain_randomization, friction_range=friction_range)
+    recorded = dict(settings)
+    for name in CORE_FIELDS:
+        if name in settings:
+            (core if name in core else overrides)[name] = settings.pop(name)
+    config = _preset_config(**core, **overrides)
+    return apply_settings(config, settings, record=recorded) if recorded else config
+
+
+def _preset_config(robot: str, *, num_adversaries: int, total_steps: int, seed: int, preset: str,
+                   domain_randomization: bool, friction_range: str | None, **overrides) -> TrainConfig:
     robot = get_robot(robot).key  # a robot file's path, so that a resumed run finds it again
     if preset not in PRESETS:
         raise UserError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
