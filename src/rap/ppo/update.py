@@ -231,6 +231,7 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
     dtype = batch.log_probs.dtype
     optimizer = make_optimizer(hp)
     member_index = batch.member_index.astype(jnp.int32)
+    rates = jnp.broadcast_to(jnp.asarray(learning_rate, dtype), (num_members,))  # a scalar, or one per member [P]
 
     # Phase 1: per-member counts, the minibatch split, and advantages standardised per member (RLlib 0.8 does
     # so per policy); a zero row appended at index N is where padded slots read.
@@ -280,7 +281,9 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
         row_params, row_opt_state = _gather(params, member), _gather(opt_state, member)
         (_, diagnostics), grads = member_grad(row_params, minibatch, weights, state.kl_coef[own])
         updates, row_opt_state = member_step(grads, row_opt_state, row_params)
-        row_params = jax.tree_util.tree_map(lambda p, u: p - learning_rate * u, row_params, updates)
+        row_rate = rates[own]  # [R], each row's member's rate
+        row_params = jax.tree_util.tree_map(lambda p, u: p - row_rate.reshape((-1,) + (1,) * (u.ndim - 1)) * u,
+                                            row_params, updates)
         params, opt_state = _scatter(params, member, row_params), _scatter(opt_state, member, row_opt_state)
 
         # Phase 5: sample-weighted running sums of the diagnostics, per member.
@@ -317,7 +320,7 @@ def ppo_update(state: PPOState, batch: PPOBatch, key, learning_rate, *, spec: Po
     ceil(n_p / minibatch_size) minibatches and takes one optimizer step on each; the member losses are summed
     (DESIGN decision 2) and a member without a minibatch at a step is left out of that step, so a member's
     weights depend only on its own samples and its own shuffle. ``key`` is a JAX PRNG key; ``learning_rate``
-    a scalar (annealed by the caller); ``num_rows`` the packed layout's R (see `ppo_update_with_orders`). Returns
+    a scalar, or ``[P]``, one per member (annealed or KL-adapted by the caller, `rap.ppo.adapt_learning_rate`); ``num_rows`` the packed layout's R (see `ppo_update_with_orders`). Returns
     ``(state, diagnostics)`` (see `ppo_update_with_orders`).
     """
     orders = member_shuffles(key, batch.member_index, num_members=state.kl_coef.shape[0], epochs=hp.epochs)

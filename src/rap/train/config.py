@@ -48,8 +48,9 @@ INTEGER_FIELDS = ("num_adversaries", "total_steps", "seed", "num_envs", "rollout
 class PPOConfig:
     """PPO hyper-parameters of one learner (the agent, or the adversary population)."""
 
-    learning_rate: float = 3e-4
+    learning_rate: float = 3e-4  # the initial rate (annealed or KL-adapted from there)
     anneal_lr: bool = True
+    lr_target_kl: float | None = None  # the KL-adaptive rate's target KL per update (REFERENCE 12); None: no adapting
     gamma: float = 0.99
     gae_lambda: float = 0.95
     epochs: int = 10
@@ -80,6 +81,11 @@ class PPOConfig:
             (self.ent_coef >= 0, f"ent_coef must be >= 0 (a bonus for entropy), got {self.ent_coef}"),
             (self.kl_coef is None or self.kl_coef >= 0, f"kl_coef must be >= 0 or none, got {self.kl_coef}"),
             (self.kl_target > 0, f"kl_target must be > 0, got {self.kl_target}"),
+            (self.lr_target_kl is None or self.lr_target_kl > 0,
+             f"lr_target_kl must be > 0 or none, got {self.lr_target_kl}"),
+            (self.lr_target_kl is None or not self.anneal_lr,
+             "lr_target_kl (the KL-adaptive rate) and anneal_lr are two schedules of one rate; set anneal_lr=false "
+             "with it, or lr_target_kl=none"),
             (len(self.hidden_sizes) >= 1 and all(isinstance(size, numbers.Integral) and not isinstance(size, bool)
                                                  and size >= 1 for size in self.hidden_sizes),
              f"hidden_sizes must be one or more layer widths >= 1, got {list(self.hidden_sizes)}"),
@@ -340,6 +346,8 @@ FIELD_HELP: dict[str, str] = {
     # PPOConfig, for agent.FIELD and adversary.FIELD
     "learning_rate": "Adam's learning rate (the initial one when annealed)",
     "anneal_lr": "decay the learning rate linearly to 0 over the run's iterations",
+    "lr_target_kl": "adapt the learning rate to keep each update's KL near this: /1.5 above 2x, x1.5 below half, "
+                    "within [1e-5, 1e-2] (REFERENCE 12); none: fixed or annealed",
     "gamma": "discount factor",
     "gae_lambda": "GAE's lambda",
     "epochs": "passes over the iteration's samples",

@@ -17,7 +17,7 @@ import numpy as np
 from rap.nets import (PolicySpec, RunningMeanStd, gaussian_log_prob, init_population_policy, init_population_value,
                       member_value, population_distribution)
 from rap.nets.export import export_member_onnx
-from rap.ppo import PPOBatch, PPOState, init_ppo_state, ppo_update
+from rap.ppo import PPOBatch, PPOState, adapt_learning_rate, init_ppo_state, ppo_update
 from rap.train.config import PPOConfig
 
 __all__ = ["ActStep", "Learner", "act_members", "member_values", "pack_steps", "packed_width", "unpack_steps"]
@@ -120,13 +120,18 @@ class Learner:
         self.state: PPOState = init_ppo_state(params, self.hyperparams, config.kl_coef or 0.0)
         self.normalizer = RunningMeanStd(num_members, obs_dim)
         self.key = jax.random.PRNGKey(seed + 1)  # the update's shuffles
-        self.learning_rate = config.learning_rate
+        # each member's rate [P]: annealed from the config's, or KL-adapted after each update (REFERENCE 12)
+        self.learning_rate = np.full(num_members, config.learning_rate)
         self.num_rows: int | None = None  # the update's members per step (None: rap.ppo.rows_per_step)
 
     def set_learning_rate(self, fraction_done: float) -> float:
-        """Linear annealing to 0 over the run when the preset asks for it; returns the rate in use."""
-        self.learning_rate = self.config.learning_rate * (1.0 - fraction_done if self.config.anneal_lr else 1.0)
-        return self.learning_rate
+        """The rates of this iteration's update: linear annealing to 0 over the run when the preset asks for it,
+        the KL-adapted rates as the last update left them with `lr_target_kl`, else the config's; returns member
+        0's (the agent's)."""
+        if self.config.lr_target_kl is None:
+            scale = 1.0 - fraction_done if self.config.anneal_lr else 1.0
+            self.learning_rate = np.full(self.num_members, self.config.learning_rate * scale)
+        return float(self.learning_rate[0])
 
     def act_inputs(self) -> tuple:
         """What `act_members` needs of this learner: (params, obs_mean, obs_inv_std), as device arrays."""
@@ -159,9 +164,12 @@ class Learner:
     def update(self, batch: PPOBatch) -> dict[str, np.ndarray]:
         """One compiled PPO update on flat samples (`rap.ppo.ppo_update`); per-member diagnostics ``[P]``."""
         self.key, key = jax.random.split(self.key)
-        self.state, diagnostics = ppo_update(self.state, batch, key, self.learning_rate, spec=self.spec,
-                                             hp=self.hyperparams, num_rows=self.num_rows)
-        return jax.device_get(diagnostics)
+        self.state, diagnostics = ppo_update(self.state, batch, key, self.learning_rate.astype(np.float32),
+                                             spec=self.spec, hp=self.hyperparams, num_rows=self.num_rows)
+        diagnostics = jax.device_get(diagnostics)
+        if self.config.lr_target_kl is not None:
+            self.learning_rate = adapt_learning_rate(self.learning_rate, diagnostics["kl"], self.config.lr_target_kl)
+        return diagnostics
 
     def update_filter(self, raw_obs: np.ndarray, member_index: np.ndarray) -> None:
         """Fold a rollout's raw observations ``[N, D]`` into each member's running filter (RLlib syncs filters
@@ -175,6 +183,7 @@ class Learner:
                   for path, leaf in jax.tree_util.tree_flatten_with_path(self.state)[0]}
         arrays.update({f"normalizer.{name}": value for name, value in self.normalizer.state_dict().items()})
         arrays["key"] = np.asarray(self.key)
+        arrays["learning_rate"] = self.learning_rate.copy()
         return arrays
 
     def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
@@ -192,6 +201,12 @@ class Learner:
         self.state = jax.tree_util.tree_unflatten(treedef, leaves)
         self.normalizer.load_state_dict({name: arrays[f"normalizer.{name}"] for name in ("mean", "var", "count")})
         self.key = jnp.asarray(arrays["key"], dtype=jnp.uint32)
+        if "learning_rate" in arrays:  # a checkpoint of before the rates were state has annealed or fixed ones
+            rates = np.asarray(arrays["learning_rate"], dtype=np.float64)
+            if rates.shape != self.learning_rate.shape:
+                raise ValueError(f"the checkpoint's learning_rate has shape {rates.shape}, expected "
+                                 f"{self.learning_rate.shape}")
+            self.learning_rate = rates.copy()
 
     def export(self, member: int, path: str, action_bound: float) -> None:
         mean, inv_std = self.normalizer.affine()

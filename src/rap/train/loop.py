@@ -38,7 +38,7 @@ from rap.train.learner import ActStep, Learner, act_members, pack_steps, packed_
 from rap.train.sampling import AdversarySampler
 from rap.util.errors import UserError
 
-__all__ = ["Rollout", "Trainer", "rollout_step"]
+__all__ = ["Rollout", "Trainer", "explained_variance", "member_returns", "rollout_step", "training_health"]
 
 
 @dataclass
@@ -215,6 +215,7 @@ class Trainer:
         raw_obs = np.zeros((steps + 1, num_envs, self.obs_dim))
         adversary_of_step = np.zeros((steps + 1, num_envs), dtype=np.int32)
         final_obs, final_adversaries = [], []  # the last observation of each episode that ended, and its member
+        self.ended_returns, self.ended_members = [], []  # this rollout's ended episodes: agent return, adversary
         agent_members = np.zeros(num_envs, dtype=np.int32)
         physics_seconds = 0.0
         # every call's packed outputs, kept whole, and each learner's fields as views of them ([T, E, ...]),
@@ -247,6 +248,8 @@ class Trainer:
                 finished = np.flatnonzero(ended)
                 final_obs.append(result.final_obs[finished])
                 final_adversaries.append(self.adversary_of_env[finished])
+                self.ended_returns.append(result.episode_return[finished])
+                self.ended_members.append(self.adversary_of_env[finished].copy())
                 self.recent_returns.extend(result.episode_return[finished].tolist())
                 self.recent_lengths.extend(result.episode_length[finished].tolist())
                 self.episodes_finished += len(finished)
@@ -285,8 +288,10 @@ class Trainer:
         start = time.perf_counter()
         fraction_done = self.iteration / c.num_iterations
         agent_lr = self.agent.set_learning_rate(fraction_done)
+        adversary_lr = float("nan")
         if self.adversaries is not None:
             self.adversaries.set_learning_rate(fraction_done)
+            adversary_lr = float(np.mean(self.adversaries.learning_rate))  # the mean rate of this update
 
         episodes_before = self.episodes_finished
         agent, adversary, rewards, terminated, truncated, timing = self.collect()
@@ -296,12 +301,14 @@ class Trainer:
         dones = terminated | truncated
         learn_rewards = self.reward_scaler.scale(rewards, dones) if self.reward_scaler else rewards
         cut = terminated if c.bootstrap_truncation else dones  # released code: the time limit was terminal
-        jobs = []
+        jobs, health = [], {}
         if agent is not None:
             jobs.append((self.agent, self._advantages(agent, learn_rewards, cut, truncated, c.agent)))
+            health.update(training_health("agent", agent, jobs[-1][1], 1))
         if adversary is not None:
             # the adversaries' reward is minus the agent's (REFERENCE 1)
             jobs.append((self.adversaries, self._advantages(adversary, -learn_rewards, cut, truncated, c.adversary)))
+            health.update(training_health("adversary", adversary, jobs[-1][1], c.num_adversaries))
 
         # phase 3: update, the agent and the population at the same time (each is one compiled call)
         tick = time.perf_counter()
@@ -337,6 +344,12 @@ class Trainer:
             for name in ("policy_loss", "value_loss", "approx_kl"):
                 values = np.asarray(adversary_stats[name], dtype=np.float64)
                 row[f"adversary_{name}"] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+            row["adversary_learning_rate"] = adversary_lr
+        row.update(health)
+        if c.num_adversaries:  # the agent's mean return against each member, over this iteration's ended episodes
+            row.update(member_returns(np.concatenate(self.ended_returns or [np.zeros(0)]),
+                                      np.concatenate(self.ended_members or [np.zeros(0, np.int32)]),
+                                      c.num_adversaries))
         if c.sampling != "uniform":  # each member's share of this iteration's episodes and its return estimate
             row.update(self.sampler.metrics())
         return row
@@ -346,6 +359,41 @@ class Trainer:
         advantages, returns = compute_gae(rewards.astype(np.float32), rollout.values, rollout.next_values,
                                           terminated, truncated, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda)
         return rollout.batch(advantages, returns)
+
+
+def explained_variance(values: np.ndarray, returns: np.ndarray) -> float:
+    """1 - Var(returns - values) / Var(returns) over flat samples ``[N]``: 1 is a perfect value function, 0 one
+    no better than a constant, below 0 worse; NaN when the returns do not vary (or there are none)."""
+    variance = float(np.var(returns)) if len(returns) else 0.0
+    return float("nan") if variance == 0.0 else 1.0 - float(np.var(returns - values)) / variance
+
+
+def training_health(name: str, rollout: Rollout, batch: PPOBatch, num_members: int) -> dict[str, float]:
+    """A learner's health in this iteration's rollout, computed on the host from what the policies did:
+
+    - `<name>_std`: the policy's standard deviation, exp(log_std), averaged over the action dimensions and the
+      learner's samples (the behaviour policy of the rollout); for a population, also `adversary_<k>_std` over
+      member k's samples (NaN for a member that did not act);
+    - `<name>_explained_variance`: of the value function's predictions ``[N]`` for the GAE returns it is
+      trained towards (`explained_variance`), before the update.
+    """
+    std = np.exp(np.asarray(rollout.log_std, dtype=np.float64)).mean(axis=-1).reshape(-1)  # [N]
+    members = np.asarray(rollout.member_index).reshape(-1)
+    row = {f"{name}_std": float(std.mean()),
+           f"{name}_explained_variance": explained_variance(np.asarray(batch.values, dtype=np.float64),
+                                                            np.asarray(batch.returns, dtype=np.float64))}
+    if name == "adversary":
+        for member in range(num_members):
+            own = std[members == member]
+            row[f"adversary_{member}_std"] = float(own.mean()) if len(own) else float("nan")
+    return row
+
+
+def member_returns(returns: np.ndarray, members: np.ndarray, num_members: int) -> dict[str, float]:
+    """`adversary_<k>_return`: the agent's mean return over the episodes ``[n]`` that member k ran and that ended
+    this iteration (NaN where none did)."""
+    return {f"adversary_{member}_return": float(returns[members == member].mean()) if (members == member).any()
+            else float("nan") for member in range(num_members)}
 
 
 def _mean(values) -> float:

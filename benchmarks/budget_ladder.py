@@ -1,0 +1,125 @@
+"""Does a configuration gain from budget? Nominal, grid and holdout returns of its agents at several budgets.
+
+For each seed, trains one configuration (the `fast` preset with `--set` settings, as `rap train --set` takes
+them) and evaluates its agent at each budget of `--budgets` the way the studies do: nominal, the 11 x 11
+validation grid and holdouts A-H with sampled actions (REFERENCE 5: "stochastic rollouts"), plus the nominal
+return with deterministic actions beside it. A budget-independent schedule (no learning rate annealed over the
+run) trains one run per seed and extends it from budget to budget (`rap train --resume --total-steps`), so a
+5M-step ladder costs one 5M-step run; an annealed schedule depends on the total budget, so each budget is a
+run of its own. Resumable: a rung already in a seed's `ladder.json` is skipped, an interrupted run resumes.
+
+    python benchmarks/budget_ladder.py --name adaptive-kl --num-adversaries 3 --seeds 0 1 2 3 4 \\
+        --budgets 1000000 3000000 5000000 --set agent.anneal_lr=false --set agent.lr_target_kl=0.01 \\
+        [--robot hopper] [--episodes 10] [--physics-threads 1] [--out runs/ladder]
+
+Prints, per budget, the mean +- std over seeds of each measure, the seeds below 1000 on the nominal robot, and
+the agent's last policy std; writes `<out>/<name>/summary.json`. Choose settings on development seeds 0-4 by the
+grid mean (the paper's rule, REFERENCE 3) and report seeds 5-9 only afterwards.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rap.eval import SuiteOptions, load_run, run_suite
+from rap.train.config import check_settings, make_config
+from rap.train.run import read_metrics, resume_run, start_run
+from rap.train.settings import parse_assignment
+from rap.util.files import atomic_write_text
+
+EVAL_SEED = 0  # the studies' eval_seed: every configuration meets the same initial states
+
+
+def evaluate(run_dir: Path, episodes: int) -> dict:
+    """The studies' measures of the run's current agent.onnx (sampled actions), and its deterministic nominal."""
+    target = load_run(str(run_dir))
+    out = {}
+    for suite in ("nominal", "grid", "holdout"):
+        table = run_suite(target, suite, SuiteOptions(episodes=episodes, seed=EVAL_SEED, stochastic=True),
+                          progress=False).episodes
+        out[suite] = float(table.groupby("setting")["return"].mean().mean())
+    deterministic = run_suite(target, "nominal", SuiteOptions(episodes=episodes, seed=EVAL_SEED, stochastic=False),
+                              progress=False).episodes
+    out["nominal_deterministic"] = float(deterministic["return"].mean())
+    rows = read_metrics(run_dir)
+    out["agent_std"] = float(rows[-1].get("agent_std", np.nan))
+    out["agent_entropy"] = float(rows[-1]["agent_entropy"])
+    out["env_steps"] = int(rows[-1]["env_steps"])
+    return out
+
+
+def budget_depends_on_total(config) -> bool:
+    """Whether the schedule depends on the total budget (a learning rate annealed over the run)."""
+    return config.agent.anneal_lr or (config.num_adversaries > 0 and config.adversary.anneal_lr)
+
+
+def climb(args, settings: dict, seed: int, budget: int) -> dict:
+    """Train seed `seed` to `budget` (extending its run, or a run of its own when the schedule depends on the
+    budget) and evaluate it; the rung is added to the seed's `ladder.json`, which is returned."""
+    seed_dir = Path(args.out) / args.name / f"seed{seed}"
+    seed_dir.mkdir(parents=True, exist_ok=True)
+    path = seed_dir / "ladder.json"
+    ladder = json.loads(path.read_text()) if path.exists() else {}
+    if str(budget) in ladder:
+        return ladder
+    config = make_config(args.robot, num_adversaries=args.num_adversaries, total_steps=budget, seed=seed,
+                         physics_threads=args.physics_threads, settings=settings)
+    separate = budget_depends_on_total(config)
+    tick = time.perf_counter()
+    run_dir = seed_dir / (f"run{budget}" if separate else "run")
+    if not run_dir.exists():
+        start_run(config, run_dir, progress=False)
+    else:
+        resume_run(run_dir, progress=False, total_steps=None if separate else budget)
+    ladder[str(budget)] = {**evaluate(run_dir, args.episodes), "seconds": round(time.perf_counter() - tick, 1)}
+    if not separate:
+        shutil.copy(run_dir / "agent.onnx", seed_dir / f"agent_{budget}.onnx")  # each rung's agent, kept
+    atomic_write_text(path, json.dumps(ladder, indent=2))
+    print(f"  seed {seed} at {budget:,}: " + ", ".join(f"{k} {v:.3g}" for k, v in ladder[str(budget)].items()),
+          flush=True)
+    return ladder
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--name", required=True, help="the configuration's folder under --out")
+    parser.add_argument("--robot", default="hopper")
+    parser.add_argument("--num-adversaries", type=int, default=3)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--budgets", nargs="+", type=int, default=[1_000_000, 3_000_000, 5_000_000])
+    parser.add_argument("--set", dest="assignments", action="append", default=[], metavar="NAME=VALUE")
+    parser.add_argument("--episodes", type=int, default=10, help="episodes per setting (the studies use 20)")
+    parser.add_argument("--physics-threads", type=int, default=1)
+    parser.add_argument("--out", default="runs/ladder")
+    args = parser.parse_args()
+    args.budgets = sorted(args.budgets)
+    settings = check_settings(dict(parse_assignment(text) for text in args.assignments), from_text=True)
+    print(f"{args.name}: {args.robot} with {args.num_adversaries} adversaries, settings {settings or 'none'}, seeds "
+          f"{args.seeds}, budgets {args.budgets}, {args.episodes} sampled episodes per setting", flush=True)
+    ladders = {}
+    for budget in args.budgets:  # every seed at a budget before the next budget: the early rungs come first
+        for seed in args.seeds:
+            ladders[seed] = climb(args, settings, seed, budget)
+    summary = {}
+    for budget in map(str, args.budgets):
+        rungs = [ladders[seed][budget] for seed in args.seeds]
+        summary[budget] = {key: [rung[key] for rung in rungs] for key in rungs[0]}
+        parts = [f"{key} {np.mean(values):.0f} +- {np.std(values):.0f}"
+                 for key, values in summary[budget].items() if key in ("nominal", "grid", "holdout",
+                                                                       "nominal_deterministic")]
+        below = sum(value < 1000 for value in summary[budget]["nominal"])
+        print(f"{int(budget):>10,}: {', '.join(parts)}; nominal < 1000 on {below} of {len(rungs)} seeds; agent std "
+              f"{np.mean(summary[budget]['agent_std']):.3f}", flush=True)
+    atomic_write_text(Path(args.out) / args.name / "summary.json",
+                      json.dumps({"settings": settings, "seeds": args.seeds, "episodes": args.episodes,
+                                  "budgets": summary}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""Issue "learning that keeps improving with budget": the KL-adaptive learning rate (REFERENCE 12) and the
+training-health columns of metrics.csv, each checked against values computed outside the compiled code."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rap.ppo import ADAPTIVE_LR_BOUNDS, adapt_learning_rate, init_ppo_state, ppo_update_with_orders
+from rap.train.config import make_config
+from rap.train.learner import Learner
+from rap.train.loop import Trainer, explained_variance
+from rap.util.errors import UserError
+from test_ppo import MAIN_HP, MAIN_KL_COEF, SPEC, independence_batch, leaves, member_major_orders
+
+ADAPTIVE = {"agent.anneal_lr": False, "agent.lr_target_kl": 0.01, "adversary.anneal_lr": False,
+            "adversary.lr_target_kl": 0.01}
+
+
+# ------------------------------------------------------------------------------------ the rule, by hand
+def test_adaptive_learning_rate_by_hand():
+    # target 0.01: above 0.02 divide by 1.5, below 0.005 multiply by 1.5, in between keep; NaN keeps
+    rates = np.array([3e-4, 3e-4, 3e-4, 3e-4, 3e-4, 1.2e-5, 8e-3])
+    kls = np.array([0.03, 0.02, 0.01, 0.005, 0.001, 0.5, 0.0001])
+    expected = [2e-4, 3e-4, 3e-4, 3e-4, 4.5e-4, 1e-5, 1e-2]  # 0.02 and 0.005 sit on the thresholds: kept; 1.2e-5 / 1.5 and 8e-3 * 1.5 are clipped to the bounds
+    np.testing.assert_allclose(adapt_learning_rate(rates, kls, 0.01), expected, rtol=1e-12)
+    np.testing.assert_array_equal(adapt_learning_rate(np.array([3e-4]), np.array([np.nan]), 0.01), [3e-4])
+    assert ADAPTIVE_LR_BOUNDS == (1e-5, 1e-2)  # REFERENCE 12: rsl_rl's
+    with pytest.raises(ValueError, match="same shape"):
+        adapt_learning_rate(np.ones(3), np.ones(2), 0.01)
+
+
+def test_each_member_steps_at_its_own_rate():
+    # a population updated with rates [P] moves member k exactly as a population updated at member k's rate alone
+    params, batch = independence_batch((20, 17), 100)
+    orders = member_major_orders(np.asarray(batch.member_index), 3, MAIN_HP.epochs, seed=9)
+    state = init_ppo_state(params, MAIN_HP)._replace(kl_coef=jnp.asarray(MAIN_KL_COEF))
+    rates = np.array([1e-2, 3e-3, 5e-4], np.float32)
+    mixed, _ = ppo_update_with_orders(state, batch, orders, jnp.asarray(rates), spec=SPEC, hp=MAIN_HP)
+    for member, rate in enumerate(rates):
+        alone, _ = ppo_update_with_orders(state, batch, orders, float(rate), spec=SPEC, hp=MAIN_HP)
+        for got, want in zip(leaves(mixed), leaves(alone)):
+            np.testing.assert_array_equal(got[member], want[member])
+    # and the rates matter: member 0 at another rate moves elsewhere
+    slower, _ = ppo_update_with_orders(state, batch, orders, jnp.asarray(rates[::-1].copy()), spec=SPEC, hp=MAIN_HP)
+    assert not np.array_equal(leaves(slower.params)[0][0], leaves(mixed.params)[0][0])
+
+
+def test_the_learner_adapts_each_members_rate_from_its_update_kl():
+    config = make_config("hopper", num_adversaries=3, settings={**ADAPTIVE, "adversary.hidden_sizes": (8, 8)})
+    learner = Learner(3, SPEC.obs_dim, SPEC.act_dim, config.adversary, seed=0)
+    assert learner.spec == SPEC
+    learner.learning_rate = np.array([3e-4, 1e-3, 2e-5])
+    learner.set_learning_rate(0.5)  # adaptive: the annealing fraction does not touch the rates
+    np.testing.assert_array_equal(learner.learning_rate, [3e-4, 1e-3, 2e-5])
+    params, batch = independence_batch((20, 17), 100)  # samples drawn from these weights
+    learner.state = init_ppo_state(params, learner.hyperparams)
+    diagnostics = learner.update(batch)
+    np.testing.assert_allclose(learner.learning_rate,
+                               adapt_learning_rate([3e-4, 1e-3, 2e-5], diagnostics["kl"], 0.01), rtol=1e-12)
+    assert not np.array_equal(learner.learning_rate, [3e-4, 1e-3, 2e-5])
+    state = learner.state_arrays()
+    np.testing.assert_array_equal(state["learning_rate"], learner.learning_rate)  # checkpointed
+
+
+@pytest.mark.parametrize("settings, message", [
+    ({"agent.lr_target_kl": 0.01}, "lr_target_kl (the KL-adaptive rate) and anneal_lr are two schedules"),
+    ({"agent.anneal_lr": False, "agent.lr_target_kl": 0.0}, "agent.lr_target_kl must be > 0 or none"),
+    ({"adversary.anneal_lr": False, "adversary.lr_target_kl": -1.0}, "adversary.lr_target_kl must be > 0"),
+])
+def test_bad_adaptive_rates_are_refused(settings, message):
+    with pytest.raises(UserError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        make_config("hopper", num_adversaries=2, settings=settings)
+
+
+# ------------------------------------------------------------------------------------------ diagnostics
+def test_explained_variance_by_hand():
+    returns = np.array([1.0, 2.0, 3.0, 4.0])
+    assert explained_variance(returns, returns) == 1.0
+    assert explained_variance(np.full(4, 2.5), returns) == 0.0  # a constant at the mean explains nothing
+    # residuals [1, -1, 1, -1]: variance 1 against the returns' 1.25
+    assert explained_variance(returns - np.array([1.0, -1.0, 1.0, -1.0]), returns) == pytest.approx(1 - 1 / 1.25)
+    assert np.isnan(explained_variance(np.zeros(3), np.ones(3)))
+
+
+def test_health_columns_equal_values_computed_outside_the_compiled_code():
+    config = make_config("hopper", num_adversaries=2, num_envs=6, rollout_len=80, physics_threads=1,
+                         max_episode_steps=30, settings=ADAPTIVE)
+    trainer = Trainer(config)
+    trainer.iterate()  # so that the std and the filters are not the initial ones
+    seen = {"batches": [], "ended": []}
+    step, advantages = trainer.sim.step, trainer._advantages
+
+    def recording_step(agent_action, adversary_action):
+        members = trainer.adversary_of_env.copy()  # who ran each env's episode, before the loop redraws it
+        result = step(agent_action, adversary_action)
+        seen["ended"].append((members[result.done], result.episode_return[result.done]))
+        return result
+
+    def recording_advantages(*args):
+        batch = advantages(*args)
+        seen["batches"].append(batch)
+        return batch
+
+    trainer.sim.step, trainer._advantages = recording_step, recording_advantages
+    # the policies' stds as the parameters give them (state-independent log-std), before the update
+    agent_std = float(np.exp(np.asarray(trainer.agent.state.params["policy"]["log_std"][0])).mean())
+    member_std = np.exp(np.asarray(trainer.adversaries.state.params["policy"]["log_std"])).mean(axis=1)
+    rates, agent_rate = trainer.adversaries.learning_rate.copy(), float(trainer.agent.learning_rate[0])
+    row = trainer.iterate()
+    trainer.close()
+
+    assert row["agent_std"] == pytest.approx(agent_std, rel=1e-6)
+    for member in range(2):
+        assert row[f"adversary_{member}_std"] == pytest.approx(member_std[member], rel=1e-6)
+    for name, batch in zip(("agent", "adversary"), seen["batches"]):
+        values, returns = np.asarray(batch.values, np.float64), np.asarray(batch.returns, np.float64)
+        by_hand = 1.0 - np.mean((returns - values - np.mean(returns - values)) ** 2) / np.var(returns)
+        assert row[f"{name}_explained_variance"] == pytest.approx(by_hand, rel=1e-9)
+    members = np.concatenate([m for m, _ in seen["ended"]])
+    returns = np.concatenate([r for _, r in seen["ended"]])
+    assert len(set(members.tolist())) == 2, "both members ended episodes (30-step limit, 80 steps)"
+    for member in range(2):
+        assert row[f"adversary_{member}_return"] == pytest.approx(returns[members == member].mean(), rel=1e-12)
+    # the rates this update used (the KL-adapted ones the last update left), not those it leaves
+    assert row["adversary_learning_rate"] == pytest.approx(rates.mean()) and row["learning_rate"] == agent_rate
