@@ -45,9 +45,11 @@ def make_study(root: Path) -> Path:
                 "robot": robot, "num_adversaries": adversaries, "domain_randomization": dr,
                 "friction_range": friction_range, "seed": seed}))
             (run / "done.json").write_text(json.dumps({"iterations": 3, "env_steps": STEPS[-1]}))
-            pd.DataFrame({"iteration": [1, 2, 3], "env_steps": STEPS, "wall_seconds": [1.0, 2.0, 3.0],
-                          "episode_return_mean": [np.nan, level / 2 + seed, level + seed]}).to_csv(
-                run / "metrics.csv", index=False)
+            metrics = {"iteration": [1, 2, 3], "env_steps": STEPS, "wall_seconds": [1.0, 2.0, 3.0],
+                       "episode_return_mean": [np.nan, level / 2 + seed, level + seed]}
+            if environment == "hopper":  # HalfCheetah's runs stand for runs from before agent_std was logged
+                metrics["agent_std"] = [1.0, 0.5, 0.1 * (seed + 1)]
+            pd.DataFrame(metrics).to_csv(run / "metrics.csv", index=False)
             _episodes(rng, "nominal", [("nominal", 1.0, 1.0)], level + 200).to_csv(run / "eval/nominal.csv",
                                                                                   index=False)
             _episodes(rng, "grid", grid, level).to_csv(run / "eval/grid.csv", index=False)
@@ -158,6 +160,16 @@ def test_learning_curves_average_seeds_and_skip_iterations_without_episodes(stud
     assert list(rap.index) == [128, 192]  # the first iteration had no finished episode (NaN)
     assert rap.loc[192, "mean"] == pytest.approx(800.5) and rap.loc[192, "std"] == pytest.approx(np.std([800, 801],
                                                                                                          ddof=1))
+
+
+def test_learning_curves_draw_the_agents_std_where_metrics_log_it(study):
+    root, report = study
+    std = pd.read_csv(root / "tables" / "hopper_agent_std.csv")
+    rap = std[std["method"] == "rap-3"].set_index("env_steps")
+    assert list(rap.index) == [64, 128, 192] and rap.loc[192, "mean"] == pytest.approx(np.mean([0.1, 0.2]))
+    assert rap.loc[192, "std"] == pytest.approx(np.std([0.1, 0.2], ddof=1)) and rap.loc[64, "seeds"] == 2
+    assert "hopper_agent_std.csv" in report
+    assert not (root / "tables" / "halfcheetah-good_agent_std.csv").exists()  # no agent_std in its metrics
 
 
 def test_figures_are_png_and_stale_ones_are_removed(study):

@@ -7,6 +7,12 @@ an evaluation that is missing, or was made with other options, is (re)done.
 
 A per-run lock file beside the run directory (`.seed0.lock`) keeps two processes from working on one run at
 once; the operating system drops it when its holder dies, so a killed study leaves no stale lock.
+
+A study outlives the machine it started on (DESIGN decision 10, docs/STUDY_DIR.md): while a run is unfinished,
+its own `.gitignore` (CARRY_FILE) takes its checkpoint back out of the repository's ignore rules, so that a plain
+`git add` of the study commits it and a clone resumes the run exactly where the checkpoint left it. Once the run
+is trained and evaluated, `release_checkpoint` deletes the checkpoint and that file, and the user's next commit
+drops them: the repository only ever holds the checkpoints of runs in flight.
 """
 
 from __future__ import annotations
@@ -34,14 +40,22 @@ from rap.util.errors import UserError
 from rap.util.files import atomic_write_text
 from rap.util.names import ENV_STEPS
 
-__all__ = ["SWAP_RUNS_FILE", "SwapSpec", "eval_is_current", "run_is_finished", "run_lock", "run_one", "run_swap",
-           "swap_is_current", "trained_steps"]
+__all__ = ["CARRY_FILE", "SWAP_RUNS_FILE", "SwapSpec", "carry_checkpoint", "eval_is_current", "release_checkpoint",
+           "run_is_finished", "run_lock", "run_one", "run_swap", "swap_is_current", "trained_steps"]
 
 # TrainConfig fields with a plain default, as config.json holds them
 _CONFIG_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING
                     and isinstance(f.default, (bool, int, float, str, type(None)))}
 LOCK_WAIT_SECONDS = 60.0  # a killed study's workers may take a moment to die and drop their locks
 SWAP_RUNS_FILE = "runs.json"  # written last into a swap folder: which runs it covers, with which options
+# an unfinished study run's own git rules: keep its checkpoint (which /results/**/checkpoint.* in the repository's
+# .gitignore leaves out) and never its half-written temporaries (rap.util.files); docs/STUDY_DIR.md
+CARRY_FILE = ".gitignore"
+CARRIED = ("checkpoint.npz", "checkpoint.json")
+CARRY_TEXT = ("# written by rap: this study run is unfinished, so git keeps its checkpoint and a clone of the\n"
+              "# repository resumes it; rap deletes the checkpoint and this file once the run is trained and\n"
+              "# evaluated, and the next commit drops them (docs/STUDY_DIR.md, carrying a study to another machine)\n"
+              + "".join(f"!/{name}\n" for name in CARRIED) + ".*.tmp\n")
 
 
 @contextlib.contextmanager
@@ -116,6 +130,33 @@ def eval_is_current(spec: RunSpec, run_dir: Path, suite: str) -> bool:
     return all(summary.get(key) == value for key, value in wanted.items())
 
 
+def carry_checkpoint(run_dir: Path) -> None:
+    """Mark an unfinished run so that git keeps its checkpoint: its CARRY_FILE (a `.gitignore` of its own)."""
+    path = run_dir / CARRY_FILE
+    try:
+        if path.read_text() == CARRY_TEXT:
+            return
+    except OSError:
+        pass
+    atomic_write_text(path, CARRY_TEXT)
+
+
+def release_checkpoint(run_dir: Path) -> bool:
+    """Delete a finished run's carried checkpoint, then its CARRY_FILE (so that a crash in between leaves the mark,
+    and the next study run finishes the job); whether anything was deleted. A run without the mark (trained before
+    studies carried checkpoints) keeps its checkpoint, which the repository's .gitignore leaves out."""
+    path = run_dir / CARRY_FILE
+    try:
+        if path.read_text() != CARRY_TEXT:
+            return False
+    except OSError:
+        return False
+    for name in CARRIED:
+        (run_dir / name).unlink(missing_ok=True)
+    path.unlink()
+    return True
+
+
 def run_is_finished(spec: RunSpec, run_dir: Path) -> bool:
     """Trained (done.json) and every suite evaluated with the study's options: nothing left to do."""
     return (run_dir / "done.json").is_file() and all(eval_is_current(spec, run_dir, s) for s in spec.suites)
@@ -166,16 +207,19 @@ def run_one(spec: RunSpec, run_dir: str | os.PathLike) -> dict:
     """Train (or resume) and evaluate one run; returns what was done: {run, trained, evaluated, env_steps}.
 
     Everything is in `run_dir` (docs/RUN_DIR.md); evaluation results go to `run_dir/eval/<suite>.csv|json`.
+    While it trains, its checkpoint is marked for git (`carry_checkpoint`); once trained and evaluated, the
+    checkpoint is deleted (`release_checkpoint`): docs/STUDY_DIR.md.
     """
     run_dir = Path(run_dir)
     with run_lock(run_dir):
         trained = False
         if not run_dir.exists() or not any(run_dir.iterdir()):
-            start_run(spec.config, run_dir, progress=False)
+            start_run(spec.config, run_dir, progress=False, before_training=carry_checkpoint)
             trained = True
         else:
             _check_config(spec, run_dir)
             if not (run_dir / "done.json").is_file():
+                carry_checkpoint(run_dir)  # a run started before studies carried checkpoints gets its mark here
                 resume_run(run_dir, progress=False)
                 trained = True
         evaluated = []
@@ -188,6 +232,7 @@ def run_one(spec: RunSpec, run_dir: str | os.PathLike) -> dict:
                                   progress=False)
                 write_suite_result(result, str(run_dir / "eval"))
                 evaluated.append(suite)
+        release_checkpoint(run_dir)  # trained and evaluated: nothing will resume it (docs/STUDY_DIR.md)
         return {"run": spec.label, "trained": trained, "evaluated": evaluated, "env_steps": trained_steps(run_dir)}
 
 

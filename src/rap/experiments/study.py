@@ -21,7 +21,8 @@ from tqdm import tqdm
 
 from rap.experiments.backends import Backend, Job, make_backend
 from rap.experiments.progress import StudyProgress
-from rap.experiments.runs import SwapSpec, run_is_finished, run_one, run_swap, swap_is_current
+from rap.experiments.runs import (SwapSpec, carry_checkpoint, release_checkpoint, run_is_finished, run_one,
+                                  run_swap, swap_is_current)
 from rap.experiments.spec import RunSpec, StudySpec, parse_environment, parse_method, plan_hparam_trials, plan_runs
 from rap.report import build_report
 from rap.util.errors import UserError
@@ -132,6 +133,15 @@ def _execute_runs(backend: Backend, runs: list[RunSpec], study_dir: Path, outcom
                   progress: bool, log) -> list[str]:
     """Run every unfinished run of `runs`; returns one line per failed run."""
     finished = {study_dir / r.relative_dir for r in runs if run_is_finished(r, study_dir / r.relative_dir)}
+    # git keeps the checkpoints of unfinished runs, and only theirs (docs/STUDY_DIR.md): a finished run may have
+    # stopped between its evaluation and its checkpoint's deletion, and an unfinished one may come from a rap
+    # before the marks (marked here, before any job starts, so that a commit from now on carries it)
+    for run in runs:
+        run_dir = study_dir / run.relative_dir
+        if run_dir in finished:
+            release_checkpoint(run_dir)
+        elif (run_dir / "config.json").is_file() and not (run_dir / "done.json").is_file():
+            carry_checkpoint(run_dir)
     jobs = [_run_job(r, study_dir) for r in runs if study_dir / r.relative_dir not in finished]
     outcome.runs += len(runs)
     outcome.skipped += len(finished)

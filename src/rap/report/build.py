@@ -24,7 +24,7 @@ from rap.report.tables import (FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_
                                sweep_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
-from rap.util.names import DR, PPO, split_dr_range
+from rap.util.names import AGENT_STD, DR, PPO, split_dr_range
 
 __all__ = ["REPORT_FILE", "build_report"]
 
@@ -397,17 +397,26 @@ def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str) -> lis
             "", f"Table: [{csv}]({csv})", ""]
 
 
-def _curves_section(curves: pd.DataFrame, methods: list[str], writer: _Writer, environment: str) -> list[str]:
+def _curves_section(metrics: pd.DataFrame, methods: list[str], writer: _Writer, environment: str) -> list[str]:
+    curves = learning_curves(metrics) if len(metrics) else pd.DataFrame()
     if not len(curves):
         return []
-    path = writer.figure(learning_curve_figure(curves, methods, f"{environment}: training episode return "
-                                                                "(mean ± std over seeds)"),
+    std_curves = learning_curves(metrics, AGENT_STD)
+    seeds = int(curves["seeds"].max())
+    spread = "one seed" if seeds == 1 else "mean ± std over seeds"
+    path = writer.figure(learning_curve_figure(curves, methods, f"{environment}: training episode return and "
+                                                                f"agent std ({spread})", std_curves),
                          f"{environment}_learning_curves.png")
     csv = writer.table(curves, f"{environment}_learning_curves.csv")
-    return ["### Learning curves", "", "episode_return_mean of metrics.csv against env steps: the return during "
-            "training, under each method's own perturbations (adversaries, or randomized dynamics); the paper "
-            f"publishes no numbers for these curves ({NOT_PUBLISHED}).", "",
-            f"![{environment} learning curves]({path})", "", f"Table: [{csv}]({csv})", ""]
+    lines = ["### Learning curves", "", "episode_return_mean of metrics.csv against env steps: the return during "
+             "training, under each method's own perturbations (adversaries, or randomized dynamics); the paper "
+             f"publishes no numbers for these curves ({NOT_PUBLISHED})."]
+    if len(std_curves):
+        std_csv = writer.table(std_curves, f"{environment}_agent_std.csv")
+        lines += ["", "Below it, agent_std: the agent policy's standard deviation, mean over action dimensions "
+                  "(log scale), the training-health measure of docs/REFERENCE.md section 11: a std that "
+                  f"collapses stops exploration. Table: [{std_csv}]({std_csv})."]
+    return lines + ["", f"![{environment} learning curves]({path})", "", f"Table: [{csv}]({csv})", ""]
 
 
 def _hparams_section(selection: pd.DataFrame | None, runs: pd.DataFrame, published: dict,
@@ -489,7 +498,7 @@ def build_report(study_dir: str | os.PathLike) -> Path:
                                      study.get("attack_steps") if study else None, writer, environment, kind)
         lines += _sweep_section(main, writer, environment)
         env_metrics = metrics[metrics["environment"] == environment]
-        lines += _curves_section(learning_curves(env_metrics) if len(env_metrics) else pd.DataFrame(), methods,
+        lines += _curves_section(env_metrics, methods,
                                  writer, environment)
     lines += _hparams_section(load_hparam_selection(study_dir), runs, published, writer)
     path = writer.text("\n".join(lines).rstrip() + "\n", REPORT_FILE)

@@ -21,7 +21,7 @@ import pandas as pd
 
 from rap.util import names
 from rap.util.errors import UserError
-from rap.util.names import ENV_STEPS, EPISODE_RETURN_MEAN, RESULT_COLUMNS, method_name
+from rap.util.names import AGENT_STD, ENV_STEPS, EPISODE_RETURN_MEAN, RESULT_COLUMNS, method_name
 
 __all__ = [
     "discover_runs",
@@ -135,15 +135,18 @@ def load_suite(study_dir: Path, runs: pd.DataFrame, suite: str) -> pd.DataFrame:
 
 
 def load_metrics(study_dir: Path, runs: pd.DataFrame) -> pd.DataFrame:
-    """env_steps and episode_return_mean of every iteration of every run, with environment, method, seed."""
+    """env_steps, episode_return_mean and agent_std (NaN for runs from before it was logged) of every iteration
+    of every run, with environment, method, seed."""
     tables = []
     for run in runs.itertuples(index=False):
         path = study_dir / run.run_dir / "metrics.csv"
         if path.is_file() and path.stat().st_size:
-            table = pd.read_csv(path, usecols=[ENV_STEPS, EPISODE_RETURN_MEAN])
+            table = pd.read_csv(path, usecols=lambda column: column in (ENV_STEPS, EPISODE_RETURN_MEAN, AGENT_STD))
+            if AGENT_STD not in table:
+                table[AGENT_STD] = float("nan")
             tables.append(table.assign(environment=run.environment, method=run.method, seed=run.seed))
     if not tables:
-        return pd.DataFrame(columns=["environment", "method", "seed", ENV_STEPS, EPISODE_RETURN_MEAN])
+        return pd.DataFrame(columns=["environment", "method", "seed", ENV_STEPS, EPISODE_RETURN_MEAN, AGENT_STD])
     return pd.concat(tables, ignore_index=True)
 
 

@@ -33,21 +33,31 @@ def sweep_figure(sweep: pd.DataFrame, title: str) -> Figure:
     return fig
 
 
-def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str) -> Figure:
-    """Training episode return (mean +- std over seeds) against env steps, one line per method."""
-    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
-    ax = fig.add_subplot()
-    for method in methods:
-        curve = curves[curves["method"] == method]
-        if not len(curve):
-            continue
-        steps, mean, std = curve[ENV_STEPS], curve["mean"], curve["std"].fillna(0.0)
-        (line,) = ax.plot(steps, mean, label=method)
-        ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("training episode return")
-    ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=8)
+def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str,
+                          std_curves: pd.DataFrame | None = None) -> Figure:
+    """Training episode return against env steps, one line per method (mean over seeds, with a band of +- their
+    std where there are two or more); with `std_curves`, a second panel: the agent policy's std (training
+    health: a std that collapses towards 0 stops exploring, REFERENCE 11)."""
+    panels = [(curves, "training episode return", False)]
+    if std_curves is not None and len(std_curves):
+        panels.append((std_curves, "agent policy std (mean over action dims)", True))
+    fig = Figure(figsize=(6.4, 4.0 * len(panels)), layout="constrained")
+    axes = fig.subplots(len(panels), 1, squeeze=False)[:, 0]
+    for ax, (table, label, log_scale) in zip(axes, panels):
+        for method in methods:
+            curve = table[table["method"] == method]
+            if not len(curve):
+                continue
+            steps, mean, std = curve[ENV_STEPS], curve["mean"], curve["std"].fillna(0.0)
+            (line,) = ax.plot(steps, mean, label=method)
+            if curve["seeds"].max() > 1:  # one seed has no spread to draw
+                ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(label)
+        if log_scale:
+            ax.set_yscale("log")
+        ax.legend(fontsize=8)
+    axes[0].set_title(title, fontsize=10)
     return fig
 
 

@@ -157,11 +157,12 @@ def sweep_table(main: pd.DataFrame, method_adversaries: dict[str, int]) -> pd.Da
     return rows[columns].sort_values("num_adversaries").reset_index(drop=True)
 
 
-def learning_curves(metrics: pd.DataFrame) -> pd.DataFrame:
-    """Mean and std over seeds of episode_return_mean at each env_steps: environment, method, env_steps, mean,
-    std, seeds (iterations without a finished episode, NaN, are left out)."""
-    finite = metrics[np.isfinite(metrics[EPISODE_RETURN_MEAN].astype(float))]
-    grouped = finite.groupby(["environment", "method", ENV_STEPS], sort=True)[EPISODE_RETURN_MEAN]
+def learning_curves(metrics: pd.DataFrame, column: str = EPISODE_RETURN_MEAN) -> pd.DataFrame:
+    """Mean and std over seeds of a metrics.csv column (episode_return_mean, or agent_std) at each env_steps:
+    environment, method, env_steps, mean, std, seeds (iterations where it is NaN, such as those without a
+    finished episode, are left out)."""
+    finite = metrics[np.isfinite(metrics[column].astype(float))]
+    grouped = finite.groupby(["environment", "method", ENV_STEPS], sort=True)[column]
     return pd.DataFrame({"mean": grouped.mean(), "std": grouped.std(ddof=1),
                          "seeds": grouped.size()}).reset_index()
 

@@ -62,7 +62,13 @@ def append_metrics_row(path: Path, row: dict, write_header: bool) -> None:
 # ------------------------------------------------------------------------------------------ checkpoints
 def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
     """Everything needed to continue, in one `.npz`: named arrays plus one JSON string, so loading it runs no
-    pickle (`numpy.load(..., allow_pickle=False)`)."""
+    pickle (`numpy.load(..., allow_pickle=False)`).
+
+    The JSON is stored as its UTF-8 bytes (a uint8 array) and the archive is deflated (`savez_compressed`): a
+    numpy string array takes 4 bytes a character, and the metrics rows are most of the JSON, so a Hopper RAP-3
+    run's last checkpoint is about a quarter of what it was (docs/RUN_DIR.md gives the sizes). A study carries
+    its unfinished runs' checkpoints in git (docs/STUDY_DIR.md), so their size is the repository's growth.
+    """
     arrays = {f"agent/{name}": value for name, value in trainer.agent.state_arrays().items()}
     if trainer.adversaries is not None:
         arrays.update({f"adversaries/{name}": value for name, value in trainer.adversaries.state_arrays().items()})
@@ -82,9 +88,9 @@ def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
         "recent_lengths": list(trainer.recent_lengths),
         "metrics": [{key: _plain(value) for key, value in row.items()} for row in rows],
     }
-    arrays["meta"] = np.array(json.dumps(meta))
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
+    np.savez_compressed(buffer, **arrays)
     atomic_write_bytes(run_dir / CHECKPOINT, buffer.getvalue())
     atomic_write_text(run_dir / "checkpoint.json", json.dumps(
         {"iteration": trainer.iteration, "env_steps": trainer.env_steps, "saved_at": time.time()}, indent=2))
@@ -105,7 +111,7 @@ def load_checkpoint(run_dir: Path) -> dict | None:
     try:
         with np.load(path, allow_pickle=False) as archive:
             state = {name: archive[name] for name in archive.files}
-        meta = json.loads(str(state.pop("meta")))
+        meta = json.loads(_meta_text(state.pop("meta")))
     except Exception as error:  # a damaged archive can fail in zipfile, numpy or json with many error types
         raise UserError(f"{path} is corrupt ({type(error).__name__}); it cannot be resumed. Start a new run "
                         "with another --out, or restore the file") from error
@@ -113,6 +119,16 @@ def load_checkpoint(run_dir: Path) -> dict | None:
         raise UserError(f"{path} is not a rap checkpoint (format {CHECKPOINT_FORMAT} expected)")
     state["meta"] = meta
     return state
+
+
+def _meta_text(meta: np.ndarray) -> str:
+    """The checkpoint's JSON: UTF-8 bytes in a uint8 array, or, in a checkpoint written before those, a numpy
+    string (which still loads)."""
+    if meta.dtype == np.uint8:
+        return meta.tobytes().decode()
+    if meta.dtype.kind != "U":
+        raise ValueError(f"meta has dtype {meta.dtype}")
+    return str(meta)
 
 
 def _prefixed(state: dict, prefix: str) -> dict:
@@ -260,9 +276,12 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
 
 
 def start_run(config: TrainConfig, out_dir: str | os.PathLike, progress: bool = True, *,
-              log: Callable[[str], None] | None = None) -> Path:
+              log: Callable[[str], None] | None = None,
+              before_training: Callable[[Path], None] | None = None) -> Path:
     """Create `out_dir` (it must not exist, or be empty), write `config.json`, train, export. `log`, when given,
-    gets one line before training starts (`budget_line`)."""
+    gets one line before training starts (`budget_line`); `before_training`, when given, is called with the run
+    directory once config.json is in it, before the first iteration (a study marks its run's checkpoint for git
+    there, docs/STUDY_DIR.md)."""
     run_dir = Path(out_dir)
     check_output_dir(run_dir)
     if run_dir.exists() and any(run_dir.iterdir()):
@@ -272,6 +291,8 @@ def start_run(config: TrainConfig, out_dir: str | os.PathLike, progress: bool = 
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(run_dir / "config.json", config.to_json())
+        if before_training is not None:
+            before_training(run_dir)
     except BaseException:
         trainer.close()
         raise
@@ -314,11 +335,17 @@ def _metrics_rows(run_dir: Path) -> int:
 def _refuse_a_lost_checkpoint(run_dir: Path, config: TrainConfig) -> None:
     """A run without checkpoint.npz may start over only if it never got past its first checkpoint: killed during
     iteration 1 (no metrics.csv, or an empty one), or before the first checkpoint was written. Anything else lost
-    its checkpoint, and starting over would replace its metrics."""
+    its checkpoint, and starting over would replace its metrics; a finished run is told apart, since a study
+    deletes the checkpoints of its finished runs on purpose (docs/STUDY_DIR.md)."""
     first_checkpoint = min(config.checkpoint_every, config.num_iterations)
     rows = _metrics_rows(run_dir)
     written_after_a_checkpoint = [name for name in ("done.json", "checkpoint.json", "policy.json", "agent.onnx")
                                   if (run_dir / name).exists()]
+    if _done(run_dir) is not None:
+        raise UserError(f"{run_dir / CHECKPOINT} is missing and the run is finished (a study deletes its runs' "
+                        "checkpoints once they are trained and evaluated, docs/STUDY_DIR.md), so it cannot be resumed "
+                        "or extended; its policies, metrics and evaluations stay usable. To train longer, train anew: "
+                        "delete the directory (or choose another --out)")
     if rows > first_checkpoint or written_after_a_checkpoint:
         raise UserError(f"{run_dir / CHECKPOINT} is missing, but the run got past its first checkpoint ({rows} "
                         "iterations in metrics.csv), so it cannot be resumed; to start over, delete the directory "

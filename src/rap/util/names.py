@@ -182,3 +182,4 @@ RESULT_COLUMNS = ["suite", "setting", "mass_scale", "friction_scale", "adversary
 # metrics.csv columns that studies and reports read (training writes one row per iteration)
 ENV_STEPS = "env_steps"
 EPISODE_RETURN_MEAN = "episode_return_mean"
+AGENT_STD = "agent_std"  # metrics.csv: the agent policy's std, mean over action dimensions (rap.train.loop)
