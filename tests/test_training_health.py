@@ -124,3 +124,47 @@ def test_health_columns_equal_values_computed_outside_the_compiled_code():
         assert row[f"adversary_{member}_return"] == pytest.approx(returns[members == member].mean(), rel=1e-12)
     # the rates this update used (the KL-adapted ones the last update left), not those it leaves
     assert row["adversary_learning_rate"] == pytest.approx(rates.mean()) and row["learning_rate"] == agent_rate
+
+
+def test_a_run_whose_agent_std_is_below_the_warning_level_says_so_once(tmp_path):
+    from click.testing import CliRunner
+
+    from rap.cli.main import cli
+    from rap.train.run import LOW_STD_WARNING
+
+    def train(out, *settings):
+        args = ["train", "--env", "hopper", "--total-steps", 192, "--out", out, "--quiet", "--set", "num_envs=4",
+                "--set", "rollout_len=16", "--set", "physics_threads=1", *settings]
+        result = CliRunner().invoke(cli, [str(a) for a in args])
+        assert result.exit_code == 0, (result.output, result.exception)
+        return [line for line in result.stderr.splitlines() if line.startswith("rap: warning")]
+
+    # exp(-3.5) = 0.030 per dimension from the start: below the level at every one of the 3 iterations
+    assert np.exp(-3.5) < LOW_STD_WARNING
+    lines = train(tmp_path / "narrow", "--set", "agent.initial_log_std=-3.5")
+    assert len(lines) == 1 and "policy std is 0.030 at iteration 1" in lines[0], lines
+    assert train(tmp_path / "wide") == []  # the default's std of 1
+
+
+def test_a_run_resumed_by_a_rap_that_logs_new_columns_keeps_metrics_csv_aligned(tmp_path):
+    import csv
+    import json
+
+    from rap.train.run import CHECKPOINT, load_checkpoint, read_metrics, resume_run, start_run
+
+    run = start_run(make_config("hopper", total_steps=128, num_envs=4, rollout_len=16, physics_threads=1,
+                                checkpoint_every=2), tmp_path / "run", progress=False)
+    # the checkpoint as an older rap wrote it: its metrics rows without the health columns
+    state = load_checkpoint(run)
+    meta = state.pop("meta")
+    meta["metrics"] = [{k: v for k, v in row.items() if k not in ("agent_std", "agent_explained_variance")}
+                       for row in meta["metrics"]]
+    np.savez_compressed(run / CHECKPOINT, **state, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8))
+    resume_run(run, progress=False, total_steps=256)
+    with open(run / "metrics.csv", newline="") as handle:
+        lines = list(csv.reader(handle))
+    assert lines[0].count("agent_std") == 1 and {len(line) for line in lines} == {len(lines[0])}
+    rows = read_metrics(run)
+    assert [row["iteration"] for row in rows] == [1.0, 2.0, 3.0, 4.0]
+    assert np.isnan(rows[1]["agent_std"]) and np.isfinite(rows[2]["agent_std"])  # old rows empty, new ones logged
+    assert rows[3]["agent_std"] == pytest.approx(np.exp(0.0), abs=0.1)

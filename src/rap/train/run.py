@@ -17,6 +17,7 @@ import io
 import json
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -39,19 +40,26 @@ CHECKPOINT = "checkpoint.npz"
 
 
 # ------------------------------------------------------------------------------------------------ files
+def metrics_columns(rows: list[dict]) -> list[str]:
+    """Every column of the rows, in the order they first appear: a run resumed by a newer rap logs columns its
+    older rows lack (they read as empty, NaN to `read_metrics`)."""
+    return list(dict.fromkeys(key for row in rows for key in row))
+
+
 def metrics_csv(rows: list[dict]) -> str:
     buffer = io.StringIO()
     if rows:
-        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+        writer = csv.DictWriter(buffer, fieldnames=metrics_columns(rows), restval="", lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)
     return buffer.getvalue()
 
 
-def append_metrics_row(path: Path, row: dict, write_header: bool) -> None:
-    """Append one row and flush it to disk (a torn last line is dropped on resume by the rewrite)."""
+def append_metrics_row(path: Path, row: dict, write_header: bool, columns: list[str] | None = None) -> None:
+    """Append one row in the file's `columns` (default: the row's own) and flush it to disk (a torn last line is
+    dropped on resume by the rewrite)."""
     with open(path, "a", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(row), lineterminator="\n")
+        writer = csv.DictWriter(handle, fieldnames=columns or list(row), restval="", lineterminator="\n")
         if write_header:
             writer.writeheader()
         writer.writerow(row)
@@ -224,6 +232,19 @@ def _pause_iteration(run_dir: Path) -> int | None:
     return int(iteration)
 
 
+# Below this policy std (mean over action dimensions) the agent has nearly stopped exploring: docs/REFERENCE.md
+# section 11 measured every 5M-step run of the annealed `fast` preset ending at 0.016-0.031, its updates clipped
+# on 40-57% of their samples from a std of 0.10-0.14 on; the healthy 1M-step runs ended near 0.2.
+LOW_STD_WARNING = 0.05
+
+
+def low_std_warning(row: dict) -> str:
+    """The one-line warning a run prints, once a session, when its agent's std falls below LOW_STD_WARNING."""
+    return (f"rap: warning: the agent's policy std is {row['agent_std']:.3f} at iteration {row['iteration']:,} "
+            f"(below {LOW_STD_WARNING}): exploration has nearly stopped and the updates may leave PPO's trust "
+            "region (docs/REFERENCE.md section 11); see agent_std and agent_clip_fraction in metrics.csv")
+
+
 def budget_line(config: TrainConfig, start_iteration: int = 0) -> str:
     """What a run will train, said before it starts: the budget is rounded up to whole iterations."""
     iterations, per_iteration = config.num_iterations, config.samples_per_iteration
@@ -241,9 +262,11 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
     if log is not None:
         log(budget_line(config, trainer.iteration))
     pause_after = _pause_iteration(run_dir)
+    warned_low_std = False  # once a session
     record_session(run_dir, trainer.iteration)  # the versions and machine this session trains with
     metrics_path = run_dir / "metrics.csv"
     atomic_write_text(metrics_path, metrics_csv(rows))
+    columns = metrics_columns(rows) or None
     # TensorBoard scalars (docs/RUN_DIR.md): `tensorboard --logdir <run or study dir>` plots them
     writer = ScalarWriter(run_dir / "tensorboard")
     bar = progress_bar(total=config.num_iterations * config.samples_per_iteration, initial=trainer.env_steps,
@@ -254,7 +277,12 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
         while trainer.iteration < config.num_iterations:
             row = trainer.iterate()
             rows.append(row)
-            append_metrics_row(metrics_path, row, write_header=len(rows) == 1)
+            if columns is not None and not set(row) <= set(columns):  # new columns: the header takes them first
+                columns = metrics_columns(rows)
+                atomic_write_text(metrics_path, metrics_csv(rows))
+            else:
+                columns = columns or list(row)
+                append_metrics_row(metrics_path, row, write_header=len(rows) == 1, columns=columns)
             writer.add_scalars(row["env_steps"], {key: value for key, value in row.items()
                                                   if key not in ("iteration", "env_steps")})
             if trainer.iteration % config.checkpoint_every == 0 or trainer.iteration == config.num_iterations:
@@ -262,6 +290,9 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
                 export_policies(trainer, run_dir)  # an interrupted run can still be evaluated (docs/RUN_DIR.md)
             bar.update(config.samples_per_iteration)
             bar.set_postfix(sps=f"{row['steps_per_second']:.0f}", ret=f"{row['episode_return_mean']:.0f}")
+            if not warned_low_std and row.get("agent_std", np.inf) < LOW_STD_WARNING:
+                warned_low_std = True
+                bar.write(low_std_warning(row), file=sys.stderr)
             if trainer.iteration == pause_after:
                 os.kill(os.getpid(), signal.SIGSTOP)
     finally:
