@@ -1,6 +1,8 @@
 """Issue "learning that keeps improving with budget": the KL-adaptive learning rate (REFERENCE 12) and the
 training-health columns of metrics.csv, each checked against values computed outside the compiled code."""
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,7 +13,10 @@ from rap.train.config import make_config
 from rap.train.learner import Learner
 from rap.train.loop import Trainer, explained_variance
 from rap.util.errors import UserError
-from test_ppo import MAIN_HP, MAIN_KL_COEF, SPEC, independence_batch, leaves, member_major_orders
+from rap.ppo import ppo_update
+from rap.train.sampling import AdversarySampler
+from test_ppo import (MAIN_HP, MAIN_KL_COEF, SPEC, independence_batch, leaves, make_batch, member_major_orders,
+                      member_samples)
 
 ADAPTIVE = {"agent.anneal_lr": False, "agent.lr_target_kl": 0.01, "adversary.anneal_lr": False,
             "adversary.lr_target_kl": 0.01}
@@ -168,3 +173,67 @@ def test_a_run_resumed_by_a_rap_that_logs_new_columns_keeps_metrics_csv_aligned(
     assert [row["iteration"] for row in rows] == [1.0, 2.0, 3.0, 4.0]
     assert np.isnan(rows[1]["agent_std"]) and np.isfinite(rows[2]["agent_std"])  # old rows empty, new ones logged
     assert rows[3]["agent_std"] == pytest.approx(np.exp(0.0), abs=0.1)
+
+
+# ------------------------------------------------------------------------- episodes without an adversary
+def test_samples_of_no_member_change_no_members_update():
+    # a batch with samples of index P (episodes without an adversary) updates every member exactly as the batch
+    # without them: their count, loss and statistics leave them out
+    params, batch = independence_batch((20, 17), 100)
+    alone = member_samples(params, 2, 25, seed=5)
+    alone["member_index"][:] = 3  # = P: no member
+    parts = [{name: np.asarray(getattr(batch, name)) for name in batch._fields}, alone]
+    with_none = make_batch(parts, interleave_seed=11)
+    state = init_ppo_state(params, MAIN_HP)._replace(kl_coef=jnp.asarray(MAIN_KL_COEF))
+    want, want_diagnostics = ppo_update(state, batch, jax.random.PRNGKey(7), 1e-2, spec=SPEC, hp=MAIN_HP)
+    got, got_diagnostics = ppo_update(state, with_none, jax.random.PRNGKey(7), 1e-2, spec=SPEC, hp=MAIN_HP)
+    for got_leaf, want_leaf in zip(leaves(got), leaves(want)):
+        np.testing.assert_array_equal(got_leaf, want_leaf)
+    for name in want_diagnostics:
+        np.testing.assert_array_equal(got_diagnostics[name], want_diagnostics[name])
+
+
+def test_the_sampler_leaves_the_nominal_share_of_episodes_without_an_adversary():
+    rng = np.random.default_rng(0)
+    members = AdversarySampler(3, nominal_share=0.25).draw(rng, 20_000)
+    alone = members == 3
+    assert abs(alone.mean() - 0.25) < 0.01  # binomial std 0.003
+    assert set(np.unique(members[~alone])) == {0, 1, 2}
+    # without the share the draws are those of before (the paper preset's runs repeat)
+    np.testing.assert_array_equal(AdversarySampler(3).draw(np.random.default_rng(0), 100),
+                                  np.random.default_rng(0).integers(3, size=100))
+
+
+def test_an_episode_without_an_adversary_meets_the_agents_action_alone_and_is_logged():
+    config = make_config("hopper", num_adversaries=2, num_envs=8, rollout_len=60, physics_threads=1,
+                         max_episode_steps=20, nominal_share=0.5)
+    trainer = Trainer(config)
+    seen = []
+    step = trainer.sim.step
+
+    def recording_step(agent_action, adversary_action):
+        seen.append((trainer.adversary_of_env.copy(), agent_action.copy(), adversary_action.copy()))
+        return step(agent_action, adversary_action)
+
+    trainer.sim.step = recording_step
+    rows = [trainer.iterate() for _ in range(2)]
+    trainer.close()
+    members = np.stack([m for m, _, _ in seen])
+    adversary_actions = np.stack([b for _, _, b in seen])
+    assert (members == 2).any() and (members < 2).any()
+    np.testing.assert_array_equal(adversary_actions[members == 2], 0.0)  # no push in those episodes
+    assert np.abs(adversary_actions[members < 2]).max() > 0.0
+    assert all(np.isfinite(row["nominal_return"]) for row in rows)
+    assert all(np.isfinite(row[f"adversary_{k}_std"]) and np.isfinite(row["adversary_explained_variance"])
+               for row in rows for k in range(2))
+
+
+@pytest.mark.parametrize("settings, message", [
+    ({"nominal_share": 1.0}, "nominal_share is the share of episodes without an adversary, in [0, 1)"),
+    ({"nominal_share": -0.1}, "nominal_share is the share of episodes without an adversary"),
+])
+def test_bad_nominal_shares_are_refused(settings, message):
+    with pytest.raises(UserError, match=re.escape(message)):
+        make_config("hopper", num_adversaries=2, settings=settings)
+    with pytest.raises(UserError, match="give --num-adversaries >= 1"):
+        make_config("hopper", settings={"nominal_share": 0.2})

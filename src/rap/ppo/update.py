@@ -61,7 +61,9 @@ class PPOBatch(NamedTuple):
     values       [N]           float  the behaviour value function's predictions
     mean         [N, A]        float  the behaviour distribution, for the KL term
     log_std      [N, A]        float
-    member_index [N]           int32  the member that produced each sample (all 0 for the agent)
+    member_index [N]           int32  the member that produced each sample (all 0 for the agent); P, one past the
+                                      last member, marks a sample of no member (an episode without an
+                                      adversary), which no member's loss, count or statistics include
     """
 
     obs: jax.Array
@@ -167,7 +169,7 @@ def member_shuffles(key, member_index, *, num_members: int, epochs: int) -> np.n
     own = np.argsort(member_index, kind="stable")  # member-major, each member's samples in batch order
     counts = np.bincount(member_index, minlength=num_members)[:num_members]
     ends = np.cumsum(counts)
-    orders = np.empty((epochs, len(member_index)), np.int32)
+    orders = np.zeros((epochs, len(member_index)), np.int32)  # positions of no member (index P) stay 0, unread
     for member in range(num_members):
         lo, hi = ends[member] - counts[member], ends[member]
         if hi > lo:  # every epoch's permutation of the member's own samples, from its own generator

@@ -145,6 +145,8 @@ class TrainConfig:
     sampling: str = "uniform"  # the population schedule (rap.train.sampling): uniform or worst-k
     worst_k: int | None = None  # with worst-k: how many of the hardest members the agent meets
     sampling_floor: float = 0.2  # with worst-k: the probability that an episode draws uniformly from all members
+    # the share of episodes the agent runs alone, with no adversary (ours, not the paper's: REFERENCE 13)
+    nominal_share: float = 0.0
     adversary_kind: str = "action"  # the paper's action adversary, or RARL's force adversary (rap.envs.adversaries)
     force_bodies: tuple[str, ...] | None = None  # with force: the bodies pushed (None: the robot's default)
     force_bound: float | None = None  # with force: the bound in newtons (None: the robot's default)
@@ -196,6 +198,11 @@ class TrainConfig:
                                 f"{self.sampling_floor}")
         elif self.worst_k is not None:
             raise UserError("--worst-k goes with --sampling worst-k")
+        if not 0 <= self.nominal_share < 1:
+            raise UserError(f"nominal_share is the share of episodes without an adversary, in [0, 1); got "
+                            f"{self.nominal_share}")
+        if self.nominal_share > 0 and self.num_adversaries < 1:
+            raise UserError("nominal_share leaves episodes without an adversary: give --num-adversaries >= 1")
         if self.adversary_kind not in ADVERSARY_KINDS:
             raise UserError(f"unknown adversary kind {self.adversary_kind!r}; choose {' or '.join(ADVERSARY_KINDS)}")
         if self.adversary_kind == "force":
@@ -340,6 +347,7 @@ FIELD_HELP: dict[str, str] = {
     "sampling": "each episode's adversary: uniform (the paper) or worst-k (rap.train.sampling)",
     "worst_k": "with worst-k: how many of the hardest members the agent meets",
     "sampling_floor": "with worst-k: the probability that an episode draws uniformly from all members",
+    "nominal_share": "the share of episodes the agent runs alone, without an adversary (ours; REFERENCE 13)",
     "adversary_kind": "action (the paper's bounded action) or force (RARL's external forces)",
     "force_bodies": "with force: the bodies pushed (none: the robot's default)",
     "force_bound": "with force: the largest force per axis in newtons (none: the robot's default)",

@@ -148,9 +148,9 @@ class Learner:
         compiled calls of `VALUE_CHUNK` rows (one shape for every rollout: no iteration recompiles)."""
         params, mean, inv_std = self.act_inputs()
         members = np.asarray(members)
-        out = np.empty(len(raw_obs), np.float32)
+        out = np.zeros(len(raw_obs), np.float32)  # rows of no member (an episode without an adversary) stay 0
         order = np.argsort(members, kind="stable") if self.num_members > 1 else np.arange(len(raw_obs))
-        bounds = np.concatenate([[0], np.cumsum(np.bincount(members, minlength=self.num_members))])
+        bounds = np.concatenate([[0], np.cumsum(np.bincount(members, minlength=self.num_members + 1))])
         chunk = np.zeros((VALUE_CHUNK, raw_obs.shape[1]), np.float32)
         for member in range(self.num_members):
             rows = order[bounds[member]:bounds[member + 1]]

@@ -158,7 +158,7 @@ class Trainer:
         self.rng = np.random.default_rng(config.seed + 2000)
         # which adversary each new episode runs (rap.train.sampling: the paper's uniform draw, or worst-k)
         self.sampler = AdversarySampler(config.num_adversaries, config.sampling, config.worst_k,
-                                        config.sampling_floor)
+                                        config.sampling_floor, config.nominal_share)
         self.noise_rng = np.random.default_rng(config.seed + 3000)  # the rollout's action noise
         # the agent's and the population's updates are compiled calls that release the GIL: they run at once
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="rap-update")
@@ -237,8 +237,11 @@ class Trainer:
                 agent_action = stacked["agent"].actions[t].astype(np.float64)
             else:
                 agent_action = np.asarray(self.frozen_agent(self.obs), dtype=np.float64)
-            adversary_action = (stacked["adversaries"].actions[t].astype(np.float64)
-                                if self.adversaries is not None else None)
+            adversary_action = None
+            if self.adversaries is not None:
+                adversary_action = stacked["adversaries"].actions[t].astype(np.float64)
+                # an episode without an adversary (nominal_share): nothing is added to the agent's action
+                adversary_action[self.adversary_of_env >= c.num_adversaries] = 0.0
             tick = time.perf_counter()
             result = self.sim.step(agent_action, adversary_action)
             physics_seconds += time.perf_counter() - tick
@@ -320,7 +323,9 @@ class Trainer:
         # phase 4: filters and bookkeeping
         for rollout, learner in ((agent, self.agent), (adversary, self.adversaries)):
             if rollout is not None:
-                learner.update_filter(rollout.raw_obs.reshape(-1, self.obs_dim), rollout.member_index.reshape(-1))
+                members = rollout.member_index.reshape(-1)
+                acted = members < learner.num_members  # not the episodes without an adversary
+                learner.update_filter(rollout.raw_obs.reshape(-1, self.obs_dim)[acted], members[acted])
         self.iteration += 1
         self.env_steps += c.samples_per_iteration
         elapsed = time.perf_counter() - start
@@ -347,9 +352,12 @@ class Trainer:
             row["adversary_learning_rate"] = adversary_lr
         row.update(health)
         if c.num_adversaries:  # the agent's mean return against each member, over this iteration's ended episodes
-            row.update(member_returns(np.concatenate(self.ended_returns or [np.zeros(0)]),
-                                      np.concatenate(self.ended_members or [np.zeros(0, np.int32)]),
-                                      c.num_adversaries))
+            ended_returns = np.concatenate(self.ended_returns or [np.zeros(0)])
+            ended_members = np.concatenate(self.ended_members or [np.zeros(0, np.int32)])
+            row.update(member_returns(ended_returns, ended_members, c.num_adversaries))
+            if c.nominal_share > 0:  # and alone: the unperturbed robot, as nominal evaluation meets it
+                alone = ended_returns[ended_members >= c.num_adversaries]
+                row["nominal_return"] = float(alone.mean()) if len(alone) else float("nan")
         if c.sampling != "uniform":  # each member's share of this iteration's episodes and its return estimate
             row.update(self.sampler.metrics())
         return row
@@ -377,11 +385,12 @@ def training_health(name: str, rollout: Rollout, batch: PPOBatch, num_members: i
     - `<name>_explained_variance`: of the value function's predictions ``[N]`` for the GAE returns it is
       trained towards (`explained_variance`), before the update.
     """
-    std = np.exp(np.asarray(rollout.log_std, dtype=np.float64)).mean(axis=-1).reshape(-1)  # [N]
     members = np.asarray(rollout.member_index).reshape(-1)
-    row = {f"{name}_std": float(std.mean()),
-           f"{name}_explained_variance": explained_variance(np.asarray(batch.values, dtype=np.float64),
-                                                            np.asarray(batch.returns, dtype=np.float64))}
+    acted = members < num_members  # not the samples of episodes without an adversary (nominal_share)
+    std = np.exp(np.asarray(rollout.log_std, dtype=np.float64)).mean(axis=-1).reshape(-1)  # [N]
+    row = {f"{name}_std": float(std[acted].mean()) if acted.any() else float("nan"),
+           f"{name}_explained_variance": explained_variance(np.asarray(batch.values, dtype=np.float64)[acted],
+                                                            np.asarray(batch.returns, dtype=np.float64)[acted])}
     if name == "adversary":
         for member in range(num_members):
             own = std[members == member]
