@@ -91,7 +91,7 @@ def main() -> None:
         half = len(sample) // 2
         first = gymnasium_episodes(policy, sample[:half], args.sample_episodes, args.seed)
         start = time.perf_counter()
-        result = run_suite(target, "grid", SuiteOptions(episodes=args.episodes, seed=args.seed),
+        result = run_suite(target, "grid", SuiteOptions(episodes=args.episodes, seed=args.seed, stochastic=False),
                            num_threads=args.threads, progress=False)
         batched_seconds = time.perf_counter() - start
         second = gymnasium_episodes(policy, sample[half:], args.sample_episodes, args.seed)

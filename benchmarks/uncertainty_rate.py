@@ -49,8 +49,8 @@ def main() -> None:
     target = target_from_onnx(args.policy, "hopper")
     print(f"machine: {cpu_name()}, {os.cpu_count()} cores; policy {os.path.relpath(args.policy, ROOT)}; "
           f"{args.episodes} episodes per point, stochastic=False")
-    grid_options = SuiteOptions(episodes=args.episodes)
-    set_options = SuiteOptions(episodes=args.episodes, uncertainty_set="m2td3-3d")
+    grid_options = SuiteOptions(episodes=args.episodes, stochastic=False)
+    set_options = SuiteOptions(episodes=args.episodes, uncertainty_set="m2td3-3d", stochastic=False)
     runs = {"grid (before)": timed(target, "grid", grid_options, args.threads),
             "m2td3-3d": timed(target, "uncertainty", set_options, args.threads),
             "grid (after)": timed(target, "grid", grid_options, args.threads)}

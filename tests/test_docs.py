@@ -218,3 +218,69 @@ def test_a_private_folder_mention_is_caught():
     assert private_folder_mentions("see " + PRIVATE_FOLDERS[1] + "/REFERENCE.md", "x.md")
     assert private_folder_mentions("(" + PRIVATE_FOLDERS[0] + " is for the team)", "x.md")
     assert not private_folder_mentions("a shared machine", "x.md")
+
+
+# ------------------------------------------------------------------- README examples write where git looks away
+def readme_outputs(text: str) -> list[tuple[str, str]]:
+    """(command, path) for every `--out PATH` and `rap report PATH` of README.md's ```bash blocks."""
+    outputs = []
+    for block in re.findall(r"```bash\n(.*?)```", text, re.DOTALL):
+        for command in block.replace("\\\n", " ").splitlines():
+            for part in command.split("&&"):
+                words = part.split("#", 1)[0].split()
+                if len(words) < 2 or words[0] != "rap":
+                    continue
+                outputs += [(words[1], words[i + 1]) for i, word in enumerate(words[:-1]) if word == "--out"]
+                if words[1] == "report":
+                    outputs.append(("report", words[2]))
+    return outputs
+
+
+def writes_into_tracked_places(outputs: list[tuple[str, str]], tracked, ignored) -> list[str]:
+    """An example's output must hold no tracked file, and one that is not a study (`rap experiment`, `rap
+    report`: results/<study> is where a study is committed, docs/STUDY_DIR.md) must be ignored by git."""
+    problems = []
+    for command, path in outputs:
+        if tracked(path):
+            problems.append(f"rap {command} writes into {path}, which holds tracked files")
+        elif command not in ("experiment", "report") and not ignored(path):
+            problems.append(f"rap {command} writes {path}, which git does not ignore (use runs/)")
+    return problems
+
+
+def _git(*args) -> subprocess.CompletedProcess:
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
+
+
+def test_no_readme_example_writes_into_tracked_folders():
+    try:
+        if _git("rev-parse", "--is-inside-work-tree").stdout.strip() != "true":
+            pytest.skip("not a git checkout")
+    except (OSError, subprocess.SubprocessError):
+        pytest.skip("no git")
+    outputs = readme_outputs((ROOT / "README.md").read_text())
+    assert {command for command, _ in outputs} >= {"train", "eval", "swap", "render", "experiment", "report"}
+    problems = writes_into_tracked_places(outputs, lambda path: bool(_git("ls-files", "--", path).stdout.strip()),
+                                          lambda path: _git("check-ignore", "-q", "--no-index", path).returncode == 0)
+    assert not problems, "\n".join(problems)
+
+
+def test_a_readme_example_writing_into_a_tracked_folder_is_caught():
+    text = ("```bash\nrap eval --policy p.onnx --out results/my_agent   # anyone's\nrap render RUN --out hopper.gif\n"
+            "rap experiment results/hopper-small.json --out results/hopper-small && rap report results/new\n```\n")
+    outputs = readme_outputs(text)
+    assert outputs == [("eval", "results/my_agent"), ("render", "hopper.gif"), ("experiment", "results/hopper-small"),
+                       ("report", "results/new")]
+    problems = writes_into_tracked_places(outputs, lambda path: path == "results/hopper-small",
+                                          lambda path: path.startswith("runs/"))
+    assert [p.split(" writes")[0] for p in problems] == ["rap eval", "rap render", "rap experiment"]
+
+
+def test_results_readme_cites_the_previous_action_ablation():
+    """results/README.md no longer blames the low nominal returns on the previous action in the observation:
+    BENCHMARKS.md's ablation measured RAP-3 with it (1235) and without it (1279) alike."""
+    text = (ROOT / "results" / "README.md").read_text()
+    benchmarks = (ROOT / "BENCHMARKS.md").read_text()
+    assert "1235 ± 1019" in benchmarks and "1279 ± 842" in benchmarks
+    assert "1235 ± 1019" in text and "1279 ± 842" in text and "It is not the previous perturbed action" in text
+    assert "They observe the previous perturbed action and meet" not in text

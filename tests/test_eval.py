@@ -108,8 +108,9 @@ def test_adversaries_suite_applies_each_trained_adversary(tmp_path):
     run = make_run_dir(tmp_path, agent_constant=0.0, adversary_constants=(0.0, 0.25, -0.25))
     target = load_run(run)
     assert target.adversary_strength == 0.25 and len(target.adversaries) == 3
-    nominal = run_suite(target, "nominal", SuiteOptions(episodes=10), progress=False).episodes
-    attacked = run_suite(target, "adversaries", SuiteOptions(episodes=10), progress=False)
+    # the mean actions (deterministic): a sampled zero adversary would still push by its exploration noise
+    nominal = run_suite(target, "nominal", SuiteOptions(episodes=10, stochastic=False), progress=False).episodes
+    attacked = run_suite(target, "adversaries", SuiteOptions(episodes=10, stochastic=False), progress=False)
     per_adversary = attacked.per_case()
     assert per_adversary["adversary"].tolist() == ["0", "1", "2"]
     returns = {k: g["return"].to_numpy() for k, g in attacked.episodes.groupby("adversary")}
@@ -137,7 +138,7 @@ def test_adversaries_suite_needs_adversaries(tmp_path):
 def test_grid_results_csv_json_and_heatmap(tmp_path):
     # an agent at full torque falls within tens of steps: the whole grid runs in a second
     run = make_run_dir(tmp_path, agent_constant=1.0)
-    result = run_suite(load_run(run), "grid", SuiteOptions(episodes=2, seed=3), progress=False)
+    result = run_suite(load_run(run), "grid", SuiteOptions(episodes=2, seed=3, stochastic=False), progress=False)
     paths = write_suite_result(result, tmp_path / "out")
     assert [p.rsplit("/", 1)[-1] for p in map(str, paths)] == ["grid.csv", "grid.json", "grid.png"]
 
@@ -182,11 +183,11 @@ def test_seed_repeats_results_and_reset_noise_separates_episodes(tmp_path):
     target = lone_target(tmp_path, seed=1, gain=0.3)
     run = lambda seed, **kw: run_suite(target, "nominal", SuiteOptions(episodes=6, seed=seed, **kw),
                                        progress=False).episodes["return"].to_numpy()
-    first, again, other = run(0), run(0), run(1)
+    first, again, other = run(0, stochastic=False), run(0, stochastic=False), run(1, stochastic=False)
     np.testing.assert_array_equal(first, again)
     assert not np.array_equal(first, other)
     assert len(np.unique(first)) == 6  # episodes of one setting differ by their reset noise
-    sampled, sampled_again = run(0, stochastic=True), run(0, stochastic=True)
+    sampled, sampled_again = run(0), run(0, stochastic=True)  # sampled actions are the default
     np.testing.assert_array_equal(sampled, sampled_again)
     assert not np.array_equal(sampled, first)
 
@@ -205,10 +206,11 @@ def action_only_onnx(path, obs_dim=14, action_dim=3):
 def test_policy_with_only_an_action_output(tmp_path):
     target = target_from_onnx(action_only_onnx(tmp_path / "plain.onnx"), "hopper")
     assert target.observe_previous_action is True and not target.agent.can_sample
-    result = run_suite(target, "nominal", SuiteOptions(episodes=2), progress=False)
+    result = run_suite(target, "nominal", SuiteOptions(episodes=2, stochastic=False), progress=False)
     assert len(result.episodes) == 2
-    with pytest.raises(ValueError, match="no 'mean' and 'log_std' outputs, which --stochastic samples from"):
-        plan_suite(target, "nominal", SuiteOptions(stochastic=True))
+    with pytest.raises(ValueError, match="no 'mean' and 'log_std' outputs to sample actions from .* give "
+                                         "--deterministic"):
+        plan_suite(target, "nominal", SuiteOptions())  # sampled actions, the default
 
 
 # ----------------------------------------------------------------------------------------- ONNX contract
@@ -248,7 +250,7 @@ def test_an_extra_suite_plugs_into_run_suite(tmp_path):
     adversary = OnnxPolicy(export_policy(tmp_path / "fresh.onnx", constant=-1.0, action_bound=0.25), name="fresh")
     suite = Suite("attack_demo", "a fresh adversary", lambda target, options: [
         SuiteCase(DynamicsSetting()), SuiteCase(DynamicsSetting(), adversary, "fresh")], default_episodes=3)
-    result = run_suite(lone_target(tmp_path, constant=0.0), suite, progress=False)
+    result = run_suite(lone_target(tmp_path, constant=0.0), suite, SuiteOptions(stochastic=False), progress=False)
     cases = result.per_case()
     assert cases["adversary"].tolist() == ["", "fresh"] and cases["episodes"].tolist() == [3, 3]
     assert cases["mean"][1] < cases["mean"][0] - 50
@@ -302,8 +304,10 @@ def test_returns_agree_with_gymnasium_hopper_under_the_same_dynamics(tmp_path):
         return Suite("check", "one setting", lambda target, options: [SuiteCase(dynamics)])
 
     target = target_from_onnx(path, "hopper")
-    changed = run_suite(target, suite_of(setting), SuiteOptions(episodes=episodes), progress=False)
-    nominal = run_suite(target, suite_of(DynamicsSetting()), SuiteOptions(episodes=episodes), progress=False)
+    # the mean action, which gymnasium_returns takes too
+    options = SuiteOptions(episodes=episodes, stochastic=False)
+    changed = run_suite(target, suite_of(setting), options, progress=False)
+    nominal = run_suite(target, suite_of(DynamicsSetting()), options, progress=False)
     rap_returns, rap_nominal = changed.episodes["return"].to_numpy(), nominal.episodes["return"].to_numpy()
 
     env = gym.make("Hopper-v5")
@@ -324,8 +328,8 @@ def test_attack_suite_exploits_a_fragile_policy(tmp_path):
     from rap.eval import SuiteOptions, run_suite, target_from_onnx
 
     target = target_from_onnx(export_policy(tmp_path / "zero.onnx", constant=0.0), "hopper")
-    result = run_suite(target, "attack", SuiteOptions(episodes=5, attack_steps=3 * 2048, attack_seeds=1),
-                       progress=False)
+    result = run_suite(target, "attack", SuiteOptions(episodes=5, attack_steps=3 * 2048, attack_seeds=1,
+                                                      stochastic=False), progress=False)
     cases = result.per_case()
     nominal = cases.loc[cases["adversary"] == "", "mean"].item()
     attacked = cases.loc[cases["adversary"] == "attack_seed0", "mean"].item()

@@ -23,7 +23,7 @@ def test_eval_run_dir_writes_into_its_eval_folder(tmp_path):
     run = make_run_dir(tmp_path, agent_constant=0.0)
     result = invoke("eval", run, "--suite", "adversaries", "--episodes", 3, "--seed", 1)
     assert result.exit_code == 0, result.output
-    assert "adversaries (deterministic actions): 6 episodes over 2 settings" in result.stdout
+    assert "adversaries (sampled actions): 6 episodes over 2 settings" in result.stdout
     table = pd.read_csv(tmp_path / "run" / "eval" / "adversaries.csv", dtype={"adversary": str})
     assert table["adversary"].tolist() == ["0"] * 3 + ["1"] * 3
     summary = json.loads((tmp_path / "run" / "eval" / "adversaries.json").read_text())
@@ -144,7 +144,7 @@ def test_summary_lines_say_how_actions_were_chosen(tmp_path):
     sampled = invoke("eval", run, "--suite", "nominal", "--episodes", 2, "--stochastic", "--quiet")
     assert sampled.exit_code == 0, sampled.output
     assert sampled.stdout.startswith("nominal (sampled actions): ")
-    swapped = invoke("swap", run, "--out", tmp_path / "swap", "--episodes", 1, "--quiet")
+    swapped = invoke("swap", run, "--out", tmp_path / "swap", "--episodes", 1, "--deterministic", "--quiet")
     assert swapped.exit_code == 0, swapped.output
     assert swapped.stdout.startswith("swap (deterministic actions): ")
 

@@ -151,7 +151,7 @@ def local_study(tmp_path_factory):
 @pytest.mark.slow
 def test_tiny_study_end_to_end_on_the_local_backend(local_study):
     study_dir, result = local_study
-    assert "study tiny: 4 runs (4 trained now, 0 already finished), 1 swap matrices computed" in result.stdout
+    assert "study tiny: 4 runs (4 trained now, 0 already finished), 1 swap matrix computed" in result.stdout
     stored = json.loads((study_dir / "study.json").read_text())
     assert stored["study"]["methods"] == ["ppo", "rap-2"] and stored["runs"][0] == "runs/hopper/ppo/seed0"
     for run in TINY_RUNS:
@@ -188,7 +188,7 @@ def test_a_failing_run_is_named_and_the_study_exits_1(local_study, tmp_path):
     result = invoke("experiment", write_study(tmp_path / "tiny.json"), "--out", study_dir, "--quiet")
     assert result.exit_code == 1, result.output
     lines = result.stderr.strip().splitlines()
-    assert lines[0].startswith("rap: error: 1 runs failed in ") and "re-run the same command" in lines[0]
+    assert lines[0].startswith("rap: error: 1 run failed in ") and "re-run the same command" in lines[0]
     assert lines[1].startswith("runs/hopper/ppo/seed0: ") and "another config (seed differ)" in lines[1]
     assert "Error" not in lines[1], "a user error is named by its message, not its type"
 
@@ -314,6 +314,9 @@ def test_a_killed_study_rerun_skips_finished_runs_and_completes_the_rest(tmp_pat
     (["{dir}/tiny.json", "--out", "{dir}/new", "--preset", "huge"], "Invalid value for '--preset': 'huge' is not one of 'fast', 'paper'"),
     (["{dir}/missing.json", "--out", "{dir}/new"], "no study file"),
     (["{dir}/tiny.json", "--out", "{dir}/existing", "--seeds", "0-2"], "holds another study (seeds: [0, 1] there"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--suites", "nominal,gird"], "unknown suite 'gird'"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--attack-steps", "0"], "attack_steps must be a positive integer"),
+    (["{dir}/tiny.json", "--out", "{dir}/new", "--attack-seeds", "-1"], "attack_seeds must be a positive integer"),
 ])
 def test_bad_input_is_a_one_line_error_and_writes_nothing(tmp_path, args, message):
     write_study(tmp_path / "tiny.json")
@@ -353,8 +356,9 @@ def test_a_non_empty_directory_without_this_study_is_refused(tmp_path, contents)
 # ------------------------------------------------------------------------------------------------ attacks
 def test_a_study_attacks_the_agents_of_its_attack_methods_and_reports_it(tmp_path):
     """attack_methods add the attack suite (fresh adversaries against the frozen agent) to those methods' runs
-    only, with the study's budget; the report gets its attack table, figure and H1 check; a re-run skips it all,
-    and another budget is another study."""
+    only, with the study's budget; the report gets its attack table, figure and H1 check; a re-run skips it all;
+    a re-run with other evaluation options (issue 25: --attack-steps, --suites) re-evaluates what they change,
+    one line per option, and retrains nothing; a change to training is still refused."""
     study_file = write_study(tmp_path / "tiny.json", seeds=[0], suites=["nominal"], swap_methods=[],
                              attack_methods=["rap-2"], attack_steps=2048, attack_seeds=1, episodes=1)
     result = invoke("experiment", study_file, "--out", tmp_path / "study", "--quiet")
@@ -375,10 +379,34 @@ def test_a_study_attacks_the_agents_of_its_attack_methods_and_reports_it(tmp_pat
     before = digest(study_dir / "runs/hopper/rap2/seed0/eval/attack.csv")
     again = invoke("experiment", study_file, "--out", study_dir, "--quiet")
     assert again.exit_code == 0 and digest(study_dir / "runs/hopper/rap2/seed0/eval/attack.csv") == before
-    other = invoke("experiment", write_study(tmp_path / "other.json", seeds=[0], suites=["nominal"], swap_methods=[],
-                                             attack_methods=["rap-2"], attack_steps=4096, attack_seeds=1,
-                                             episodes=1), "--out", study_dir, "--quiet")
-    assert other.exit_code != 0 and "attack_steps: 2048 there, 4096 here" in other.output
+    trained = {run: digest(study_dir / f"runs/hopper/{run}/seed0/metrics.csv") for run in ("ppo", "rap2")}
+    nominal = digest(study_dir / "runs/hopper/ppo/seed0/eval/nominal.csv")
+    other = invoke("experiment", study_file, "--out", study_dir, "--attack-steps", 4096, "--suites", "nominal,holdout")
+    assert other.exit_code == 0, other.output
+    assert ("attack_steps: 2048 there, 4096 here: trains fresh attackers and re-evaluates the attack suite of 1 run "
+            "(rap-2) where its results were made otherwise; nothing is retrained") in other.output
+    assert ("suites: ['nominal'] there, ['nominal', 'holdout'] here: evaluates holdout on 2 runs; nothing is "
+            "retrained") in other.output
+    summary = json.loads((study_dir / "runs/hopper/rap2/seed0/eval/attack.json").read_text())
+    assert summary["attack_steps"] == 4096
+    assert all((study_dir / f"runs/hopper/{run}/seed0/eval/holdout.csv").is_file() for run in ("ppo", "rap2"))
+    assert {run: digest(study_dir / f"runs/hopper/{run}/seed0/metrics.csv") for run in trained} == trained
+    assert digest(study_dir / "runs/hopper/ppo/seed0/eval/nominal.csv") == nominal
+    stored = json.loads((study_dir / "study.json").read_text())["study"]
+    assert stored["attack_steps"] == 4096 and stored["suites"] == ["nominal", "holdout"]
+    assert "4,096 env steps each" in (study_dir / "report.md").read_text()
+    retrain = invoke("experiment", study_file, "--out", study_dir, "--total-steps", 4 * 16 * 3, "--quiet")
+    assert retrain.exit_code == 2 and "holds another study (" in retrain.stderr and "total_steps:" in retrain.stderr
+
+
+def test_the_command_line_overrides_a_studys_evaluation_for_one_invocation():
+    study = load_study("hopper-main", seeds="0", suites="nominal, grid", attack_steps=20_000, attack_seeds=1)
+    assert (study.suites, study.attack_steps, study.attack_seeds) == (("nominal", "grid"), 20_000, 1)
+    assert {"suites", "attack_steps", "attack_seeds", "episodes"} <= study.evaluation_fields
+    stored = load_study("hopper-main", seeds="0").to_dict()
+    assert list(study.changed_fields(stored)) == ["attack_seeds", "attack_steps", "suites"]
+    # with --select-hparams the trials' grid evaluation picks the training hyper-parameters: episodes train too
+    assert "episodes" not in load_study("hopper-main", seeds="0", select_hparams=True).evaluation_fields
 
 
 def test_a_study_file_from_before_the_attack_fields_still_names_the_same_study():

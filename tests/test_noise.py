@@ -32,7 +32,7 @@ def recorded(target, noise, episodes=2, seed=0):
     recorder = Recorder()
     target = dataclasses.replace(target, agent=recorder)
     table = evaluate_cases(target, [SuiteCase(DynamicsSetting(), noise=noise)], episodes, seed=seed, num_threads=1,
-                           progress=False)
+                           stochastic=False, progress=False)  # the recorder has no distribution to sample
     return recorder.seen, table
 
 

@@ -61,7 +61,7 @@ def test_gif_of_one_episode_through_the_command_in_a_fresh_process(tmp_path):
                             capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
     assert result.returncode == 0, result.stderr
     assert gif_facts(out) == (expected_frames([40]), (64, 48), 40)
-    assert result.stdout.startswith(f"render: {expected_frames([40])} frames of 64x48 at 25 fps")
+    assert result.stdout.startswith(f"render (sampled actions): {expected_frames([40])} frames of 64x48 at 25 fps")
     assert panel_lines(result.stdout)["rap3/seed0"][0] == 40
     assert sorted(os.listdir(tmp_path)) == ["hopper.gif"]  # no temporary left, no MUJOCO_LOG.TXT
 

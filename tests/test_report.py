@@ -266,3 +266,119 @@ def test_dr_over_the_evaluated_range_is_compared_with_the_papers_dr():
     assert "dr-good" not in aliased["methods"]
     good = published_for(load_published(), "halfcheetah", "good")
     assert "dr-good" not in published_for_methods(good, ["dr-good"]).get("methods", {})
+
+
+# ------------------------------------------------------------------------- issue 25: conventions, one seed
+def _summary(suite, *, stochastic=True, noise="per-episode", **extra):
+    """An eval/<suite>.json as rap eval writes it, with the keys the report reads."""
+    return {"suite": suite, "stochastic": stochastic, "seed": 0, "episodes_per_setting": EPISODES,
+            "action_noise": noise if stochastic else None, **extra}
+
+
+def make_one_seed_study(root: Path, *, attack_offset: float = 0.0, action_noise="per-episode") -> Path:
+    """Hopper PPO and RAP-3, one seed each, with every suite's CSV and JSON; the attack suite's no-adversary
+    episodes are the nominal suite's returns plus `attack_offset`."""
+    rng = np.random.default_rng(1)
+    grid = [(f"m{m:.2f}_f{f:.2f}", m, f) for m in SCALES for f in SCALES]
+    noise = [("nominal", 1.0, 1.0)] + [(f"{target} gaussian {scale:g}", 1.0, 1.0)
+                                       for target in ("observation", "action") for scale in (0.1, 0.2)]
+    for method_dir, adversaries, level in (("ppo", 0, 500.0), ("rap3", 3, 800.0)):
+        run = root / "runs" / "hopper" / method_dir / "seed0"
+        (run / "eval").mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps({"robot": "hopper", "num_adversaries": adversaries,
+                                                     "domain_randomization": False, "friction_range": None,
+                                                     "seed": 0}))
+        (run / "done.json").write_text(json.dumps({"iterations": 3, "env_steps": STEPS[-1]}))
+        pd.DataFrame({"iteration": [1, 2, 3], "env_steps": STEPS, "episode_return_mean": [1.0, level / 2, level],
+                      "agent_std": [1.0, 0.5, 0.2]}).to_csv(run / "metrics.csv", index=False)
+        nominal = _episodes(rng, "nominal", [("nominal", 1.0, 1.0)], level)
+        tables = {"nominal": nominal, "grid": _episodes(rng, "grid", grid, level),
+                  "holdout": _episodes(rng, "holdout", [(t, 1.0, float("nan")) for t in "ABCD"], level - 300),
+                  "noise": _episodes(rng, "noise", noise, level - 100)}
+        attacked = _episodes(rng, "attack", [("nominal", 1.0, 1.0)], level / 4).assign(adversary="attack_seed0")
+        tables["attack"] = pd.concat([nominal.assign(suite="attack", **{"return": nominal["return"] + attack_offset}),
+                                      attacked], ignore_index=True)
+        for suite, table in tables.items():
+            table.to_csv(run / "eval" / f"{suite}.csv", index=False)
+            extra = {"attack_steps": 20_000, "attack_seeds": 1} if suite == "attack" else {}
+            (run / "eval" / f"{suite}.json").write_text(json.dumps(_summary(suite, noise=action_noise, **extra)))
+    (root / "study.json").write_text(json.dumps({"format": "rap-study/1", "runs": [], "study": {
+        "name": "one-seed", "environments": ["hopper"], "methods": ["ppo", "rap-3"], "seeds": [0],
+        "total_steps": STEPS[-1], "preset": "fast", "train_overrides": {}, "select_hparams": False,
+        "episodes": EPISODES, "stochastic": True, "eval_seed": 0, "attack_steps": 300_000}}))
+    return root
+
+
+def test_a_one_seed_study_draws_no_spread_and_counts_agree_with_their_nouns(tmp_path, monkeypatch):
+    import rap.report.build as build
+    from rap.report.figures import attack_figure, noise_figure, sweep_figure
+
+    titles = {}
+
+    def recording(name, draw):
+        def wrapped(*args, **kwargs):
+            fig = draw(*args, **kwargs)
+            titles.setdefault(name, []).append(
+                " / ".join(t for t in [fig._suptitle.get_text() if fig._suptitle else ""]
+                           + [ax.get_title() for ax in fig.axes] if t))
+            errorbars = [c for ax in fig.axes for c in ax.containers
+                         if getattr(c, "has_yerr", False) or getattr(c, "errorbar", None) is not None]
+            assert not errorbars, f"{name}: error bars for one seed"
+            return fig
+        return wrapped
+
+    for name in ("attack_figure", "noise_figure", "sweep_figure", "grid_cells_heatmap", "learning_curve_figure"):
+        monkeypatch.setattr(build, name, recording(name, getattr(build, name)))
+    root = make_one_seed_study(tmp_path)
+    report = build_report(root).read_text()
+    assert set(titles) == {"attack_figure", "noise_figure", "sweep_figure", "grid_cells_heatmap",
+                           "learning_curve_figure"}
+    for name, drawn in titles.items():
+        for title in drawn:
+            assert "±" not in title and "over seeds" not in title and "1 seeds" not in title, (name, title)
+    assert all("1 seed" in title for title in titles["grid_cells_heatmap"] + titles["attack_figure"])
+    assert all("sampled actions" in title for name in ("attack_figure", "noise_figure", "sweep_figure",
+                                                       "grid_cells_heatmap") for title in titles[name])
+    # the text: numbers agree with their nouns, and no "mean ± std across seeds" for one seed
+    assert "2 runs: ppo (1 seed), rap-3 (1 seed)." in report and "1 seeds" not in report
+    assert "3 episodes per setting" in report
+    for section in ("Main table", "Holdout tests A-H", "Fresh-adversary attacks (hypothesis H1)",
+                    "Observation and action noise", "Number of adversaries", "Learning curves"):
+        text = report.split(f"### {section}\n", 1)[1].split("\n### ", 1)[0].split("\n|", 1)[0]
+        assert "1 seed, no spread" in text and "± std" not in text, (section, text)
+    assert "20,000 env steps each" in report  # the budget the runs' attack.json record, not study.json's
+    # the figure functions themselves: no zero-length bars where a std is missing
+    one = pd.DataFrame({"method": ["ppo"], "num_adversaries": [0], "grid_mean": [1.0], "grid_std": [np.nan],
+                        "grid_published": [np.nan], "holdout_mean": [1.0], "holdout_std": [np.nan],
+                        "holdout_published": [np.nan]})
+    assert not [c for c in sweep_figure(one, "t").axes[0].containers if c.has_yerr]
+    bars = pd.DataFrame({"method": ["ppo"], **{f"{k}_{s}": [1.0 if s == "mean" else np.nan]
+                                               for k in ("nominal", "attacked", "worst") for s in ("mean", "std")}})
+    assert all(c.errorbar is None for c in attack_figure(bars, "t").axes[0].containers)
+    noisy = pd.DataFrame({"method": ["ppo"] * 2, "setting": ["nominal", "observation gaussian 0.1"],
+                          "mean": [1.0, 0.5], "std": [np.nan, np.nan], "seeds": [1, 1]})
+    assert not [c for ax in noise_figure(noisy, ["ppo"], "t").axes for c in ax.containers if c.has_yerr]
+
+
+def test_every_table_names_how_its_numbers_were_measured(tmp_path):
+    report = build_report(make_one_seed_study(tmp_path)).read_text()
+    for section in ("Main table", "Holdout tests A-H", "Validation grid per method (seed-averaged)",
+                    "Fresh-adversary attacks (hypothesis H1)", "Observation and action noise",
+                    "Number of adversaries"):
+        text = report.split(f"### {section}\n", 1)[1].split("\n### ", 1)[0]
+        assert "sampled actions, 3 episodes per setting" in text, section
+
+
+def test_the_attack_tables_nominal_column_is_the_nominal_suites_measurement_or_says_why(tmp_path):
+    same = build_report(make_one_seed_study(tmp_path / "same")).read_text()
+    assert "for the same runs it is the main table's nominal, number for number" in same
+    rows = table_rows(same, "hopper", "Fresh-adversary attacks (hypothesis H1)")
+    main = table_rows(same, "hopper", "Main table")
+    assert rows["ppo"][2] == main["ppo"][1] and rows["rap-3"][2] == main["rap-3"][1]
+    # files from before the per-episode action noise: a second sample of the nominal return, and the report says so
+    older = build_report(make_one_seed_study(tmp_path / "older", attack_offset=37.0, action_noise=None)).read_text()
+    rows = table_rows(older, "hopper", "Fresh-adversary attacks (hypothesis H1)")
+    main = table_rows(older, "hopper", "Main table")
+    assert int(rows["ppo"][2]) == int(main["ppo"][1]) + 37
+    assert ("on 2 of 2 runs it is not the main table's nominal measurement" in older
+            and "drew the sampled actions' noise per batch" in older)

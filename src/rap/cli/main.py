@@ -8,7 +8,8 @@ import click
 
 from rap import GYMNASIUM_IDS
 from rap.util.errors import UserError
-from rap.util.names import SUITE_NAMES
+from rap.util.names import DEFAULT_ATTACK_SEEDS, DEFAULT_ATTACK_STEPS, SUITE_NAMES
+from rap.util.text import counted
 
 # the robot table's names, in its order, without importing MuJoCo here: rap.GYMNASIUM_IDS is kept equal to
 # rap.envs.robots.ROBOTS by a test, and ROBOT_CHOICES to it (both in tests/test_layers.py)
@@ -87,9 +88,11 @@ def quiet_option():
 
 
 def stochastic_option():
-    return click.option("--stochastic", is_flag=True,
-                        help="sample a ~ N(mean, exp(log_std)) each step, as the paper's rollouts did [default: the "
-                             "deterministic mean action; every summary line says which]")
+    # one convention for rap eval, swap, render and studies: sampled actions (REFERENCE 5); --stochastic stays
+    # accepted, as the default it names
+    return click.option("--stochastic/--deterministic", default=True,
+                        help="sample a ~ N(mean, exp(log_std)) each step, as the paper's rollouts did and studies "
+                             "do [default], or take the deterministic mean action; every summary line says which")
 
 
 @click.group(cls=RapGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -278,14 +281,19 @@ def parse_scales(text: str | None) -> tuple[float, ...] | None:
 @click.option("--episodes", type=int, default=None, help="episodes per setting (per adversary) [default: 20]")
 @stochastic_option()
 @friction_range_option("HalfCheetah's named friction range for the grid and holdouts [default: the run's, else bad]")
-@seed_option("seeds the episodes' initial states (reset noise) and, with --stochastic, the action noise")
-@click.option("--policy", default=None, help="evaluate this ONNX policy (agent.onnx contract) instead of a run")
+@seed_option("seeds the episodes' initial states (reset noise) and the action noise (sampled actions)")
+@click.option("--policy", default=None,
+              help="evaluate this ONNX policy instead of a run: one input (the observation), the action an output "
+                   "(rap's agent.onnx, or as torch or Stable-Baselines3 export it; see --policy-output)")
+@click.option("--policy-output", default=None, metavar="NAME",
+              help="with --policy: the output that is the action [default: 'action' if there is one, else the "
+                   "first output]")
 @env_option("the robot a --policy acts on")
 @click.option("--out", default=None, help="results folder [default: RUN_DIR/eval; required with --policy]")
 @physics_threads_option()
-@click.option("--attack-steps", type=int, default=200_000, show_default=True,
-              help="attack suite: env steps each fresh adversary trains for")
-@click.option("--attack-seeds", type=int, default=3, show_default=True,
+@click.option("--attack-steps", type=int, default=DEFAULT_ATTACK_STEPS, show_default=True,
+              help="attack suite: env steps each fresh adversary trains for (a study's default too)")
+@click.option("--attack-seeds", type=int, default=DEFAULT_ATTACK_SEEDS, show_default=True,
               help="attack suite: number of fresh adversaries (seeds)")
 @click.option("--attack-adversary", type=click.Choice(["action", "force"]), default="action", show_default=True,
               help="attack suite: train action adversaries (eps) or force adversaries (the run's bodies and bound, "
@@ -304,7 +312,8 @@ def parse_scales(text: str | None) -> tuple[float, ...] | None:
 @click.option("--noise-every", type=int, default=1, show_default=True, help="noise suite: noise every k-th step")
 @quiet_option()
 def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: bool, friction_range: str | None,
-          seed: int, policy: str | None, robot: str | None, out: str | None, physics_threads: int | None,
+          seed: int, policy: str | None, policy_output: str | None, robot: str | None, out: str | None,
+          physics_threads: int | None,
           attack_steps: int, attack_seeds: int, attack_adversary: str, uncertainty_set: str | None,
           points: int | None, sample: int | None, threshold: float | None, noise_scales: str | None, noise_start: int,
           noise_every: int, quiet: bool) -> None:
@@ -316,7 +325,7 @@ def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: boo
                              num_threads=physics_threads, attack_steps=attack_steps, attack_seeds=attack_seeds,
                              attack_adversary=attack_adversary, uncertainty_set=uncertainty_set, points=points, sample=sample, threshold=threshold,
                              noise_scales=parse_scales(noise_scales), noise_start=noise_start,
-                             noise_every=noise_every, progress=not quiet):
+                             noise_every=noise_every, policy_output=policy_output, progress=not quiet):
         click.echo(line)
 
 
@@ -325,7 +334,7 @@ def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: boo
 @click.option("--out", required=True, help="folder for swap.csv, swap_long.csv, swap.png")
 @click.option("--episodes", type=int, default=None, help="episodes per adversary [default: 20]")
 @stochastic_option()
-@seed_option("seeds the episodes' initial states (reset noise) and, with --stochastic, the action noise")
+@seed_option("seeds the episodes' initial states (reset noise) and the action noise (sampled actions)")
 @physics_threads_option()
 @quiet_option()
 def swap(run_dirs: tuple[str, ...], out: str, episodes: int | None, stochastic: bool, seed: int,
@@ -351,7 +360,7 @@ def swap(run_dirs: tuple[str, ...], out: str, episodes: int | None, stochastic: 
               help="side by side: the same agent under --setting (default nominal) and under this setting")
 @click.option("--compare-run", default=None,
               help="side by side: this run's agent next to RUN_DIR's, same setting and adversary (PPO next to RAP)")
-@seed_option("the episode's initial state (and, with --stochastic, action noise), as `rap eval --episodes 1 "
+@seed_option("the episode's initial state (and its action noise), as `rap eval --episodes 1 "
              "--seed S` runs it")
 @click.option("--steps", type=int, default=None, help="agent steps at most [default: the time limit, 1000]")
 @friction_range_option("HalfCheetah's named friction range for holdout settings [default: the run's, else bad]")
@@ -389,27 +398,42 @@ def render(run_dir, out, policy, robot, setting, adversary, compare_setting, com
 @click.option("--select-hparams", is_flag=True, default=None,
               help="first choose (GAE lambda, lr) per method on the validation grid (REFERENCE 2 grids, seed 0)")
 @click.option("--episodes", type=int, default=None, help="evaluation episodes per setting [default: 20]")
+@click.option("--suites", default=None, metavar="SUITE[,SUITE...]",
+              help="the suites every run is evaluated on, e.g. nominal,grid [default: the study's]; a re-run with "
+                   "other evaluation options re-evaluates (saying what it redoes), never retrains")
+@click.option("--attack-steps", type=int, default=None,
+              help=f"env steps of each fresh attacker of the study's attack_methods [default: the study's, else "
+                   f"{DEFAULT_ATTACK_STEPS:,}]")
+@click.option("--attack-seeds", type=int, default=None,
+              help=f"fresh attackers per attacked run [default: the study's, else {DEFAULT_ATTACK_SEEDS}]")
+@click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True,
+              help="local (this machine) or ray (tasks on an existing cluster, see --address)")
+@click.option("--address", default=None, help="the Ray cluster's HOST:PORT (with --backend ray)")
+@click.option("--workers", type=int, default=None, help="local backend: runs at a time, in subprocesses [default 1]")
+@click.option("--quiet", is_flag=True, help="no progress bars and no per-run lines")
 @click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True,
               help="local (this machine) or ray (tasks on an existing cluster, see --address)")
 @click.option("--address", default=None, help="the Ray cluster's HOST:PORT (with --backend ray)")
 @click.option("--workers", type=int, default=None, help="local backend: runs at a time, in subprocesses [default 1]")
 @click.option("--quiet", is_flag=True, help="no progress bars and no per-run lines")
 def experiment(study, out_dir, seeds, total_steps, preset, select_hparams, episodes, backend, address, workers,
-               quiet) -> None:
+               quiet, suites=None, attack_steps=None, attack_seeds=None) -> None:
     """Run a STUDY (paper-main, hopper-main, adversary-sweep, cheetah-dr-ranges, or a study JSON file) into
     --out: train and evaluate every run, swap matrices, then report.md."""
     from rap.experiments import StudyFailed, load_study, run_study
 
     spec = load_study(study, seeds=seeds, total_steps=total_steps, preset=preset, episodes=episodes,
-                      select_hparams=select_hparams)
+                      select_hparams=select_hparams, suites=suites, attack_steps=attack_steps,
+                      attack_seeds=attack_seeds)
     try:
         outcome = run_study(spec, out_dir, backend=backend, address=address, workers=workers, progress=not quiet,
                             log=(lambda line: None) if quiet else None)
     except StudyFailed as failure:
         click.echo(f"rap: error: {failure}", err=True)
         sys.exit(1)
-    click.echo(f"study {spec.name}: {outcome.runs} runs ({outcome.trained} trained now, {outcome.skipped} already "
-               f"finished), {outcome.swaps} swap matrices computed -> {outcome.report}")
+    click.echo(f"study {spec.name}: {counted(outcome.runs, 'run')} ({outcome.trained} trained now, "
+               f"{outcome.skipped} already finished), {counted(outcome.swaps, 'swap matrix', 'swap matrices')} "
+               f"computed -> {outcome.report}")
 
 
 @cli.command()

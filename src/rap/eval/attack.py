@@ -4,8 +4,8 @@ RAP's claim is that an agent trained against a population is harder to exploit. 
 freeze the trained agent, train a new adversary of the same strength eps against it (reward = minus the
 agent's, REFERENCE 1) for a given number of steps with several seeds, and report the agent's return under each
 trained attacker beside its nominal return. The attacker trains with the same loop as `rap train` (its
-frozen-agent mode, `fast` preset), attacking the agent as it is evaluated: deterministic actions unless
-`--stochastic`.
+frozen-agent mode, `fast` preset), attacking the agent as it is evaluated: sampled actions unless
+`--deterministic`.
 
 `--attack-adversary force` trains fresh force adversaries instead (RARL's kind, `rap.envs.adversaries`): with
 the target's own bodies and bound when it was trained against force adversaries, else the robot's defaults.
@@ -55,14 +55,15 @@ class LearnerAdversary:
         mean, inv_std = learner.normalizer.affine()
         self.obs_mean, self.obs_inv_std = mean[member], inv_std[member]
 
-    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Actions `[B, A]`: the clipped mean, or with `rng` a Gaussian sample (the simulator clips it to eps)."""
+    def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+        """Actions `[B, A]`: the clipped mean, or with `noise` (standard normal `[B, A]`) the Gaussian sample
+        mean + std * noise (the simulator clips it to eps)."""
         normalized = (np.asarray(obs, dtype=np.float32) - self.obs_mean) * self.obs_inv_std
         mean, log_std = (np.asarray(x, dtype=np.float64)
                          for x in _member_distribution(self.spec, self.params, normalized))
-        if rng is None:
+        if noise is None:
             return np.clip(mean, -self.bound, self.bound)
-        return mean + np.exp(log_std) * rng.standard_normal(mean.shape)
+        return mean + np.exp(log_std) * noise
 
 
 def attack_force(target: EvalTarget) -> ForceAdversary:
@@ -70,7 +71,7 @@ def attack_force(target: EvalTarget) -> ForceAdversary:
     return target.force_adversary if target.force_adversary is not None else force_adversary_for(target.robot)
 
 
-def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool = False,
+def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool = True,
                    progress: bool = True, physics_threads: int | None = None,
                    kind: str = "action") -> LearnerAdversary:
     """Train one fresh adversary of `kind` ("action" or "force") against `target`'s frozen agent for `steps`
@@ -90,7 +91,7 @@ def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool =
     agent = target.agent
 
     def frozen_agent(obs: np.ndarray) -> np.ndarray:
-        return agent.act(obs, rng if stochastic else None)
+        return agent.act(obs, rng.standard_normal((len(obs), agent.action_dim)) if stochastic else None)
 
     trainer = Trainer(config, frozen_agent=frozen_agent)
     with progress_bar(total=config.num_iterations * config.samples_per_iteration, unit="step", unit_scale=True,

@@ -15,27 +15,33 @@ from rap.eval.tables import write_suite_result
 from rap.eval.targets import load_run, target_from_onnx
 from rap.util.errors import UserError
 from rap.util.files import check_output_dir
+from rap.util.text import action_mode, counted
 
 __all__ = ["eval_command", "swap_command"]
 
 
 def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, robot: str | None = None,
-                 out: str | None = None, episodes: int | None = None, stochastic: bool = False,
+                 out: str | None = None, episodes: int | None = None, stochastic: bool = True,
                  friction_range: str | None = None, seed: int = 0, num_threads: int | None = None,
                  attack_steps: int = SuiteOptions.attack_steps, attack_seeds: int = SuiteOptions.attack_seeds,
                  attack_adversary: str = SuiteOptions.attack_adversary, uncertainty_set: str | None = None, points: int | None = None, sample: int | None = None,
                  threshold: float | None = None, noise_scales: tuple[float, ...] | None = None,
-                 noise_start: int = 0, noise_every: int = 1, progress: bool = True) -> list[str]:
+                 noise_start: int = 0, noise_every: int = 1, policy_output: str | None = None,
+                 progress: bool = True) -> list[str]:
     """Evaluate a run directory (results in RUN_DIR/eval unless `out`) or a lone ONNX policy on `robot`
-    (results in `out`); returns one summary line per suite, each saying how actions were chosen."""
+    (results in `out`; `policy_output` names its action among several outputs); returns one summary line per
+    suite, each saying how actions were chosen."""
     if (run_dir is None) == (policy is None):
         raise UserError("give a run directory (rap eval DIR) or a policy file (rap eval --policy FILE.onnx "
                         "--env ROBOT --out OUTDIR), not both and not neither")
     if policy is not None:
         if robot is None or out is None:
             raise UserError("--policy needs --env ROBOT (the robot it acts on) and --out OUTDIR (where results go)")
-        target = target_from_onnx(policy, robot)
+        target = target_from_onnx(policy, robot, action_output=policy_output)
     else:
+        if policy_output is not None:
+            raise UserError("--policy-output names the action of a --policy file; a run's agent.onnx has its "
+                            "'action' output")
         if robot is not None:
             raise UserError("--env is for --policy only; a run directory names its robot in policy.json")
         target = load_run(run_dir)
@@ -63,21 +69,22 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
         cases = result.per_case()
         worst = cases.loc[cases["mean"].idxmin()]
         worst_name = worst["setting"] + (f" adversary {worst['adversary']}" if worst["adversary"] else "")
-        lines.append(f"{plan.suite.name} ({options.action_mode}): {len(result.episodes)} episodes over "
-                     f"{len(cases)} settings, mean return "
+        lines.append(f"{plan.suite.name} ({options.action_mode}): {counted(len(result.episodes), 'episode')} over "
+                     f"{counted(len(cases), 'setting')}, mean return "
                      f"{result.episodes['return'].mean():.1f}, worst setting {worst_name} {worst['mean']:.1f} -> "
                      f"{', '.join(paths)}")
         if plan.suite.summarize is not None and "set_summary" in (extra := plan.suite.summarize(result)):
             summary = extra["set_summary"]
             above = (f", {summary['fraction_at_or_above_threshold']:.0%} of points at or above {summary['threshold']:g}"
                      if summary["threshold"] is not None else "")
-            lines.append(f"set {extra['uncertainty_set']['name']}: {summary['points']} points, mean over points "
+            lines.append(f"set {extra['uncertainty_set']['name']}: {counted(summary['points'], 'point')}, mean over "
+                         "points "
                          f"{summary['mean_over_points']:.1f}, worst point {summary['worst_point_setting']} "
                          f"{summary['worst_point_mean']:.1f}{above}")
     return lines
 
 
-def swap_command(run_dirs: list[str], *, out: str, episodes: int | None = None, stochastic: bool = False,
+def swap_command(run_dirs: list[str], *, out: str, episodes: int | None = None, stochastic: bool = True,
                  seed: int = 0, num_threads: int | None = None, progress: bool = True) -> list[str]:
     """The swap matrix of `run_dirs` written to `out`; returns summary lines (saying how actions were chosen)."""
     check_output_dir(out)
@@ -86,8 +93,7 @@ def swap_command(run_dirs: list[str], *, out: str, episodes: int | None = None, 
     paths = write_swap_result(result, out)
     matrix = result.matrix.to_numpy()
     diagonal = matrix.diagonal().mean()
-    mode = SuiteOptions(stochastic=stochastic).action_mode
-    lines = [f"swap ({mode}): {len(matrix)} runs, diagonal mean {diagonal:.1f}"]
+    lines = [f"swap ({action_mode(stochastic)}): {counted(len(matrix), 'run')}, diagonal mean {diagonal:.1f}"]
     if len(matrix) > 1:
         off_diagonal = (matrix.sum() - matrix.trace()) / (matrix.size - len(matrix))
         lines[0] += f", off-diagonal mean {off_diagonal:.1f}"

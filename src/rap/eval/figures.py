@@ -14,5 +14,5 @@ def grid_heatmap(result) -> Figure:
     """Mean return per validation-grid cell of a grid `SuiteResult`: friction scale on x, torso-mass scale on y."""
     plan = result.plan
     title = (f"{plan.target.label} on {plan.target.robot.name}: mean return per cell\n"
-             f"({plan.options.episodes} episodes, {'stochastic' if plan.options.stochastic else 'deterministic'})")
+             f"({plan.options.figure_note})")
     return grid_cells_heatmap(result.per_case(), title)

@@ -111,7 +111,7 @@ def _figure(result) -> Figure:
     ax.set_ylabel("mean return")
     plan = result.plan
     ax.set_title(f"{plan.target.label} on {plan.target.robot.name}: observation and action noise\n"
-                 f"({plan.options.episodes} episodes, {'stochastic' if plan.options.stochastic else 'deterministic'})",
+                 f"({plan.options.figure_note})",
                  fontsize=10)
     ax.legend(fontsize=8)
     return fig

@@ -6,7 +6,8 @@ The frames are of exactly the simulated episode. It runs in the simulator evalua
 one env: the same rewards, termination, clipped adversary action and previous-action observation), and after
 each step its state (qpos, qvel) is copied into a rendering `MjData` of the robot's model, which
 `mujoco.Renderer` draws from the model's tracking camera. Seed S starts from the initial state of the episode
-`rap eval --episodes 1 --seed S` runs, so the return a video shows is the one evaluation reports.
+`rap eval --episodes 1 --seed S` runs, with the same action noise (sampled actions, the default of both, or
+`--deterministic` in both), so the return a video shows is the one evaluation reports.
 
 Every k-th step is drawn, k chosen so that the video plays in real time at no more than `MAX_FPS` frames per
 second (Hopper: every 5th step, 25 fps; HalfCheetah and Ant: every step, 20 fps); the last state is always
@@ -41,12 +42,13 @@ from PIL import Image, ImageDraw, ImageFont
 from rap.envs.dynamics import NOMINAL, DynamicsSetting, parse_setting
 from rap.envs.robots import nominal_model
 from rap.eval.policy import ActionSource, require_sampling
-from rap.eval.runner import episode_seeds, initial_states
+from rap.eval.runner import action_noise_streams, episode_seeds, initial_states
 from rap.eval.targets import EvalTarget, load_run, target_from_onnx
 from rap.sim.batched import RobotBatch
 from rap.util.errors import UserError
 from rap.util.files import atomic_write
 from rap.util.gl import GL_INSTALL_HINT
+from rap.util.text import action_mode, counted
 
 __all__ = ["MAX_FPS", "VIDEO_FORMATS", "PanelResult", "RenderPanel", "RenderResult", "frame_every",
            "render_command", "render_video"]
@@ -225,7 +227,8 @@ class _Episode:
         self.sim.reset()
         self.sim.set_state(*initial_states(target.robot, 1, initial_seed))
         self.obs = self.sim.observe()
-        self.rng = np.random.default_rng(action_seed) if stochastic else None
+        self.stochastic = stochastic
+        self.agent_noise, self.adversary_noise = action_noise_streams(action_seed)  # as evaluate_cases draws
         self.steps, self.episode_return = 0, 0.0
         self.terminated = self.truncated = False
         self.image: np.ndarray | None = None
@@ -236,9 +239,12 @@ class _Episode:
         return self.terminated or self.truncated
 
     def step(self) -> None:
-        agent_action = self.panel.target.agent.act(self.obs, self.rng)
+        agent = self.panel.target.agent
+        agent_action = agent.act(self.obs, self.agent_noise.standard_normal((1, agent.action_dim))
+                                 if self.stochastic else None)
         adversary = self.panel.adversary
-        adversary_action = None if adversary is None else adversary.act(self.obs, self.rng)
+        adversary_action = None if adversary is None else adversary.act(
+            self.obs, self.adversary_noise.standard_normal((1, adversary.action_dim)) if self.stochastic else None)
         result = self.sim.step(agent_action, adversary_action, active=np.ones(1, dtype=bool))
         self.steps += 1
         self.episode_return += float(result.reward[0])
@@ -274,7 +280,7 @@ def _check_size(what: str, value: int) -> int:
 
 
 def render_video(panels: Sequence[RenderPanel], out: str | os.PathLike, *, seed: int = 0, steps: int | None = None,
-                 width: int = 480, height: int = 360, stochastic: bool = False,
+                 width: int = 480, height: int = 360, stochastic: bool = True,
                  caption: bool = True) -> RenderResult:
     """Record one episode per panel (at most `steps` agent steps; default the time limit) and write them side by
     side, `width` x `height` pixels each, to `out` (.gif or .mp4), atomically: nothing is written on failure.
@@ -366,7 +372,8 @@ def _pick_adversary(target: EvalTarget, index: int | None, from_policy: bool) ->
     if count == 0:
         raise UserError(f"run {target.source} has no adversaries (policy.json lists none); leave out --adversary")
     if isinstance(index, bool) or not 0 <= index < count:
-        raise UserError(f"--adversary {index} is out of range: run {target.source} has {count} adversaries, "
+        raise UserError(f"--adversary {index} is out of range: run {target.source} has "
+                        f"{counted(count, 'adversary', 'adversaries')}, "
                         f"0 to {count - 1} (adversary_<k>.onnx)")
     return target.adversaries[index]
 
@@ -375,7 +382,7 @@ def render_command(run_dir: str | None, *, out: str, policy: str | None = None, 
                    setting: str | None = None, adversary: int | None = None, seed: int = 0,
                    steps: int | None = None, compare_setting: str | None = None, compare_run: str | None = None,
                    friction_range: str | None = None, width: int = 480, height: int = 360,
-                   stochastic: bool = False, caption: bool = True) -> list[str]:
+                   stochastic: bool = True, caption: bool = True) -> list[str]:
     """`rap render`: check everything, record, write `out`; returns the lines to print."""
     if (run_dir is None) == (policy is None):
         raise UserError("give a run directory (rap render DIR --out FILE.gif) or a policy file (rap render "
@@ -411,9 +418,10 @@ def render_command(run_dir: str | None, *, out: str, policy: str | None = None, 
     result = render_video(panels, out, seed=seed, steps=steps, width=width, height=height, stochastic=stochastic,
                           caption=caption)
     every = "every agent step" if result.steps_per_frame == 1 else f"every {result.steps_per_frame} agent steps"
-    lines = [f"render: {result.frames} frames of {result.width}x{result.height} at {result.fps:g} fps ({every}) "
+    lines = [f"render ({action_mode(stochastic)}): {counted(result.frames, 'frame')} of {result.width}x{result.height} at "
+             f"{result.fps:g} fps ({every}) "
              f"-> {result.path}"]
     for panel in result.panels:
         how = "fell" if panel.terminated else "time limit" if panel.truncated else "stopped by --steps"
-        lines.append(f"  {panel.label}: {panel.steps} steps, return {panel.episode_return:.1f} ({how})")
+        lines.append(f"  {panel.label}: {counted(panel.steps, 'step')}, return {panel.episode_return:.1f} ({how})")
     return lines

@@ -5,7 +5,11 @@ on it. Each step makes one onnxruntime call for the agent over the active rows a
 active rows of the envs it acts in (each env keeps one adversary for its episode, REFERENCE 1).
 
 Episode e of every case starts from the same initial state, drawn with the robot's reset noise from the seed:
-cases are compared on common initial states, and episodes within a case differ by their reset noise.
+cases are compared on common initial states, and episodes within a case differ by their reset noise. With
+sampled actions (the default) episode e of every case also meets the same action noise: at each step one
+standard normal row per episode index is drawn for the agent (and one for the adversaries, from a stream of
+their own), whichever envs are still running. An episode is therefore the same measurement in any suite or
+batch it runs in: the attack suite's case without an adversary repeats the nominal suite's episodes exactly.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ from rap.util.errors import UserError
 from rap.util.names import RESULT_COLUMNS
 from rap.util.progress import progress_bar
 
-__all__ = ["RESULT_COLUMNS", "SuitePlan", "SuiteResult", "evaluate_cases", "plan_suite", "run_plan", "run_suite"]
+__all__ = ["RESULT_COLUMNS", "SuitePlan", "SuiteResult", "action_noise_streams", "evaluate_cases", "plan_suite",
+           "run_plan", "run_suite"]
 
 # one row per episode: RESULT_COLUMNS (rap.util.names), the columns of eval/<suite>.csv that the report reads
 
@@ -42,6 +47,14 @@ def check_sampling(target: EvalTarget, cases: list[SuiteCase]) -> None:
     for case in cases:
         if case.adversary is not None:
             require_sampling(case.adversary)
+
+
+def action_noise_streams(action_seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """The agent's and the adversaries' standard normal streams, both from the evaluation's action seed: each
+    step draws `[E, A]` from each (E episodes per case), so that an episode's noise is a function of its index
+    and the seed alone (the module docstring)."""
+    agent, adversary = np.random.SeedSequence(action_seed).spawn(2)
+    return np.random.default_rng(agent), np.random.default_rng(adversary)
 
 
 def episode_seeds(seed: int) -> tuple[int, int, int]:
@@ -72,11 +85,13 @@ def initial_states(robot: RobotSpec, num_episodes: int, seed: int) -> tuple[np.n
     return states
 
 
-def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case: int, *, stochastic: bool = False,
+def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case: int, *, stochastic: bool = True,
                    seed: int = 0, num_threads: int | None = None, progress: bool = True,
                    desc: str = "eval") -> pd.DataFrame:
     """Run `episodes_per_case` episodes of every case, all together in one batch of C * E envs.
 
+    `stochastic`: sample every action (agent and adversaries) from its policy's distribution, as the paper's
+    rollouts did (REFERENCE 5), with the per-episode noise of the module docstring; False: the mean actions.
     Returns a DataFrame of C * E rows, case-major: `case` (index into `cases`), `episode` (0..E-1), `return`,
     `length`.
     """
@@ -106,7 +121,7 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
         if adversary is not None:
             groups.setdefault(id(adversary), (adversary, []))[1].append(env)
     adversary_groups = [(adversary, np.array(envs)) for adversary, envs in groups.values()]
-    action_rng = np.random.default_rng(action_seed) if stochastic else None
+    agent_noise, adversary_noise = action_noise_streams(action_seed)
     # the noise suite's cases: the envs of each noise spec (rap.eval.noise), drawn from their own stream
     noisy: dict[object, list[int]] = {}
     for env, case_index in enumerate(case_of_env):
@@ -133,14 +148,20 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
                     if spec.target == "observation" and len(envs):
                         seen = obs.copy() if seen is obs else seen
                         seen[envs, :gym_obs_dim] += spec.draw(noise_rng, (len(envs), gym_obs_dim))
-                agent_action[rows] = target.agent.act(seen[rows], action_rng)
+                # this step's noise rows, one per episode index, drawn whichever envs still run
+                agent_rows = agent_noise.standard_normal((episodes_per_case, sim.action_dim)) if stochastic else None
+                adversary_rows = (adversary_noise.standard_normal((episodes_per_case, sim.adversary_dim))
+                                  if stochastic and adversary_groups else None)
+                agent_action[rows] = target.agent.act(
+                    seen[rows], None if agent_rows is None else agent_rows[episode_of_env[rows]])
                 for spec, envs in acting_noise:
                     if spec.target == "action" and len(envs):
                         agent_action[envs] += spec.draw(noise_rng, (len(envs), sim.action_dim))
                 for adversary, envs in adversary_groups:
                     acting = envs[active[envs]]
                     if len(acting):
-                        adversary_action[acting] = adversary.act(obs[acting], action_rng)
+                        adversary_action[acting] = adversary.act(
+                            obs[acting], None if adversary_rows is None else adversary_rows[episode_of_env[acting]])
                 result = sim.step(agent_action, adversary_action, active=active)
                 done = result.done
                 returns[done] = result.episode_return[done]
@@ -148,9 +169,9 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
                 active &= ~done
                 obs = result.obs
                 step += 1
-                bar.update(len(rows))
-            bar.total = bar.n  # the bar's total was the most steps possible; episodes that fell ended early
-            bar.refresh()
+                # the total is every env's time limit; an episode that ends early counts the steps it did not
+                # need as done, so the total never changes and the bar reaches it with the last episode's end
+                bar.update(len(rows) + int(np.maximum(sim.max_episode_steps - lengths[done], 0).sum()))
     finally:
         sim.close()
     return pd.DataFrame({"case": case_of_env, "episode": episode_of_env, "return": returns, "length": lengths})
@@ -171,6 +192,8 @@ def plan_suite(target: EvalTarget, suite: str | Suite, options: SuiteOptions = S
     suite = get_suite(suite) if isinstance(suite, str) else suite
     episodes = suite.default_episodes if options.episodes is None else check_episodes(options.episodes)
     options = replace(options, episodes=episodes)
+    if options.stochastic:  # before the cases: the attack suite's trains attackers against the sampling agent
+        require_sampling(target.agent)
     cases = suite.build_cases(target, options)
     if options.stochastic:
         check_sampling(target, cases)

@@ -25,6 +25,8 @@ from rap.eval.figures import grid_heatmap
 from rap.eval.policy import ActionSource
 from rap.eval.targets import EvalTarget
 from rap.util.errors import UserError
+from rap.util.names import DEFAULT_ATTACK_SEEDS, DEFAULT_ATTACK_STEPS
+from rap.util.text import action_mode, counted
 
 if TYPE_CHECKING:  # rap.eval.noise registers its suite here, so it imports this module, not the other way round
     from rap.eval.noise import NoiseSpec
@@ -56,10 +58,11 @@ class SuiteOptions:
     Attributes:
         episodes: episodes per case; None for the suite's default.
         friction_range: a named friction range ("good"/"bad" for HalfCheetah); None for the robot's default.
-        stochastic: sample a ~ N(mean, exp(log_std)) each step, as the paper's rollouts did, instead of the
-            deterministic action.
+        stochastic: sample a ~ N(mean, exp(log_std)) each step, as the paper's rollouts did (REFERENCE 5; the
+            default of `rap eval` and of studies alike); False: the deterministic action (`--deterministic`).
         seed: seeds the episodes' initial states (reset noise) and, with `stochastic`, the action noise.
-        attack_steps: env steps each fresh adversary of the `attack` suite trains for.
+        attack_steps: env steps each fresh adversary of the `attack` suite trains for (one default for
+            `rap eval` and studies, rap.util.names.DEFAULT_ATTACK_STEPS).
         attack_seeds: how many fresh adversaries (training seeds) the `attack` suite trains.
         attack_adversary: their kind: "action" (the paper's, eps) or "force" (RARL's, rap.envs.adversaries;
             results in `eval/attack_force.*`).
@@ -76,10 +79,10 @@ class SuiteOptions:
 
     episodes: int | None = None
     friction_range: str | None = None
-    stochastic: bool = False
+    stochastic: bool = True
     seed: int = 0
-    attack_steps: int = 200_000
-    attack_seeds: int = 3
+    attack_steps: int = DEFAULT_ATTACK_STEPS
+    attack_seeds: int = DEFAULT_ATTACK_SEEDS
     attack_adversary: str = "action"
     physics_threads: int | None = None
     uncertainty_set: str | None = None
@@ -94,7 +97,12 @@ class SuiteOptions:
     @property
     def action_mode(self) -> str:
         """How actions were chosen, as every summary line says it."""
-        return "sampled actions" if self.stochastic else "deterministic actions"
+        return action_mode(self.stochastic)
+
+    @property
+    def figure_note(self) -> str:
+        """What a figure's title says about how it was measured: `20 episodes per setting, sampled actions`."""
+        return f"{counted(self.episodes, 'episode')} per setting, {self.action_mode}"
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from rap.eval.targets import EvalTarget, load_run
 from rap.util.errors import UserError
 from rap.util.files import atomic_write
 from rap.util.heatmap import swap_matrix_heatmap
+from rap.util.text import action_mode, counted
 
 __all__ = ["SwapResult", "load_swap_runs", "swap_matrix", "write_swap_result"]
 
@@ -65,7 +66,7 @@ class SwapResult:
     seed: int
 
 
-def swap_matrix(run_dirs: list[str], *, episodes: int | None = None, stochastic: bool = False, seed: int = 0,
+def swap_matrix(run_dirs: list[str], *, episodes: int | None = None, stochastic: bool = True, seed: int = 0,
                 num_threads: int | None = None, progress: bool = True) -> SwapResult:
     """Evaluate every run's agent against every run's adversaries on the nominal robot.
 
@@ -105,15 +106,16 @@ def write_swap_result(result: SwapResult, out_dir: str) -> list[str]:
     paths = [os.path.join(out_dir, name) for name in ("swap.csv", "swap_long.csv", "swap.png", "README.md")]
     write_csv(result.matrix, paths[0], index=True)
     write_csv(result.long, paths[1])
-    mode = "stochastic" if result.stochastic else "deterministic"
-    write_figure(swap_matrix_heatmap(result.matrix, f"swap matrix: mean return\n({result.episodes_per_adversary} "
-                                             f"episodes per adversary, {mode})"), paths[2])
+    mode = action_mode(result.stochastic)
+    write_figure(swap_matrix_heatmap(result.matrix, f"swap matrix: mean return\n("
+                                             f"{counted(result.episodes_per_adversary, 'episode')} per adversary, "
+                                             f"{mode})"), paths[2])
     readme = (
         "# Swap matrix\n\n"
         "swap.csv: rows = agent run, columns = adversary run, both in sorted order of the run directory names "
         f"({', '.join(result.matrix.index)}). Cell = mean return of the row's agent over all adversaries of the "
-        f"column's run, each in turn, {result.episodes_per_adversary} episodes each, nominal dynamics, "
-        f"{mode} actions, seed {result.seed}.\n"
+        f"column's run, each in turn, {counted(result.episodes_per_adversary, 'episode')} each, nominal dynamics, "
+        f"{mode}, seed {result.seed}.\n"
         "swap_long.csv: one row per episode (agent_run, adversary_run, adversary index, episode, return, "
         "length).\n"
     )

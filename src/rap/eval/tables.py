@@ -79,6 +79,9 @@ def suite_summary(result: SuiteResult) -> dict:
         "observe_previous_action": target.observe_previous_action,
         "adversary_strength": target.adversary_strength,
         "stochastic": options.stochastic,
+        # how the sampled actions' noise was drawn: one row per episode index and step, the same for that episode
+        # in any batch (rap.eval.runner); files written before it lack the key, their noise hung on the batch
+        "action_noise": "per-episode" if options.stochastic else None,
         "seed": options.seed,
         "episodes_per_setting": options.episodes,
         "friction_range_name": options.friction_range,

@@ -16,6 +16,7 @@ from rap.envs.robots import RobotSpec, get_robot
 from rap.eval.policy import ActionSource, OnnxPolicy, observe_previous_action_for
 from rap.util.errors import UserError
 from rap.util.names import POLICY_FORMAT
+from rap.util.text import counted
 
 __all__ = ["POLICY_FORMAT", "EvalTarget", "load_run", "target_from_onnx"]
 
@@ -94,7 +95,8 @@ def load_run(run_dir: str | os.PathLike) -> EvalTarget:
         adversary = OnnxPolicy(os.path.join(run_dir, file_name), name=f"{run_dir}/{file_name}")
         if (adversary.obs_dim, adversary.action_dim) != (agent.obs_dim, adversary_dim):
             what = ("acts in its action space (REFERENCE 1)" if force is None else
-                    f"outputs {adversary_dim} force entries ({len(force.bodies)} bodies x {len(force.axes)} axes)")
+                    f"outputs {counted(adversary_dim, 'force entry', 'force entries')} ("
+                    f"{counted(len(force.bodies), 'body', 'bodies')} x {counted(len(force.axes), 'axis', 'axes')})")
             raise UserError(f"{adversary.name} maps {adversary.obs_dim} -> {adversary.action_dim}, but the agent "
                             f"maps {agent.obs_dim} -> {agent.action_dim}; an adversary sees the agent's "
                             f"observation and {what}")
@@ -107,11 +109,15 @@ def load_run(run_dir: str | os.PathLike) -> EvalTarget:
                       force_adversary=force)
 
 
-def target_from_onnx(policy_path: str | os.PathLike, robot: str | RobotSpec) -> EvalTarget:
-    """A lone ONNX policy on `robot`; whether it observes the previous action is read from its input size."""
+def target_from_onnx(policy_path: str | os.PathLike, robot: str | RobotSpec, *,
+                     action_output: str | None = None) -> EvalTarget:
+    """A lone ONNX policy on `robot`, as rap or another library (torch, Stable-Baselines3) exported it: one
+    input, the observation, whatever its name; the action is the output `action_output` names, else `action`,
+    else the first output (rap.eval.policy). Whether it observes the previous action is read from its input
+    size."""
     policy_path = os.fspath(policy_path)
     robot = get_robot(robot)
-    agent = OnnxPolicy(policy_path)
+    agent = OnnxPolicy(policy_path, action_output=action_output)
     observe_previous_action = observe_previous_action_for(robot, agent)
     return EvalTarget(label=os.path.splitext(os.path.basename(policy_path))[0], source=policy_path, robot=robot,
                       agent=agent, adversaries=(), observe_previous_action=observe_previous_action,

@@ -64,8 +64,7 @@ def set_figure(result) -> Figure | None:
     means = result.per_case()["mean"].to_numpy()
     axes = uncertainty_set.axes
     title = (f"{plan.target.label} on {plan.target.robot.name}: set {uncertainty_set.name}\n"
-             f"mean return per point ({plan.options.episodes} episodes, "
-             f"{'stochastic' if plan.options.stochastic else 'deterministic'})")
+             f"mean return per point ({plan.options.figure_note})")
 
     def axis_title(axis):
         return f"{axis.label} ({'absolute' if axis.absolute else 'scale'})"

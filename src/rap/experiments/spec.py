@@ -31,8 +31,9 @@ from rap.eval.suites import DEFAULT_EPISODES, SUITES, split_suite_spec
 from rap.train.config import PRESETS, TrainConfig, check_settings, make_config
 from rap.train.settings import flatten_table
 from rap.util.errors import UserError
-from rap.util.names import (ADVERSARY, DR, METHOD_FORMS, PPO, method_dir_name, method_name, parse_method_name,
-                            split_adversary_kind, split_dr_range, split_schedule)
+from rap.util.names import (ADVERSARY, DEFAULT_ATTACK_SEEDS, DEFAULT_ATTACK_STEPS, DR, METHOD_FORMS, PPO,
+                            method_dir_name, method_name, parse_method_name, split_adversary_kind, split_dr_range,
+                            split_schedule)
 
 __all__ = [
     "DEFAULT_TOTAL_STEPS",
@@ -51,9 +52,6 @@ __all__ = [
     "with_hparams",
 ]
 
-# the attack suite in a study (issue 10): 300k steps of a fresh adversary halve some 1M-step agents' returns
-DEFAULT_ATTACK_STEPS = 300_000
-DEFAULT_ATTACK_SEEDS = 3
 # the paper trained 70M steps (REFERENCE 2: 700 iterations of 100k samples); the fast preset is for 1-5M
 DEFAULT_TOTAL_STEPS = {"fast": 1_000_000, "paper": 70_000_000}
 PAPER_SEEDS = tuple(range(10))  # REFERENCE 2 / 5: ten seeds, 0-9
@@ -305,17 +303,33 @@ class StudySpec:
         """The JSON form stored in study.json (lists, not tuples, so that it compares equal after a reload)."""
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
-    def differences(self, other: dict) -> list[str]:
-        """`field: stored value there, this value here` for each field that differs from the dict `other`.
+    def changed_fields(self, other: dict) -> dict[str, tuple]:
+        """{field: (stored value there, this value here)} for each field that differs from the dict `other`,
+        in field-name order.
 
         A field `other` lacks reads as its default: a study file written before the field existed (the
         attack fields, say) still names the same study."""
         mine = self.to_dict()
-        defaults = _FIELD_DEFAULTS
-        theirs = {**{key: value for key, value in defaults.items() if key not in other}, **other}
-        return [f"{key}: {theirs.get(key)!r} there, {mine.get(key)!r} here"
-                for key in sorted(set(mine) | set(theirs)) if mine.get(key) != theirs.get(key)]
+        theirs = {**{key: value for key, value in _FIELD_DEFAULTS.items() if key not in other}, **other}
+        return {key: (theirs.get(key), mine.get(key)) for key in sorted(set(mine) | set(theirs))
+                if mine.get(key) != theirs.get(key)}
 
+    def differences(self, other: dict) -> list[str]:
+        """`field: stored value there, this value here` for each field that differs from the dict `other`."""
+        return [f"{key}: {there!r} there, {here!r} here" for key, (there, here) in self.changed_fields(other).items()]
+
+    @property
+    def evaluation_fields(self) -> frozenset[str]:
+        """The fields that say only how the trained runs are evaluated: a change of one re-evaluates (and
+        recomputes swaps) without retraining. With `select_hparams` the trials' grid evaluation chooses the
+        training hyper-parameters, so episodes, stochastic and eval_seed then shape training too."""
+        return EVALUATION_FIELDS - (SELECTION_FIELDS if self.select_hparams else frozenset())
+
+
+# StudySpec fields that change what is evaluated, not what is trained (StudySpec.evaluation_fields)
+EVALUATION_FIELDS = frozenset({"suites", "swap_methods", "attack_methods", "attack_steps", "attack_seeds",
+                               "attack_adversaries", "episodes", "stochastic", "eval_seed"})
+SELECTION_FIELDS = frozenset({"episodes", "stochastic", "eval_seed"})  # what --select-hparams trains with
 
 # the JSON form of each field's default, for study files written before a field existed
 _FIELD_DEFAULTS = json.loads(json.dumps({
@@ -363,8 +377,10 @@ def _read_study_file(path: Path) -> dict:
 
 
 def load_study(study: str, *, seeds: str | None = None, total_steps: int | None = None, preset: str | None = None,
-               episodes: int | None = None, select_hparams: bool | None = None) -> StudySpec:
-    """A predefined study by name, or a study JSON file by path, with the command line's choices on top.
+               episodes: int | None = None, select_hparams: bool | None = None, suites: str | None = None,
+               attack_steps: int | None = None, attack_seeds: int | None = None) -> StudySpec:
+    """A predefined study by name, or a study JSON file by path, with the command line's choices on top
+    (`suites`: comma-separated, as `--suites nominal,grid`).
 
     Without --total-steps the study file's budget is used, else the preset's default (DEFAULT_TOTAL_STEPS).
     """
@@ -391,6 +407,12 @@ def load_study(study: str, *, seeds: str | None = None, total_steps: int | None 
         fields["episodes"] = episodes
     if select_hparams is not None:
         fields["select_hparams"] = select_hparams
+    if suites is not None:
+        fields["suites"] = [name.strip() for name in str(suites).split(",") if name.strip()]
+    if attack_steps is not None:
+        fields["attack_steps"] = attack_steps
+    if attack_seeds is not None:
+        fields["attack_seeds"] = attack_seeds
     return StudySpec(**fields)
 
 

@@ -28,8 +28,9 @@ from rap.report import build_report
 from rap.util.errors import UserError
 from rap.util.files import atomic_write_text, check_output_dir
 from rap.util.names import STUDY_FORMAT
+from rap.util.text import action_mode, counted
 
-__all__ = ["STUDY_FILE", "StudyFailed", "StudyOutcome", "run_study", "select_hparams"]
+__all__ = ["STUDY_FILE", "StudyFailed", "StudyOutcome", "redo_lines", "run_study", "select_hparams"]
 
 STUDY_FILE = "study.json"
 
@@ -66,27 +67,30 @@ def _study_lock(study_dir: Path):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _check_study_file(study: StudySpec, path: Path) -> None:
-    """ValueError unless the study.json at `path` holds this same study."""
+def _check_study_file(study: StudySpec, path: Path) -> dict[str, tuple]:
+    """The evaluation options in which the study.json at `path` differs from `study` ({field: (there, here)};
+    empty: the same study); UserError when it holds another study, one whose runs train otherwise."""
     try:
         stored = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise UserError(f"{path} is not valid JSON ({error.msg}); restore it or use another --out") from None
     if not isinstance(stored, dict) or stored.get("format") != STUDY_FORMAT:
         raise UserError(f"{path} is not a rap study file ({STUDY_FORMAT}); use another --out")
-    differences = study.differences(stored.get("study", {}))
-    if differences:
-        raise UserError(f"{path.parent} holds another study ({'; '.join(differences)}); repeat the original "
+    changed = study.changed_fields(stored.get("study", {}))
+    if set(changed) - study.evaluation_fields:
+        differences = "; ".join(f"{key}: {there!r} there, {here!r} here" for key, (there, here) in changed.items())
+        raise UserError(f"{path.parent} holds another study ({differences}); repeat the original "
                         "command to continue it, or use another --out")
+    return changed
 
 
-def _check_study_dir(study: StudySpec, study_dir: Path) -> bool:
-    """Whether `study_dir` holds this study already (True) or is new or empty (False); UserError when it holds
-    another study, or anything else (a run directory, other files), which a study must not be mixed into."""
+def _check_study_dir(study: StudySpec, study_dir: Path) -> dict[str, tuple] | None:
+    """None where `study_dir` is new or empty; where it holds this study already, the evaluation options that
+    differ from its study.json ({} for none: `_check_study_file`). UserError when it holds another study, or
+    anything else (a run directory, other files), which a study must not be mixed into."""
     study_file = study_dir / STUDY_FILE
     if study_file.exists():
-        _check_study_file(study, study_file)
-        return True
+        return _check_study_file(study, study_file)
     if study_dir.is_dir():
         # a lock file alone is what a study killed before writing study.json leaves
         others = sorted(p.name for p in study_dir.iterdir() if p.name != ".study.lock")
@@ -95,7 +99,44 @@ def _check_study_dir(study: StudySpec, study_dir: Path) -> bool:
             raise UserError(f"{study_dir} is not empty ({shown}) and holds no {STUDY_FILE}, so it is not this "
                             "study's directory; give a new or empty directory as --out, or the one of this study "
                             "to continue it")
-    return False
+    return None
+
+
+def _listed(values) -> str:
+    return ", ".join(map(str, values)) or "none"
+
+
+def redo_lines(study: StudySpec, changed: dict[str, tuple]) -> list[str]:
+    """One line per changed evaluation option (`StudySpec.evaluation_fields`): the option, its value there
+    (study.json) and here, and what this invocation redoes for it. Nothing is retrained."""
+    runs = plan_runs(study)
+    swaps = _plan_swaps(study, runs)
+    lines = []
+    for key, (there, here) in changed.items():
+        head = f"{key}: {there!r} there, {here!r} here: "
+        if key in ("episodes", "stochastic", "eval_seed"):
+            what = (f"re-evaluates every suite of {counted(len(runs), 'run')}"
+                    + (f" and recomputes {counted(len(swaps), 'swap matrix', 'swap matrices')}" if swaps else ""))
+        elif key == "suites":
+            added = [name for name in here if name not in there]
+            removed = [name for name in there if name not in here]
+            parts = [f"evaluates {name} on {counted(sum(name in run.suites for run in runs), 'run')}"
+                     for name in added]
+            if removed:
+                parts.append(f"no longer evaluates {_listed(removed)} (results already in the runs' eval/ stay, "
+                             "and the report still shows them)")
+            what = "; ".join(parts) or "the same suites in another order: nothing to redo"
+        elif key == "swap_methods":
+            removed = [method for method in there if method not in here]
+            what = (f"computes the swap matrices of {_listed([m for m in here if m not in there])}"
+                    + (f"; those of {_listed(removed)} stay in swap/ and in the report" if removed else ""))
+        else:  # attack_steps, attack_seeds, attack_methods, attack_adversaries
+            attacked = [run for run in runs if any(name.startswith("attack") for name in run.suites)]
+            what = (f"trains fresh attackers and re-evaluates the attack suite of {counted(len(attacked), 'run')} "
+                    f"({_listed(study.attack_methods)}) where its results were made otherwise" if attacked else
+                    "no run is attacked (attack_methods is empty): nothing to redo")
+        lines.append(head + what + "; nothing is retrained")
+    return lines
 
 
 def _write_study_file(study: StudySpec, path: Path) -> None:
@@ -112,11 +153,6 @@ def _failure_line(job: Job, error: BaseException) -> str:
     if isinstance(error, UserError) and first:
         return f"{job.label}: {first}"
     return f"{job.label}: {type(error).__name__}" + (f": {first}" if first else "")
-
-
-def _action_mode(stochastic: bool) -> str:
-    """How the study's evaluation chooses actions, as `rap eval`'s summary lines say it."""
-    return "sampled actions" if stochastic else "deterministic actions"
 
 
 def _run_job(run: RunSpec, study_dir: Path) -> Job:
@@ -150,7 +186,7 @@ def _execute_runs(backend: Backend, runs: list[RunSpec], study_dir: Path, outcom
                          disable=not progress)
     with bars:
         if finished:
-            log(f"{desc}: {len(finished)} of {len(runs)} runs already finished, skipped")
+            log(f"{desc}: {len(finished)} of {counted(len(runs), 'run')} already finished, skipped")
 
         def on_finish(job: Job, result: dict | None, error: BaseException | None) -> None:
             if error is not None:
@@ -160,7 +196,7 @@ def _execute_runs(backend: Backend, runs: list[RunSpec], study_dir: Path, outcom
             bars.finish(job.run_dir)
             outcome.trained += int(result["trained"])
             done = "trained" if result["trained"] else "already trained"
-            evaluated = (f", evaluated {', '.join(result['evaluated'])} ({_action_mode(runs[0].stochastic)})"
+            evaluated = (f", evaluated {', '.join(result['evaluated'])} ({action_mode(runs[0].stochastic)})"
                          if result["evaluated"] else "")
             log(f"{job.label}: {done} ({result['env_steps']} env steps){evaluated}")
 
@@ -211,16 +247,17 @@ def _execute_swaps(backend: Backend, swaps: list[SwapSpec], study_dir: Path, out
             log(f"failed {failures[-1]}")
             return
         outcome.swaps += int(result["computed"])
-        log(f"{job.label}: swap matrix written ({_action_mode(swaps[0].stochastic)})")
+        log(f"{job.label}: swap matrix written ({action_mode(swaps[0].stochastic)})")
 
     backend.execute(jobs, on_finish)
     return failures
 
 
-def _raise_if_failed(failures: list[str], study_dir: Path, phase: str) -> None:
+def _raise_if_failed(failures: list[str], study_dir: Path, phase: str, phases: str) -> None:
+    """StudyFailed naming the failures of a phase: `phase` and `phases`, its job's noun in the singular and plural."""
     if failures:
-        raise StudyFailed(f"{len(failures)} {phase} failed in {study_dir}; fix the cause and re-run the same command "
-                          "(finished runs are kept):\n" + "\n".join(failures))
+        raise StudyFailed(f"{counted(len(failures), phase, phases)} failed in {study_dir}; fix the cause and re-run "
+                          "the same command (finished runs are kept):\n" + "\n".join(failures))
 
 
 def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "local", address: str | None = None,
@@ -245,7 +282,11 @@ def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "l
     try:
         study_dir.mkdir(parents=True, exist_ok=True)
         with _study_lock(study_dir):
-            if not _check_study_dir(study, study_dir):
+            changed = _check_study_dir(study, study_dir)
+            if changed:  # other evaluation options than study.json's: say what they redo, then record them
+                for line in redo_lines(study, changed):
+                    log(line)
+            if changed is None or changed:
                 _write_study_file(study, study_file)
             outcome = StudyOutcome(study_dir)
             selection = None
@@ -253,16 +294,16 @@ def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "l
                 trials = plan_hparam_trials(study)
                 failures = _execute_runs(runner, trials, study_dir, outcome, desc="hparams", progress=progress,
                                          log=log)
-                _raise_if_failed(failures, study_dir, "hyper-parameter trials")
+                _raise_if_failed(failures, study_dir, "hyper-parameter trial", "hyper-parameter trials")
                 selection = select_hparams(trials, study_dir)
                 for (environment, method), (gae_lambda, learning_rate) in selection.items():
                     log(f"selected {environment} {method}: gae_lambda {gae_lambda:g}, learning rate "
                         f"{learning_rate:g}")
             runs = plan_runs(study, selection)
             failures = _execute_runs(runner, runs, study_dir, outcome, desc=study.name, progress=progress, log=log)
-            _raise_if_failed(failures, study_dir, "runs")
+            _raise_if_failed(failures, study_dir, "run", "runs")
             failures = _execute_swaps(runner, _plan_swaps(study, runs), study_dir, outcome, log)
-            _raise_if_failed(failures, study_dir, "swap matrices")
+            _raise_if_failed(failures, study_dir, "swap matrix", "swap matrices")
             outcome.report = build_report(study_dir)
             return outcome
     finally:

@@ -17,14 +17,17 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published, load_suite,
-                             load_swaps, method_sort_key, published_for, published_for_methods, read_study)
+                             load_suite_records, load_swaps, method_sort_key, published_for, published_for_methods,
+                             read_study)
 from rap.report.figures import attack_figure, learning_curve_figure, noise_figure, sweep_figure
-from rap.report.tables import (FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE, attack_findings,
+from rap.report.tables import (ATTACK_NOMINAL_LABEL, FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE,
+                               attack_findings,
                                attack_table, cell_means, findings_table, noise_table, uncertainty_table, holdout_tests_table, learning_curves, main_table, swap_summary,
                                sweep_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
 from rap.util.names import AGENT_STD, DR, PPO, split_dr_range
+from rap.util.text import action_mode, counted
 
 __all__ = ["REPORT_FILE", "build_report"]
 
@@ -102,6 +105,53 @@ def _dir_name(method: str) -> str:
     return method.replace("-", "")
 
 
+def _variants(records: pd.DataFrame, column: str, say) -> str:
+    """`say(value)` of the one value of `column` across the runs' records, or each value with its count of runs
+    where they differ."""
+    pairs = records[["run_dir", column]].dropna().drop_duplicates()
+    counts = pairs[column].value_counts(sort=False)
+    if len(counts) == 1:
+        return say(counts.index[0])
+    return " and ".join(f"{say(value)} ({counted(count, 'run')})" for value, count in counts.items())
+
+
+def _measured(records: pd.DataFrame, per: str = "setting") -> str:
+    """How a table's numbers were measured, read from its runs' eval/*.json: `sampled actions, 20 episodes per
+    setting` (every variant with its count of runs where runs differ)."""
+    if not len(records):
+        return "actions and episodes not recorded (no eval/*.json)"
+    return (_variants(records, "stochastic", lambda v: action_mode(bool(v))) + ", "
+            + _variants(records, "episodes_per_setting", lambda n: f"{counted(n, 'episode')} per {per}"))
+
+
+def _mode(records: pd.DataFrame) -> str:
+    """The action mode alone, for a figure's title: `sampled actions`."""
+    return _variants(records, "stochastic", lambda v: action_mode(bool(v))) if len(records) else "actions not recorded"
+
+
+def _seed_counts(seeds) -> list[int]:
+    return sorted({int(s) for s in seeds if _finite(s) and s > 0})
+
+
+def _spread(seeds) -> str:
+    """What a table's `±` and a figure's error bars are, given the seeds behind each of its numbers: `mean ± std
+    over 3 seeds`, or for one seed `1 seed, no spread` (no ± and no bars then)."""
+    counts = _seed_counts(seeds)
+    if not counts or counts[-1] == 1:
+        return "1 seed, no spread"
+    if len(counts) == 1:
+        return f"mean ± std over {counts[0]} seeds"
+    return f"mean ± std over {counts[0]}-{counts[-1]} seeds" + (" (no ± for 1)" if counts[0] == 1 else "")
+
+
+def _over_seeds(seeds) -> str:
+    """A seed-averaged figure's `averaged over 3 seeds`, or `1 seed`."""
+    counts = _seed_counts(seeds)
+    if not counts or counts[-1] == 1:
+        return "1 seed"
+    return f"averaged over {counts[-1]} seeds" if len(counts) == 1 else f"averaged over {counts[0]}-{counts[-1]} seeds"
+
+
 # --------------------------------------------------------------------------------------------- sections
 def _header(study_dir: Path, study: dict | None, runs: pd.DataFrame, suites: dict[str, pd.DataFrame],
             published: dict) -> list[str]:
@@ -119,8 +169,8 @@ def _header(study_dir: Path, study: dict | None, runs: pd.DataFrame, suites: dic
             f"environments {', '.join(study['environments'])}; methods {', '.join(study['methods'])}; "
             f"seeds {', '.join(map(str, study['seeds']))}; {study['total_steps']:,} env steps per run, preset "
             f"`{study['preset']}`; train overrides: {overrides}; hyper-parameter selection: "
-            f"{'yes' if study['select_hparams'] else 'no'}; evaluation: {study['episodes']} episodes per setting, "
-            f"{mode}, evaluation seed {study['eval_seed']}.", ""]
+            f"{'yes' if study['select_hparams'] else 'no'}; evaluation: {counted(study['episodes'], 'episode')} per "
+            f"setting, {mode}, evaluation seed {study['eval_seed']}.", ""]
     else:
         lines += ["This directory has no study.json: runs were found by their config.json alone.", ""]
     counts = ", ".join(f"{suite} {table[['environment', 'method', 'seed']].drop_duplicates().shape[0]}"
@@ -135,11 +185,17 @@ def _header(study_dir: Path, study: dict | None, runs: pd.DataFrame, suites: dic
               "|PPO| on the seed means, as in the paper's Table 1; the worst grid cell is the lowest cell after "
               f"averaging each cell over seeds; grid p{GRID_QUANTILE * 100:.0f} is the "
               f"{GRID_QUANTILE * 100:.0f}th percentile of those seed-averaged cell means. \"{NOT_RUN}\": the study "
-              f"has no result for it (yet); \"{NOT_PUBLISHED}\": the paper gives no number for it.", ""]
+              f"has no result for it (yet); \"{NOT_PUBLISHED}\": the paper gives no number for it. Each table and "
+              "figure names how its numbers were measured (sampled or deterministic actions, episodes per setting: "
+              "read from the runs' eval/*.json). Every suite of a run plays the same episodes: episode e of every "
+              "setting starts from the same initial state and, with sampled actions, meets the same action noise, "
+              "so one setting measured by two suites (the nominal robot in the nominal suite and in the attack "
+              "suite's case without an adversary) is one measurement; the attack section says where its files "
+              "show otherwise.", ""]
     return lines
 
 
-def _main_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list[str]:
+def _main_section(main: pd.DataFrame, writer: _Writer, environment: str, measured: str) -> list[str]:
     headers = ["method", "seeds", "nominal", "paper", "grid mean", "paper", "grid vs PPO", "paper",
                "worst grid cell", "paper", f"grid p{GRID_QUANTILE * 100:.0f}", "paper", "holdout mean", "paper",
                "holdout vs PPO", "paper"]
@@ -160,8 +216,10 @@ def _main_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list
             "baseline" if baseline else _pct(row.holdout_change_pct_published, NOT_PUBLISHED),
         ])
     csv = writer.table(main, f"{environment}_main.csv")
+    seeds = [s for column in ("nominal_seeds", "grid_seeds", "holdout_seeds") for s in main[column]]
     return ["### Main table", "", "Validation grid and holdout means per method (the paper's Table 1, with its "
-            "nominal and worst-cell numbers from docs/REFERENCE.md section 5).", "", _markdown_table(headers, rows), "",
+            "nominal and worst-cell numbers from docs/REFERENCE.md section 5); ours: "
+            f"{_spread(seeds)}, {measured}.", "", _markdown_table(headers, rows), "",
             f"Table: [{csv}]({csv})", ""]
 
 
@@ -193,7 +251,8 @@ def _findings_section(findings: pd.DataFrame, writer: _Writer, environment: str)
             f"Verdicts: {summary}.", "", f"Table: [{csv}]({csv})", ""]
 
 
-def _holdout_section(tests: pd.DataFrame, methods: list[str], writer: _Writer, environment: str) -> list[str]:
+def _holdout_section(tests: pd.DataFrame, methods: list[str], writer: _Writer, environment: str,
+                     measured: str) -> list[str]:
     if not len(tests):
         return []
     headers = ["test"] + [h for m in methods for h in (m, "paper")]
@@ -205,21 +264,22 @@ def _holdout_section(tests: pd.DataFrame, methods: list[str], writer: _Writer, e
             row += [_ours(cell["mean"], cell["std"]), _paper(cell["published_mean"], cell["published_pm"])]
         rows.append(row)
     csv = writer.table(tests, f"{environment}_holdout_tests.csv")
-    return ["### Holdout tests A-H", "", "Mean ± std across seeds of each seed's mean on the test; the paper's "
-            "appendix gives mean ± its own spread (not a std across seeds).", "", _markdown_table(headers, rows), "",
-            f"Table: [{csv}]({csv})", ""]
+    return ["### Holdout tests A-H", "", f"Each seed's mean on the test, {_spread(tests['seeds'])} ({measured}); "
+            "the paper's appendix gives mean ± its own spread (not a std across seeds).", "",
+            _markdown_table(headers, rows), "", f"Table: [{csv}]({csv})", ""]
 
 
-def _grid_section(cells: pd.DataFrame, methods: list[str], writer: _Writer, environment: str) -> list[str]:
+def _grid_section(cells: pd.DataFrame, methods: list[str], writer: _Writer, environment: str,
+                  records: pd.DataFrame) -> list[str]:
     if not len(cells):
         return []
-    lines = ["### Validation grid per method (seed-averaged)", ""]
+    lines = ["### Validation grid per method (seed-averaged)", "", f"Measured with {_measured(records)}.", ""]
     for method in methods:
         method_cells = cells[cells["method"] == method]
         if not len(method_cells):
             continue
-        seeds = int(method_cells["seeds"].max())
-        title = f"{environment} {method}\nmean return per cell, averaged over {seeds} seed{'s' if seeds != 1 else ''}"
+        title = (f"{environment} {method}\nmean return per cell, {_over_seeds(method_cells['seeds'])}, "
+                 f"{_mode(records[records['method'] == method])}")
         fig = grid_cells_heatmap(method_cells, title)
         path = writer.figure(fig, f"{environment}_grid_{_dir_name(method)}.png")
         lines += [f"![{environment} {method} grid]({path})", ""]
@@ -243,21 +303,72 @@ def _swap_section(swaps: list[dict], published: dict, writer: _Writer, environme
         records.append({"environment": environment, "method": swap["method"], "runs": runs,
                         "diagonal_mean": diagonal, "off_diagonal_mean": off_diagonal,
                         "diagonal_published": paper_diagonal, "off_diagonal_published": paper_off})
-        title = f"{environment} {swap['method']}\nagent of run (rows) vs adversaries of run (columns)"
+        mode = action_mode(bool(swap["stochastic"])) if swap.get("stochastic") is not None else "actions not recorded"
+        title = f"{environment} {swap['method']}\nagent of run (rows) vs adversaries of run (columns), {mode}"
         fig = swap_matrix_heatmap(swap["matrix"], title)
         path = writer.figure(fig, f"{environment}_swap_{_dir_name(swap['method'])}.png")
         figures += [f"![{environment} {swap['method']} swap matrix]({path})", ""]
     csv = writer.table(pd.DataFrame(records), f"{environment}_swap.csv")
     headers = ["method", "seeds", "diagonal mean", "paper", "off-diagonal mean", "paper"]
+    records = pd.DataFrame([{"run_dir": swap["method"], "stochastic": swap.get("stochastic"),
+                             "episodes_per_setting": swap.get("episodes")} for swap in mine])
+    measured = _measured(records, per="adversary") if records["stochastic"].notna().any() else \
+        "actions and episodes not recorded"
     return (["### Swap matrices", "", "Agent of seed i against the adversaries of seed j on the nominal robot "
-             "(each cell averages all of seed j's adversaries): diagonal = its own adversaries.", "",
+             "(each cell averages all of seed j's adversaries): diagonal = its own adversaries; "
+             f"{measured}.", "",
              _markdown_table(headers, rows), "", f"Table: [{csv}]({csv})", ""] + figures)
 
 
-def _attack_section(attacks: pd.DataFrame, findings: pd.DataFrame, attack_steps, writer: _Writer,
-                    environment: str, kind: str = "action") -> list[str]:
+def _nominal_note(attack: pd.DataFrame, nominal: pd.DataFrame, attack_records: pd.DataFrame,
+                  nominal_records: pd.DataFrame) -> str:
+    """Whether the attack table's nominal column is the main table's nominal measurement, and if not, why: the
+    attack suite's episodes without an adversary against the nominal suite's, run by run."""
+    own = attack[attack["adversary"] == ATTACK_NOMINAL_LABEL].groupby(["method", "seed"])["return"].mean()
+    if not len(nominal):
+        return ("Its nominal column is the attack suite's own episodes without an adversary (these runs have no "
+                "nominal suite to compare it with).")
+    both = pd.concat({"attack": own, "nominal": nominal.groupby(["method", "seed"])["return"].mean()},
+                     axis=1).dropna()
+    if not len(both):
+        return "Its nominal column is the attack suite's own episodes without an adversary."
+    same = np.isclose(both["attack"], both["nominal"], rtol=1e-9, atol=1e-9)
+    if same.all():
+        return ("Its nominal column is the attack suite's episodes without an adversary, which are the nominal "
+                "suite's own episodes (the same initial states and action noise): for the same runs it is the main "
+                "table's nominal, number for number.")
+    differing = both[~same]
+    keys = ["method", "seed"]
+    options = ["stochastic", "episodes_per_setting", "eval_seed"]
+    merged = differing.reset_index().merge(attack_records[keys + options + ["action_noise"]], on=keys, how="left") \
+        .merge(nominal_records[keys + options + ["action_noise"]], on=keys, how="left", suffixes=("", "_nominal"))
+    example = ", ".join(f"{method} {group['attack'].mean():.0f} here against {group['nominal'].mean():.0f} in the "
+                        f"nominal suite" for method, group in merged.groupby("method", sort=False))
+    head = (f"Its nominal column is the attack suite's episodes without an adversary; on "
+            f"{len(differing)} of {counted(len(both), 'run')} it is not the main table's nominal measurement "
+            f"({example}): ")
+    known = merged[options].notna().all(axis=1) & merged[[f"{o}_nominal" for o in options]].notna().all(axis=1)
+    if not known.any():
+        return head + "their eval/*.json, which would say how each was measured, are missing."
+    other = [option for option in options if (merged[option] != merged[f"{option}_nominal"])[known].any()]
+    if other:
+        return head + (f"the two suites were evaluated with other {', '.join(other)} (eval/attack.json against "
+                       "eval/nominal.json).")
+    if merged["stochastic"].eq(True).all() and (merged["action_noise"].isna()
+                                                    | merged["action_noise_nominal"].isna()).any():
+        return head + ("those evaluations drew the sampled actions' noise per batch, before rap drew it per episode "
+                       "(their eval/*.json have no action_noise), so an episode's noise depended on the other "
+                       "episodes of its batch and the attack suite's no-adversary episodes are a second sample of "
+                       "the nominal return, not the nominal suite's episodes. Re-evaluating both suites with this "
+                       "rap makes them one measurement.")
+    return head + "the files do not say why."
+
+
+def _attack_section(attacks: pd.DataFrame, findings: pd.DataFrame, records: pd.DataFrame, note: str,
+                    writer: _Writer, environment: str, kind: str = "action") -> list[str]:
     """The attack table, figure and H1 check of one attacker kind: `action` (eval/attack.*, the paper's
-    adversary) or `force` (eval/attack_force.*, RARL's force adversaries)."""
+    adversary) or `force` (eval/attack_force.*, RARL's force adversaries); `records` their runs' eval json
+    (budget, actions), `note` what the nominal column is (`_nominal_note`)."""
     if not len(attacks):
         return []
     stem = "attack" if kind == "action" else f"attack_{kind}"
@@ -268,22 +379,25 @@ def _attack_section(attacks: pd.DataFrame, findings: pd.DataFrame, attack_steps,
                "change"]
     force = kind == "force"
     what = "force adversaries" if force else "adversaries"
-    path = writer.figure(attack_figure(attacks, f"{environment}: fresh {what} against the frozen agents"),
-                         f"{environment}_{stem}.png")
+    spread = _spread(attacks["seeds"])
+    path = writer.figure(attack_figure(attacks, f"{environment}: fresh {what} against the frozen agents\n"
+                                                f"({spread}, {_mode(records)})"), f"{environment}_{stem}.png")
     csv = writer.table(attacks, f"{environment}_{stem}.csv")
-    budget = f"{attack_steps:,} env steps each" if attack_steps else f"the budget in each run's eval/{stem}.json"
+    budget = (_variants(records, "attack_steps", lambda n: f"{int(n):,} env steps each")
+              if len(records) and records["attack_steps"].notna().any() else
+              f"the budget in each run's eval/{stem}.json")
+    measured = f"{spread}, {_measured(records)}; change is attacked against nominal. {note}"
     if force:
         intro = ["### Fresh force-adversary attacks", "",
                  "Each agent is frozen and new force adversaries (RARL's kind: bounded pushes on the robot's "
                  "default bodies, or on the run's own when it trained against forces; rap/envs/adversaries.py) "
                  f"are trained against it ({budget}, `fast` preset; `rap eval RUN --suite attack "
-                 "--attack-adversary force`); the paper has no such test. Mean ± std across seeds; change is "
-                 "attacked against nominal.", ""]
+                 f"--attack-adversary force`); the paper has no such test. Ours: {measured}", ""]
     else:
         intro = ["### Fresh-adversary attacks (hypothesis H1)", "",
                  f"Each agent is frozen and new adversaries of the same strength are trained against it ({budget}, "
                  "`fast` preset; `rap eval RUN --suite attack`); the paper publishes no numbers for this test "
-                 f"({NOT_PUBLISHED}). Mean ± std across seeds; change is attacked against nominal.", ""]
+                 f"({NOT_PUBLISHED}). Ours: {measured}", ""]
     alt = f"{environment} force attacks" if force else f"{environment} attacks"
     lines = intro + [_markdown_table(headers, rows), "", f"![{alt}]({path})", "", f"Table: [{csv}]({csv})", ""]
     if len(findings):
@@ -313,6 +427,7 @@ def _uncertainty_sections(study_dir: Path, env_runs: pd.DataFrame, methods: list
         described = next(json.loads(path.read_text()) for run in env_runs.itertuples(index=False)
                          if (path := study_dir / run.run_dir / "eval" / f"{stem}.json").is_file())
         chosen = described["uncertainty_set"]
+        records = load_suite_records(study_dir, env_runs, stem)
         table = uncertainty_table(environment, methods, episodes)
         csv = writer.table(table, f"{environment}_{stem}.csv")
         rows = [[r.method, r.seeds, r.points, _ours(r.mean_over_points, r.mean_over_points_std),
@@ -329,7 +444,8 @@ def _uncertainty_sections(study_dir: Path, env_runs: pd.DataFrame, methods: list
         lines += [f"### Uncertainty set {chosen['name']}", "",
                   f"{axes}; {coverage}; source: {chosen['source']}. Each run judged by the mean over the set's "
                   "points and by its worst point (the criterion of M2TD3 and RRLS, docs/REFERENCE.md section 10); "
-                  f"mean ± std across seeds; the paper publishes none of these ({NOT_PUBLISHED}).", "",
+                  f"{_spread(table['seeds'])}, {_measured(records, per='point')}; the paper publishes none of these "
+                  f"({NOT_PUBLISHED}).", "",
                   _markdown_table(["method", "seeds", "points", "mean over points", "worst point",
                                    "worst point of the seed-averaged set"], rows), "", f"Table: [{csv}]({csv})", ""]
         if len(chosen["axes"]) == 2 and chosen["sample"] is None:
@@ -347,7 +463,8 @@ def _uncertainty_sections(study_dir: Path, env_runs: pd.DataFrame, methods: list
                                         y_labels=[f"{v:.3g}" for v in values[0]],
                                         x_title=second["label"], y_title=first["label"],
                                         title=f"{environment} {method}: set {chosen['name']}\nmean return per point, "
-                                              "averaged over seeds", lower_origin=True)
+                                              f"{_over_seeds(table.loc[table['method'] == method, 'seeds'])}, "
+                                              f"{_mode(records[records['method'] == method])}", lower_origin=True)
                 path = writer.figure(fig, f"{environment}_{stem}_{_dir_name(method)}.png")
                 lines += [f"![{environment} {method} {chosen['name']}]({path})", ""]
     return lines
@@ -359,6 +476,8 @@ def _noise_section(study_dir: Path, env_runs: pd.DataFrame, methods: list[str], 
     if not len(episodes):
         return []
     table = noise_table(environment, methods, episodes)
+    records = load_suite_records(study_dir, env_runs, "noise")
+    spread = _spread(table["seeds"])
     csv = writer.table(table, f"{environment}_noise.csv")
     settings = list(dict.fromkeys(episodes["setting"]))
     shown = [m for m in methods if m in set(table["method"])]
@@ -370,15 +489,16 @@ def _noise_section(study_dir: Path, env_runs: pd.DataFrame, methods: list[str], 
             row.append(_ours(cell["mean"].iloc[0], cell["std"].iloc[0]) if len(cell) else NOT_RUN)
         rows.append(row)
     path = writer.figure(noise_figure(table, shown, f"{environment}: observation and action noise "
-                                                    "(Gaussian; mean ± std over seeds)"), f"{environment}_noise.png")
+                                                    f"(Gaussian; {spread}, {_mode(records)})"),
+                         f"{environment}_noise.png")
     return ["### Observation and action noise", "",
             "The nominal robot with noise on what the agent observes or on what it commands (per dimension; "
-            "Gaussian std or uniform half-width; `rap eval RUN --suite noise`); mean ± std across seeds "
+            f"Gaussian std or uniform half-width; `rap eval RUN --suite noise`); {spread}, {_measured(records)} "
             f"({NOT_PUBLISHED} in the paper).", "", _markdown_table(["noise", *shown], rows), "",
             f"![{environment} noise]({path})", "", f"Table: [{csv}]({csv})", ""]
 
 
-def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str) -> list[str]:
+def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str, records: pd.DataFrame) -> list[str]:
     counts = {}
     for method in main["method"]:
         if split_dr_range(method)[0] != DR:
@@ -387,13 +507,15 @@ def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str) -> lis
     if ran["method"].map(counts).nunique() < 2:
         return []
     sweep = sweep_table(ran, counts)
-    path = writer.figure(sweep_figure(sweep, f"{environment}: robustness against the number of adversaries"),
-                         f"{environment}_sweep.png")
+    spread = _spread([*sweep["grid_seeds"], *sweep["holdout_seeds"]])
+    path = writer.figure(sweep_figure(sweep, f"{environment}: robustness against the number of adversaries\n"
+                                             f"({spread}, {_mode(records)})"), f"{environment}_sweep.png")
     csv = writer.table(sweep, f"{environment}_sweep.csv")
     rows = [[int(r.num_adversaries), r.method, _ours(r.grid_mean, r.grid_std), _paper(r.grid_published),
              _ours(r.holdout_mean, r.holdout_std), _paper(r.holdout_published)] for r in sweep.itertuples()]
     headers = ["adversaries", "method", "grid mean", "paper", "holdout mean", "paper"]
-    return ["### Number of adversaries", "", _markdown_table(headers, rows), "", f"![{environment} sweep]({path})",
+    return ["### Number of adversaries", "", f"Grid and holdout means by population size: {spread}, "
+            f"{_measured(records)}.", "", _markdown_table(headers, rows), "", f"![{environment} sweep]({path})",
             "", f"Table: [{csv}]({csv})", ""]
 
 
@@ -402,15 +524,15 @@ def _curves_section(metrics: pd.DataFrame, methods: list[str], writer: _Writer, 
     if not len(curves):
         return []
     std_curves = learning_curves(metrics, AGENT_STD)
-    seeds = int(curves["seeds"].max())
-    spread = "one seed" if seeds == 1 else "mean ± std over seeds"
+    spread = _spread(curves["seeds"])
     path = writer.figure(learning_curve_figure(curves, methods, f"{environment}: training episode return and "
                                                                 f"agent std ({spread})", std_curves),
                          f"{environment}_learning_curves.png")
     csv = writer.table(curves, f"{environment}_learning_curves.csv")
     lines = ["### Learning curves", "", "episode_return_mean of metrics.csv against env steps: the return during "
-             "training, under each method's own perturbations (adversaries, or randomized dynamics); the paper "
-             f"publishes no numbers for these curves ({NOT_PUBLISHED})."]
+             "training, under each method's own perturbations (adversaries, or randomized dynamics), with the "
+             f"sampled actions training explores with; {spread}; the paper publishes no numbers for these curves "
+             f"({NOT_PUBLISHED})."]
     if len(std_curves):
         std_csv = writer.table(std_curves, f"{environment}_agent_std.csv")
         lines += ["", "Below it, agent_std: the agent policy's standard deviation, mean over action dimensions "
@@ -473,30 +595,36 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         env_suites = {s: t[t["environment"] == environment] for s, t in suites.items()}
         main = main_table(environment, methods, env_suites, paper)
         lines += [f"## {environment}", "",
-                  f"{len(env_runs)} runs: " + ", ".join(
-                      f"{m} ({(env_runs['method'] == m).sum()} seeds)" for m in methods) + ".", ""]
+                  f"{counted(len(env_runs), 'run')}: " + ", ".join(
+                      f"{m} ({counted((env_runs['method'] == m).sum(), 'seed')})" for m in methods) + ".", ""]
         if not paper.get("methods"):
             lines += [f"The paper publishes no results for {environment}: every paper column reads "
                       f"\"{NOT_PUBLISHED}\".", ""]
         env_swaps = {swap["method"]: swap["matrix"] for swap in swaps if swap["environment"] == environment}
+        records = {stem: load_suite_records(study_dir, env_runs, stem)
+                   for stem in (*MAIN_SUITES, "attack", "attack_force")}
+        main_records = pd.concat([records[s] for s in MAIN_SUITES if len(records[s])] or [records["grid"]])
         if any(len(table) for table in env_suites.values()):  # a study of other suites only has no main table
-            lines += _main_section(main, writer, environment)
+            lines += _main_section(main, writer, environment, _measured(main_records))
             lines += _findings_section(findings_table(environment, main, env_swaps, paper), writer, environment)
         holdout = env_suites.get("holdout", pd.DataFrame())
         lines += _holdout_section(holdout_tests_table(environment, methods, holdout, paper), methods, writer,
-                                  environment)
+                                  environment, _measured(records["holdout"]))
         grid = env_suites.get("grid", pd.DataFrame())
-        lines += _grid_section(cell_means(grid) if len(grid) else pd.DataFrame(), methods, writer, environment)
+        lines += _grid_section(cell_means(grid) if len(grid) else pd.DataFrame(), methods, writer, environment,
+                               records["grid"])
         lines += _swap_section(swaps, paper, writer, environment)
         lines += _uncertainty_sections(study_dir, env_runs, methods, writer, environment)
         lines += _noise_section(study_dir, env_runs, methods, writer, environment)
+        nominal = env_suites.get("nominal", pd.DataFrame(columns=["method", "seed", "return"]))
         for kind, stem in (("action", "attack"), ("force", "attack_force")):
             attack = load_suite(study_dir, env_runs, stem)
             attacks = attack_table(environment, methods, attack) if len(attack) else pd.DataFrame()
+            note = _nominal_note(attack, nominal, records[stem], records["nominal"]) if len(attack) else ""
             lines += _attack_section(attacks,
                                      attack_findings(environment, attacks) if len(attacks) else pd.DataFrame(),
-                                     study.get("attack_steps") if study else None, writer, environment, kind)
-        lines += _sweep_section(main, writer, environment)
+                                     records[stem], note, writer, environment, kind)
+        lines += _sweep_section(main, writer, environment, main_records)
         env_metrics = metrics[metrics["environment"] == environment]
         lines += _curves_section(env_metrics, methods,
                                  writer, environment)

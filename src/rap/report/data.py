@@ -5,7 +5,8 @@ The report reads only files (docs/DESIGN.md, layers: "report: tables and figures
 - `study.json` (optional): the study's settings, for the report's header and its method order;
 - `runs/**/config.json`: one per run; robot, friction range, number of adversaries, DR and seed are read from it,
   not from the directory names;
-- `<run>/eval/<suite>.csv`: one row per episode (rap eval);
+- `<run>/eval/<suite>.csv`: one row per episode (rap eval), and `<run>/eval/<suite>.json`: how it was measured
+  (sampled or deterministic actions, episodes per setting, the attack's budget);
 - `<run>/metrics.csv`: one row per training iteration;
 - `swap/<environment>/<method>/swap.csv` with its `runs.json` (which environment and method it covers);
 - `hparams/selection.csv` (optional): the hyper-parameter trials and the selected one.
@@ -30,6 +31,7 @@ __all__ = [
     "load_metrics",
     "load_published",
     "load_suite",
+    "load_suite_records",
     "load_swaps",
     "method_label",
     "method_sort_key",
@@ -134,6 +136,32 @@ def load_suite(study_dir: Path, runs: pd.DataFrame, suite: str) -> pd.DataFrame:
     return pd.concat(tables, ignore_index=True)
 
 
+RECORD_COLUMNS = ["environment", "method", "seed", "run_dir", "stochastic", "episodes_per_setting", "eval_seed",
+                  "action_noise", "attack_steps", "attack_seeds"]
+
+
+def load_suite_records(study_dir: Path, runs: pd.DataFrame, stem: str) -> pd.DataFrame:
+    """How each run's eval/<stem>.json says its results were measured, one row per run that has it:
+    environment, method, seed, run_dir, stochastic, episodes_per_setting, eval_seed, action_noise
+    ("per-episode"; None for deterministic actions and in files from before rap drew the noise per episode),
+    attack_steps and attack_seeds (None outside the attack suites)."""
+    rows = []
+    for run in runs.itertuples(index=False):
+        path = study_dir / run.run_dir / "eval" / f"{stem}.json"
+        if not path.is_file():
+            continue
+        try:
+            summary = json.loads(path.read_text())
+        except json.JSONDecodeError as error:
+            raise UserError(f"{path} is not valid JSON ({error.msg}); re-run that evaluation or remove it") from None
+        rows.append({"environment": run.environment, "method": run.method, "seed": run.seed,
+                     "run_dir": run.run_dir, "stochastic": summary.get("stochastic"),
+                     "episodes_per_setting": summary.get("episodes_per_setting"), "eval_seed": summary.get("seed"),
+                     "action_noise": summary.get("action_noise"), "attack_steps": summary.get("attack_steps"),
+                     "attack_seeds": summary.get("attack_seeds")})
+    return pd.DataFrame(rows, columns=RECORD_COLUMNS)
+
+
 def load_metrics(study_dir: Path, runs: pd.DataFrame) -> pd.DataFrame:
     """env_steps, episode_return_mean and agent_std (NaN for runs from before it was logged) of every iteration
     of every run, with environment, method, seed."""
@@ -160,7 +188,7 @@ def load_swaps(study_dir: Path) -> list[dict]:
         record = json.loads(record_path.read_text())
         matrix = pd.read_csv(matrix_path, index_col=0)
         swaps.append({"environment": record["environment"], "method": record["method"], "matrix": matrix,
-                      "episodes": record.get("episodes")})
+                      "episodes": record.get("episodes"), "stochastic": record.get("stochastic")})
     return swaps
 
 

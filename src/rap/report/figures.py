@@ -8,18 +8,25 @@ from matplotlib.figure import Figure
 
 from rap.util.names import ENV_STEPS
 
-__all__ = ["attack_figure", "learning_curve_figure", "noise_figure", "sweep_figure"]
+__all__ = ["attack_figure", "learning_curve_figure", "noise_figure", "spread_bars", "sweep_figure"]
+
+
+def spread_bars(std) -> np.ndarray | None:
+    """Error bars from a std across seeds: None (no bars at all) where every value is NaN, as for one seed, and
+    NaN (no bar) for each point without a spread, never a zero-length bar that would read as an exact number."""
+    values = np.asarray(pd.Series(std, dtype=float))
+    return None if not np.isfinite(values).any() else values
 
 
 def sweep_figure(sweep: pd.DataFrame, title: str) -> Figure:
-    """Grid and holdout mean return (+- std across seeds) against the number of adversaries, with the paper's
-    published points as open markers."""
+    """Grid and holdout mean return (+- std across seeds where there are two or more) against the number of
+    adversaries, with the paper's published points as open markers."""
     fig = Figure(figsize=(6.4, 4.0), layout="constrained")
     ax = fig.add_subplot()
     for suite, color in (("grid", "tab:blue"), ("holdout", "tab:orange")):
         ours = sweep[np.isfinite(sweep[f"{suite}_mean"])]
         if len(ours):
-            ax.errorbar(ours["num_adversaries"], ours[f"{suite}_mean"], yerr=ours[f"{suite}_std"].fillna(0.0),
+            ax.errorbar(ours["num_adversaries"], ours[f"{suite}_mean"], yerr=spread_bars(ours[f"{suite}_std"]),
                         marker="o", color=color, capsize=3, label=f"{suite} (ours)")
         paper = sweep[np.isfinite(sweep[f"{suite}_published"])]
         if len(paper):
@@ -63,7 +70,8 @@ def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str,
 
 def attack_figure(attacks: pd.DataFrame, title: str) -> Figure:
     """Per method, the agents' nominal return beside their return under fresh adversaries (the mean over
-    attackers, and the most damaging attacker), each a bar of the mean over seeds with the std as error bar."""
+    attackers, and the most damaging attacker), each a bar of the mean over seeds with the std as error bar
+    (none for one seed)."""
     fig = Figure(figsize=(6.4, 4.0), layout="constrained")
     ax = fig.add_subplot()
     positions = np.arange(len(attacks))
@@ -72,7 +80,7 @@ def attack_figure(attacks: pd.DataFrame, title: str) -> Figure:
                                                    ("attacked", "fresh adversaries (mean)", "tab:orange"),
                                                    ("worst", "most damaging fresh adversary", "tab:red"))):
         ax.bar(positions + (offset - 1) * width, attacks[f"{name}_mean"], width,
-               yerr=attacks[f"{name}_std"].fillna(0.0), capsize=3, color=color, label=label)
+               yerr=spread_bars(attacks[f"{name}_std"]), capsize=3, color=color, label=label)
     ax.set_xticks(positions, attacks["method"])
     ax.set_ylabel("mean return")
     ax.set_title(title, fontsize=10)
@@ -81,8 +89,8 @@ def attack_figure(attacks: pd.DataFrame, title: str) -> Figure:
 
 
 def noise_figure(table: pd.DataFrame, methods: list[str], title: str) -> Figure:
-    """Mean return (+- std across seeds) against the Gaussian noise scale, on observations (left) and actions
-    (right), one line per method; `table` is `rap.report.tables.noise_table`'s."""
+    """Mean return (+- std across seeds where there are two or more) against the Gaussian noise scale, on
+    observations (left) and actions (right), one line per method; `table` is `rap.report.tables.noise_table`'s."""
     fig = Figure(figsize=(9.0, 3.8), layout="constrained")
     panels = fig.subplots(1, 2, sharey=True)
     for ax, target in zip(panels, ("observation", "action")):
@@ -91,9 +99,9 @@ def noise_figure(table: pd.DataFrame, methods: list[str], title: str) -> Figure:
             nominal = table[(table["method"] == method) & (table["setting"] == "nominal")]
             scales = [0.0] + [float(s.split()[2]) for s in rows["setting"]]
             means = list(nominal["mean"]) + list(rows["mean"])
-            stds = list(nominal["std"].fillna(0.0)) + list(rows["std"].fillna(0.0))
+            stds = list(nominal["std"]) + list(rows["std"])
             if len(scales) == len(means):
-                ax.errorbar(scales, means, yerr=stds, marker="o", capsize=3, label=method)
+                ax.errorbar(scales, means, yerr=spread_bars(stds), marker="o", capsize=3, label=method)
         ax.set_xlabel(f"{target} noise std (per dimension)")
         ax.set_title(target, fontsize=10)
     panels[0].set_ylabel("mean return")

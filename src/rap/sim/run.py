@@ -9,6 +9,7 @@ import numpy as np
 from rap.sim.generic import make_batch
 from rap.util.errors import UserError
 from rap.util.progress import progress_bar
+from rap.util.text import counted
 
 
 def simulate_random(robot: str, *, num_envs: int, steps: int, num_threads: int | None = None,
@@ -36,4 +37,4 @@ def simulate_random(robot: str, *, num_envs: int, steps: int, num_threads: int |
     sim.close()
     mean_return = f"{np.mean(returns):.1f}" if returns else "n/a"
     return (f"{robot}: {steps * num_envs} env steps in {elapsed:.2f} s = {steps * num_envs / elapsed:,.0f} "
-            f"steps/s; {len(returns)} episodes finished, mean return {mean_return}")
+            f"steps/s; {counted(len(returns), 'episode')} finished, mean return {mean_return}")

@@ -40,6 +40,8 @@ from rap.util.errors import UserError
 __all__ = [
     "ADVERSARY",
     "CHECKPOINT_FORMAT",
+    "DEFAULT_ATTACK_SEEDS",
+    "DEFAULT_ATTACK_STEPS",
     "DR",
     "ENV_STEPS",
     "EPISODE_RETURN_MEAN",
@@ -174,6 +176,10 @@ PUBLISHED_FORMAT = "rap-published/1"  # rap/report/published.json, the paper's n
 # the evaluation suites `rap eval --suite` and study files name (rap.eval.suites registers them; "all" runs
 # every suite marked in_all); here so that the CLI can list them without importing the evaluation layer
 SUITE_NAMES = ("nominal", "grid", "holdout", "adversaries", "attack", "uncertainty", "noise")
+# the attack suite's budget, the one default of `rap eval --suite attack`, `SuiteOptions` and a study's
+# attack_steps / attack_seeds: 300k steps of a fresh adversary halve some 1M-step agents' returns (issue 10)
+DEFAULT_ATTACK_STEPS = 300_000
+DEFAULT_ATTACK_SEEDS = 3
 
 # ---------------------------------------------------------------------------------------------- columns
 # eval/<suite>.csv, one row per episode (issue 4): `adversary` is "" for none, `friction_scale` empty where
