@@ -1,8 +1,12 @@
 """Progress bars print no carriage returns or escape codes off a terminal (rap.util.progress)."""
 
 import io
+import re
 import subprocess
 import sys
+from pathlib import Path
+
+import pandas as pd
 
 from click.testing import CliRunner
 from tqdm import tqdm
@@ -61,3 +65,30 @@ def test_rap_eval_into_captured_stderr(tmp_path):
     result = CliRunner().invoke(cli, ["eval", run, "--suite", "nominal", "--episodes", "2"])
     assert result.exit_code == 0, result.output
     assert "run nominal:" in result.stderr and not any(code in result.stderr for code in CONTROL)
+
+
+def test_a_finished_bar_is_one_line_even_when_its_last_update_is_due_a_line():
+    """As `rap train` drives its bar: update, then set_postfix, each iteration; with no rate limit every update
+    prints, and the last one must leave the finished state to the closing line alone."""
+    stream = io.StringIO()
+    bar = LineProgress(total=4, desc="train", file=stream, line_interval=0.0)
+    for iteration in range(4):
+        bar.update(1)
+        bar.set_postfix(ret=str(iteration))
+    bar.close()
+    lines = stream.getvalue().splitlines()
+    assert [line for line in lines if line.startswith("train: 100%")] == [lines[-1]], lines
+    assert lines[-1].endswith("ret=3]"), lines[-1]  # the closing line has the final postfix
+
+
+def test_an_evaluation_bar_keeps_its_total_while_episodes_end_early(tmp_path):
+    """A falling agent ends its episodes long before the time limit; the bar's total (every env's time limit)
+    stays what it said at the start, and the bar ends at it, in one final line."""
+    run = make_run_dir(tmp_path, agent_constant=1.0)
+    result = CliRunner().invoke(cli, ["eval", run, "--suite", "nominal", "--episodes", "2"])
+    assert result.exit_code == 0, result.output
+    bar_lines = [line for line in result.stderr.splitlines() if line.startswith("run nominal:")]
+    counts = [re.search(r"\| *([\d.]+k?)/([\d.]+k?) ", line).groups() for line in bar_lines]
+    assert len({total for _, total in counts}) == 1, bar_lines
+    assert counts[-1][0] == counts[-1][1] and len([line for line in bar_lines if "100%" in line]) == 1, bar_lines
+    assert pd.read_csv(Path(run) / "eval" / "nominal.csv")["length"].max() < 1000 / 2, "episodes must end early"

@@ -8,6 +8,7 @@ import click
 
 from rap import GYMNASIUM_IDS
 from rap.util.errors import UserError
+from rap.util.interrupts import Interrupted
 from rap.util.names import DEFAULT_ATTACK_SEEDS, DEFAULT_ATTACK_STEPS, SUITE_NAMES
 from rap.util.text import counted
 
@@ -28,11 +29,15 @@ class RapGroup(click.Group):
     click itself prints as a usage block), a `UserError`, or a missing, existing or
     non-directory path that our own checks name (raised with a message, no errno). Anything else, a plain
     ValueError from numpy or JAX or an OSError with an errno, is a bug (or a check we lack) and keeps its
-    traceback."""
+    traceback. Work that a SIGINT or SIGTERM stopped after saving itself (`rap.util.interrupts.Interrupted`)
+    prints where it stopped and how to go on, in one line, and exits 128 + the signal (130, 143)."""
 
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
+        except Interrupted as interrupted:
+            click.echo(f"rap: {interrupted}", err=True)
+            sys.exit(interrupted.exit_code)
         except click.UsageError as error:  # a bad option value or a missing argument: one line, as for the rest
             where = f"; see `{error.ctx.command_path} --help`" if error.ctx is not None else ""
             click.echo(f"rap: error: {error.format_message().rstrip('.')}{where}", err=True)

@@ -10,6 +10,7 @@ checks before it starts.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import logging
 import multiprocessing
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rap.util.errors import UserError
+from rap.util.interrupts import Interrupted, StopSignals, note, sigterm_as_keyboard_interrupt, signal_name
 
 __all__ = ["BACKENDS", "Backend", "Job", "LocalBackend", "RayBackend", "make_backend"]
 
@@ -60,7 +62,9 @@ class Backend(ABC):
 def _die_with_parent(parent_pid: int) -> None:
     """Worker initializer: on Linux, have the kernel kill this worker when the study process dies (a SIGKILLed
     `rap experiment` must not leave workers training behind it); elsewhere the per-run locks still keep a
-    re-run from touching a run that an orphan is working on."""
+    re-run from touching a run that an orphan is working on. A worker ignores SIGINT (a terminal's Ctrl-C reaches
+    every process of its group): the study process decides, and stops its workers with SIGTERM (`_stop_workers`)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -68,9 +72,19 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
+def _study_interrupted(signum: int, where: str) -> Interrupted:
+    return Interrupted(f"interrupted by {signal_name(signum)}: {where}; re-run the same `rap experiment` command to "
+                       "continue the study (its finished runs are kept)", signum)
+
+
 class LocalBackend(Backend):
     """Jobs on this machine: in this process one after another (`workers=1`), or `workers` at a time in
-    spawned processes (spawn, not fork: XLA and MuJoCo thread pools do not survive a fork)."""
+    spawned processes (spawn, not fork: XLA and MuJoCo thread pools do not survive a fork).
+
+    SIGINT or SIGTERM stops the study once the runs in training have saved themselves (docs/RUN_DIR.md,
+    "Interrupting a run"): in this process the run does it and raises `Interrupted`; with workers, the study
+    process sends each worker SIGTERM, waits for them, and raises `Interrupted` itself.
+    """
 
     def __init__(self, workers: int = 1) -> None:
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -83,6 +97,8 @@ class LocalBackend(Backend):
             for job in jobs:
                 try:
                     result = job.function(*job.args)
+                except Interrupted as interrupted:  # the run saved itself: the study stops with it
+                    raise _study_interrupted(interrupted.signum, interrupted.summary) from None
                 except Exception as error:  # reported with the job's name; the other jobs go on
                     on_finish(job, None, error)
                 else:
@@ -92,12 +108,29 @@ class LocalBackend(Backend):
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                                              initializer=_die_with_parent, initargs=(os.getpid(),))
         pending = {self._pool.submit(job.function, *job.args): job for job in jobs}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                job = pending.pop(future)
-                error = future.exception()
-                on_finish(job, None if error is not None else future.result(), error)
+        try:
+            with sigterm_as_keyboard_interrupt():
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        job = pending.pop(future)
+                        error = future.exception()
+                        on_finish(job, None if error is not None else future.result(), error)
+        except KeyboardInterrupt as interrupt:
+            self._stop_workers(getattr(interrupt, "signum", signal.SIGINT))
+
+    def _stop_workers(self, signum: int) -> None:
+        """SIGTERM to every worker, then wait for them all: a worker that trains finishes its iteration, saves the
+        run and stops (rap.train.run), an idle or evaluating one just ends (every file it writes is atomic).
+        Signals meanwhile are only noted: the study process going would take its workers with it mid-save."""
+        note(f"rap: {signal_name(signum)}: the study stops once its runs in training have saved themselves")
+        with StopSignals("still stopping: waiting for the runs in training to save themselves"):
+            for child in multiprocessing.active_children():
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(child.pid, signal.SIGTERM)
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        raise _study_interrupted(signum, "the runs in training are saved at their last iteration")
 
     def close(self) -> None:
         if self._pool is not None:

@@ -7,6 +7,11 @@ after the last checkpoint are dropped and redone, so the file never has a gap or
 What a resume cannot restore is the middle of the episodes that were running at the kill: the envs start new
 episodes (seeded from the run's seed and the iteration), everything else (weights, optimizers, filters, KL
 coefficients, reward scale, random streams) continues exactly.
+
+Interrupts: SIGINT (Ctrl-C) or SIGTERM during training lets the iteration in progress finish, saves the
+checkpoint and the policies of it (metrics.csv then holds exactly the iterations the checkpoint covers), and
+raises `rap.util.interrupts.Interrupted`, a KeyboardInterrupt saying where the run stopped and how to resume it;
+`rap train` prints that line and exits 130 (SIGINT) or 143 (SIGTERM). A second signal meanwhile is only noted.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import dataclasses
 import io
 import json
 import os
+import shlex
 import signal
 import sys
 import time
@@ -29,6 +35,7 @@ from rap.train.config import TrainConfig, config_from_dict
 from rap.train.loop import Trainer
 from rap.util.errors import UserError
 from rap.util.files import atomic_write_bytes, atomic_write_text, check_output_dir
+from rap.util.interrupts import Interrupted, StopSignals, signal_name
 from rap.util.names import CHECKPOINT_FORMAT, POLICY_FORMAT
 from rap.util.progress import progress_bar
 from rap.util.provenance import record_session
@@ -256,8 +263,31 @@ def budget_line(config: TrainConfig, start_iteration: int = 0) -> str:
     return line + (f", continuing after iteration {start_iteration:,}" if start_iteration else "")
 
 
+def _save(trainer: Trainer, run_dir: Path, rows: list[dict], writer: ScalarWriter) -> None:
+    """The checkpoint, then the policies of the same iteration (an interrupted run can be evaluated), then the
+    TensorBoard scalars so far handed to the disk (docs/RUN_DIR.md gives the order and why it is safe)."""
+    save_checkpoint(trainer, run_dir, rows)
+    export_policies(trainer, run_dir)
+    writer.flush()
+
+
+def _interrupted(config: TrainConfig, run_dir: Path, iteration: int, env_steps: int, signum: int,
+                 finished: bool) -> Interrupted:
+    """What an interrupted `_train` raises: where the run is and the command that goes on with it."""
+    if finished:
+        where = f"{run_dir} finished ({iteration:,} iterations, {env_steps:,} env steps)"
+        return Interrupted(f"interrupted by {signal_name(signum)} as the run finished: {where}", signum, where)
+    where = (f"{run_dir} is saved at iteration {iteration:,} of {config.num_iterations:,} ({env_steps:,} env steps: "
+             "checkpoint, policies and metrics)")
+    return Interrupted(f"interrupted by {signal_name(signum)}: {where}; continue it with "
+                       f"`rap train --resume {shlex.quote(str(run_dir))}`", signum, where)
+
+
 def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
            log: Callable[[str], None] | None = None) -> Path:
+    """Train to the config's budget, writing metrics every iteration and a checkpoint with the policies every
+    `checkpoint_every`; done.json at the end. SIGINT or SIGTERM finishes the iteration in progress, saves it and
+    raises `Interrupted` (docs/RUN_DIR.md, "Interrupting a run")."""
     config = trainer.config
     if log is not None:
         log(budget_line(config, trainer.iteration))
@@ -273,36 +303,50 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
                unit="step", unit_scale=True, dynamic_ncols=True, disable=not progress,
                desc=f"{config.robot} {config.method}{config.num_adversaries if config.method == 'rap' else ''}"
                     f"{' force' if config.adversary_kind == 'force' else ''}")
-    try:
-        while trainer.iteration < config.num_iterations:
-            row = trainer.iterate()
-            rows.append(row)
-            if columns is not None and not set(row) <= set(columns):  # new columns: the header takes them first
-                columns = metrics_columns(rows)
-                atomic_write_text(metrics_path, metrics_csv(rows))
-            else:
-                columns = columns or list(row)
-                append_metrics_row(metrics_path, row, write_header=len(rows) == 1, columns=columns)
-            writer.add_scalars(row["env_steps"], {key: value for key, value in row.items()
-                                                  if key not in ("iteration", "env_steps")})
-            if trainer.iteration % config.checkpoint_every == 0 or trainer.iteration == config.num_iterations:
-                save_checkpoint(trainer, run_dir, rows)
-                export_policies(trainer, run_dir)  # an interrupted run can still be evaluated (docs/RUN_DIR.md)
-            bar.update(config.samples_per_iteration)
-            bar.set_postfix(sps=f"{row['steps_per_second']:.0f}", ret=f"{row['episode_return_mean']:.0f}")
-            if not warned_low_std and row.get("agent_std", np.inf) < LOW_STD_WARNING:
-                warned_low_std = True
-                bar.write(low_std_warning(row), file=sys.stderr)
-            if trainer.iteration == pause_after:
-                os.kill(os.getpid(), signal.SIGSTOP)
-    finally:
-        bar.close()
-        writer.close()
-        trainer.close()
-    export_policies(trainer, run_dir)
-    atomic_write_text(run_dir / "done.json", json.dumps(
-        {"iterations": trainer.iteration, "env_steps": trainer.env_steps,
-         "wall_seconds": trainer.wall_seconds}, indent=2))
+    saved = trainer.iteration  # the iteration the checkpoint on disk holds (0: none yet, or a restart)
+    stop = StopSignals("the run stops at the end of the iteration in progress, once its checkpoint and policies "
+                       "are saved (a second signal does not stop it sooner; SIGKILL does, and keeps the last "
+                       "checkpoint)")
+    with stop:
+        try:
+            while trainer.iteration < config.num_iterations:
+                row = trainer.iterate()
+                rows.append(row)
+                if columns is not None and not set(row) <= set(columns):  # new columns: the header takes them first
+                    columns = metrics_columns(rows)
+                    atomic_write_text(metrics_path, metrics_csv(rows))
+                else:
+                    columns = columns or list(row)
+                    append_metrics_row(metrics_path, row, write_header=len(rows) == 1, columns=columns)
+                writer.add_scalars(row["env_steps"], {key: value for key, value in row.items()
+                                                      if key not in ("iteration", "env_steps")})
+                if trainer.iteration % config.checkpoint_every == 0 or trainer.iteration == config.num_iterations:
+                    _save(trainer, run_dir, rows, writer)
+                    saved = trainer.iteration
+                bar.update(config.samples_per_iteration)
+                bar.set_postfix(sps=f"{row['steps_per_second']:.0f}", ret=f"{row['episode_return_mean']:.0f}")
+                if not warned_low_std and row.get("agent_std", np.inf) < LOW_STD_WARNING:
+                    warned_low_std = True
+                    bar.write(low_std_warning(row), file=sys.stderr)
+                if trainer.iteration == pause_after:
+                    os.kill(os.getpid(), signal.SIGSTOP)
+                if stop.signum is not None:  # the iteration is complete: save it (if not just saved) and stop
+                    if saved != trainer.iteration:
+                        _save(trainer, run_dir, rows, writer)
+                        saved = trainer.iteration
+                    break
+        finally:
+            bar.close()
+            writer.close()
+            trainer.close()
+        finished = trainer.iteration >= config.num_iterations
+        if finished:
+            export_policies(trainer, run_dir)
+            atomic_write_text(run_dir / "done.json", json.dumps(
+                {"iterations": trainer.iteration, "env_steps": trainer.env_steps,
+                 "wall_seconds": trainer.wall_seconds}, indent=2))
+    if stop.signum is not None:  # raised once the handlers are back: a signal now acts as it usually does
+        raise _interrupted(config, run_dir, trainer.iteration, trainer.env_steps, stop.signum, finished)
     return run_dir
 
 

@@ -2,8 +2,9 @@
 
 On a terminal, `progress_bar` is a plain tqdm bar. Anywhere else (a log file, a pipe, CI, a notebook's
 captured stderr) a redrawn bar would fill the output with carriage returns and cursor-movement escape codes, so
-it prints a plain line instead: when it starts, then at most once every `LINE_INTERVAL_SECONDS`, and when it
-closes. Same arguments and methods as tqdm (`update`, `set_postfix`, `close`, `n`, `total`, `tqdm.write`).
+it prints a plain line instead: when it starts, then at most once every `LINE_INTERVAL_SECONDS` while it is
+unfinished, and when it closes (so the finished bar is one line). Same arguments and methods as tqdm
+(`update`, `set_postfix`, `close`, `n`, `total`, `tqdm.write`).
 """
 
 from __future__ import annotations
@@ -33,7 +34,10 @@ class LineProgress(tqdm):
         if msg is not None:  # tqdm clears or overwrites its line: nothing to clear in a log
             return False
         now = time.monotonic()
-        if not self._closing and self._last_line is not None and now - self._last_line < self._line_interval:
+        # a finished bar is shown once, by its closing line (or not at all, with leave=False)
+        finished = self.total is not None and self.n >= self.total
+        if not self._closing and self._last_line is not None and (now - self._last_line < self._line_interval
+                                                                  or finished):
             return True
         self._last_line = now
         # on close tqdm itself ends the line
