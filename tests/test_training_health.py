@@ -237,3 +237,41 @@ def test_bad_nominal_shares_are_refused(settings, message):
         make_config("hopper", num_adversaries=2, settings=settings)
     with pytest.raises(UserError, match="give --num-adversaries >= 1"):
         make_config("hopper", settings={"nominal_share": 0.2})
+
+
+def test_a_share_of_episodes_without_an_adversary_is_a_study_method_of_its_own():
+    from rap.experiments.spec import parse_method
+    from rap.report.data import method_label
+    from rap.util.names import method_sort_key
+
+    method = parse_method("rap-3-nominal-20")
+    assert (method.num_adversaries, method.schedule, method.dir_name) == (3, {"nominal_share": 0.2}, "rap3nominal20")
+    both = parse_method("rap-5-worst-2-nominal-10")
+    assert both.schedule == {"sampling": "worst-k", "worst_k": 2, "nominal_share": 0.1}
+    assert parse_method("rap-3").schedule == {}  # the paper's RAP keeps its name and its uniform draw
+    config = make_config("hopper", num_adversaries=3, **method.schedule)
+    assert method_label(config.to_dict()) == "rap-3-nominal-20" and method_label(
+        make_config("hopper", num_adversaries=3).to_dict()) == "rap-3"
+    assert sorted(["rap-3-nominal-20", "rap-5", "rap-3", "ppo"], key=method_sort_key) == [
+        "ppo", "rap-3", "rap-3-nominal-20", "rap-5"]
+    for bad, message in [("ppo-nominal-20", "needs adversaries"), ("rap-3-nominal-0", "1 <= P <= 99"),
+                         ("rap-3-nominal-100", "1 <= P <= 99")]:
+        with pytest.raises(UserError, match=re.escape(message)):
+            parse_method(bad)
+
+
+def test_train_takes_the_nominal_share_as_an_option(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from rap.cli.main import cli
+
+    args = ["train", "--env", "hopper", "--num-adversaries", "2", "--nominal-share", "0.3", "--total-steps", "64",
+            "--set", "num_envs=4", "--set", "rollout_len=16", "--set", "physics_threads=1", "--quiet"]
+    result = CliRunner().invoke(cli, args + ["--out", str(tmp_path / "run")])
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["nominal_share"] == 0.3
+    refused = CliRunner().invoke(cli, [a if a != "0.3" else "1.5" for a in args] + ["--out", str(tmp_path / "bad")])
+    assert refused.exit_code == 2 and "nominal_share is the share of episodes without an adversary" in refused.stderr
+    assert not (tmp_path / "bad").exists()

@@ -160,6 +160,10 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
               help="with --adversary force: the bodies pushed [default: the robot's]")
 @click.option("--force-bound", type=float, default=None, metavar="NEWTONS",
               help="with --adversary force: the largest force per axis, > 0 [default: the robot's]")
+@click.option("--nominal-share", type=float, default=None, metavar="Q",
+              help="with adversaries: the share of episodes, in [0, 1), the agent runs alone, without an adversary "
+                   "(ours, not the paper's: docs/REFERENCE.md section 13; the study method rap-N-nominal-P) "
+                   "[default: 0, the paper's RAP]")
 @click.option("--set", "assignments", multiple=True, metavar="NAME=VALUE",
               help="set any config field by name, after the preset (repeatable): e.g. --set agent.ent_coef=0.01 "
                    "--set adversary.learning_rate=1e-4 --set normalize_rewards=false; `rap settings` lists every "
@@ -174,8 +178,8 @@ def simulate(robot: str, num_envs: int, steps: int, physics_threads: int | None,
 @click.pass_context
 def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domain_randomization, friction_range,
           dr_friction_range, num_envs, rollout_len, physics_threads, checkpoint_every, no_bootstrap_truncation,
-          no_previous_action, sampling, worst_k, adversary_kind, force_bodies, force_bound, assignments, config_file,
-          resume_dir, quiet) -> None:
+          no_previous_action, sampling, worst_k, adversary_kind, force_bodies, force_bound, nominal_share, assignments,
+          config_file, resume_dir, quiet) -> None:
     """Train an agent (with 0, 1 or n adversaries, or domain randomization) and export its policies.
 
     Every field of the config can be set by name with --set NAME=VALUE or --config FILE.toml (`rap settings`
@@ -226,6 +230,8 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
             overrides.update(sampling=sampling, worst_k=worst_k)
         if dr_friction_range is not None:
             overrides["dr_friction_range"] = dr_friction_range
+        if nominal_share is not None:
+            overrides["nominal_share"] = nominal_share
         if adversary_kind != "action" or force_bodies is not None or force_bound is not None:
             overrides.update(adversary_kind=adversary_kind, force_bound=force_bound,
                              force_bodies=None if force_bodies is None else tuple(

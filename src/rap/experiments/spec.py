@@ -33,7 +33,7 @@ from rap.train.settings import flatten_table
 from rap.util.errors import UserError
 from rap.util.names import (ADVERSARY, DEFAULT_ATTACK_SEEDS, DEFAULT_ATTACK_STEPS, DR, METHOD_FORMS, PPO,
                             method_dir_name, method_name, parse_method_name, split_adversary_kind, split_dr_range,
-                            split_schedule)
+                            split_nominal, split_schedule)
 
 __all__ = [
     "DEFAULT_TOTAL_STEPS",
@@ -66,7 +66,8 @@ HPARAM_TRIAL_SEED = 0
 
 # fields of TrainConfig that the study itself sets for each run; a study file's train_overrides may set the rest
 STUDY_FIELDS = {"robot", "num_adversaries", "domain_randomization", "friction_range", "dr_friction_range",
-                "total_steps", "seed", "preset", "sampling", "worst_k", "adversary_kind"}  # set by a study's methods, never by its train_overrides
+                "total_steps", "seed", "preset", "sampling", "worst_k", "adversary_kind",
+                "nominal_share"}  # set by a study's methods, never by its train_overrides
 
 
 # ---------------------------------------------------------------------------------------------- names
@@ -80,6 +81,7 @@ class Method:
     worst_k: int | None = None  # rap-N-worst-K: the worst-k population schedule (rap.train.sampling)
     dr_range: str | None = None  # dr-RANGE: DR over that named friction range, evaluated on the environment's
     adversary_kind: str = "action"  # rarl, rap-force-N: force adversaries (rap.envs.adversaries)
+    nominal_percent: int | None = None  # ...-nominal-P: P% of the episodes without an adversary (REFERENCE 13)
 
     @property
     def dir_name(self) -> str:
@@ -93,6 +95,8 @@ class Method:
         fields = {} if self.worst_k is None else {"sampling": "worst-k", "worst_k": self.worst_k}
         if self.adversary_kind != "action":
             fields["adversary_kind"] = self.adversary_kind
+        if self.nominal_percent is not None:
+            fields["nominal_share"] = self.nominal_percent / 100
         return fields if self.dr_range is None else {**fields, "dr_friction_range": self.dr_range}
 
 
@@ -100,7 +104,10 @@ def parse_method(text: str) -> Method:
     """`ppo`, `adversary`, `rap-N` (N >= 2), `rap-N-worst-K` (1 <= K <= N), `dr` or `dr-RANGE` (a named
     friction range; whether the robot has it is checked with the environment); UserError naming the accepted
     forms otherwise."""
-    action_form, adversary_kind = split_adversary_kind(text)
+    shared, nominal_percent = split_nominal(text)
+    if nominal_percent is not None and not 1 <= nominal_percent <= 99:
+        raise UserError(f"method {text!r}: -nominal-P leaves P% of the episodes without an adversary, 1 <= P <= 99")
+    action_form, adversary_kind = split_adversary_kind(shared)
     base, worst_k = split_schedule(action_form)
     base, dr_range = split_dr_range(base)
     if adversary_kind == "force" and base not in (ADVERSARY,) and not base.startswith("rap-"):
@@ -113,8 +120,12 @@ def parse_method(text: str) -> Method:
         raise
     if worst_k is not None and not (num_adversaries >= 2 and 1 <= worst_k <= num_adversaries):
         raise UserError(f"method {text!r}: worst-K needs a population, {METHOD_FORMS}")
-    return Method(method_name(num_adversaries, domain_randomization, worst_k, dr_range, adversary_kind),
-                  num_adversaries, domain_randomization, worst_k, dr_range, adversary_kind)
+    if nominal_percent is not None and num_adversaries < 1:
+        raise UserError(f"method {text!r}: -nominal-P leaves episodes without an adversary, so the method needs "
+                        "adversaries")
+    return Method(method_name(num_adversaries, domain_randomization, worst_k, dr_range, adversary_kind,
+                              nominal_percent),
+                  num_adversaries, domain_randomization, worst_k, dr_range, adversary_kind, nominal_percent)
 
 
 @dataclass(frozen=True)

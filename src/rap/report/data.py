@@ -67,11 +67,13 @@ def published_for_methods(entry: dict, methods: list[str]) -> dict:
 
 
 def method_label(config: dict) -> str:
-    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K`, `rarl`, `rap-force-N`, `dr` or `dr-RANGE`, from a run's
-    config.json (one written before force adversaries has no adversary_kind: action)."""
+    """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K`, `rarl`, `rap-force-N`, `dr` or `dr-RANGE` (with `-nominal-P`
+    for a share of episodes without an adversary), from a run's config.json (one written before force
+    adversaries has no adversary_kind: action)."""
     worst_k = config.get("worst_k") if config.get("sampling") == "worst-k" else None
+    nominal_percent = round(100 * float(config.get("nominal_share") or 0.0)) or None
     return method_name(int(config.get("num_adversaries", 0)), bool(config.get("domain_randomization")), worst_k,
-                       config.get("dr_friction_range"), config.get("adversary_kind", "action"))
+                       config.get("dr_friction_range"), config.get("adversary_kind", "action"), nominal_percent)
 
 
 def environment_label(config: dict) -> str:

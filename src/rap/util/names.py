@@ -25,6 +25,12 @@ Force adversaries (`--adversary force`, RARL) have their own names: one is `rarl
     >>> split_adversary_kind("rap-force-3"), split_adversary_kind("rarl"), method_dir_name("rap-force-3")
     (('rap-3', 'force'), ('adversary', 'force'), 'rapforce3')
 
+A share of episodes without an adversary (`nominal_share`, ours: docs/REFERENCE.md section 13) is a suffix, in
+percent of the episodes:
+
+    >>> method_name(3, nominal_percent=20), split_nominal("rap-3-worst-2-nominal-20"), method_dir_name("rap-3-nominal-20")
+    ('rap-3-nominal-20', ('rap-3-worst-2', 20), 'rap3nominal20')
+
 A run's `config.json` and `policy.json` carry the family instead (`rap` without the population size):
 
     >>> method_family(3), method_family(0, domain_randomization=True)
@@ -62,6 +68,7 @@ __all__ = [
     "parse_method_name",
     "split_adversary_kind",
     "split_dr_range",
+    "split_nominal",
     "split_schedule",
 ]
 
@@ -74,11 +81,13 @@ RARL = "rarl"  # one force adversary (RARL, Pinto et al. 2017)
 RAP_FORCE = "rap-force"  # a population of force adversaries: `rap-force-<n>`
 METHOD_FORMS = (f"{PPO}, {ADVERSARY}, {RAP}-N (N >= 2 adversaries), {RAP}-N-worst-K (worst-k sampling, "
                 f"1 <= K <= N), {RARL} (one force adversary), {RAP_FORCE}-N (N >= 2 force adversaries), {DR} "
-                f"or {DR}-RANGE (DR over a named friction range, e.g. {DR}-good)")
+                f"or {DR}-RANGE (DR over a named friction range, e.g. {DR}-good); a method with adversaries may end "
+                f"in -nominal-P (P% of the episodes without an adversary, 1 <= P <= 99, e.g. {RAP}-3-nominal-20)")
 _RAP_NAME = re.compile(rf"{RAP}-(\d+)")
 _RAP_FORCE_NAME = re.compile(rf"{RAP_FORCE}-(\d+)")
 _WORST = re.compile(r"(.+)-worst-(\d+)")
 _DR_RANGE = re.compile(rf"{DR}-([a-z]+)")
+_NOMINAL = re.compile(r"(.+)-nominal-(\d+)")
 
 
 def method_family(num_adversaries: int, domain_randomization: bool = False) -> str:
@@ -89,17 +98,26 @@ def method_family(num_adversaries: int, domain_randomization: bool = False) -> s
 
 
 def method_name(num_adversaries: int, domain_randomization: bool = False, worst_k: int | None = None,
-                dr_range: str | None = None, adversary_kind: str = "action") -> str:
+                dr_range: str | None = None, adversary_kind: str = "action", nominal_percent: int | None = None) -> str:
     """`ppo`, `adversary`, `rap-N`, `rap-N-worst-K`, `rarl`, `rap-force-N`, `dr` or `dr-RANGE`: the method as
     studies, tables and reports name it (`dr_range`: DR over that named friction range rather than the
-    environment's; `adversary_kind` "force": RARL's force adversaries)."""
+    environment's; `adversary_kind` "force": RARL's force adversaries; `nominal_percent`: that share of the
+    episodes without an adversary, a `-nominal-P` suffix)."""
     family = method_family(num_adversaries, domain_randomization)
     name = f"{RAP}-{int(num_adversaries)}" if family == RAP else family
     if adversary_kind == "force" and family in (ADVERSARY, RAP):
         name = RARL if family == ADVERSARY else f"{RAP_FORCE}-{int(num_adversaries)}"
     if family == DR and dr_range is not None:
         name = f"{DR}-{dr_range}"
-    return name if worst_k is None else f"{name}-worst-{int(worst_k)}"
+    name = name if worst_k is None else f"{name}-worst-{int(worst_k)}"
+    return name if not nominal_percent else f"{name}-nominal-{int(nominal_percent)}"
+
+
+def split_nominal(text: str) -> tuple[str, int | None]:
+    """(the method without its share of episodes without an adversary, P) of `...-nominal-P`; (text, None)
+    otherwise."""
+    match = _NOMINAL.fullmatch(str(text))
+    return (match.group(1), int(match.group(2))) if match else (str(text), None)
 
 
 def split_dr_range(text: str) -> tuple[str, str | None]:
@@ -148,7 +166,11 @@ def method_dir_name(name: str) -> str:
 def method_sort_key(name: str) -> tuple[int, int, int, str]:
     """The paper's column order: PPO, DR (over the environment's range, then over named ranges by name), then by
     number of adversaries (a worst-k schedule after the uniform one), then force adversaries the same way;
-    unknown names last."""
+    unknown names last; a share of episodes without an adversary after the same method without it."""
+    plain, nominal_percent = split_nominal(name)
+    if nominal_percent is not None:
+        family, count, schedule, rest = method_sort_key(plain)
+        return family, count, schedule + nominal_percent / 1000, rest
     kind_base, kind = split_adversary_kind(name)
     if kind == "force":
         family, count, schedule, _ = method_sort_key(kind_base)
