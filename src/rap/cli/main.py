@@ -399,8 +399,8 @@ def render(run_dir, out, policy, robot, setting, adversary, compare_setting, com
 
 @cli.command()
 @click.argument("study")
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
-              help="the study directory (created; re-running the same command continues it)")
+@click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False),
+              help="the study directory (created; re-running the same command continues it); not with --plan")
 @click.option("--seeds", default=None, help="0,1,2 or 0-4 [default: the study's, 0-9 as in the paper]")
 @click.option("--total-steps", type=int, default=None,
               help="env steps per run [default: the study file's, else 1M with fast and 70M with paper]")
@@ -422,20 +422,38 @@ def render(run_dir, out, policy, robot, setting, adversary, compare_setting, com
 @click.option("--address", default=None, help="the Ray cluster's HOST:PORT (with --backend ray)")
 @click.option("--workers", type=int, default=None, help="local backend: runs at a time, in subprocesses [default 1]")
 @click.option("--quiet", is_flag=True, help="no progress bars and no per-run lines")
-@click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True,
-              help="local (this machine) or ray (tasks on an existing cluster, see --address)")
-@click.option("--address", default=None, help="the Ray cluster's HOST:PORT (with --backend ray)")
-@click.option("--workers", type=int, default=None, help="local backend: runs at a time, in subprocesses [default 1]")
-@click.option("--quiet", is_flag=True, help="no progress bars and no per-run lines")
+@click.option("--plan", is_flag=True,
+              help="print the runs, env steps, CPU-hours and wall time the study needs; trains and writes nothing")
+@click.option("--rate", type=float, default=None, metavar="STEPS_PER_CPU_SECOND",
+              help="with --plan: env steps per CPU-second for every env step [default: the rates measured in "
+                   "BENCHMARKS.md]")
+@click.option("--nodes", type=int, default=None, help="with --plan: the cluster's nodes [default: 1]")
+@click.option("--cpus-per-node", type=int, default=None,
+              help="with --plan: CPUs of each node [default: this machine's]")
 def experiment(study, out_dir, seeds, total_steps, preset, select_hparams, episodes, backend, address, workers,
-               quiet, suites=None, attack_steps=None, attack_seeds=None) -> None:
+               quiet, suites=None, attack_steps=None, attack_seeds=None, plan=False, rate=None, nodes=None,
+               cpus_per_node=None) -> None:
     """Run a STUDY (paper-main, hopper-main, adversary-sweep, cheetah-dr-ranges, or a study JSON file) into
-    --out: train and evaluate every run, swap matrices, then report.md."""
+    --out: train and evaluate every run, swap matrices, then report.md. With --plan, only say what that takes."""
     from rap.experiments import StudyFailed, load_study, run_study
+
+    planning = [name for name, value in (("--rate", rate), ("--nodes", nodes), ("--cpus-per-node", cpus_per_node))
+                if value is not None]
+    if planning and not plan:
+        raise UserError(f"{', '.join(planning)} go{'es' if len(planning) == 1 else ''} with --plan")
+    if out_dir is None and not plan:
+        raise click.UsageError("Missing option '--out' (the study directory; only --plan goes without it)",
+                               ctx=click.get_current_context())
 
     spec = load_study(study, seeds=seeds, total_steps=total_steps, preset=preset, episodes=episodes,
                       select_hparams=select_hparams, suites=suites, attack_steps=attack_steps,
                       attack_seeds=attack_seeds)
+    if plan:  # before anything touches --out
+        from rap.experiments.plan import plan_command
+
+        for line in plan_command(spec, rate=rate, nodes=nodes, cpus_per_node=cpus_per_node):
+            click.echo(line)
+        return
     try:
         outcome = run_study(spec, out_dir, backend=backend, address=address, workers=workers, progress=not quiet,
                             log=(lambda line: None) if quiet else None)

@@ -31,6 +31,9 @@ __all__ = ["BACKENDS", "Backend", "Job", "LocalBackend", "RayBackend", "make_bac
 
 BACKENDS = ("local", "ray")
 CONNECT_TIMEOUT_SECONDS = 5.0  # ray.init retries an unreachable address for minutes; a plain TCP probe does not
+# a Ray task whose worker or node dies is run again, this many times at most; a run resumes from its last checkpoint,
+# so the retry continues it (tests/test_ray_faults.py). A job that raises is not retried: it would raise again.
+TASK_RETRIES = 3
 
 
 @dataclass(frozen=True)
@@ -164,8 +167,9 @@ def _ray_call(job: Job, study_dir: str) -> dict:
 class RayBackend(Backend):
     """Jobs as Ray tasks on the existing cluster at `address`, each asking for `job.cpus` CPUs.
 
-    Ray re-runs a task whose worker died (its default `max_retries`); since a run resumes from its last
-    checkpoint, a retry continues the run instead of repeating it.
+    Ray re-runs a task whose worker or node died (`TASK_RETRIES` times at most), on any node with the CPUs; since
+    a run resumes from its last checkpoint, the retry continues the run instead of repeating it, and the dead
+    worker's run lock went with its process.
     """
 
     def __init__(self, address: str, study_dir: str) -> None:
@@ -195,7 +199,8 @@ class RayBackend(Backend):
         if largest > cluster_cpus:
             raise UserError(f"a job asks for {largest} CPUs but the Ray cluster has {cluster_cpus:g} in all; lower "
                             "physics_threads (train_overrides) or add nodes")
-        pending = {self._remote.options(num_cpus=job.cpus, name=job.label).remote(job, self.study_dir): job
+        pending = {self._remote.options(num_cpus=job.cpus, name=job.label, max_retries=TASK_RETRIES,
+                                        retry_exceptions=False).remote(job, self.study_dir): job
                    for job in jobs}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
