@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup demo test test-slow bench clean
+.PHONY: setup demo test test-slow mutate bench clean
 
 setup: $(STAMP)
 
@@ -33,6 +33,14 @@ test: setup
 
 test-slow: setup
 	$(PY) -m pytest -m slow
+
+# mutation testing (docs/MUTATION.md), not part of `make test`: cosmic-ray mutates each core module of
+# tests/mutation_map.toml in copies of the working tree under build/mutation/ and runs only that module's tests for
+# each mutant; `make mutate MODULE=src/rap/ppo/gae.py` (a module or a folder of the map), MUTATE_JOBS=N at once
+MODULE      ?=
+MUTATE_JOBS ?= 0
+mutate: setup
+	$(PY) tools/mutate.py $(addprefix --module ,$(MODULE)) --jobs $(MUTATE_JOBS)
 
 bench: setup
 	$(PY) benchmarks/sim_throughput.py
