@@ -21,7 +21,9 @@ def test_a_walker2d_rap3_agent_runs_in_gymnasiums_walker2d(tmp_path):
     assert sorted(p.name for p in run_dir.glob("*.onnx")) == ["adversary_0.onnx", "adversary_1.onnx",
                                                                "adversary_2.onnx", "agent.onnx"]
     episodes = 30
-    ours = run_suite(load_run(str(run_dir)), "nominal", SuiteOptions(episodes=episodes), progress=False)
+    # the mean action, which gymnasium_returns takes too
+    ours = run_suite(load_run(str(run_dir)), "nominal", SuiteOptions(episodes=episodes, stochastic=False),
+                     progress=False)
     ours = ours.episodes["return"].to_numpy()
 
     policy = OnnxPolicy(str(run_dir / "agent.onnx"))
