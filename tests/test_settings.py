@@ -6,28 +6,18 @@ import json
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
 
-from rap.cli.main import cli
 from rap.experiments.spec import StudySpec, load_study, plan_runs
 from rap.train.config import (FIELD_HELP, PPOConfig, TrainConfig, config_from_dict, describe_settings, make_config,
                               setting_names)
 from rap.train.settings import FieldType, convert_value, read_settings_file
 from rap.util.errors import UserError
+from test_train import invoke, one_line_error
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_SETTINGS = ["--set", "num_envs=4", "--set", "rollout_len=16", "--set", "physics_threads=1"]
 
 
-def invoke(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
-
-
-def one_line_error(result) -> str:
-    assert result.exit_code == 2, (result.output, result.exception)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("rap: error: "), result.stderr
-    return lines[0]
 
 
 # ------------------------------------------------------------------------------------------------- names

@@ -30,6 +30,8 @@ from rap.sim import RobotBatch
 from rap.train.config import PPOConfig, make_config
 from rap.train.loop import Trainer
 from rap.train.run import load_checkpoint, restore, save_checkpoint
+from test_train import numpy_gae  # step by step in float64, independent of rap.ppo.compute_gae
+from train_spies import spy_on_iteration
 
 TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
 
@@ -47,19 +49,6 @@ def small_config(**overrides):
     return make_config("hopper", **base)
 
 
-def numpy_gae(rewards, values, next_values, terminated, truncated, gamma, gae_lambda):
-    """GAE step by step in float64, independent of rap.ppo.compute_gae (as in test_train.py): a step that is not
-    terminated adds gamma * next_values (for a truncated step, the final observation's value), and the recursion
-    stops at every episode end, terminated or truncated (DESIGN decision 3)."""
-    advantages = np.zeros_like(rewards, dtype=np.float64)
-    following = np.zeros(rewards.shape[1])
-    for t in reversed(range(rewards.shape[0])):
-        delta = rewards[t] + gamma * (1.0 - terminated[t]) * next_values[t] - values[t]
-        following = delta + gamma * gae_lambda * (1.0 - (terminated[t] | truncated[t])) * following
-        advantages[t] = following
-    return advantages, advantages + values
-
-
 # -------------------------------------------------------------------------------------- 1. truncation
 def spied_iteration(config):
     """One real `Trainer.iterate()` (after a first one, so the values are of trained networks and the reward
@@ -70,36 +59,23 @@ def spied_iteration(config):
     seen = {"steps": []}
     try:
         trainer.iterate()
-        collect, scale, simulate = trainer.collect, trainer.reward_scaler.scale, trainer.sim.step
+        simulate = trainer.sim.step
 
         def spy_step(*args):
             seen["steps"].append(simulate(*args))
             return seen["steps"][-1]
 
-        def spy_collect():
-            seen["collected"] = collect()
-            agent, adversary = seen["collected"][:2]
+        def final_values(collected):
+            agent, adversary = collected[:2]
             final_obs = np.stack([step.final_obs for step in seen["steps"]])  # [T, E, D]
             seen["final_values"] = {
                 name: learner.values(final_obs.reshape(-1, final_obs.shape[-1]),
                                      rollout.member_index.reshape(-1)).reshape(rollout.values.shape)
                 for name, learner, rollout in (("agent", trainer.agent, agent),
                                                ("adversaries", trainer.adversaries, adversary))}
-            return seen["collected"]
 
-        def spy_scale(rewards, dones):
-            seen["scaled"] = scale(rewards, dones)
-            return seen["scaled"]
-
-        def spy_update(name, update):
-            def wrapped(batch):
-                seen[name] = batch
-                return update(batch)
-            return wrapped
-
-        trainer.sim.step, trainer.collect, trainer.reward_scaler.scale = spy_step, spy_collect, spy_scale
-        trainer.agent.update = spy_update("agent", trainer.agent.update)
-        trainer.adversaries.update = spy_update("adversaries", trainer.adversaries.update)
+        trainer.sim.step = spy_step
+        spy_on_iteration(trainer, seen, batch_keys=("agent", "adversaries"), after_collect=final_values)
         trainer.iterate()
     finally:
         trainer.close()

@@ -24,6 +24,7 @@ from rap.train.loop import Trainer
 from rap.train.run import load_checkpoint, read_metrics, restore, save_checkpoint, start_run
 from rap.util.errors import UserError
 from process_helpers import wait_until_stopped
+from train_spies import spy_on_iteration
 
 TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
 TINY = dict(num_envs=4, rollout_len=16, physics_threads=1, checkpoint_every=2)
@@ -86,25 +87,7 @@ def test_each_env_runs_one_adversary_per_episode_and_adversaries_get_minus_the_r
     (scaled) rewards of their own rollout, the agent's of plus them."""
     trainer = Trainer(tiny_config(num_adversaries=2))  # the shapes of the other tiny runs: compiled once
     seen = {}
-    collect, scale = trainer.collect, trainer.reward_scaler.scale
-
-    def spy_collect():
-        seen["collected"] = collect()
-        return seen["collected"]
-
-    def spy_scale(rewards, dones):
-        seen["scaled"] = scale(rewards, dones)
-        return seen["scaled"]
-
-    def spy_update(name, update):
-        def wrapped(batch):
-            seen[name] = batch
-            return update(batch)
-        return wrapped
-
-    trainer.collect, trainer.reward_scaler.scale = spy_collect, spy_scale
-    trainer.agent.update = spy_update("agent_batch", trainer.agent.update)
-    trainer.adversaries.update = spy_update("adversary_batch", trainer.adversaries.update)
+    spy_on_iteration(trainer, seen)
     for _ in range(10):  # until a rollout holds episodes that end inside it (an untrained Hopper falls soon)
         trainer.iterate()
         agent, adversary, rewards, terminated, truncated, _ = seen["collected"]
