@@ -284,3 +284,29 @@ def test_results_readme_cites_the_previous_action_ablation():
     assert "1235 ± 1019" in benchmarks and "1279 ± 842" in benchmarks
     assert "1235 ± 1019" in text and "1279 ± 842" in text and "It is not the previous perturbed action" in text
     assert "They observe the previous perturbed action and meet" not in text
+
+
+def headline_rows(text: str) -> list[dict[str, str]]:
+    """The rows of the table under BENCHMARKS.md's first section, as column -> cell."""
+    first = text.split("\n## ")[1]
+    lines = [line for line in first.splitlines() if line.startswith("|")]
+    header = [cell.strip() for cell in lines[0].strip("|").split("|")]
+    return [dict(zip(header, (cell.strip() for cell in line.strip("|").split("|")))) for line in lines[2:]]
+
+
+def test_benchmarks_open_with_the_headline_figures_each_with_command_commit_and_machine():
+    text = (ROOT / "BENCHMARKS.md").read_text()
+    assert text.split("\n## ")[1].startswith("Headline figures"), "BENCHMARKS.md's first section is the headline table"
+    rows = headline_rows(text)
+    assert len(rows) >= 8
+    for row in rows:
+        assert row["command"] and row["value"] and row["machine, date"], row
+        commit = row["commit"]
+        assert re.fullmatch(r"[0-9a-f]{7,40}", commit), row
+        if (ROOT / ".git").exists():  # a checkout (not an unpacked source tree): the commit must be in it
+            found = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{commit}^{{commit}}"],
+                                   capture_output=True)
+            assert found.returncode == 0, f"BENCHMARKS.md's headline names commit {commit}, which the repository lacks"
+    figures = " ".join(row["figure"] for row in rows)
+    for needed in ("training / physics", "1M-step", "learning", "install"):
+        assert needed in figures, needed
