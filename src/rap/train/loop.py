@@ -215,7 +215,7 @@ class Trainer:
         raw_obs = np.zeros((steps + 1, num_envs, self.obs_dim))
         adversary_of_step = np.zeros((steps + 1, num_envs), dtype=np.int32)
         final_obs, final_adversaries = [], []  # the last observation of each episode that ended, and its member
-        self.ended_returns, self.ended_members = [], []  # this rollout's ended episodes: agent return, adversary
+        ended_returns = []  # the agent's return of each episode that ended, in the order of final_adversaries
         agent_members = np.zeros(num_envs, dtype=np.int32)
         physics_seconds = 0.0
         # every call's packed outputs, kept whole, and each learner's fields as views of them ([T, E, ...]),
@@ -251,8 +251,7 @@ class Trainer:
                 finished = np.flatnonzero(ended)
                 final_obs.append(result.final_obs[finished])
                 final_adversaries.append(self.adversary_of_env[finished])
-                self.ended_returns.append(result.episode_return[finished])
-                self.ended_members.append(self.adversary_of_env[finished].copy())
+                ended_returns.append(result.episode_return[finished])
                 self.recent_returns.extend(result.episode_return[finished].tolist())
                 self.recent_lengths.extend(result.episode_length[finished].tolist())
                 self.episodes_finished += len(finished)
@@ -263,6 +262,9 @@ class Trainer:
         final_obs = np.concatenate(final_obs) if final_obs else np.zeros((0, self.obs_dim))
         final_adversaries = (np.concatenate(final_adversaries) if final_adversaries
                              else np.zeros(0, dtype=np.int32))
+        # this rollout's ended episodes, for the metrics: the agent's return and the member that ran each
+        self.ended_returns = np.concatenate(ended_returns) if ended_returns else np.zeros(0)
+        self.ended_members = final_adversaries
         grid_members = {"agent": np.zeros((steps + 1, num_envs), dtype=np.int32), "adversaries": adversary_of_step}
 
         def rollout_of(name: str, learner: Learner) -> Rollout:
@@ -352,8 +354,7 @@ class Trainer:
             row["adversary_learning_rate"] = adversary_lr
         row.update(health)
         if c.num_adversaries:  # the agent's mean return against each member, over this iteration's ended episodes
-            ended_returns = np.concatenate(self.ended_returns or [np.zeros(0)])
-            ended_members = np.concatenate(self.ended_members or [np.zeros(0, np.int32)])
+            ended_returns, ended_members = self.ended_returns, self.ended_members
             row.update(member_returns(ended_returns, ended_members, c.num_adversaries))
             if c.nominal_share > 0:  # and alone: the unperturbed robot, as nominal evaluation meets it
                 alone = ended_returns[ended_members >= c.num_adversaries]
