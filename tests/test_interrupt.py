@@ -231,3 +231,49 @@ def test_ctrl_c_of_a_study_with_workers_leaves_every_run_consistent(tmp_path):
     assert result.returncode == 0, result.stderr
     for seed in ("seed0", "seed1"):
         assert [row["iteration"] for row in read_metrics(study_dir / "runs/hopper/ppo" / seed)] == list(range(1, 7))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_ctrl_c_of_a_study_with_an_idle_worker_does_not_hang(tmp_path):
+    """The case that hung (CI, 18 Dec): one worker idle (seed0 trained and evaluated, no job left for it), the other
+    paused in seed1's training. The idle worker ends on SIGTERM at once; a pool that sees a worker die marks itself
+    broken, terminates the others and joins them, and a training worker that went back to the pool after saving
+    waited there for work for ever. Each worker now ends itself (experiments/backends.py, `_end_worker`)."""
+    import time
+
+    study_file = tmp_path / "tiny.json"
+    study_file.write_text(json.dumps(STUDY))
+    study_dir = tmp_path / "study"
+    process = subprocess.Popen([sys.executable, "-m", "rap.cli.main", "experiment", str(study_file), "--out",
+                                str(study_dir), "--workers", "2", "--quiet"], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True,
+                               env={**os.environ, "RAP_TEST_PAUSE_AFTER_ITERATION": "3:runs/hopper/ppo/seed1"})
+    worker = stopped_descendant(process.pid)
+    evaluated = study_dir / "runs/hopper/ppo/seed0/eval/nominal.json"
+    deadline = time.monotonic() + 300
+    while not evaluated.is_file() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert evaluated.is_file(), "seed0 was not evaluated"
+    time.sleep(1.0)  # its worker hands the result back and waits for work that will not come
+    os.killpg(process.pid, signal.SIGINT)
+    time.sleep(1.0)  # the idle worker is gone before the paused one goes on
+    os.kill(worker, signal.SIGCONT)
+    try:
+        _, stderr = process.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        raise AssertionError("the study did not stop") from None
+    assert process.returncode == 130, stderr
+    assert_saved_at(study_dir / "runs/hopper/ppo/seed1", 3)
+    assert not [child for child in Path("/proc").iterdir() if child.name.isdigit() and _parent_of(child) == process.pid]
+    result = rap_cli("experiment", study_file, "--out", study_dir, "--workers", "2", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "2 runs (1 trained now, 1 already finished)" in result.stdout
+
+
+def _parent_of(proc_entry: Path) -> int | None:
+    try:
+        return int((proc_entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return None

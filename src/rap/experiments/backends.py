@@ -18,11 +18,14 @@ import os
 import signal
 import socket
 import sys
+import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
+
+from tqdm import tqdm
 
 from rap.util.errors import UserError
 from rap.util.interrupts import Interrupted, StopSignals, note, sigterm_as_keyboard_interrupt, signal_name
@@ -62,17 +65,41 @@ class Backend(ABC):
         """Release workers or the cluster connection."""
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """Worker initializer: on Linux, have the kernel kill this worker when the study process dies (a SIGKILLed
-    `rap experiment` must not leave workers training behind it); elsewhere the per-run locks still keep a
-    re-run from touching a run that an orphan is working on. A worker ignores SIGINT (a terminal's Ctrl-C reaches
-    every process of its group): the study process decides, and stops its workers with SIGTERM (`_stop_workers`)."""
+def _start_worker(parent_pid: int) -> None:
+    """Worker initializer. On Linux, have the kernel kill this worker when the study process dies (a SIGKILLed
+    `rap experiment` must not leave workers training behind it); elsewhere the per-run locks still keep a re-run
+    from touching a run that an orphan is working on. A worker ignores SIGINT (a terminal's Ctrl-C reaches every
+    process of its group): the study process decides, and stops its workers with SIGTERM (`_stop_workers`), on
+    which a worker ends itself: at once when idle or evaluating (every file it writes is atomic), after saving when
+    training (the run's own handler holds SIGTERM off for that, rap.train.run, and `_work` ends the process)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _end_worker)
+    # tqdm's own lock would be a multiprocessing semaphore, which a worker ended by os._exit leaves for the resource
+    # tracker to report as leaked; a spawned worker shares no lock with another process, so a thread lock is the same
+    tqdm.set_lock(threading.RLock())
     if sys.platform.startswith("linux"):
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
     if os.getppid() != parent_pid:  # the parent died before the request above took effect
         os._exit(1)
+
+
+def _end_worker(signum: int, frame=None) -> None:
+    """A worker's way out on a stop: the process ends here, whatever its pool expects. A worker that went back
+    to its pool instead would wait there for work that never comes once the pool has seen another worker die
+    (ProcessPoolExecutor then marks itself broken and joins its workers), and the study would hang."""
+    with contextlib.suppress(Exception):
+        sys.stdout.flush()
+        sys.stderr.flush()
+    os._exit(128 + signum)
+
+
+def _work(function: Callable, *args):
+    """A job in a worker: a run that a SIGTERM stopped after saving itself ends the worker (`_end_worker`)."""
+    try:
+        return function(*args)
+    except Interrupted as interrupted:
+        _end_worker(interrupted.signum)
 
 
 def _study_interrupted(signum: int, where: str) -> Interrupted:
@@ -109,8 +136,8 @@ class LocalBackend(Backend):
             return
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_die_with_parent, initargs=(os.getpid(),))
-        pending = {self._pool.submit(job.function, *job.args): job for job in jobs}
+                                             initializer=_start_worker, initargs=(os.getpid(),))
+        pending = {self._pool.submit(_work, job.function, *job.args): job for job in jobs}
         try:
             with sigterm_as_keyboard_interrupt():
                 while pending:
@@ -123,14 +150,18 @@ class LocalBackend(Backend):
             self._stop_workers(getattr(interrupt, "signum", signal.SIGINT))
 
     def _stop_workers(self, signum: int) -> None:
-        """SIGTERM to every worker, then wait for them all: a worker that trains finishes its iteration, saves the
-        run and stops (rap.train.run), an idle or evaluating one just ends (every file it writes is atomic).
-        Signals meanwhile are only noted: the study process going would take its workers with it mid-save."""
+        """SIGTERM to every worker, then wait for each to end: a worker that trains finishes its iteration, saves the
+        run and ends, an idle or evaluating one ends at once (`_start_worker`). The pool is shut down only after
+        that, so that nothing waits on its protocol with workers gone. Signals meanwhile are only noted: the study
+        process going would take its workers with it mid-save."""
         note(f"rap: {signal_name(signum)}: the study stops once its runs in training have saved themselves")
         with StopSignals("still stopping: waiting for the runs in training to save themselves"):
-            for child in multiprocessing.active_children():
+            workers = multiprocessing.active_children()
+            for worker in workers:
                 with contextlib.suppress(ProcessLookupError):
-                    os.kill(child.pid, signal.SIGTERM)
+                    os.kill(worker.pid, signal.SIGTERM)
+            for worker in workers:
+                worker.join()
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
         raise _study_interrupted(signum, "the runs in training are saved at their last iteration")
