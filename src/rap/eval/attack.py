@@ -86,7 +86,8 @@ def train_attacker(target: EvalTarget, steps: int, seed: int, stochastic: bool =
         threads.update(adversary_kind="force", force_bodies=force.bodies, force_bound=force.bound)
     config = make_config(target.robot.key, num_adversaries=1, total_steps=steps, seed=seed, preset="fast",
                          adversary_strength=target.adversary_strength,
-                         observe_previous_action=target.observe_previous_action, **threads)
+                         observe_previous_action=target.observe_previous_action,
+                         clamp_perturbed_action=target.clamp_perturbed_action, **threads)
     rng = np.random.default_rng(seed)
     agent = target.agent
 

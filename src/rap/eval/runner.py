@@ -107,6 +107,7 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
 
     sim = make_batch(target.robot, num_envs, dynamics=[cases[c].setting for c in case_of_env],
                      adversary_strength=target.adversary_strength,
+                     clamp_perturbed_action=target.clamp_perturbed_action,
                      observe_previous_action=target.observe_previous_action, num_threads=num_threads,
                      seed=initial_seed, autoreset=False, force_adversary=batch_force_adversary(cases))
     sim.reset()

@@ -36,6 +36,8 @@ class EvalTarget:
         adversary_strength: eps, the bound the simulator clips adversary actions to (REFERENCE 1).
         force_adversary: what the run's adversaries push when they are force adversaries (`--adversary force`);
             None for action adversaries. Each of them carries it too (`ActionSource.force_adversary`).
+        clamp_perturbed_action: whether MuJoCo clamps agent + adversary to the actuators' ctrlrange, as the run
+            trained (`rap.sim.batched.RobotBatch`; REFERENCE 14); it matters only where an adversary acts.
     """
 
     label: str
@@ -46,6 +48,7 @@ class EvalTarget:
     observe_previous_action: bool
     adversary_strength: float
     force_adversary: ForceAdversary | None = None
+    clamp_perturbed_action: bool = True
 
 
 def _read_policy_json(run_dir: str) -> dict:
@@ -106,7 +109,8 @@ def load_run(run_dir: str | os.PathLike) -> EvalTarget:
     label = os.path.basename(os.path.normpath(run_dir))
     return EvalTarget(label=label, source=run_dir, robot=robot, agent=agent, adversaries=tuple(adversaries),
                       observe_previous_action=observe_previous_action, adversary_strength=strength,
-                      force_adversary=force)
+                      force_adversary=force,
+                      clamp_perturbed_action=bool(meta.get("clamp_perturbed_action", True)))
 
 
 def target_from_onnx(policy_path: str | os.PathLike, robot: str | RobotSpec, *,

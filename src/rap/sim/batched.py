@@ -74,6 +74,18 @@ def default_num_threads() -> int:
     return max(1, min(os.cpu_count() or 1, 8))
 
 
+def widen_ctrlrange(model: mujoco.MjModel, eps: float) -> None:
+    """Widen each limited actuator's ctrlrange `[nu, 2]` of `model` by `eps` on both sides, in place.
+
+    Why (REFERENCE 14): MuJoCo clamps `ctrl` to ctrlrange, so with the agent at its bound a push of +-eps is
+    either cut off or kept, and the robot meets the mean push (1 - eps / 2 on average for a saturated agent
+    against a push of random sign) instead of a zero-mean one. Widened, the agent-plus-adversary sum that
+    REFERENCE 1 composes reaches the robot as it is; the agent's own action is still clipped to its bound."""
+    limited = model.actuator_ctrllimited.astype(bool)
+    model.actuator_ctrlrange[limited, 0] -= eps
+    model.actuator_ctrlrange[limited, 1] += eps
+
+
 class RobotBatch:
     """N envs of one robot stepped together.
 
@@ -92,6 +104,10 @@ class RobotBatch:
         backend: "auto", "batch" or "threads" (see `rap.sim.physics`).
         force_bodies: names of the K bodies that `step`'s `forces` push (e.g. `("torso",)`); default none. An
             unknown name is a UserError that lists the robot's bodies.
+        clamp_perturbed_action: True (the paper's code): MuJoCo clamps the perturbed sum to the actuators'
+            ctrlrange, so where the agent saturates its action the adversary can only push back from the bound.
+            False: each limited actuator's ctrlrange is widened by eps on both sides, so the adversary's push reaches
+            the robot whole (REFERENCE 14); an agent alone is unaffected, as its action is clipped to the bound.
         force_adversary: makes the adversary a force adversary (RARL): `step`'s `adversary_action` is then
             `[N, adversary_dim]` in [-1, 1] (clipped), scaled to forces on its bodies; it replaces `force_bodies`.
     """
@@ -101,7 +117,7 @@ class RobotBatch:
                  adversary_strength: float | None = None, observe_previous_action: bool = True,
                  max_episode_steps: int | None = None, num_threads: int | None = None, seed: int | None = None,
                  autoreset: bool = True, backend: str = "auto", force_bodies: Sequence[str] = (),
-                 force_adversary: ForceAdversary | None = None):
+                 force_adversary: ForceAdversary | None = None, clamp_perturbed_action: bool = True):
         self.robot = get_robot(robot)
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise UserError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -118,6 +134,9 @@ class RobotBatch:
 
         self.nominal = nominal_model(self.robot.name)
         model = copy.copy(self.nominal)
+        self.clamp_perturbed_action = bool(clamp_perturbed_action)
+        if not self.clamp_perturbed_action:
+            widen_ctrlrange(model, self.adversary_strength)
         self.nq, self.nv, self.action_dim = model.nq, model.nv, model.nu
         self.dt = model.opt.timestep * self.robot.frame_skip
         self._forward_body = (None if self.robot.forward_body is None

@@ -31,7 +31,7 @@ from rap.envs.adversaries import ForceAdversary
 from rap.envs.dynamics import (DynamicsSampler, DynamicsSetting, FixedDynamics, apply_setting, per_env_samplers)
 from rap.envs.robot_file import make_user_env
 from rap.envs.robots import RobotSpec, get_robot
-from rap.sim.batched import BatchStep, RobotBatch, finish_step
+from rap.sim.batched import BatchStep, RobotBatch, finish_step, widen_ctrlrange
 from rap.util.errors import UserError
 
 __all__ = ["GenericBatch", "make_batch"]
@@ -61,7 +61,7 @@ class GenericBatch:
                  adversary_strength: float | None = None, observe_previous_action: bool = True,
                  max_episode_steps: int | None = None, num_threads: int | None = None, seed: int | None = None,
                  autoreset: bool = True, backend: str = "auto", force_bodies: Sequence[str] = (),
-                 force_adversary: ForceAdversary | None = None):
+                 force_adversary: ForceAdversary | None = None, clamp_perturbed_action: bool = True):
         self.robot = get_robot(robot)
         if not self.robot.generic:
             raise ValueError(f"{self.robot.name} is a described robot; use RobotBatch")
@@ -85,6 +85,10 @@ class GenericBatch:
         self.physics = _States(self.envs)
         first = self.envs[0]
         self.nominal = copy.copy(first.model)
+        self.clamp_perturbed_action = bool(clamp_perturbed_action)
+        if not self.clamp_perturbed_action:  # RobotBatch's option of the same name
+            for env in self.envs:
+                widen_ctrlrange(env.model, self.adversary_strength)
         self.nq, self.nv, self.action_dim = first.model.nq, first.model.nv, first.action_space.shape[0]
         self._low = np.asarray(first.action_space.low, dtype=np.float64)
         self._high = np.asarray(first.action_space.high, dtype=np.float64)

@@ -136,6 +136,8 @@ class TrainConfig:
     adversary: PPOConfig = field(default_factory=PPOConfig)
     adversary_strength: float | None = None
     observe_previous_action: bool = True
+    # False: the adversary's push reaches the robot whole where the agent saturates (ours: REFERENCE 14)
+    clamp_perturbed_action: bool = True
     normalize_rewards: bool = True
     bootstrap_truncation: bool = True
     max_episode_steps: int = 1000
@@ -338,6 +340,8 @@ FIELD_HELP: dict[str, str] = {
     "rollout_len": "steps per env per iteration",
     "adversary_strength": "the adversary's action bound eps (none: the robot's, REFERENCE 1)",
     "observe_previous_action": "append the previous perturbed action to the observation, as the paper did",
+    "clamp_perturbed_action": "MuJoCo clamps agent + adversary to the actuators' range, as in the paper's code; "
+                              "false widens the range by the adversary's bound (ours, REFERENCE 14)",
     "normalize_rewards": "divide rewards by the running std of the discounted return (learners only)",
     "bootstrap_truncation": "a time-limit end bootstraps from the final observation's value (DESIGN decision 3)",
     "max_episode_steps": "the time limit, in agent steps",

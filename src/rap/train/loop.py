@@ -146,6 +146,7 @@ class Trainer:
         self.sim = make_batch(robot, config.num_envs, dynamics=dynamics,
                               adversary_strength=config.resolved_adversary_strength,
                               observe_previous_action=config.observe_previous_action,
+                              clamp_perturbed_action=config.clamp_perturbed_action,
                               max_episode_steps=config.max_episode_steps, num_threads=config.physics_threads,
                               seed=config.seed, force_adversary=config.force_adversary)
         # a force adversary outputs its forces, not an action of the robot's size (rap.envs.adversaries)

@@ -212,6 +212,7 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
         "observe_previous_action": config.observe_previous_action, "action_bound": robot.action_bound,
         "agent": "agent.onnx",
         "adversary_strength": config.resolved_adversary_strength, "adversaries": adversary_files,
+        "clamp_perturbed_action": config.clamp_perturbed_action,
         "adversary_kind": config.adversary_kind, "force_adversary": None if force is None else force.to_dict(),
         "method": config.method, "num_adversaries": config.num_adversaries,
         "domain_randomization": config.domain_randomization, "friction_range": config.friction_range,
