@@ -9,6 +9,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import onnx
 import onnxruntime
 import pytest
 from scipy import integrate, stats
@@ -376,3 +377,6 @@ def test_onnx_export_equals_the_members_forward_on_raw_observations(log_std_mode
     # another member's weights give another policy: the export really picked member 2
     other_mean, _ = member_distribution(spec, member_params(policy, 0), (raw_obs - obs_mean) * obs_inv_std)
     assert not np.allclose(np.asarray(other_mean), session.run(["mean"], {"obs": raw_obs})[0], atol=1e-3)
+    # the file's promise to older readers (docs/RUN_DIR.md): IR version 8 and opset 17, read by onnxruntime >= 1.10
+    saved = onnx.load(str(path))
+    assert saved.ir_version == 8 and [(o.domain, o.version) for o in saved.opset_import] == [("", 17)]
