@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from rap.eval import SuiteOptions, load_run, run_suite
+from rap.experiments.runs import carry_checkpoint
 from rap.train.config import check_settings, make_config
 from rap.train.run import read_metrics, resume_run, start_run
 from rap.train.settings import parse_assignment
@@ -80,6 +81,9 @@ def climb(args, settings: dict, seed: int, budget: int) -> dict:
     ladder[str(budget)] = {**evaluate(run_dir, args.episodes), "seconds": round(time.perf_counter() - tick, 1)}
     if not separate:
         shutil.copy(run_dir / "agent.onnx", seed_dir / f"agent_{budget}.onnx")  # each rung's agent, kept
+        # the run climbs on from its checkpoint, here or on another machine: git keeps it, as a study's unfinished
+        # run's (docs/STUDY_DIR.md)
+        carry_checkpoint(run_dir)
     atomic_write_text(path, json.dumps(ladder, indent=2))
     print(f"  seed {seed} at {budget:,}: " + ", ".join(f"{k} {v:.3g}" for k, v in ladder[str(budget)].items()),
           flush=True)
