@@ -434,6 +434,7 @@ ONE_EPOCH = dict(epochs=1, minibatch_size=6, clip_coef=0.2, vf_clip=1.0, vf_coef
                  kl_penalty=True, adam_eps=0.1)
 CLIPPED_HP = PPOHyperParams(**ONE_EPOCH, max_grad_norm=2.5)
 UNCLIPPED_HP = PPOHyperParams(**ONE_EPOCH, max_grad_norm=None)
+SINGLE_SAMPLE_HP = dataclasses.replace(CLIPPED_HP, minibatch_size=1)  # the smallest minibatch the update takes
 REFERENCE_LR = 0.05
 
 
@@ -449,7 +450,10 @@ def reference_case(counts, member_0_return_scale: float = 1.0):
     (UNCLIPPED_HP, (6, 5), 1.0),  # one minibatch per member: one plain Adam step
     (CLIPPED_HP, (6, 5), 30.0),  # one step, member 0's huge value gradient clipped, member 1's not
     (CLIPPED_HP, (8, 3), 30.0),  # member 0: two (clipped) minibatches of 4 (array_split, not 6 + 2); member 1: one
-], ids=["one-step", "one-step-clipped", "uneven-minibatches"])
+    # minibatches of one sample: member 0 takes three steps, member 1 one on its lone sample, whose advantage
+    # standardised over its own samples is 0 (centred on itself, std 0 floored at 1e-4)
+    (SINGLE_SAMPLE_HP, (3, 1), 1.0),
+], ids=["one-step", "one-step-clipped", "uneven-minibatches", "one-sample-minibatches"])
 def test_update_equals_plain_per_member_adam_steps(hp, counts, member_0_return_scale):
     params, batch, orders = reference_case(counts, member_0_return_scale)
     kl_coef = np.array([0.2, 0.5], np.float32)
@@ -464,9 +468,12 @@ def test_update_equals_plain_per_member_adam_steps(hp, counts, member_0_return_s
     assert set(diagnostics) == {*DIAGNOSTICS, "grad_norm"}
     for name, value in expected.items():
         np.testing.assert_allclose(np.asarray(diagnostics[name]), value, rtol=1e-5, atol=1e-6, err_msg=name)
-    np.testing.assert_array_equal(adam_count(new_state), [math.ceil(count / 6) for count in counts])
+    np.testing.assert_array_equal(adam_count(new_state), [math.ceil(count / hp.minibatch_size) for count in counts])
     if member_0_return_scale != 1.0:
         assert diagnostics["grad_norm"][0] > hp.max_grad_norm > diagnostics["grad_norm"][1]
+    # with the penalty, each member's coefficient is adapted from its own KL (the rule is tested by hand below)
+    np.testing.assert_allclose(np.asarray(new_state.kl_coef), update_kl_coef(kl_coef, expected["kl"], hp.kl_target))
+    assert not np.array_equal(np.asarray(new_state.kl_coef), kl_coef)
 
 
 def test_per_member_clipping_does_not_shrink_another_members_step():
@@ -595,8 +602,10 @@ def packed_case():
 @pytest.mark.parametrize("num_rows", [1, 2, 3, 4])
 def test_packed_rows_train_each_member_as_the_lockstep_layout_does(num_rows):
     # R = 5 is the lockstep layout (step j: every member's minibatch j, 7 steps of 5 rows); R = 2 packs the 15
-    # minibatches onto 2 rows of max(7, ceil(15 / 2)) = 8 steps, members 3 and 4 wrapping from one row to the
-    # next; R = 1 runs them one after another. Each member must take the same steps in the same order.
+    # minibatches onto 2 rows of max(7, ceil(15 / 2)) = 8 steps (row 0: members 1, 2, 3; row 1: member 4); R = 3
+    # and 4 onto rows of 7 steps, members 3 and 4 wrapping from one row to the next (their first minibatch at
+    # step 0 of the row below); R = 1 runs them one after another. Each member must take the same steps in the
+    # same order.
     params, batch, orders, state, hp, counts = packed_case()
     lockstep, lockstep_diagnostics = ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp,
                                                             num_rows=len(counts))
@@ -612,11 +621,16 @@ def test_packed_rows_train_each_member_as_the_lockstep_layout_does(num_rows):
 
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # member 0: no steps, mean of none
-def test_packed_rows_equal_plain_per_member_adam_steps():
-    # the packed layout against the numpy reference itself (each member a separate learner), two rows a step
+@pytest.mark.parametrize("num_rows", [3, 1], ids=["wrapped", "one-row"])
+def test_packed_rows_equal_plain_per_member_adam_steps(num_rows):
+    # the packed layout against the numpy reference itself (each member a separate learner). R = 3, the default
+    # for P = 5: rows of max(7, ceil(15 / 3)) = 7 steps, K = 0, 1, 4, 3, 7 laid end to end (slots 0 | 1-4 | 5-7 |
+    # 8-14), so member 3 runs its minibatch 0 at row 1, step 0 and its 1 and 2 at row 0, steps 5-6, and member 4
+    # its 0 at row 2, step 0 and its 1-6 at row 1, steps 1-6. R = 1: one member a step, 15 steps.
     params, batch, orders, state, hp, counts = packed_case()
+    assert rows_per_step(len(counts)) == 3
     kl_coef = np.full(len(counts), 0.2, np.float32)
-    packed, diagnostics = ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp, num_rows=2)
+    packed, diagnostics = ppo_update_with_orders(state, batch, orders, 1e-2, spec=SPEC, hp=hp, num_rows=num_rows)
     expected_params, expected = reference_update(params, batch, orders, 1e-2, hp, kl_coef)
     for (path, leaf), reference in zip(jax.tree_util.tree_leaves_with_path(packed.params), leaves(expected_params)):
         np.testing.assert_allclose(np.asarray(leaf)[1:], reference[1:], atol=2e-6, rtol=1e-5,
@@ -660,6 +674,14 @@ def test_member_shuffles_are_member_major_permutations():
     twins = np.array([0, 1] * 12)
     twin_orders = shuffles(twins)
     assert not np.array_equal(relative_order(twin_orders, twins, 0), relative_order(twin_orders, twins, 1))
+
+
+def test_member_shuffles_take_a_typed_key_as_its_raw_words():
+    # jax.random.key(s) (typed) and jax.random.PRNGKey(s) (raw uint32[2]) hold the same words: the same orders
+    member_index = np.random.default_rng(2).choice([0, 1, 3], size=30)
+    for seed in (0, 7):
+        typed = member_shuffles(jax.random.key(seed), member_index, num_members=4, epochs=2)
+        np.testing.assert_array_equal(typed, shuffles(member_index, epochs=2, seed=seed))
 
 
 def test_member_shuffles_relative_order_ignores_how_the_others_split_a_batch():
@@ -725,10 +747,45 @@ def test_update_adapts_the_kl_coefficients_with_the_penalty():
 
 
 @pytest.mark.parametrize("bad", [dict(epochs=0), dict(minibatch_size=0), dict(clip_coef=-0.1), dict(clip_coef=0.0),
-                                 dict(vf_clip=0.0), dict(max_grad_norm=-1.0), dict(adam_eps=0.0)])
+                                 dict(vf_clip=0.0), dict(max_grad_norm=-1.0), dict(max_grad_norm=0.0),
+                                 dict(adam_eps=0.0)])
 def test_hyperparameters_reject_bad_values(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         PPOHyperParams(**bad)
+
+
+def test_hyperparameters_accept_the_smallest_good_values():
+    # one epoch of one-sample minibatches is a valid update (the update's test with them is
+    # test_update_equals_plain_per_member_adam_steps[one-sample-minibatches]); the bounds on floats are strict
+    hp = PPOHyperParams(epochs=1, minibatch_size=1, clip_coef=1e-6, vf_clip=1e-6, max_grad_norm=1e-6, adam_eps=1e-12)
+    assert (hp.epochs, hp.minibatch_size) == (1, 1)
+
+
+def test_hyperparameter_defaults_are_cleanrls_as_the_configs_defaults():
+    # PPOHyperParams() is CleanRL's MuJoCo PPO (ppo_continuous_action.py: 10 epochs, minibatch 64, clip 0.2, value
+    # coefficient 0.5, no entropy bonus, gradient norm 0.5, Adam eps 1e-5, advantages standardised) but for value
+    # clipping (none; the fast preset sets CleanRL's 0.2), with no KL penalty (its target RLlib's 0.01 for when one
+    # is switched on): the same update as PPOConfig()'s, and as the fast preset's with its value clip
+    from rap.train.config import PPOConfig, make_config
+
+    assert dataclasses.astuple(PPOHyperParams()) == (10, 64, 0.2, None, 0.5, 0.0, False, 0.01, 0.5, 1e-5, True)
+    assert PPOConfig().hyperparams == PPOHyperParams()
+    fast = make_config("hopper", preset="fast")
+    assert fast.agent.hyperparams == fast.adversary.hyperparams == dataclasses.replace(PPOHyperParams(), vf_clip=0.2)
+
+
+def test_a_fresh_state_is_the_given_weights_with_zero_moments_and_no_kl_weight():
+    params = make_params(3, seed=0)
+    state = init_ppo_state(params, MAIN_HP)
+    for leaf, given in zip(leaves(state.params), leaves(params)):
+        np.testing.assert_array_equal(leaf, given)
+    np.testing.assert_array_equal(adam_count(state), [0, 0, 0])
+    for moment in ("mu", "nu"):
+        assert all(not leaf.any() for leaf in leaves(optax.tree_utils.tree_get(state.opt_state, moment)))
+    # no initial coefficient given: the KL term has weight 0 (the learner passes its config's, 0 without one)
+    assert state.kl_coef.shape == (3,) and state.kl_coef.dtype == jnp.float32
+    np.testing.assert_array_equal(np.asarray(state.kl_coef), 0.0)
+    np.testing.assert_array_equal(np.asarray(init_ppo_state(params, MAIN_HP, 0.2).kl_coef), np.float32(0.2))
 
 
 def test_no_recompilation_across_member_splits():
