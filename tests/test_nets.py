@@ -338,10 +338,12 @@ def test_running_mean_std_rejects_bad_shapes():
 # ---- ONNX export ----
 
 
+@pytest.mark.parametrize("min_std", [0.0, 0.2], ids=["unfloored", "min_std"])
 @pytest.mark.parametrize("log_std_mode", ["state_independent", "network"])
-def test_onnx_export_equals_the_members_forward_on_raw_observations(log_std_mode, tmp_path):
+def test_onnx_export_equals_the_members_forward_on_raw_observations(log_std_mode, min_std, tmp_path):
     rng = np.random.default_rng(9)
-    spec = PolicySpec(IN_DIM, 2, (8, 8), "tanh", log_std_mode, initial_log_std=-0.5)
+    spec = PolicySpec(IN_DIM, 2, (8, 8), "tanh", log_std_mode, initial_log_std=-0.5, min_std=min_std)
+    floor = (lambda x: np.logaddexp(x, np.log(min_std))) if min_std else (lambda x: x)  # std + min_std
     policy = init_population_policy(spec, 3, rng, out_gain=3.0)  # large means, so the action clip is exercised
     policy["net"] = with_random_biases(policy["net"], rng)
     if log_std_mode == "state_independent":
@@ -355,9 +357,10 @@ def test_onnx_export_equals_the_members_forward_on_raw_observations(log_std_mode
         spec, member_params(policy, member), (raw_obs - obs_mean) * obs_inv_std))
     if log_std_mode == "network":  # the reference once more without JAX: second half + offset
         out = numpy_mlp(policy["net"], member, (raw_obs - obs_mean) * obs_inv_std)
-        np.testing.assert_allclose(expected_log_std, out[:, 2:] - 0.5, atol=1e-5)
+        np.testing.assert_allclose(expected_log_std, floor(out[:, 2:] - 0.5), atol=1e-5)
     else:
-        np.testing.assert_array_equal(expected_log_std, np.broadcast_to(policy["log_std"][member], (16, 2)))
+        np.testing.assert_allclose(expected_log_std, floor(np.broadcast_to(policy["log_std"][member], (16, 2))),
+                                   rtol=0 if not min_std else 1e-6, atol=0 if not min_std else 1e-6)
     assert np.abs(expected_mean).max() > bound and np.abs(expected_mean).min() < bound
 
     model = member_policy_onnx(spec, policy, member, obs_mean, obs_inv_std, bound)

@@ -2,7 +2,8 @@
 
 Graph: input `obs` float32 `[B, obs_dim]`, the raw observation exactly as the simulator gives it; the member's
 running normaliser is inside the graph. Outputs: `action` float32 `[B, A]`, the deterministic mean clipped to
-[-bound, bound]; `mean` `[B, A]` unclipped and `log_std` `[B, A]`, so that an evaluator can also sample.
+[-bound, bound]; `mean` `[B, A]` unclipped and `log_std` `[B, A]`, so that an evaluator can also sample
+(with the spec's `min_std` floor applied, as `member_distribution` applies it).
 A policy file needs only onnxruntime to run.
 
 The graph is a small MLP, so it is built node by node with `onnx.helper` from the member's numpy weights:
@@ -49,6 +50,8 @@ def member_policy_onnx(spec: PolicySpec, policy_params: dict, member: int, obs_m
             nodes.append(helper.make_node(activation, [hidden], [f"h{layer + 1}"]))
             hidden = f"h{layer + 1}"
     act_dim = spec.act_dim
+    # with a std floor the raw log-std is floored below before it becomes the `log_std` output
+    raw = "unfloored_log_std" if spec.min_std > 0 else "log_std"
     if spec.log_std_mode == "network":
         initializers += [numpy_helper.from_array(np.array([0], np.int64), "mean_start"),
                          numpy_helper.from_array(np.array([act_dim], np.int64), "mean_end"),
@@ -57,13 +60,22 @@ def member_policy_onnx(spec: PolicySpec, policy_params: dict, member: int, obs_m
                          numpy_helper.from_array(np.array(spec.initial_log_std, np.float32), "log_std_offset")]
         nodes += [helper.make_node("Slice", [hidden, "mean_start", "mean_end", "last_axis"], ["mean"]),
                   helper.make_node("Slice", [hidden, "mean_end", "log_std_end", "last_axis"], ["raw_log_std"]),
-                  helper.make_node("Add", ["raw_log_std", "log_std_offset"], ["log_std"])]
+                  helper.make_node("Add", ["raw_log_std", "log_std_offset"], [raw])]
     else:
         log_std = np.asarray(policy_params["log_std"][member], np.float32).reshape(1, act_dim)
         initializers.append(numpy_helper.from_array(log_std, "log_std_row"))
         nodes += [helper.make_node("Identity", [hidden], ["mean"]),
                   helper.make_node("Shape", ["mean"], ["mean_shape"]),
-                  helper.make_node("Expand", ["log_std_row", "mean_shape"], ["log_std"])]
+                  helper.make_node("Expand", ["log_std_row", "mean_shape"], [raw])]
+    if spec.min_std > 0:  # the std floor, as member_distribution applies it: logaddexp(log_std, log(min_std))
+        # = max + softplus(-|log_std - log(min_std)|), stable for any log_std
+        initializers.append(numpy_helper.from_array(np.array(np.log(spec.min_std), np.float32), "log_min_std"))
+        nodes += [helper.make_node("Max", ["unfloored_log_std", "log_min_std"], ["floor_max"]),
+                  helper.make_node("Sub", ["unfloored_log_std", "log_min_std"], ["floor_delta"]),
+                  helper.make_node("Abs", ["floor_delta"], ["floor_abs"]),
+                  helper.make_node("Neg", ["floor_abs"], ["floor_neg"]),
+                  helper.make_node("Softplus", ["floor_neg"], ["floor_softplus"]),
+                  helper.make_node("Add", ["floor_max", "floor_softplus"], ["log_std"])]
     initializers += [numpy_helper.from_array(np.array(-action_bound, np.float32), "low"),
                      numpy_helper.from_array(np.array(action_bound, np.float32), "high")]
     nodes.append(helper.make_node("Clip", ["mean", "low", "high"], ["action"]))

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 from rap.envs.adversaries import ADVERSARY_KINDS, ForceAdversary, force_adversary_for
 from rap.envs.robots import get_robot
+from rap.nets.policies import is_std_floor
 from rap.ppo import PPOHyperParams
 from rap.train.settings import convert_value, field_types, suggest
 from rap.util.errors import UserError
@@ -66,6 +67,10 @@ class PPOConfig:
     init: str = "orthogonal"
     log_std_mode: str = "state_independent"
     initial_log_std: float = 0.0
+    # a smooth floor on the action std, std + min_std (0: off). The fast preset's agent std falls to 0.04 by 5M
+    # steps, the paper preset's keeps 0.16 at 70M, and robustness falls with it (BENCHMARKS.md, 'The ctrlrange
+    # clamp'); Brax floors its std with softplus + 1e-3 (REFERENCE 11/12). rap.nets.PolicySpec applies it.
+    min_std: float = 0.0
     adam_eps: float = 1e-5
 
     def __post_init__(self) -> None:
@@ -92,6 +97,7 @@ class PPOConfig:
             (self.init in ("orthogonal", "xavier"), f"init must be orthogonal or xavier, got {self.init!r}"),
             (self.log_std_mode in ("state_independent", "network"),
              f"log_std_mode must be state_independent or network, got {self.log_std_mode!r}"),
+            (is_std_floor(self.min_std), f"min_std must be a finite number >= 0 (0: no floor), got {self.min_std!r}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -375,6 +381,7 @@ FIELD_HELP: dict[str, str] = {
     "init": "weight initialisation: orthogonal (CleanRL) or xavier (RLlib)",
     "log_std_mode": "state_independent (a learned vector) or network (the policy outputs it, RLlib)",
     "initial_log_std": "the policy's initial log standard deviation",
+    "min_std": "a smooth floor on the action std: std + min_std (0: off; BENCHMARKS.md, 'The ctrlrange clamp')",
     "adam_eps": "Adam's epsilon",
 }
 

@@ -112,7 +112,7 @@ class Learner:
         self.num_members = num_members
         self.config = config
         self.spec = PolicySpec(obs_dim, action_dim, config.hidden_sizes, "tanh", config.log_std_mode,
-                               config.initial_log_std)
+                               config.initial_log_std, config.min_std)
         self.hyperparams = config.hyperparams
         rng = np.random.default_rng(seed)  # the initial weights follow the run's seed
         params = {"policy": init_population_policy(self.spec, num_members, rng, init=config.init),
