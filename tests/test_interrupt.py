@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -181,22 +182,42 @@ def test_ctrl_c_of_a_study_saves_its_run_in_training_and_a_rerun_finishes_it(tmp
     assert [row["iteration"] for row in read_metrics(seed1)] == list(range(1, 7))
 
 
+def _children(pid: int) -> dict[int, str]:
+    """{pid: state letter} of every process whose parent is `pid`, read from /proc."""
+    children = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue  # gone meanwhile
+            if int(fields[1]) == pid:
+                children[int(entry.name)] = fields[0]
+    return children
+
+
 def stopped_descendant(pid: int, timeout: float = 300) -> int:
     """The pid of a process below `pid` that has stopped itself (a study's worker at its pause point)."""
-    import time
-
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        for entry in Path("/proc").iterdir():
-            if entry.name.isdigit():
-                try:
-                    fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-                except OSError:
-                    continue
-                if fields[0] == "T" and int(fields[1]) == pid:
-                    return int(entry.name)
+        for child, state in _children(pid).items():
+            if state == "T":
+                return child
         time.sleep(0.1)
     raise AssertionError("no worker reached its pause point")
+
+
+def paused_study_with_workers(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, int]:
+    """`rap experiment` of STUDY with 2 workers in a session of its own, seed1's worker paused after its iteration
+    3: (the study process, the study file, the study directory, the paused worker's pid)."""
+    study_file = tmp_path / "tiny.json"
+    study_file.write_text(json.dumps(STUDY))
+    study_dir = tmp_path / "study"
+    process = subprocess.Popen([sys.executable, "-m", "rap.cli.main", "experiment", str(study_file), "--out",
+                                str(study_dir), "--workers", "2", "--quiet"], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True,
+                               env={**os.environ, "RAP_TEST_PAUSE_AFTER_ITERATION": "3:runs/hopper/ppo/seed1"})
+    return process, study_file, study_dir, stopped_descendant(process.pid)
 
 
 @pytest.mark.slow
@@ -205,14 +226,7 @@ def test_ctrl_c_of_a_study_with_workers_leaves_every_run_consistent(tmp_path):
     """A terminal's Ctrl-C reaches the whole process group; the study process stops its two workers with SIGTERM
     and waits for them. Whichever iteration each run got to, it holds that iteration whole, and a re-run finishes
     the study."""
-    study_file = tmp_path / "tiny.json"
-    study_file.write_text(json.dumps(STUDY))
-    study_dir = tmp_path / "study"
-    process = subprocess.Popen([sys.executable, "-m", "rap.cli.main", "experiment", str(study_file), "--out",
-                                str(study_dir), "--workers", "2", "--quiet"], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True,
-                               env={**os.environ, "RAP_TEST_PAUSE_AFTER_ITERATION": "3:runs/hopper/ppo/seed1"})
-    worker = stopped_descendant(process.pid)
+    process, study_file, study_dir, worker = paused_study_with_workers(tmp_path)
     os.killpg(process.pid, signal.SIGINT)
     os.kill(worker, signal.SIGCONT)
     _, stderr = process.communicate(timeout=300)
@@ -240,22 +254,15 @@ def test_ctrl_c_of_a_study_with_an_idle_worker_does_not_hang(tmp_path):
     paused in seed1's training. The idle worker ends on SIGTERM at once; a pool that sees a worker die marks itself
     broken, terminates the others and joins them, and a training worker that went back to the pool after saving
     waited there for work for ever. Each worker now ends itself (experiments/backends.py, `_end_worker`)."""
-    import time
-
-    study_file = tmp_path / "tiny.json"
-    study_file.write_text(json.dumps(STUDY))
-    study_dir = tmp_path / "study"
-    process = subprocess.Popen([sys.executable, "-m", "rap.cli.main", "experiment", str(study_file), "--out",
-                                str(study_dir), "--workers", "2", "--quiet"], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True,
-                               env={**os.environ, "RAP_TEST_PAUSE_AFTER_ITERATION": "3:runs/hopper/ppo/seed1"})
-    worker = stopped_descendant(process.pid)
+    process, study_file, study_dir, worker = paused_study_with_workers(tmp_path)
     evaluated = study_dir / "runs/hopper/ppo/seed0/eval/nominal.json"
     deadline = time.monotonic() + 300
     while not evaluated.is_file() and time.monotonic() < deadline:
         time.sleep(0.1)
     assert evaluated.is_file(), "seed0 was not evaluated"
     time.sleep(1.0)  # its worker hands the result back and waits for work that will not come
+    workers = {pid for pid in _children(process.pid)  # the pool's workers, not multiprocessing's resource tracker
+               if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()}
     os.killpg(process.pid, signal.SIGINT)
     time.sleep(1.0)  # the idle worker is gone before the paused one goes on
     os.kill(worker, signal.SIGCONT)
@@ -266,14 +273,9 @@ def test_ctrl_c_of_a_study_with_an_idle_worker_does_not_hang(tmp_path):
         raise AssertionError("the study did not stop") from None
     assert process.returncode == 130, stderr
     assert_saved_at(study_dir / "runs/hopper/ppo/seed1", 3)
-    assert not [child for child in Path("/proc").iterdir() if child.name.isdigit() and _parent_of(child) == process.pid]
+    assert worker in workers and len(workers) == 2, workers
+    assert not [pid for pid in workers if Path(f"/proc/{pid}").exists()], "a worker outlived the study"
     result = rap_cli("experiment", study_file, "--out", study_dir, "--workers", "2", "--quiet")
     assert result.returncode == 0, result.stderr
     assert "2 runs (1 trained now, 1 already finished)" in result.stdout
 
-
-def _parent_of(proc_entry: Path) -> int | None:
-    try:
-        return int((proc_entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-    except (OSError, IndexError, ValueError):
-        return None
