@@ -3,12 +3,14 @@
 For each run, evaluates the agent on the nominal robot with its clipped action multiplied by a gain g (0.7, 0.8,
 0.9 and 1.0, the agent as it is), sampled actions as the studies evaluate, and reports how often it commands
 its bound (|a| > 0.99 in any dimension of a step's action rows). With `--adversaries`, also each of the run's
-adversaries on the nominal robot: the return against it and its clipped push's mean and std per dimension.
+adversaries on the nominal robot: the return against it, its clipped push's mean and std per dimension, and the
+return against that mean push held constant. `--agent FILE` evaluates another agent with the run's adversaries
+(a budget ladder's `agent_<budget>.onnx`).
 
 An agent that scores far better at g < 1 than at g = 1 has learned for an actuator weaker than the nominal one
 (REFERENCE 14: MuJoCo's ctrlrange clamp makes a push of random sign a mean weakening of a saturated agent).
 
-    python benchmarks/gain_probe.py RUN_DIR [RUN_DIR ...] [--episodes 10] [--adversaries]
+    python benchmarks/gain_probe.py RUN_DIR [RUN_DIR ...] [--episodes 10] [--adversaries] [--agent FILE]
 """
 
 from __future__ import annotations
@@ -20,19 +22,28 @@ import numpy as np
 
 from rap.envs.dynamics import DynamicsSetting
 from rap.eval import load_run
+from rap.eval.policy import OnnxPolicy
 from rap.eval.runner import evaluate_cases
 from rap.eval.suites import SuiteCase
 
 GAINS = (0.7, 0.8, 0.9, 1.0)
 
 
-class ScaledAgent:
-    """An `ActionSource` whose action is `gain` times the wrapped agent's clipped one; keeps every action row."""
+class _Wrapped:
+    """An `ActionSource` that passes `source`'s sizes, name and sampling ability on (rap.eval.policy)."""
+
+    def __init__(self, source):
+        self.source, self.rows = source, []
+        self.name, self.obs_dim, self.action_dim = source.name, source.obs_dim, source.action_dim
+        self.can_sample, self.force_adversary = source.can_sample, getattr(source, "force_adversary", None)
+
+
+class ScaledAgent(_Wrapped):
+    """The wrapped agent's clipped action times `gain`; keeps every clipped action row `[B, A]`."""
 
     def __init__(self, source, gain: float, bound: float):
-        self.source, self.gain, self.bound, self.rows = source, gain, bound, []
-        self.name, self.obs_dim, self.action_dim = source.name, source.obs_dim, source.action_dim
-        self.can_sample = source.can_sample
+        super().__init__(source)
+        self.gain, self.bound = gain, bound
 
     def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         action = np.clip(self.source.act(obs, noise), -self.bound, self.bound)
@@ -40,13 +51,12 @@ class ScaledAgent:
         return self.gain * action
 
 
-class RecordedAdversary:
-    """An adversary `ActionSource` that keeps its clipped pushes `[B, A]`."""
+class RecordedAdversary(_Wrapped):
+    """The wrapped adversary, keeping its clipped pushes `[B, A]`."""
 
     def __init__(self, source, eps: float):
-        self.source, self.eps, self.rows = source, eps, []
-        self.name, self.obs_dim, self.action_dim = source.name, source.obs_dim, source.action_dim
-        self.can_sample, self.force_adversary = source.can_sample, getattr(source, "force_adversary", None)
+        super().__init__(source)
+        self.eps = eps
 
     def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         action = self.source.act(obs, noise)
@@ -54,8 +64,21 @@ class RecordedAdversary:
         return action
 
 
-def probe(run_dir: str, episodes: int, adversaries: bool) -> None:
+class ConstantPush(_Wrapped):
+    """An adversary that pushes `push` `[A]` at every step, whatever it observes (a stand-in for a member's mean)."""
+
+    def __init__(self, source, push: np.ndarray):
+        super().__init__(source)
+        self.push = np.asarray(push, dtype=np.float64)
+
+    def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+        return np.broadcast_to(self.push, (len(obs), self.action_dim)).copy()
+
+
+def probe(run_dir: str, episodes: int, adversaries: bool, agent_file: str | None = None) -> None:
     target = load_run(run_dir)
+    if agent_file is not None:  # another agent of the same run, e.g. a budget ladder's agent_<budget>.onnx
+        target = dataclasses.replace(target, agent=OnnxPolicy(agent_file))
     bound = target.robot.action_bound
     cells = []
     for gain in GAINS:
@@ -70,19 +93,26 @@ def probe(run_dir: str, episodes: int, adversaries: bool) -> None:
     for k, source in enumerate(target.adversaries):
         recorded = RecordedAdversary(source, target.adversary_strength)
         table = evaluate_cases(target, [SuiteCase(DynamicsSetting(), recorded, str(k))], episodes, progress=False)
-        pushes = np.concatenate(recorded.rows)
-        print(f"  adversary {k}: return {table['return'].mean():.0f}, push mean {np.round(pushes.mean(0), 3)}, "
-              f"std {np.round(pushes.std(0), 3)}", flush=True)
+        mean_push = np.concatenate(recorded.rows).mean(0)
+        constant = evaluate_cases(target, [SuiteCase(DynamicsSetting(), ConstantPush(source, mean_push), f"{k}")],
+                                  episodes, progress=False)
+        print(f"  adversary {k}: return {table['return'].mean():.0f}, push mean {np.round(mean_push, 3)}, std "
+              f"{np.round(np.concatenate(recorded.rows).std(0), 3)}; its mean push as a constant: return "
+              f"{constant['return'].mean():.0f}", flush=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="run directories")
     parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--adversaries", action="store_true", help="also each adversary's return and pushes")
+    parser.add_argument("--adversaries", action="store_true",
+                        help="also each adversary's return and pushes, and the return against its mean push")
+    parser.add_argument("--agent", help="evaluate this ONNX agent instead of the run's agent.onnx (one run only)")
     args = parser.parse_args()
+    if args.agent and len(args.runs) != 1:
+        parser.error("--agent replaces one run's agent: give one run directory")
     for run_dir in args.runs:
-        probe(run_dir, args.episodes, args.adversaries)
+        probe(run_dir, args.episodes, args.adversaries, args.agent)
 
 
 if __name__ == "__main__":
