@@ -30,7 +30,7 @@ from rap.eval.suites import get_suite
 from rap.eval.targets import EvalTarget
 from rap.experiments.runs import suite_options
 from rap.experiments.spec import RunSpec, StudySpec, plan_hparam_trials, plan_runs
-from rap.experiments.study import _plan_swaps, _run_job
+from rap.experiments.study import plan_swaps, run_job
 from rap.train.config import make_config
 from rap.util.errors import UserError
 
@@ -149,7 +149,7 @@ def _run_jobs(phase: str, runs: list[RunSpec], rate: float | None) -> list[Plann
         else:
             cpu_seconds = (train + attack + evaluation) / rate
         jobs.append(PlannedJob(phase, run.label, run.environment, run.method, config.robot,
-                               _run_job(run, Path(".")).cpus, train, attack, evaluation, cpu_seconds))
+                               run_job(run, Path(".")).cpus, train, attack, evaluation, cpu_seconds))
     return jobs
 
 
@@ -187,7 +187,7 @@ def plan_study(study: StudySpec, rate: float | None = None) -> StudyPlan:
     trials = plan_hparam_trials(study) if study.select_hparams else []
     runs = plan_runs(study)  # the selection changes the runs' lambda and learning rate, not their cost
     jobs = _run_jobs(PHASES[0], trials, rate) + _run_jobs(PHASES[1], runs, rate)
-    for swap in _plan_swaps(study, runs):
+    for swap in plan_swaps(study, runs):
         members = [run for run in runs if run.relative_dir in swap.run_dirs]
         adversaries = sum(run.config.num_adversaries for run in members)
         steps = len(members) * adversaries * swap.episodes * members[0].config.max_episode_steps

@@ -110,7 +110,7 @@ def redo_lines(study: StudySpec, changed: dict[str, tuple]) -> list[str]:
     """One line per changed evaluation option (`StudySpec.evaluation_fields`): the option, its value there
     (study.json) and here, and what this invocation redoes for it. Nothing is retrained."""
     runs = plan_runs(study)
-    swaps = _plan_swaps(study, runs)
+    swaps = plan_swaps(study, runs)
     lines = []
     for key, (there, here) in changed.items():
         head = f"{key}: {there!r} there, {here!r} here: "
@@ -155,7 +155,9 @@ def _failure_line(job: Job, error: BaseException) -> str:
     return f"{job.label}: {type(error).__name__}" + (f": {first}" if first else "")
 
 
-def _run_job(run: RunSpec, study_dir: Path) -> Job:
+def run_job(run: RunSpec, study_dir: Path) -> Job:
+    """The job that trains and evaluates `run` in its directory under `study_dir`, with the CPUs it takes (its
+    physics threads, at least 2: the learner's update runs beside them). `rap experiment --plan` prices it."""
     config = run.config
     return Job(run.label, run_one, (run, str(study_dir / run.relative_dir)),
                cpus=max(config.physics_threads, 2), run_dir=study_dir / run.relative_dir)
@@ -178,7 +180,7 @@ def _execute_runs(backend: Backend, runs: list[RunSpec], study_dir: Path, outcom
             release_checkpoint(run_dir)
         elif (run_dir / "config.json").is_file() and not (run_dir / "done.json").is_file():
             carry_checkpoint(run_dir)
-    jobs = [_run_job(r, study_dir) for r in runs if study_dir / r.relative_dir not in finished]
+    jobs = [run_job(r, study_dir) for r in runs if study_dir / r.relative_dir not in finished]
     outcome.runs += len(runs)
     outcome.skipped += len(finished)
     failures = []
@@ -224,7 +226,8 @@ def select_hparams(trials: list[RunSpec], study_dir: Path) -> dict[tuple[str, st
             for row in chosen.itertuples(index=False)}
 
 
-def _plan_swaps(study: StudySpec, runs: list[RunSpec]) -> list[SwapSpec]:
+def plan_swaps(study: StudySpec, runs: list[RunSpec]) -> list[SwapSpec]:
+    """One swap matrix per environment and method of `study.swap_methods`, over that method's runs (its seeds)."""
     swaps = []
     for environment in (parse_environment(text).label for text in study.environments):
         for method in study.swap_methods:
@@ -302,7 +305,7 @@ def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "l
             runs = plan_runs(study, selection)
             failures = _execute_runs(runner, runs, study_dir, outcome, desc=study.name, progress=progress, log=log)
             _raise_if_failed(failures, study_dir, "run", "runs")
-            failures = _execute_swaps(runner, _plan_swaps(study, runs), study_dir, outcome, log)
+            failures = _execute_swaps(runner, plan_swaps(study, runs), study_dir, outcome, log)
             _raise_if_failed(failures, study_dir, "swap matrix", "swap matrices")
             outcome.report = build_report(study_dir)
             return outcome
