@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import rap  # noqa: F401  (registers rap/*-v5)
-from rap.envs import DomainRandomization, DynamicsSetting, get_robot, holdout_settings, validation_grid
+from rap.envs import (DomainRandomization, DynamicsSetting, ParameterChange, get_robot, holdout_settings,
+                      validation_grid)
 from rap.envs.dynamics import apply_dynamics
 from rap.envs.robots import nominal_model
 from rap.envs.wrappers import RobustnessWrapper
@@ -385,3 +386,87 @@ def test_batch_reset_by_saved_rows_equals_mujocos_reset(robot_name, track):
         if track_id is not None:
             np.testing.assert_array_equal(ours.body_xpos(), ref_xpos[:, track_id])
     assert stepped > 0
+
+
+def _health_cases(robot_name: str, init_qpos: np.ndarray, init_qvel: np.ndarray) -> list[tuple[np.ndarray, ...]]:
+    """States `(qpos, qvel)` on and either side of each bound of the robot's health rule (Gymnasium v5's
+    `is_healthy`), one change at a time from the initial state."""
+    cases = [(init_qpos.copy(), init_qvel.copy())]
+
+    def changed(qpos_at=None, qvel_at=None, value=0.0):
+        qpos, qvel = init_qpos.copy(), init_qvel.copy()
+        if qpos_at is not None:
+            qpos[qpos_at] = value
+        if qvel_at is not None:
+            qvel[qvel_at] = value
+        return qpos, qvel
+
+    if robot_name in ("hopper", "walker2d"):
+        z_lo, z_hi = (0.7, np.inf) if robot_name == "hopper" else (0.8, 2.0)
+        angle = 0.2 if robot_name == "hopper" else 1.0
+        for value in (z_lo - 0.01, z_lo, z_lo + 0.01, min(z_hi, 5.0) - 0.01, min(z_hi, 5.0) + 0.01):
+            cases.append(changed(qpos_at=1, value=value))
+        for value in (-angle - 0.01, -angle, -angle + 0.01, angle - 0.01, angle, angle + 0.01):
+            cases.append(changed(qpos_at=2, value=value))
+        for k in (3, len(init_qpos) - 1):  # the joint angles count in Hopper's state range
+            for value in (-100.5, -100.0, -99.5, 99.5, 100.0, 100.5):
+                cases.append(changed(qpos_at=k, value=value))
+        for k in (0, 2, len(init_qvel) - 1):  # every velocity counts, the root's too
+            for value in (-100.5, -100.0, -99.5, 99.5, 100.0, 100.5):
+                cases.append(changed(qvel_at=k, value=value))
+    else:  # Ant's and Humanoid's torso height, Ant's finite state
+        z_lo, z_hi = (0.2, 1.0) if robot_name == "ant" else (1.0, 2.0)
+        for value in (z_lo - 0.01, z_lo, z_lo + 0.01, z_hi - 0.01, z_hi, z_hi + 0.01):
+            cases.append(changed(qpos_at=2, value=value))
+        cases.append(changed(qvel_at=3, value=np.inf))
+        cases.append(changed(qvel_at=len(init_qvel) - 1, value=-np.inf))
+    return cases
+
+
+@pytest.mark.parametrize("robot_name, env_id", [("hopper", "Hopper-v5"), ("walker2d", "Walker2d-v5"),
+                                                ("ant", "Ant-v5"), ("humanoid", "Humanoid-v5")])
+def test_health_equals_gymnasiums_is_healthy_on_each_side_of_each_bound(robot_name, env_id):
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    cases = _health_cases(robot_name, env.init_qpos, env.init_qvel)
+    expected = []
+    with np.errstate(all="ignore"):
+        for qpos, qvel in cases:
+            env.set_state(qpos, qvel)
+            expected.append(bool(env.is_healthy))
+        sim = RobotBatch(robot_name, len(cases), seed=0, backend="threads")
+        sim.reset()
+        sim.set_state(np.stack([q for q, _ in cases]), np.stack([v for _, v in cases]))
+        healthy = sim._healthy()
+    assert healthy.tolist() == expected
+    assert 3 <= sum(expected) < len(expected) - 2  # the cases reach both sides
+
+
+@pytest.mark.parametrize("backend", ["batch", "threads"])
+def test_a_setting_writes_every_field_it_changes_and_an_env_that_leaves_it_returns_to_nominal(backend):
+    nominal = nominal_model("hopper")
+    setting = DynamicsSetting(name="changed", parameters=(
+        ParameterChange("gravity", None, 0.5), ParameterChange("gear", None, 1.4),
+        ParameterChange("damping", None, 2.0), ParameterChange("mass_inertia", "thigh", 1.5)))
+    expected, nominal_values = setting.model_fields("hopper"), DynamicsSetting().model_fields(nominal)
+    fields = ("body_inertia", "opt.gravity", "actuator_gear", "dof_damping")
+    for name in fields:  # each differs from nominal, so the checks below can tell a write from none
+        assert not np.array_equal(expected[name], nominal_values[name]), name
+
+    class Alternating:  # the changed setting, then nominal, then changed, ...: one per episode
+        def __init__(self):
+            self.draws = 0
+
+        def sample(self, rng, n):
+            self.draws += 1
+            return [setting if self.draws % 2 == 1 else DynamicsSetting()] * n
+
+    sim = RobotBatch("hopper", 2, dynamics=Alternating(), seed=0, max_episode_steps=1, backend=backend)
+    sim.reset()
+    for name in fields:
+        np.testing.assert_allclose(sim.physics.dynamics(name),
+                                   np.broadcast_to(expected[name], (2,) + expected[name].shape))
+    sim.step(np.zeros((2, 3)))  # each env's episode ends: the next is nominal
+    for name in fields:
+        np.testing.assert_allclose(sim.physics.dynamics(name),
+                                   np.broadcast_to(nominal_values[name], (2,) + nominal_values[name].shape))
