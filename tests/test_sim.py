@@ -470,3 +470,17 @@ def test_a_setting_writes_every_field_it_changes_and_an_env_that_leaves_it_retur
     for name in fields:
         np.testing.assert_allclose(sim.physics.dynamics(name),
                                    np.broadcast_to(nominal_values[name], (2,) + nominal_values[name].shape))
+
+
+def test_a_fixed_env_beside_randomised_ones_keeps_its_setting_and_the_others_still_draw():
+    fixed = DynamicsSetting.scaled(friction=0.7, torso_mass=1.3)
+    dr = DomainRandomization.for_robot("hopper")
+    sim = RobotBatch("hopper", 3, dynamics=[fixed, dr, dr], seed=0, max_episode_steps=1)
+    sim.reset()
+    drawn = [set(), set()]
+    for _ in range(6):  # every env's episode ends at each step
+        sim.step(np.zeros((3, 3)))
+        assert sim.settings[0] == fixed
+        for k in (0, 1):
+            drawn[k].add(sim.settings[1 + k])
+    assert min(map(len, drawn)) > 3  # a new cell at (almost) every episode, for both randomised envs
