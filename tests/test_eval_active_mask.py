@@ -86,3 +86,15 @@ def test_active_mask_must_be_a_bool_vector_of_the_batch_size():
         sim.step(np.zeros((3, 3)), active=np.array([1, 0, 1]))
     with pytest.raises(ValueError, match=r"bool mask of shape \[3\]"):
         sim.step(np.zeros((3, 3)), active=np.ones(2, dtype=bool))
+
+
+def test_an_inactive_env_is_never_terminated_even_in_a_fallen_state():
+    sim = RobotBatch("hopper", 3, seed=0, autoreset=False)
+    sim.reset()
+    qpos, qvel = sim.physics.qpos.copy(), sim.physics.qvel.copy()
+    qpos[1, 1] = 0.5  # env 1 lies below Hopper's healthy height (0.7)
+    sim.set_state(qpos, qvel)
+    result = sim.step(np.zeros((3, 3)), active=np.array([True, False, True]))
+    assert result.terminated.tolist() == [False, False, False] and result.reward[1] == 0.0
+    result = sim.step(np.zeros((3, 3)))  # once it steps, it is
+    assert result.terminated.tolist() == [False, True, False]

@@ -484,3 +484,11 @@ def test_a_fixed_env_beside_randomised_ones_keeps_its_setting_and_the_others_sti
         for k in (0, 1):
             drawn[k].add(sim.settings[1 + k])
     assert min(map(len, drawn)) > 3  # a new cell at (almost) every episode, for both randomised envs
+
+
+@pytest.mark.parametrize("cpus, threads", [(None, 1), (1, 1), (2, 2), (8, 8), (64, 8)])
+def test_default_physics_threads_follow_the_cpus_up_to_eight(monkeypatch, cpus, threads):
+    from rap.sim import batched
+
+    monkeypatch.setattr(batched.os, "cpu_count", lambda: cpus)
+    assert batched.default_num_threads() == threads

@@ -23,6 +23,12 @@ The jobs (default: one per CPU) take modules from a shared queue, the largest fi
 its own JAX compilation cache, so a mutant's tests reuse the compiled calls its mutation does not change. A
 session is kept in `--work/sessions/`: running again after an interruption goes on with the mutants not yet
 run, unless the module, its tests' selection or the map changed, which starts that module over.
+
+After new tests, `--survivors` runs again only the mutants that survived a module's last session, against the
+working tree's tests as they are now: the quick check that each new test kills the survivor it was written for
+(the module's source must be the session's: each survivor's mutation is made again and must give the same diff).
+The session keeps the old results of the other mutants, and its key is left as it was, so the next full pass
+over that module starts over.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import queue
 import re
 import shlex
 import shutil
+import sqlite3
 import subprocess
 import sys
 import threading
@@ -248,6 +255,58 @@ def run_module(module: Module, copy: Path, env: dict, work: Path, settings: dict
     return summary
 
 
+class SessionMismatch(Exception):
+    """A survivors' run that cannot reuse the module's session; nothing of it was changed."""
+
+
+def _changed_lines(diff: str) -> tuple[list[str], list[str]]:
+    """The lines a unified diff removes and adds, stripped."""
+    lines = [line for line in diff.splitlines() if not line.startswith(("---", "+++"))]
+    return ([line[1:].strip() for line in lines if line.startswith("-")],
+            [line[1:].strip() for line in lines if line.startswith("+")])
+
+
+def rerun_survivors(module: Module, copy: Path, env: dict, work: Path, settings: dict, keep: re.Pattern,
+                    log) -> dict:
+    """Run again the mutants that survived `module`'s session, with the copy's tests; the others' results stay."""
+    session = work / "sessions" / f"{module.slug}.sqlite"
+    if not session.exists():
+        raise SessionMismatch(f"no session in {session.parent}; run the full pass first")
+    source = (copy / module.path).read_text()
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        survivors = [(item, result) for item, result in db.completed_work_items
+                     if result.worker_outcome == WorkerOutcome.NORMAL and result.test_outcome == TestOutcome.SURVIVED]
+    for item, result in survivors:
+        mutation = item.mutations[0]
+        before, after = mutated_line(source, mutation)
+        removed, added = _changed_lines(result.diff or "")
+        if before not in removed or after not in added:
+            raise SessionMismatch(f"changed since its session (line {mutation.start_pos[0]} is {before!r} now, "
+                                  f"the survivor's diff changed {' '.join(removed)!r}); run the full pass")
+    with sqlite3.connect(session) as connection:  # cosmic-ray's WorkDB cannot forget a result
+        connection.executemany("DELETE FROM work_results WHERE job_id = ?", [(item.job_id,) for item, _ in survivors])
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        filter_session(db, copy, module, keep)  # survivors the map now calls equivalent are counted so
+        pending = sum(1 for _ in db.pending_work_items)
+    started = time.monotonic()
+    baseline = subprocess.run(shlex.split(pytest_command(module)), cwd=copy, env=env, capture_output=True, text=True)
+    if baseline.returncode != 0:
+        log(f"{module.path}: its tests fail unmutated; skipped\n{baseline.stdout[-3000:]}")
+        return {"module": module.path, "error": "baseline failed"}
+    timeout = max(settings["timeout_min_seconds"], settings["timeout_factor"] * (time.monotonic() - started))
+    config = work / "sessions" / f"{module.slug}-survivors.toml"
+    write_config(config, module, timeout)
+    log(f"{module.path}: {len(survivors)} survivors, {pending} run again ({len(survivors) - pending} now "
+        "equivalent)")
+    started = time.monotonic()
+    if pending:
+        subprocess.run([str(COSMIC_RAY), "exec", str(config), str(session)], cwd=copy, env=env, check=True)
+    summary = summarize(session, module)
+    summary.update(exec_seconds=round(time.monotonic() - started, 1), ran_now=pending, survivors_rerun=True)
+    log(f"{module.path}: of {len(survivors)} survivors, {summary['survived']} survive the tests now")
+    return summary
+
+
 def summarize(session: Path, module: Module) -> dict:
     counts = dict(mutants=0, killed=0, timeouts=0, survived=0, equivalent=0, incompetent=0, skipped=0, pending=0)
     survivors, skipped = [], {}
@@ -278,7 +337,7 @@ def summarize(session: Path, module: Module) -> dict:
             "survivors": sorted(survivors, key=lambda s: s["line"])}
 
 
-def report(summaries: list[dict], work: Path, command: str) -> str:
+def report(summaries: list[dict], work: Path, command: str, name: str = "report") -> str:
     lines = [f"# Mutation testing ({time.strftime('%Y-%m-%d %H:%M %Z')})", "", f"`{command}`, tools/mutate.py", "",
              "| module | mutants | killed (timeouts) | equivalent | survived | incompetent | not run | s/mutant |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
@@ -293,8 +352,8 @@ def report(summaries: list[dict], work: Path, command: str) -> str:
             lines += ["", f"## Survivor: {s['module']}:{survivor['line']} ({survivor['definition']}, "
                           f"{survivor['operator']})", "", "```diff", survivor["diff"].strip(), "```"]
     text = "\n".join(lines) + "\n"
-    (work / "report.md").write_text(text)
-    (work / "summary.json").write_text(json.dumps(summaries, indent=2))
+    (work / f"{name}.md").write_text(text)
+    (work / name.replace("report", "summary")).with_suffix(".json").write_text(json.dumps(summaries, indent=2))
     return text
 
 
@@ -357,6 +416,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true", help="count each module's mutants and run nothing")
     parser.add_argument("--estimate", action="store_true",
                         help="time each module's tests unmutated (cold and warm) and bound the pass's time")
+    parser.add_argument("--survivors", action="store_true",
+                        help="run again only the mutants that survived each module's last session, with the "
+                             "tests as they are now")
     args = parser.parse_args(argv)
     data, modules = load_map()
     modules = chosen(modules, [w for arg in args.module for w in arg.split()])
@@ -383,7 +445,9 @@ def main(argv: list[str] | None = None) -> int:
         todo.put(module)
     summaries, failures = [], []
 
-    copies = [prepared_copy(work, str(number)) for number in range(jobs)]  # a failure here stops before any run
+    # a failure here stops before any run; a survivors' run has its own copies, so it may go beside a full pass
+    copies = [prepared_copy(work, f"survivors-{number}" if args.survivors else str(number)) for number in range(jobs)]
+    run = rerun_survivors if args.survivors else run_module
 
     def job(copy: Path, env: dict) -> None:
         while True:
@@ -392,7 +456,7 @@ def main(argv: list[str] | None = None) -> int:
             except queue.Empty:
                 return
             try:
-                summary = run_module(module, copy, env, work, settings, keep, log)
+                summary = run(module, copy, env, work, settings, keep, log)
             except Exception as error:  # one module's failure leaves the others running
                 failures.append(module.path)
                 summary = {"module": module.path, "error": f"{type(error).__name__}: {error}"}
@@ -408,8 +472,9 @@ def main(argv: list[str] | None = None) -> int:
     order = {m.path: i for i, m in enumerate(modules)}
     summaries.sort(key=lambda s: order[s["module"]])
     command = "python tools/mutate.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    print(report(summaries, work, command.strip()))
-    print(f"{time.monotonic() - started:.0f} s with {jobs} job(s); report: {work / 'report.md'}")
+    name = "report-survivors" if args.survivors else "report"
+    print(report(summaries, work, command.strip(), name))
+    print(f"{time.monotonic() - started:.0f} s with {jobs} job(s); report: {work / (name + '.md')}")
     return 1 if failures or any("error" in s for s in summaries) else 0
 
 
