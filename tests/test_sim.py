@@ -195,6 +195,8 @@ def test_holdout_friction_combines_by_elementwise_max():
     (dict(robot="walker"), "unknown robot"),
     (dict(num_envs=0), "num_envs must be a positive integer"),
     (dict(num_envs=-3), "num_envs must be a positive integer"),
+    (dict(num_envs=2.5), "num_envs must be a positive integer"),
+    (dict(num_envs=True), "num_envs must be a positive integer"),
     (dict(adversary_strength=-0.1), "adversary_strength must be >= 0"),
     (dict(dynamics=DynamicsSetting(geom_friction_scales=(("tail", 2.0),))), "unknown geom 'tail'"),
     (dict(dynamics=DynamicsSetting(body_mass_scales=((99, 2.0),))), "unknown body 99"),
@@ -492,3 +494,16 @@ def test_default_physics_threads_follow_the_cpus_up_to_eight(monkeypatch, cpus, 
 
     monkeypatch.setattr(batched.os, "cpu_count", lambda: cpus)
     assert batched.default_num_threads() == threads
+
+
+@pytest.mark.parametrize("robot_name, distribution", [("hopper", "uniform"), ("halfcheetah", "normal")])
+def test_reset_velocities_follow_the_robots_distribution(robot_name, distribution):
+    """Gymnasium v5: Hopper draws qvel uniform in [-scale, scale], HalfCheetah scale * N(0, 1) (REFERENCE 4)."""
+    scale = get_robot(robot_name).reset_noise.scale
+    sim = RobotBatch(robot_name, 400, seed=0)
+    sim.reset()
+    beyond = np.mean(np.abs(sim.physics.qvel) > scale)
+    if distribution == "uniform":
+        assert beyond == 0.0 and np.abs(sim.physics.qvel).max() > 0.9 * scale
+    else:
+        assert 0.25 < beyond < 0.40  # P(|N(0, 1)| > 1) = 0.317
