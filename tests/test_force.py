@@ -178,3 +178,20 @@ def test_bad_force_bodies_and_forces():
     no_bodies.reset()
     with pytest.raises(ValueError, match="no force_bodies"):
         no_bodies.step(action, forces=np.zeros((2, 0, 6)))
+
+
+def test_a_force_adversarys_outputs_push_as_the_forces_they_stand_for():
+    from rap.envs.adversaries import force_adversary_for
+
+    spec = force_adversary_for("hopper", bodies=("torso", "foot"), bound=3.0)
+    pushed = RobotBatch("hopper", 2, seed=0, force_adversary=spec)
+    plain = RobotBatch("hopper", 2, seed=0, force_bodies=spec.bodies)
+    pushed.reset(), plain.reset()
+    outputs = np.random.default_rng(0).uniform(-1.5, 1.5, size=(4, 2, spec.output_dim))
+    action = np.full((2, 3), 0.3)
+    for step_outputs in outputs:
+        _assert_steps_equal(pushed.step(action, step_outputs), plain.step(action, forces=spec.forces(step_outputs)))
+    with pytest.raises(ValueError, match="takes its forces from adversary_action"):
+        pushed.step(action, outputs[0], forces=spec.forces(outputs[0]))
+    with pytest.raises(ValueError, match="force adversary outputs must be"):
+        pushed.step(action, np.zeros((2, spec.output_dim + 1)))

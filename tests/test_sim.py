@@ -507,3 +507,19 @@ def test_reset_velocities_follow_the_robots_distribution(robot_name, distributio
         assert beyond == 0.0 and np.abs(sim.physics.qvel).max() > 0.9 * scale
     else:
         assert 0.25 < beyond < 0.40  # P(|N(0, 1)| > 1) = 0.317
+
+
+def test_episode_totals_are_reported_at_an_episodes_end_and_zero_elsewhere():
+    sim = RobotBatch("hopper", 3, seed=0, max_episode_steps=4)
+    sim.reset()
+    total, length = np.zeros(3), np.zeros(3, dtype=int)
+    ends = 0
+    for t in range(9):
+        result = sim.step(np.full((3, 3), 0.5 * (t % 3 - 1)))
+        total += result.reward
+        length += 1
+        np.testing.assert_allclose(result.episode_return, np.where(result.done, total, 0.0), rtol=1e-12)
+        np.testing.assert_array_equal(result.episode_length, np.where(result.done, length, 0))
+        ends += int(result.done.sum())
+        total[result.done], length[result.done] = 0.0, 0
+    assert ends >= 6  # two time-limit ends per env, at least
