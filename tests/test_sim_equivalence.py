@@ -97,3 +97,20 @@ def test_matches_gymnasium_step_for_step(robot_name, backend, setting_name, tmp_
                 np.testing.assert_allclose(result.obs[i], env.unwrapped._get_obs(), atol=1e-6, rtol=0,
                                            err_msg=f"first observation after the reset at step {t}, env {i}")
     assert resets >= 2, "the comparison must cross resets"
+
+
+def test_humanoids_contact_cost_is_clipped_as_gymnasiums():
+    """Humanoid-v5 clips its contact cost at 10 (REFERENCE 4): from a state sunk into the floor, where the cost
+    reaches the clip, one step's reward equals Gymnasium's."""
+    env = gym.make("Humanoid-v5").unwrapped
+    env.reset(seed=0)
+    qpos, qvel = env.init_qpos.copy(), env.init_qvel.copy()
+    qpos[2] = 0.25  # the torso's height: the body pressed into the floor
+    env.set_state(qpos, qvel)
+    action = np.zeros(env.action_space.shape)
+    _, reward, *_, info = env.step(action)
+    assert info["reward_contact"] == -10.0  # the case reaches the clip
+    sim = RobotBatch("humanoid", 1, seed=0, observe_previous_action=False)
+    sim.reset()
+    sim.set_state(qpos[None], qvel[None])
+    np.testing.assert_allclose(sim.step(action[None]).reward[0], reward, rtol=1e-6, atol=1e-6)
