@@ -247,8 +247,9 @@ def test_set_state_matches_gymnasium_set_state():
     env.unwrapped.set_state(qpos, qvel)
     sim.set_state(np.stack([qpos, qpos]), np.stack([qvel, qvel]))
     np.testing.assert_allclose(sim.observe()[0], env.unwrapped._get_obs())
-    with pytest.raises(ValueError, match="set_state needs qpos"):
-        sim.set_state(qpos, qvel)
+    for bad in [(qpos, qvel), (np.stack([qpos, qpos]), qvel), (qpos, np.stack([qvel, qvel]))]:
+        with pytest.raises(ValueError, match="set_state needs qpos"):
+            sim.set_state(*bad)
 
 
 def test_gymnasium_registration_and_vector_env():
@@ -523,3 +524,22 @@ def test_episode_totals_are_reported_at_an_episodes_end_and_zero_elsewhere():
         ends += int(result.done.sum())
         total[result.done], length[result.done] = 0.0, 0
     assert ends >= 6  # two time-limit ends per env, at least
+
+
+@pytest.mark.parametrize("robot_name, env_id", [("hopper", "Hopper-v5"), ("halfcheetah", "HalfCheetah-v5")])
+def test_a_seeded_reset_draws_gymnasiums_initial_state(robot_name, env_id):
+    """One env seeded s starts where Gymnasium's env reset with seed s does: both draw qpos then qvel from
+    numpy's PCG64 seeded through a SeedSequence of s, around the model's initial state."""
+    env = gym.make(env_id).unwrapped
+    for seed in (0, 7):
+        env.reset(seed=seed)
+        sim = RobotBatch(robot_name, 1, seed=seed)
+        sim.reset()
+        np.testing.assert_array_equal(sim.physics.qpos[0], env.data.qpos)
+        np.testing.assert_array_equal(sim.physics.qvel[0], env.data.qvel)
+
+
+@pytest.mark.parametrize("previous_action", [True, False])
+def test_obs_dim_is_the_observations_width(previous_action):
+    sim = RobotBatch("hopper", 2, seed=0, observe_previous_action=previous_action)
+    assert sim.obs_dim == sim.reset().shape[1] == 11 + 3 * previous_action
