@@ -195,3 +195,5 @@ def test_a_force_adversarys_outputs_push_as_the_forces_they_stand_for():
         pushed.step(action, outputs[0], forces=spec.forces(outputs[0]))
     with pytest.raises(ValueError, match="force adversary outputs must be"):
         pushed.step(action, np.zeros((2, spec.output_dim + 1)))
+    with pytest.raises(ValueError, match=r"adversary actions must be \[2, 4\], got \(3, 4\)"):
+        pushed.step(action, np.zeros((3, spec.output_dim)))

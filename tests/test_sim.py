@@ -407,7 +407,7 @@ def _health_cases(robot_name: str, init_qpos: np.ndarray, init_qvel: np.ndarray)
     if robot_name in ("hopper", "walker2d"):
         z_lo, z_hi = (0.7, np.inf) if robot_name == "hopper" else (0.8, 2.0)
         angle = 0.2 if robot_name == "hopper" else 1.0
-        for value in (z_lo - 0.01, z_lo, z_lo + 0.01, min(z_hi, 5.0) - 0.01, min(z_hi, 5.0) + 0.01):
+        for value in (z_lo - 0.01, z_lo, z_lo + 0.01, min(z_hi, 5.0) - 0.01, min(z_hi, 5.0), min(z_hi, 5.0) + 0.01):
             cases.append(changed(qpos_at=1, value=value))
         for value in (-angle - 0.01, -angle, -angle + 0.01, angle - 0.01, angle, angle + 0.01):
             cases.append(changed(qpos_at=2, value=value))
@@ -543,3 +543,10 @@ def test_a_seeded_reset_draws_gymnasiums_initial_state(robot_name, env_id):
 def test_obs_dim_is_the_observations_width(previous_action):
     sim = RobotBatch("hopper", 2, seed=0, observe_previous_action=previous_action)
     assert sim.obs_dim == sim.reset().shape[1] == 11 + 3 * previous_action
+
+
+def test_the_robot_and_size_may_be_named_and_every_option_must_be():
+    sim = RobotBatch(robot="hopper", num_envs=2, seed=0)
+    assert sim.num_envs == 2 and sim.robot.name == "hopper"
+    with pytest.raises(TypeError):
+        RobotBatch("hopper", 2, None)  # dynamics and the rest are keyword-only
