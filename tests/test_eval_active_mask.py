@@ -98,3 +98,17 @@ def test_an_inactive_env_is_never_terminated_even_in_a_fallen_state():
     assert result.terminated.tolist() == [False, False, False] and result.reward[1] == 0.0
     result = sim.step(np.zeros((3, 3)))  # once it steps, it is
     assert result.terminated.tolist() == [False, True, False]
+
+
+def test_a_masked_step_truncates_at_the_time_limit_and_counts_only_stepped_envs():
+    sim = RobotBatch("hopper", 2, seed=0, max_episode_steps=3, autoreset=False)
+    sim.reset()
+    only_first = np.array([True, False])
+    for _ in range(3):
+        result = sim.step(np.zeros((2, 3)), active=only_first)
+    assert result.truncated.tolist() == [True, False] and result.episode_length.tolist() == [3, 0]
+    for _ in range(2):
+        result = sim.step(np.zeros((2, 3)), active=~only_first)
+    assert not result.truncated.any()
+    result = sim.step(np.zeros((2, 3)), active=~only_first)
+    assert result.truncated.tolist() == [False, True] and result.episode_length.tolist() == [0, 3]
