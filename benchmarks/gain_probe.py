@@ -4,7 +4,9 @@ For each run, evaluates the agent on the nominal robot with its clipped action m
 0.9 and 1.0, the agent as it is), sampled actions as the studies evaluate, and reports how often it commands
 its bound (|a| > 0.99 in any dimension of a step's action rows). With `--adversaries`, also each of the run's
 adversaries on the nominal robot: the return against it, its clipped push's mean and std per dimension, and the
-return against that mean push held constant. `--agent FILE` evaluates another agent with the run's adversaries
+return against that mean push held constant, and the push's slope on the agent's own clipped action per
+dimension (least squares over the steps): an adversary that opposes the agent's command in proportion to it
+is a weaker actuator of gain 1 + slope, whatever the sign of its mean push. `--agent FILE` evaluates another agent with the run's adversaries
 (a budget ladder's `agent_<budget>.onnx`).
 
 An agent that scores far better at g < 1 than at g = 1 has learned for an actuator weaker than the nominal one
@@ -91,14 +93,18 @@ def probe(run_dir: str, episodes: int, adversaries: bool, agent_file: str | None
     if not adversaries:
         return
     for k, source in enumerate(target.adversaries):
-        recorded = RecordedAdversary(source, target.adversary_strength)
-        table = evaluate_cases(target, [SuiteCase(DynamicsSetting(), recorded, str(k))], episodes, progress=False)
-        mean_push = np.concatenate(recorded.rows).mean(0)
+        recorded, agent = RecordedAdversary(source, target.adversary_strength), ScaledAgent(target.agent, 1.0, bound)
+        table = evaluate_cases(dataclasses.replace(target, agent=agent),
+                               [SuiteCase(DynamicsSetting(), recorded, str(k))], episodes, progress=False)
+        pushes, actions = np.concatenate(recorded.rows), np.concatenate(agent.rows)  # [steps x envs, A] each
+        mean_push = pushes.mean(0)
+        centred = actions - actions.mean(0)
+        slope = (centred * (pushes - mean_push)).mean(0) / np.maximum((centred**2).mean(0), 1e-12)
         constant = evaluate_cases(target, [SuiteCase(DynamicsSetting(), ConstantPush(source, mean_push), f"{k}")],
                                   episodes, progress=False)
         print(f"  adversary {k}: return {table['return'].mean():.0f}, push mean {np.round(mean_push, 3)}, std "
-              f"{np.round(np.concatenate(recorded.rows).std(0), 3)}; its mean push as a constant: return "
-              f"{constant['return'].mean():.0f}", flush=True)
+              f"{np.round(pushes.std(0), 3)}, slope on the agent's action {np.round(slope, 3)}; its mean push as a "
+              f"constant: return {constant['return'].mean():.0f}", flush=True)
 
 
 def main() -> None:
