@@ -1,6 +1,8 @@
 """Dynamics parameters by name (issue 13, part 1): each kind changes exactly the model fields and elements it
 names, from the nominal values, identically on both physics backends; bad names fail in one line."""
 
+import copy
+
 import mujoco
 import numpy as np
 import pytest
@@ -144,3 +146,95 @@ def test_a_gymnasium_env_reads_the_same_fields_and_no_derived_constant_changes()
     for d, m in ((data, model), (expected, reference)):
         mujoco.mj_step(m, d, 200)
     np.testing.assert_array_equal(data.qpos, expected.qpos)
+
+
+# ------------------------------------------------------------------ the rules the mutation pass found unchecked
+def test_a_change_is_labelled_by_kind_target_value_and_whether_it_is_a_scale():
+    assert ParameterChange("mass", "torso", 1.3).label == "mass[torso]=1.3x"
+    assert ParameterChange("friction", "floor", 0.4, absolute=True).label == "friction[floor]=0.4"
+    assert ParameterChange("gravity", None, 0.8).label == "gravity=0.8x"
+
+
+def test_element_zero_is_an_index_like_any_other():
+    fields = one(ParameterChange("friction", 0, 0.5)).model_fields(HOPPER)  # geom 0 is Hopper's floor
+    np.testing.assert_allclose(fields["geom_friction"][0], 0.5 * HOPPER.geom_friction[0])
+    np.testing.assert_array_equal(fields["geom_friction"][1:], HOPPER.geom_friction[1:])
+
+
+def test_only_an_actuator_may_be_named_by_its_joint():
+    gear = one(ParameterChange("gear", "thigh_joint", 2.0)).model_fields(HOPPER)["actuator_gear"]
+    assert gear[0, 0] == 2.0 * HOPPER.actuator_gear[0, 0] and np.array_equal(gear[1:], HOPPER.actuator_gear[1:])
+    with pytest.raises(ValueError, match="unknown body 'thigh_joint'"):
+        one(ParameterChange("mass", "thigh_joint", 1.5)).model_fields(HOPPER)
+
+
+def test_a_ball_joints_damping_covers_its_three_degrees_of_freedom():
+    model = mujoco.MjModel.from_xml_string("""
+        <mujoco><worldbody><body><freejoint/><geom size="0.1"/>
+          <body pos="0 0 0.3"><joint name="ball" type="ball" damping="1"/><geom size="0.1"/>
+            <body pos="0 0 0.3"><joint name="hinge" type="hinge" damping="1"/><geom size="0.1"/></body>
+          </body></body></worldbody></mujoco>""")
+    damping = one(ParameterChange("damping", "ball", 3.0)).model_fields(model)["dof_damping"]
+    np.testing.assert_array_equal(damping, [0, 0, 0, 0, 0, 0, 3, 3, 3, 1])  # free (6), ball (3), hinge (1)
+
+
+def test_a_scaled_cell_names_its_torso_mass_only_when_it_changes():
+    assert DynamicsSetting.scaled() == DynamicsSetting(name="m1.00_f1.00")
+    assert DynamicsSetting.scaled(torso_mass=2.0).body_mass_scales == (("torso", 2.0),)
+    assert DynamicsSetting.scaled(friction=0.7).body_mass_scales == ()
+    assert DynamicsSetting.scaled(0.7, 1.3).is_scaled_grid_cell
+    assert not DynamicsSetting(geom_friction_scales=((0, 1.3),)).is_scaled_grid_cell
+    assert not one(ParameterChange("gravity", None, 0.8)).is_scaled_grid_cell
+
+
+def test_apply_dynamics_writes_nominal_times_the_scales():
+    from rap.envs.dynamics import apply_dynamics
+
+    model = copy.deepcopy(HOPPER)  # the cached nominal model stays untouched
+    friction, mass = np.linspace(0.5, 1.5, model.ngeom), np.linspace(0.6, 1.4, model.nbody)
+    for _ in range(2):  # twice: from nominal, never compounding
+        apply_dynamics(model, HOPPER, friction, mass)
+    np.testing.assert_allclose(model.geom_friction, HOPPER.geom_friction * friction[:, None])
+    np.testing.assert_allclose(model.body_mass, HOPPER.body_mass * mass)
+
+
+def test_a_grid_axis_may_hold_one_value_or_a_range_of_one_point():
+    from rap.envs.dynamics import grid_values
+
+    np.testing.assert_array_equal(grid_values((0.7, 1.3), 1), [0.7])
+    np.testing.assert_array_equal(grid_values((1.0, 1.0), 3), [1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="at least one value"):
+        grid_values((0.7, 1.3), 0)
+
+
+@pytest.mark.parametrize("text, friction, mass", [("friction=0.8,torso_mass=1.2", 0.8, 1.2),
+                                                  ("torso_mass=1.2", 1.0, 1.2), ("friction=0.8", 0.8, 1.0),
+                                                  ("m1.20_f0.80", 0.8, 1.2)])
+def test_a_setting_parses_from_its_command_line_form(text, friction, mass):
+    from rap.envs.dynamics import parse_setting
+
+    setting = parse_setting(text, "hopper")
+    assert setting.friction_scale == friction and setting.mass_scale == mass
+
+
+@pytest.mark.parametrize("text, message", [("friction0.8", "does not parse"), ("gravity=0.8", "does not parse"),
+                                           ("friction=0.8,friction=0.9", "twice"),
+                                           ("friction=-1", "positive scale"), ("torso_mass=0", "positive scale"),
+                                           ("friction=abc", "not a number")])
+def test_a_bad_setting_text_is_refused_in_one_line(text, message):
+    from rap.envs.dynamics import parse_setting
+
+    with pytest.raises(ValueError, match=message) as error:
+        parse_setting(text, "hopper")
+    assert "\n" not in str(error.value)
+
+
+def test_samplers_are_frozen_since_one_is_shared_by_every_env():
+    import dataclasses
+
+    from rap.envs import DomainRandomization
+    from rap.envs.dynamics import FixedDynamics
+
+    for sampler in (FixedDynamics(), DomainRandomization.for_robot("hopper")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            sampler.torso_body = "thigh"
