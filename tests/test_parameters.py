@@ -238,3 +238,11 @@ def test_samplers_are_frozen_since_one_is_shared_by_every_env():
     for sampler in (FixedDynamics(), DomainRandomization.for_robot("hopper")):
         with pytest.raises(dataclasses.FrozenInstanceError):
             sampler.torso_body = "thigh"
+
+
+def test_a_robot_files_holdouts_are_the_tests_it_names():
+    from rap.envs import holdout_settings
+
+    tests = holdout_settings("examples/robots/inverted-double-pendulum.toml")
+    assert [t.name for t in tests] == ["A", "B", "C", "D"]  # its own four, not the paper's A-H
+    assert len(holdout_settings("hopper")) == 8
