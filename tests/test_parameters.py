@@ -246,3 +246,12 @@ def test_a_robot_files_holdouts_are_the_tests_it_names():
     tests = holdout_settings("examples/robots/inverted-double-pendulum.toml")
     assert [t.name for t in tests] == ["A", "B", "C", "D"]  # its own four, not the paper's A-H
     assert len(holdout_settings("hopper")) == 8
+
+
+@pytest.mark.parametrize("friction, mass", [((0.0,), (1.0,)), ((1.0,), (-0.5,)), ((float("nan"),), (1.0,)),
+                                            ((1.0,), (float("inf"),))])
+def test_domain_randomization_refuses_a_scale_that_is_not_positive_and_finite(friction, mass):
+    from rap.envs import DomainRandomization
+
+    with pytest.raises(ValueError, match="scales must be positive"):
+        DomainRandomization(friction_values=friction, mass_values=mass)
