@@ -255,3 +255,46 @@ def test_domain_randomization_refuses_a_scale_that_is_not_positive_and_finite(fr
 
     with pytest.raises(ValueError, match="scales must be positive"):
         DomainRandomization(friction_values=friction, mass_values=mass)
+
+
+def test_mass_inertia_scales_a_light_bodys_inertia_too_and_every_body_but_the_world():
+    model = mujoco.MjModel.from_xml_string("""
+        <mujoco><worldbody><body name="light"><freejoint/>
+          <inertial pos="0 0 0" mass="0.5" diaginertia="0.01 0.02 0.03"/></body></worldbody></mujoco>""")
+    fields = one(ParameterChange("mass_inertia", "light", 2.0)).model_fields(model)
+    np.testing.assert_allclose(fields["body_inertia"][1], [0.02, 0.04, 0.06])
+    every = one(ParameterChange("mass", None, 2.0)).model_fields(HOPPER)["body_mass"]
+    np.testing.assert_allclose(every, 2.0 * HOPPER.body_mass)  # bodies 1.. doubled, the world's 0 kept 0
+
+
+def test_damping_on_a_model_without_joints_changes_nothing():
+    model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size="1"/></worldbody></mujoco>')
+    assert one(ParameterChange("damping", None, 2.0)).model_fields(model)["dof_damping"].shape == (0,)
+
+
+def test_friction_geoms_limit_the_friction_scale_to_those_geoms():
+    friction, _ = DynamicsSetting(friction_scale=0.5, friction_geoms=(1, 3)).resolve("hopper")
+    np.testing.assert_array_equal(friction, [1.0, 0.5, 1.0, 0.5, 1.0])
+
+
+def test_an_index_one_past_the_last_element_is_unknown():
+    with pytest.raises(ValueError, match=f"unknown geom {HOPPER.ngeom}"):
+        DynamicsSetting(geom_friction_scales=((HOPPER.ngeom, 2.0),)).resolve("hopper")
+    with pytest.raises(ValueError, match=f"unknown body {HOPPER.nbody}"):
+        DynamicsSetting(body_mass_scales=((HOPPER.nbody, 2.0),)).resolve("hopper")
+
+
+@pytest.mark.parametrize("bad", [(0.7, float("inf")), (float("nan"), 1.3), (0.0, 1.3), (-0.5, 1.3), (1.3, 0.7)])
+def test_an_impossible_grid_range_is_refused(bad):
+    from rap.envs.dynamics import grid_values
+
+    with pytest.raises(ValueError, match="impossible"):
+        grid_values(bad)
+
+
+def test_nominal_and_a_holdout_parse_by_name():
+    from rap.envs import holdout_settings
+    from rap.envs.dynamics import NOMINAL, parse_setting
+
+    assert parse_setting("nominal", "hopper") is NOMINAL
+    assert parse_setting("B", "hopper") == holdout_settings("hopper")[1]
