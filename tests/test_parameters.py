@@ -298,3 +298,26 @@ def test_nominal_and_a_holdout_parse_by_name():
 
     assert parse_setting("nominal", "hopper") is NOMINAL
     assert parse_setting("B", "hopper") == holdout_settings("hopper")[1]
+
+
+def test_a_massless_body_keeps_its_inertia_finite_under_mass_inertia():
+    model = mujoco.MjModel.from_xml_string("""
+        <mujoco><worldbody><body name="mount" pos="0 0 1"/>
+          <body name="light"><freejoint/><inertial pos="0 0 0" mass="0.5" diaginertia="0.01 0.02 0.03"/></body>
+        </worldbody></mujoco>""")
+    assert model.body_mass[1] == 0.0  # the mount: a static body with nothing on it
+    with np.errstate(all="raise"):  # 0 / 0 would be a nan
+        inertia = one(ParameterChange("mass_inertia", None, 2.0)).model_fields(model)["body_inertia"]
+    np.testing.assert_array_equal(inertia[1], model.body_inertia[1])
+    np.testing.assert_allclose(inertia[2], 2.0 * model.body_inertia[2])
+
+
+def test_an_absolute_gear_sets_the_first_gear_component_only():
+    gear = one(ParameterChange("gear", "thigh_joint", 50.0, absolute=True)).model_fields(HOPPER)["actuator_gear"]
+    assert gear[0, 0] == 50.0
+    np.testing.assert_array_equal(gear[0, 1:], HOPPER.actuator_gear[0, 1:])
+
+
+def test_a_change_of_an_element_one_past_the_last_is_refused():
+    with pytest.raises(ValueError, match=f"unknown body {HOPPER.nbody}"):
+        one(ParameterChange("mass", HOPPER.nbody, 1.5)).model_fields(HOPPER)
