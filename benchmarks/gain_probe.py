@@ -6,8 +6,8 @@ its bound (|a| > 0.99 in any dimension of a step's action rows). With `--adversa
 adversaries on the nominal robot: the return against it, its clipped push's mean and std per dimension, and the
 return against that mean push held constant, and the push's slope on the agent's own clipped action per
 dimension (least squares over the steps): an adversary that opposes the agent's command in proportion to it
-is a weaker actuator of gain 1 + slope, whatever the sign of its mean push. `--agent FILE` evaluates another agent with the run's adversaries
-(a budget ladder's `agent_<budget>.onnx`).
+is a weaker actuator of gain 1 + slope, whatever the sign of its mean push. `--agent FILE` evaluates another
+agent with the run's adversaries (a budget ladder's `agent_<budget>.onnx`).
 
 An agent that scores far better at g < 1 than at g = 1 has learned for an actuator weaker than the nominal one
 (REFERENCE 14: MuJoCo's ctrlrange clamp makes a push of random sign a mean weakening of a saturated agent).

@@ -223,6 +223,22 @@ def write_config(path: Path, module: Module, timeout: float) -> None:
                     '[cosmic-ray.distributor]\nname = "local"\n')
 
 
+def configured_baseline(module: Module, copy: Path, env: dict, settings: dict, config: Path,
+                        log) -> tuple[float, float] | None:
+    """Run the module's tests unmutated in `copy`; when they pass, write cosmic-ray's `config` with the timeout
+    their time sets (timeout_factor x it, at least timeout_min_seconds) and return (their seconds, the timeout),
+    else None."""
+    started = time.monotonic()
+    baseline = subprocess.run(shlex.split(pytest_command(module)), cwd=copy, env=env, capture_output=True, text=True)
+    seconds = time.monotonic() - started
+    if baseline.returncode != 0:
+        log(f"{module.path}: its tests fail unmutated; skipped\n{baseline.stdout[-3000:]}")
+        return None
+    timeout = max(settings["timeout_min_seconds"], settings["timeout_factor"] * seconds)
+    write_config(config, module, timeout)
+    return seconds, timeout
+
+
 def run_module(module: Module, copy: Path, env: dict, work: Path, settings: dict, keep: re.Pattern,
                log) -> dict:
     sessions = work / "sessions"
@@ -233,14 +249,10 @@ def run_module(module: Module, copy: Path, env: dict, work: Path, settings: dict
     if not (session.exists() and key_file.exists() and key_file.read_text() == key):
         new_session(session, module, copy, env, keep)
         key_file.write_text(key)
-    started = time.monotonic()
-    baseline = subprocess.run(shlex.split(pytest_command(module)), cwd=copy, env=env, capture_output=True, text=True)
-    baseline_seconds = time.monotonic() - started
-    if baseline.returncode != 0:
-        log(f"{module.path}: its tests fail unmutated; skipped\n{baseline.stdout[-3000:]}")
-        return {"module": module.path, "error": "baseline failed", "baseline_seconds": baseline_seconds}
-    timeout = max(settings["timeout_min_seconds"], settings["timeout_factor"] * baseline_seconds)
-    write_config(config, module, timeout)
+    baseline = configured_baseline(module, copy, env, settings, config, log)
+    if baseline is None:
+        return {"module": module.path, "error": "baseline failed"}
+    baseline_seconds, timeout = baseline
     with use_db(str(session), WorkDB.Mode.open) as db:
         pending = sum(1 for _ in db.pending_work_items)
     log(f"{module.path}: {pending} mutants to run, tests {baseline_seconds:.1f} s unmutated, timeout {timeout:.0f} s")
@@ -288,14 +300,9 @@ def rerun_survivors(module: Module, copy: Path, env: dict, work: Path, settings:
     with use_db(str(session), WorkDB.Mode.open) as db:
         filter_session(db, copy, module, keep)  # survivors the map now calls equivalent are counted so
         pending = sum(1 for _ in db.pending_work_items)
-    started = time.monotonic()
-    baseline = subprocess.run(shlex.split(pytest_command(module)), cwd=copy, env=env, capture_output=True, text=True)
-    if baseline.returncode != 0:
-        log(f"{module.path}: its tests fail unmutated; skipped\n{baseline.stdout[-3000:]}")
-        return {"module": module.path, "error": "baseline failed"}
-    timeout = max(settings["timeout_min_seconds"], settings["timeout_factor"] * (time.monotonic() - started))
     config = work / "sessions" / f"{module.slug}-survivors.toml"
-    write_config(config, module, timeout)
+    if configured_baseline(module, copy, env, settings, config, log) is None:
+        return {"module": module.path, "error": "baseline failed"}
     log(f"{module.path}: {len(survivors)} survivors, {pending} run again ({len(survivors) - pending} now "
         "equivalent)")
     started = time.monotonic()
@@ -337,7 +344,8 @@ def summarize(session: Path, module: Module) -> dict:
             "survivors": sorted(survivors, key=lambda s: s["line"])}
 
 
-def report(summaries: list[dict], work: Path, command: str, name: str = "report") -> str:
+def report(summaries: list[dict], work: Path, command: str, suffix: str = "") -> str:
+    """`report{suffix}.md` and `summary{suffix}.json` in `work`; returns the report's text."""
     lines = [f"# Mutation testing ({time.strftime('%Y-%m-%d %H:%M %Z')})", "", f"`{command}`, tools/mutate.py", "",
              "| module | mutants | killed (timeouts) | equivalent | survived | incompetent | not run | s/mutant |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
@@ -352,8 +360,8 @@ def report(summaries: list[dict], work: Path, command: str, name: str = "report"
             lines += ["", f"## Survivor: {s['module']}:{survivor['line']} ({survivor['definition']}, "
                           f"{survivor['operator']})", "", "```diff", survivor["diff"].strip(), "```"]
     text = "\n".join(lines) + "\n"
-    (work / f"{name}.md").write_text(text)
-    (work / name.replace("report", "summary")).with_suffix(".json").write_text(json.dumps(summaries, indent=2))
+    (work / f"report{suffix}.md").write_text(text)
+    (work / f"summary{suffix}.json").write_text(json.dumps(summaries, indent=2))
     return text
 
 
@@ -472,9 +480,9 @@ def main(argv: list[str] | None = None) -> int:
     order = {m.path: i for i, m in enumerate(modules)}
     summaries.sort(key=lambda s: order[s["module"]])
     command = "python tools/mutate.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    name = "report-survivors" if args.survivors else "report"
-    print(report(summaries, work, command.strip(), name))
-    print(f"{time.monotonic() - started:.0f} s with {jobs} job(s); report: {work / (name + '.md')}")
+    suffix = "-survivors" if args.survivors else ""
+    print(report(summaries, work, command.strip(), suffix))
+    print(f"{time.monotonic() - started:.0f} s with {jobs} job(s); report: {work / f'report{suffix}.md'}")
     return 1 if failures or any("error" in s for s in summaries) else 0
 
 
