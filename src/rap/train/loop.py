@@ -314,8 +314,7 @@ class Trainer:
         if adversary is not None:
             # the adversaries' reward is minus the agent's (REFERENCE 1)
             jobs.append((self.adversaries, self._advantages(adversary, -learn_rewards, cut, truncated, c.adversary)))
-            health.update(training_health("adversary", adversary, jobs[-1][1], c.num_adversaries,
-                                          member_prefix="adversary"))
+            health.update(training_health("adversary", adversary, jobs[-1][1], c.num_adversaries, per_member=True))
 
         # phase 3: update, the agent and the population at the same time (each is one compiled call)
         tick = time.perf_counter()
@@ -380,12 +379,12 @@ def explained_variance(values: np.ndarray, returns: np.ndarray) -> float:
 
 
 def training_health(name: str, rollout: Rollout, batch: PPOBatch, num_members: int,
-                    member_prefix: str | None = None) -> dict[str, float]:
+                    per_member: bool = False) -> dict[str, float]:
     """A learner's health in this iteration's rollout, computed on the host from what the policies did:
 
     - `<name>_std`: the policy's standard deviation, exp(log_std), averaged over the action dimensions and the
-      learner's samples (the behaviour policy of the rollout); with `member_prefix` (a population's), also
-      `<member_prefix>_<k>_std` over member k's samples (NaN for a member that did not act);
+      learner's samples (the behaviour policy of the rollout); with `per_member` (a population's), also
+      `<name>_<k>_std` over member k's samples (NaN for a member that did not act);
     - `<name>_explained_variance`: of the value function's predictions ``[N]`` for the GAE returns it is
       trained towards (`explained_variance`), before the update.
     """
@@ -395,10 +394,10 @@ def training_health(name: str, rollout: Rollout, batch: PPOBatch, num_members: i
     row = {f"{name}_std": float(std[acted].mean()) if acted.any() else float("nan"),
            f"{name}_explained_variance": explained_variance(np.asarray(batch.values, dtype=np.float64)[acted],
                                                             np.asarray(batch.returns, dtype=np.float64)[acted])}
-    if member_prefix is not None:
+    if per_member:
         for member in range(num_members):
             own = std[members == member]
-            row[f"{member_prefix}_{member}_std"] = float(own.mean()) if len(own) else float("nan")
+            row[f"{name}_{member}_std"] = float(own.mean()) if len(own) else float("nan")
     return row
 
 
