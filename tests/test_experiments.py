@@ -499,3 +499,35 @@ def test_a_study_evaluates_uncertainty_sets_and_noise_and_reports_them(tmp_path)
                    "--out", tmp_path / "bad2")
     assert other.exit_code != 0
     assert "only uncertainty (uncertainty:SET) and attack (attack:force) take an argument" in other.output
+
+
+def _paper_rap2_spec_and_its_stored_config():
+    from rap.experiments.spec import RunSpec
+    from rap.train.config import make_config
+    config = make_config("hopper", num_adversaries=2, total_steps=4096, preset="paper")
+    spec = RunSpec(environment="hopper", method="rap-2", relative_dir="runs/hopper/rap2/seed0", config=config,
+                   suites=("nominal",), episodes=1, stochastic=True, eval_seed=0)
+    return spec, json.loads(config.to_json())
+
+
+def test_a_run_written_before_a_learner_option_existed_is_the_same_config(tmp_path):
+    # hopper-paper's PPO seed 1 was written before `agent.min_std` existed: its config.json has no such key, and
+    # the study must resume it, since the option's default leaves training as it was (REFERENCE 12)
+    from rap.experiments.runs import _check_config
+    spec, stored = _paper_rap2_spec_and_its_stored_config()
+    for learner in ("agent", "adversary"):
+        del stored[learner]["min_std"]
+    del stored["nominal_share"]
+    (tmp_path / "config.json").write_text(json.dumps(stored))
+    _check_config(spec, tmp_path)  # accepted
+
+
+@pytest.mark.parametrize("learner", ["agent", "adversary"])
+def test_a_run_whose_learner_differs_is_refused_naming_the_learner(tmp_path, learner):
+    from rap.experiments.runs import _check_config
+    from rap.util.errors import UserError
+    spec, stored = _paper_rap2_spec_and_its_stored_config()
+    stored[learner]["min_std"] = 0.1
+    (tmp_path / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(UserError, match=rf"another config \({learner} differ\)"):
+        _check_config(spec, tmp_path)

@@ -34,7 +34,7 @@ from rap.eval.swap import swap_matrix, write_swap_result
 from rap.eval.tables import write_suite_result
 from rap.eval.targets import load_run
 from rap.experiments.spec import RunSpec
-from rap.train.config import TrainConfig
+from rap.train.config import LEARNERS, PPOConfig, TrainConfig
 from rap.train.run import resume_run, start_run
 from rap.util.errors import UserError
 from rap.util.files import atomic_write_text
@@ -44,8 +44,13 @@ __all__ = ["CARRY_FILE", "SWAP_RUNS_FILE", "SwapSpec", "carry_checkpoint", "eval
            "run_is_finished", "run_lock", "run_one", "run_swap", "swap_is_current", "trained_steps"]
 
 # TrainConfig fields with a plain default, as config.json holds them
-_CONFIG_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING
-                    and isinstance(f.default, (bool, int, float, str, type(None)))}
+def _scalar_defaults(cls) -> dict:
+    return {f.name: f.default for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING
+            and isinstance(f.default, (bool, int, float, str, type(None)))}
+
+
+_CONFIG_DEFAULTS = _scalar_defaults(TrainConfig)
+_PPO_DEFAULTS = _scalar_defaults(PPOConfig)  # a learner's fields, `agent.min_std` say
 LOCK_WAIT_SECONDS = 60.0  # a killed study's workers may take a moment to die and drop their locks
 SWAP_RUNS_FILE = "runs.json"  # written last into a swap folder: which runs it covers, with which options
 # an unfinished study run's own git rules: keep its checkpoint (which /results/**/checkpoint.* in the repository's
@@ -191,9 +196,12 @@ def _check_config(spec: RunSpec, run_dir: Path) -> None:
         raise UserError(f"{run_dir} exists but its config.json is missing or damaged; remove the directory to "
                         "retrain that run")
     wanted = json.loads(spec.config.to_json())
-    # a field added since the run was made reads as its default there (dr_friction_range, say)
-    added = {key: value for key, value in _CONFIG_DEFAULTS.items() if key not in stored}
-    stored = {**added, **stored}
+    # a field added since the run was made reads as its default there (a new option's default leaves training as
+    # it was): at the top level (dr_friction_range, say) and in each learner's PPO config (agent.min_std)
+    stored = {**_CONFIG_DEFAULTS, **stored}
+    for learner in LEARNERS:
+        if isinstance(stored.get(learner), dict):
+            stored[learner] = {**_PPO_DEFAULTS, **stored[learner]}
     # the record of named settings says how the config was made, not what it is: the fields themselves compare
     stored.pop("settings", None)
     wanted.pop("settings", None)
