@@ -12,9 +12,11 @@ run of its own. Resumable: a rung already in a seed's `ladder.json` is skipped, 
         --budgets 1000000 3000000 5000000 --set agent.anneal_lr=false --set agent.lr_target_kl=0.01 \\
         [--robot hopper] [--episodes 10] [--physics-threads 1] [--out runs/ladder]
 
-Prints, per budget, the mean +- std over seeds of each measure, the seeds below 1000 on the nominal robot, and
-the agent's last policy std; writes `<out>/<name>/summary.json`. Choose settings on development seeds 0-4 by the
-grid mean (the paper's rule, REFERENCE 3) and report seeds 5-9 only afterwards.
+Prints, per budget, the mean +- std over seeds of each measure, the seeds below 1000 on the nominal robot, the
+agent's last policy std, and each measure's change from the lowest budget paired seed by seed (mean and
+standard error); writes `<out>/<name>/summary.json`, over every seed of the folder (also those another process
+ran). Choose settings on development seeds 0-4 by the grid mean (the paper's rule, REFERENCE 3) and report
+seeds 5-9 only afterwards.
 """
 
 from __future__ import annotations
@@ -106,24 +108,55 @@ def main() -> None:
     settings = check_settings(dict(parse_assignment(text) for text in args.assignments), from_text=True)
     print(f"{args.name}: {args.robot} with {args.num_adversaries} adversaries, settings {settings or 'none'}, seeds "
           f"{args.seeds}, budgets {args.budgets}, {args.episodes} sampled episodes per setting", flush=True)
-    ladders = {}
     for budget in args.budgets:  # every seed at a budget before the next budget: the early rungs come first
         for seed in args.seeds:
-            ladders[seed] = climb(args, settings, seed, budget)
-    summary = {}
-    for budget in map(str, args.budgets):
-        rungs = [ladders[seed][budget] for seed in args.seeds]
-        summary[budget] = {key: [rung[key] for rung in rungs] for key in rungs[0]}
-        parts = [f"{key} {np.mean(values):.0f} +- {np.std(values):.0f}"
-                 for key, values in summary[budget].items() if key in ("nominal", "grid", "holdout",
-                                                                       "nominal_deterministic")]
-        below = sum(value < 1000 for value in summary[budget]["nominal"])
-        print(f"{int(budget):>10,}: {', '.join(parts)}; nominal < 1000 on {below} of {len(rungs)} seeds; agent std "
-              f"{np.mean(summary[budget]['agent_std']):.3f}", flush=True)
+            climb(args, settings, seed, budget)
+    # the summary is the folder's, every seed's ladder.json in it: ladders run by several processes (seeds 0-4 and
+    # 5-9 side by side, say) each leave the whole summary, not only their own seeds'
+    summary = folder_summary(Path(args.out) / args.name)
+    for budget, rungs in summary.items():
+        parts = [f"{key} {np.mean(rungs[key]):.0f} +- {np.std(rungs[key]):.0f}" for key in MEASURES]
+        below = sum(value < 1000 for value in rungs["nominal"])
+        print(f"{int(budget):>10,} (seeds {_seed_list(rungs['seeds'])}): {', '.join(parts)}; nominal < 1000 on "
+              f"{below} of {len(rungs['seeds'])} seeds; agent std {np.mean(rungs['agent_std']):.3f}", flush=True)
+        for key, change in rungs.get("paired_change", {}).items():
+            print(f"{'':>12}{key} paired from {int(change['from']):,}: {change['mean']:+.0f} (se {change['se']:.0f}, "
+                  f"{len(change['seeds'])} seeds)", flush=True)
     atomic_write_text(Path(args.out) / args.name / "summary.json",
-                      json.dumps({"settings": settings, "seeds": args.seeds, "episodes": args.episodes,
-                                  "budgets": summary}, indent=2))
+                      json.dumps({"settings": settings, "episodes": args.episodes, "budgets": summary}, indent=2))
 
+
+MEASURES = ("nominal", "grid", "holdout", "nominal_deterministic")
+
+
+def folder_summary(folder: Path) -> dict[str, dict]:
+    """Per budget (as a string, ascending), over every `seed<k>/ladder.json` in `folder` that has it: the seeds
+    and each measure's values in that order, and, from the second budget on, each of nominal, grid and holdout's
+    change from the lowest budget, paired over the seeds that have both (mean, standard error, the seeds)."""
+    ladders = {}
+    for seed_dir in folder.glob("seed*"):
+        if (seed_dir / "ladder.json").is_file() and seed_dir.name[4:].isdigit():
+            ladders[int(seed_dir.name[4:])] = json.loads((seed_dir / "ladder.json").read_text())
+    budgets = sorted({int(budget) for ladder in ladders.values() for budget in ladder})
+    summary = {}
+    for budget in map(str, budgets):
+        seeds = sorted(seed for seed, ladder in ladders.items() if budget in ladder)
+        rungs = [ladders[seed][budget] for seed in seeds]
+        entry = {"seeds": seeds, **{key: [rung[key] for rung in rungs] for key in rungs[0]}}
+        base = str(budgets[0])
+        paired = [seed for seed in seeds if base in ladders[seed]]
+        if budget != base and len(paired) >= 2:
+            entry["paired_change"] = {}
+            for key in ("nominal", "grid", "holdout"):
+                changes = np.array([ladders[seed][budget][key] - ladders[seed][base][key] for seed in paired])
+                entry["paired_change"][key] = {"from": int(base), "seeds": paired, "mean": float(changes.mean()),
+                                               "se": float(changes.std(ddof=1) / np.sqrt(len(changes)))}
+        summary[budget] = entry
+    return summary
+
+
+def _seed_list(seeds: list[int]) -> str:
+    return ", ".join(map(str, seeds))
 
 if __name__ == "__main__":
     main()
