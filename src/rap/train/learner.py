@@ -149,7 +149,9 @@ class Learner:
         params, mean, inv_std = self.act_inputs()
         members = np.asarray(members)
         out = np.zeros(len(raw_obs), np.float32)  # rows of no member (an episode without an adversary) stay 0
-        order = np.argsort(members, kind="stable") if self.num_members > 1 else np.arange(len(raw_obs))
+        # sorted for one learner too: a single adversary's rows of episodes without it (member 1, nominal_share)
+        # interleave with its own
+        order = np.argsort(members, kind="stable")
         bounds = np.concatenate([[0], np.cumsum(np.bincount(members, minlength=self.num_members + 1))])
         chunk = np.zeros((VALUE_CHUNK, raw_obs.shape[1]), np.float32)
         for member in range(self.num_members):
