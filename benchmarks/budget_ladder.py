@@ -37,6 +37,7 @@ from rap.train.settings import parse_assignment
 from rap.util.files import atomic_write_text
 
 EVAL_SEED = 0  # the studies' eval_seed: every configuration meets the same initial states
+MEASURES = ("nominal", "grid", "holdout", "nominal_deterministic")  # the printed summary's, per budget
 
 
 def evaluate(run_dir: Path, episodes: int) -> dict:
@@ -117,16 +118,14 @@ def main() -> None:
     for budget, rungs in summary.items():
         parts = [f"{key} {np.mean(rungs[key]):.0f} +- {np.std(rungs[key]):.0f}" for key in MEASURES]
         below = sum(value < 1000 for value in rungs["nominal"])
-        print(f"{int(budget):>10,} (seeds {_seed_list(rungs['seeds'])}): {', '.join(parts)}; nominal < 1000 on "
-              f"{below} of {len(rungs['seeds'])} seeds; agent std {np.mean(rungs['agent_std']):.3f}", flush=True)
+        seeds = ", ".join(map(str, rungs["seeds"]))
+        print(f"{int(budget):>10,} (seeds {seeds}): {', '.join(parts)}; nominal < 1000 on {below} of "
+              f"{len(rungs['seeds'])} seeds; agent std {np.mean(rungs['agent_std']):.3f}", flush=True)
         for key, change in rungs.get("paired_change", {}).items():
             print(f"{'':>12}{key} paired from {int(change['from']):,}: {change['mean']:+.0f} (se {change['se']:.0f}, "
                   f"{len(change['seeds'])} seeds)", flush=True)
     atomic_write_text(Path(args.out) / args.name / "summary.json",
                       json.dumps({"settings": settings, "episodes": args.episodes, "budgets": summary}, indent=2))
-
-
-MEASURES = ("nominal", "grid", "holdout", "nominal_deterministic")
 
 
 def folder_summary(folder: Path) -> dict[str, dict]:
@@ -138,12 +137,12 @@ def folder_summary(folder: Path) -> dict[str, dict]:
         if (seed_dir / "ladder.json").is_file() and seed_dir.name[4:].isdigit():
             ladders[int(seed_dir.name[4:])] = json.loads((seed_dir / "ladder.json").read_text())
     budgets = sorted({int(budget) for ladder in ladders.values() for budget in ladder})
+    base = str(budgets[0]) if budgets else None
     summary = {}
     for budget in map(str, budgets):
         seeds = sorted(seed for seed, ladder in ladders.items() if budget in ladder)
         rungs = [ladders[seed][budget] for seed in seeds]
         entry = {"seeds": seeds, **{key: [rung[key] for rung in rungs] for key in rungs[0]}}
-        base = str(budgets[0])
         paired = [seed for seed in seeds if base in ladders[seed]]
         if budget != base and len(paired) >= 2:
             entry["paired_change"] = {}
@@ -154,9 +153,6 @@ def folder_summary(folder: Path) -> dict[str, dict]:
         summary[budget] = entry
     return summary
 
-
-def _seed_list(seeds: list[int]) -> str:
-    return ", ".join(map(str, seeds))
 
 if __name__ == "__main__":
     main()

@@ -22,7 +22,11 @@ from click.testing import CliRunner
 from rap.cli.main import cli
 from rap.experiments import (STUDIES, load_study, parse_environment, parse_method, parse_seeds, plan_hparam_trials,
                              plan_runs, select_hparams)
+from rap.experiments.runs import _check_config
+from rap.experiments.spec import RunSpec
+from rap.train.config import make_config
 from rap.train.run import read_metrics
+from rap.util.errors import UserError
 from process_helpers import wait_until_stopped
 
 TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
@@ -502,8 +506,6 @@ def test_a_study_evaluates_uncertainty_sets_and_noise_and_reports_them(tmp_path)
 
 
 def _paper_rap2_spec_and_its_stored_config():
-    from rap.experiments.spec import RunSpec
-    from rap.train.config import make_config
     config = make_config("hopper", num_adversaries=2, total_steps=4096, preset="paper")
     spec = RunSpec(environment="hopper", method="rap-2", relative_dir="runs/hopper/rap2/seed0", config=config,
                    suites=("nominal",), episodes=1, stochastic=True, eval_seed=0)
@@ -513,7 +515,6 @@ def _paper_rap2_spec_and_its_stored_config():
 def test_a_run_written_before_a_learner_option_existed_is_the_same_config(tmp_path):
     # hopper-paper's PPO seed 1 was written before `agent.min_std` existed: its config.json has no such key, and
     # the study must resume it, since the option's default leaves training as it was (REFERENCE 12)
-    from rap.experiments.runs import _check_config
     spec, stored = _paper_rap2_spec_and_its_stored_config()
     for learner in ("agent", "adversary"):
         del stored[learner]["min_std"]
@@ -524,8 +525,6 @@ def test_a_run_written_before_a_learner_option_existed_is_the_same_config(tmp_pa
 
 @pytest.mark.parametrize("learner", ["agent", "adversary"])
 def test_a_run_whose_learner_differs_is_refused_naming_the_learner(tmp_path, learner):
-    from rap.experiments.runs import _check_config
-    from rap.util.errors import UserError
     spec, stored = _paper_rap2_spec_and_its_stored_config()
     stored[learner]["min_std"] = 0.1
     (tmp_path / "config.json").write_text(json.dumps(stored))

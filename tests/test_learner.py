@@ -1,8 +1,9 @@
-"""`rap.train.learner.Learner` piece by piece, without a training loop: its learning-rate schedule, the values
-of a rollout's observations against each member's own network, and its checkpoint state's refusals.
+"""`rap.train.learner` piece by piece, without a training loop: the learning-rate schedule, the values of a
+rollout's observations against each member's own network, the actions `act_members` draws, the KL
+coefficients' start and the checkpoint state's refusals.
 
-The values are checked against `member_values` called one row at a time, and against the value network
-evaluated in numpy from the parameters, so neither the member sort nor the fixed-size chunks are reused."""
+Values and actions are checked against the networks evaluated in numpy from the parameters, through each
+member's filter, so neither the member sort, the fixed-size chunks nor the compiled forward pass is reused."""
 
 import numpy as np
 import pytest

@@ -43,8 +43,8 @@ from rap.util.names import ENV_STEPS
 __all__ = ["CARRY_FILE", "SWAP_RUNS_FILE", "SwapSpec", "carry_checkpoint", "eval_is_current", "release_checkpoint",
            "run_is_finished", "run_lock", "run_one", "run_swap", "swap_is_current", "trained_steps"]
 
-# TrainConfig fields with a plain default, as config.json holds them
 def _scalar_defaults(cls) -> dict:
+    """A config dataclass's fields with a plain default, as config.json holds them."""
     return {f.name: f.default for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING
             and isinstance(f.default, (bool, int, float, str, type(None)))}
 
