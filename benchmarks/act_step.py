@@ -40,7 +40,8 @@ def measure(async_dispatch: bool, num_envs: int, steps: int, repeats: int) -> di
     rng = np.random.default_rng(0)
 
     def learner(members):
-        params = {"policy": init_population_policy(spec, members, rng), "value": init_population_value(spec, members, rng)}
+        params = {"policy": init_population_policy(spec, members, rng),
+                  "value": init_population_value(spec, members, rng)}
         return (jax.tree_util.tree_map(jnp.asarray, params), jnp.zeros((members, 14)), jnp.ones((members, 14)))
 
     @jax.jit

@@ -72,7 +72,8 @@ def test_dir_and_policy_are_exclusive(tmp_path):
 
 BAD_EVAL = {
     "missing run dir": (lambda tmp: [tmp / "no_such_run", "--suite", "nominal"], "run directory .* does not exist"),
-    "unknown suite": (lambda tmp: [make_run_dir(tmp), "--suite", "gird"], "Invalid value for '--suite': 'gird' is not one of 'nominal', 'grid'"),
+    "unknown suite": (lambda tmp: [make_run_dir(tmp), "--suite", "gird"],
+                      "Invalid value for '--suite': 'gird' is not one of 'nominal', 'grid'"),
     "zero episodes": (lambda tmp: [make_run_dir(tmp), "--suite", "nominal", "--episodes", 0], "positive integer"),
     "negative episodes": (lambda tmp: [make_run_dir(tmp), "--suite", "grid", "--episodes", -3], "positive integer"),
     "policy of the wrong size": (
@@ -83,7 +84,8 @@ BAD_EVAL = {
         "--policy needs --env"),
     "unknown robot": (
         lambda tmp: ["--policy", export_policy(tmp / "p.onnx"), "--env", "walker", "--suite", "nominal",
-                     "--out", tmp / "run"], "Invalid value for '--env': 'walker' is neither a robot \\(hopper, halfcheetah, ant"),
+                     "--out", tmp / "run"],
+        "Invalid value for '--env': 'walker' is neither a robot \\(hopper, halfcheetah, ant"),
     "hopper has no good range": (
         lambda tmp: [make_run_dir(tmp), "--suite", "grid", "--friction-range", "good"], "unknown friction range"),
     "lone policy has no adversaries": (

@@ -173,7 +173,8 @@ def test_ctrl_c_of_a_study_saves_its_run_in_training_and_a_rerun_finishes_it(tmp
     assert process.returncode == 130, stderr
     last = stderr.strip().splitlines()[-1]
     assert last.startswith(f"rap: interrupted by SIGINT: {seed1} is saved at iteration 3 of 6") and \
-        last.endswith("re-run the same `rap experiment` command to continue the study (its finished runs are kept)"), last
+        last.endswith("re-run the same `rap experiment` command to continue the study "
+                      "(its finished runs are kept)"), last
     assert_saved_at(seed1, 3)
     assert (seed1 / ".gitignore").is_file(), "an unfinished run keeps its checkpoint marked for git"
     result = rap_cli("experiment", study_file, "--out", study_dir, "--quiet")

@@ -27,7 +27,8 @@ def test_adaptive_learning_rate_by_hand():
     # target 0.01: above 0.02 divide by 1.5, below 0.005 multiply by 1.5, in between keep; NaN keeps
     rates = np.array([3e-4, 3e-4, 3e-4, 3e-4, 3e-4, 1.2e-5, 8e-3])
     kls = np.array([0.03, 0.02, 0.01, 0.005, 0.001, 0.5, 0.0001])
-    expected = [2e-4, 3e-4, 3e-4, 3e-4, 4.5e-4, 1e-5, 1e-2]  # 0.02 and 0.005 sit on the thresholds: kept; 1.2e-5 / 1.5 and 8e-3 * 1.5 are clipped to the bounds
+    # 0.02 and 0.005 sit on the thresholds: kept; 1.2e-5 / 1.5 and 8e-3 * 1.5 are clipped to the bounds
+    expected = [2e-4, 3e-4, 3e-4, 3e-4, 4.5e-4, 1e-5, 1e-2]
     np.testing.assert_allclose(adapt_learning_rate(rates, kls, 0.01), expected, rtol=1e-12)
     np.testing.assert_array_equal(adapt_learning_rate(np.array([3e-4]), np.array([np.nan]), 0.01), [3e-4])
     assert ADAPTIVE_LR_BOUNDS == (1e-5, 1e-2)  # REFERENCE 12: rsl_rl's

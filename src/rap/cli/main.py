@@ -334,7 +334,8 @@ def eval_(run_dir: str | None, suite: str, episodes: int | None, stochastic: boo
     for line in eval_command(run_dir, suite=suite, policy=policy, robot=robot, out=out, episodes=episodes,
                              stochastic=stochastic, friction_range=friction_range, seed=seed,
                              num_threads=physics_threads, attack_steps=attack_steps, attack_seeds=attack_seeds,
-                             attack_adversary=attack_adversary, uncertainty_set=uncertainty_set, points=points, sample=sample, threshold=threshold,
+                             attack_adversary=attack_adversary, uncertainty_set=uncertainty_set, points=points,
+                             sample=sample, threshold=threshold,
                              noise_scales=parse_scales(noise_scales), noise_start=noise_start,
                              noise_every=noise_every, policy_output=policy_output, progress=not quiet):
         click.echo(line)

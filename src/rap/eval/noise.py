@@ -105,7 +105,8 @@ def _figure(result) -> Figure:
     for target in NOISE_TARGETS:
         for distribution, style in zip(NOISE_DISTRIBUTIONS, ("-o", "--s")):
             chosen = [s for s in specs if s.target == target and s.distribution == distribution]
-            ax.plot([s.scale for s in chosen], [means[s.label] for s in chosen], style, label=f"{target}, {distribution}")
+            ax.plot([s.scale for s in chosen], [means[s.label] for s in chosen], style,
+                    label=f"{target}, {distribution}")
     ax.axhline(means["nominal"], color="grey", linestyle=":", label="no noise")
     ax.set_xlabel("noise scale (Gaussian std, uniform half-width), per dimension")
     ax.set_ylabel("mean return")

@@ -418,9 +418,8 @@ def render_command(run_dir: str | None, *, out: str, policy: str | None = None, 
     result = render_video(panels, out, seed=seed, steps=steps, width=width, height=height, stochastic=stochastic,
                           caption=caption)
     every = "every agent step" if result.steps_per_frame == 1 else f"every {result.steps_per_frame} agent steps"
-    lines = [f"render ({action_mode(stochastic)}): {counted(result.frames, 'frame')} of {result.width}x{result.height} at "
-             f"{result.fps:g} fps ({every}) "
-             f"-> {result.path}"]
+    lines = [f"render ({action_mode(stochastic)}): {counted(result.frames, 'frame')} of "
+             f"{result.width}x{result.height} at {result.fps:g} fps ({every}) -> {result.path}"]
     for panel in result.panels:
         how = "fell" if panel.terminated else "time limit" if panel.truncated else "stopped by --steps"
         lines.append(f"  {panel.label}: {counted(panel.steps, 'step')}, return {panel.episode_return:.1f} ({how})")

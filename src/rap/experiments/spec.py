@@ -8,8 +8,9 @@ Names on the command line and in study files:
 
 - methods: `ppo` (0 adversaries), `adversary` (1), `rap-N` (a population of N >= 2), `rap-N-worst-K` (with the
   worst-k schedule), `rarl` and `rap-force-N` (one or N force adversaries, `--adversary force`, with the
-  robot's default bodies and bound; `rap-force-N-worst-K` too), `dr` (domain randomization over the environment's friction range), `dr-RANGE` (over another
-  named range of the robot, e.g. `dr-good` in `halfcheetah`, which is evaluated on the released "bad" range);
+  robot's default bodies and bound; `rap-force-N-worst-K` too), `dr` (domain randomization over the
+  environment's friction range), `dr-RANGE` (over another named range of the robot, e.g. `dr-good` in
+  `halfcheetah`, which is evaluated on the released "bad" range);
 - environments: a robot (`hopper`, `halfcheetah`, `ant`), optionally with a named friction range
   (`halfcheetah-good`, `halfcheetah-bad`); the range sets the DR training set and the evaluation grid/holdouts;
 - seeds: `0,1,2`, `0-4` or a mix (`0-2,7`).

@@ -59,7 +59,8 @@ class RunningMeanStd:
         safe_total_count = np.maximum(total_count, 1.0)[:, None]
         delta = batch_mean - self.mean
         new_mean = self.mean + delta * batch_count[:, None] / safe_total_count
-        new_m2 = self.var * self.count[:, None] + batch_m2 + delta**2 * (self.count * batch_count)[:, None] / safe_total_count
+        cross_m2 = delta**2 * (self.count * batch_count)[:, None] / safe_total_count
+        new_m2 = self.var * self.count[:, None] + batch_m2 + cross_m2
         self.mean = np.where(has_rows[:, None], new_mean, self.mean)
         self.var = np.where(has_rows[:, None], new_m2 / safe_total_count, self.var)
         self.count = total_count

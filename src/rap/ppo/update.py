@@ -322,8 +322,8 @@ def ppo_update(state: PPOState, batch: PPOBatch, key, learning_rate, *, spec: Po
     ceil(n_p / minibatch_size) minibatches and takes one optimizer step on each; the member losses are summed
     (DESIGN decision 2) and a member without a minibatch at a step is left out of that step, so a member's
     weights depend only on its own samples and its own shuffle. ``key`` is a JAX PRNG key; ``learning_rate``
-    a scalar, or ``[P]``, one per member (annealed or KL-adapted by the caller, `rap.ppo.adapt_learning_rate`); ``num_rows`` the packed layout's R (see `ppo_update_with_orders`). Returns
-    ``(state, diagnostics)`` (see `ppo_update_with_orders`).
+    a scalar, or ``[P]``, one per member (annealed or KL-adapted by the caller, `rap.ppo.adapt_learning_rate`);
+    ``num_rows`` the packed layout's R. Returns ``(state, diagnostics)``; both as in `ppo_update_with_orders`.
     """
     orders = member_shuffles(key, batch.member_index, num_members=state.kl_coef.shape[0], epochs=hp.epochs)
     return ppo_update_with_orders(state, batch, jnp.asarray(orders), learning_rate, spec=spec, hp=hp,

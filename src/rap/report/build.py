@@ -21,9 +21,8 @@ from rap.report.data import (discover_runs, load_hparam_selection, load_metrics,
                              read_study)
 from rap.report.figures import attack_figure, learning_curve_figure, noise_figure, sweep_figure
 from rap.report.tables import (ATTACK_NOMINAL_LABEL, FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE,
-                               attack_findings,
-                               attack_table, cell_means, findings_table, noise_table, uncertainty_table, holdout_tests_table, learning_curves, main_table, swap_summary,
-                               sweep_table)
+                               attack_findings, attack_table, cell_means, findings_table, holdout_tests_table,
+                               learning_curves, main_table, noise_table, swap_summary, sweep_table, uncertainty_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
 from rap.util.names import AGENT_STD, DR, PPO, split_dr_range
@@ -431,7 +430,8 @@ def _uncertainty_sections(study_dir: Path, env_runs: pd.DataFrame, methods: list
         table = uncertainty_table(environment, methods, episodes)
         csv = writer.table(table, f"{environment}_{stem}.csv")
         rows = [[r.method, r.seeds, r.points, _ours(r.mean_over_points, r.mean_over_points_std),
-                 _ours(r.worst_point_mean, r.worst_point_std), f"{r.worst_of_averaged:.0f} ({r.worst_of_averaged_point})"]
+                 _ours(r.worst_point_mean, r.worst_point_std),
+                 f"{r.worst_of_averaged:.0f} ({r.worst_of_averaged_point})"]
                 for r in table.itertuples(index=False)]
         def elements(targets) -> str:  # names as they are, indices as #i
             return ", ".join(f"#{t}" if isinstance(t, int) else str(t) for t in targets) if targets else "every element"

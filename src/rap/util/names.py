@@ -28,8 +28,10 @@ Force adversaries (`--adversary force`, RARL) have their own names: one is `rarl
 A share of episodes without an adversary (`nominal_share`, ours: docs/REFERENCE.md section 13) is a suffix, in
 percent of the episodes:
 
-    >>> method_name(3, nominal_percent=20), split_nominal("rap-3-worst-2-nominal-20"), method_dir_name("rap-3-nominal-20")
-    ('rap-3-nominal-20', ('rap-3-worst-2', 20), 'rap3nominal20')
+    >>> method_name(3, nominal_percent=20), method_dir_name("rap-3-nominal-20")
+    ('rap-3-nominal-20', 'rap3nominal20')
+    >>> split_nominal("rap-3-worst-2-nominal-20")
+    ('rap-3-worst-2', 20)
 
 A run's `config.json` and `policy.json` carry the family instead (`rap` without the population size):
 
