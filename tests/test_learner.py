@@ -101,6 +101,15 @@ def test_values_when_the_last_members_ran_nothing():
     np.testing.assert_allclose(got, numpy_value(subject, 0, raw_obs), rtol=2e-4, atol=2e-4)
 
 
+def test_values_refuse_observations_and_members_of_different_lengths():
+    # a row of no member would otherwise get 0 silently (the loop passes every step's rows and the final ones)
+    subject = learner()
+    raw_obs = np.zeros((4, OBS))
+    for members in (np.zeros(3, np.int32), np.zeros(5, np.int32), np.zeros((4, 1), np.int32)):
+        with pytest.raises(ValueError, match=r"^values of 4 observations need one member each"):
+            subject.values(raw_obs, members)
+
+
 def test_act_members_draws_mean_plus_std_times_noise_from_each_envs_own_member():
     subject = learner()
     rng = np.random.default_rng(5)

@@ -148,6 +148,9 @@ class Learner:
         compiled calls of `VALUE_CHUNK` rows (one shape for every rollout: no iteration recompiles)."""
         params, mean, inv_std = self.act_inputs()
         members = np.asarray(members)
+        if members.shape != (len(raw_obs),):
+            raise ValueError(f"values of {len(raw_obs)} observations need one member each, got members of shape "
+                             f"{members.shape}")
         out = np.zeros(len(raw_obs), np.float32)  # rows of no member (an episode without an adversary) stay 0
         # sorted for one learner too: a single adversary's rows of episodes without it (member 1, nominal_share)
         # interleave with its own
