@@ -38,7 +38,7 @@ def observed():
                          max_episode_steps=20, nominal_share=0.5)
     trainer = Trainer(config)
     clock = StepClock()
-    seen = {"ended": [], "agent_stats": [], "adversary_stats": []}
+    seen = {"ended": [], "agent_stats": [], "adversary_stats": []}  # per iteration (each update runs once in one)
     step, agent_update, adversary_update = trainer.sim.step, trainer.agent.update, trainer.adversaries.update
 
     def timed_step(agent_action, adversary_action):
@@ -52,24 +52,22 @@ def observed():
         def run(batch):
             stats = update(batch)
             clock.now += seconds
-            seen[key][-1] = stats
+            seen[key].append(stats)
             return stats
         return run
 
     trainer.sim.step = timed_step
     trainer.agent.update = recorded(agent_update, "agent_stats", AGENT_UPDATE_SECONDS)
     trainer.adversaries.update = recorded(adversary_update, "adversary_stats", 0.0)
-    original_time, loop.time = loop.time, types.SimpleNamespace(perf_counter=clock.perf_counter)
     rows = []
-    try:
-        for _ in range(2):
-            seen["ended"].append([])
-            seen["agent_stats"].append(None)
-            seen["adversary_stats"].append(None)
-            rows.append(trainer.iterate())
-    finally:
-        loop.time = original_time
-        trainer.close()
+    with pytest.MonkeyPatch.context() as patch:  # the loop's clock only, not every module's time.perf_counter
+        patch.setattr(loop, "time", types.SimpleNamespace(perf_counter=clock.perf_counter))
+        try:
+            for _ in range(2):
+                seen["ended"].append([])
+                rows.append(trainer.iterate())
+        finally:
+            trainer.close()
     return config, trainer, rows, seen
 
 
@@ -80,12 +78,11 @@ def ended_of(seen, iteration):
 
 
 def test_each_row_counts_the_episodes_that_ended_in_its_own_iteration(observed):
-    _, trainer, rows, seen = observed
+    config, trainer, rows, seen = observed
     counts = [len(ended_of(seen, i)[0]) for i in range(2)]
     assert all(count > 0 for count in counts), "20-step episodes end within 60 steps"
     assert [row["episodes"] for row in rows] == counts
     assert trainer.episodes_finished == sum(counts)  # the total a checkpoint carries (rap.train.run)
-    config = observed[0]
     assert [row["env_steps"] for row in rows] == [config.samples_per_iteration * i for i in (1, 2)]
     assert [row["iteration"] for row in rows] == [1, 2]
 
@@ -107,7 +104,8 @@ def test_the_agents_and_the_populations_diagnostics_are_their_own_updates(observ
         for name in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"):
             assert row[f"agent_{name}"] == float(agent[name][0])
         for name in ("policy_loss", "value_loss", "approx_kl"):
-            assert row[f"adversary_{name}"] == pytest.approx(np.nanmean(np.asarray(adversaries[name], np.float64)), rel=1e-12)
+            expected = np.nanmean(np.asarray(adversaries[name], np.float64))
+            assert row[f"adversary_{name}"] == pytest.approx(expected, rel=1e-12)
         assert row["agent_policy_loss"] != row["adversary_policy_loss"]
     # the agent's std is one column; the population's has one per member too
     assert {"agent_std", "adversary_std", "adversary_0_std", "adversary_1_std"} <= set(rows[0])

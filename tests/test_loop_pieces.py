@@ -1,6 +1,6 @@
 """Small pieces of `rap.train.loop` by hand: `member_returns` (the agent's mean return against each member over
 an iteration's ended episodes), `training_health` over a rollout with episodes of no member, `explained_variance`
-of no samples, and the trainer's refusal of a frozen agent with nothing to attack it."""
+at a unit variance and of no samples, and the trainer's refusal of a frozen agent with nothing to attack it."""
 
 import math
 import types
