@@ -28,9 +28,11 @@ class StudyProgress:
         self.totals = dict(runs)
         self.finished = set(finished)
         self.disable = disable
+        # A resumed study starts its bar at the steps already trained, so that tqdm's rate and time left count only
+        # what this process trains (a bar at 0 would read the resumed steps as one burst of millions per second).
         self.runs_bar = progress_bar(total=len(runs), initial=len(self.finished), desc=f"{desc} runs", unit="run",
                                      position=0, dynamic_ncols=True, disable=disable)
-        self.steps_bar = progress_bar(total=sum(runs.values()), desc=f"{desc} env steps", unit="step",
+        self.steps_bar = progress_bar(total=sum(runs.values()), initial=self._steps_now(), desc=f"{desc} env steps", unit="step",
                                       unit_scale=True, position=1, dynamic_ncols=True, disable=disable)
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -50,11 +52,14 @@ class StudyProgress:
         self.steps_bar.close()
         self.runs_bar.close()
 
+    def _steps_now(self) -> int:
+        """Env steps trained so far over all runs: a finished run counts in full, an unfinished one to its metrics."""
+        return sum(total if run_dir in self.finished else min(trained_steps(run_dir), total)
+                   for run_dir, total in self.totals.items())
+
     def _refresh_steps(self) -> None:
         with self._lock:
-            steps = sum(total if run_dir in self.finished else min(trained_steps(run_dir), total)
-                        for run_dir, total in self.totals.items())
-            self.steps_bar.update(steps - self.steps_bar.n)
+            self.steps_bar.update(self._steps_now() - self.steps_bar.n)
 
     def _poll(self) -> None:
         while not self._stop.wait(POLL_SECONDS):
