@@ -191,6 +191,41 @@ def test_holdout_friction_combines_by_elementwise_max():
         assert contact.friction[0] == pytest.approx(expected_sliding)
 
 
+def _hopper_trajectory(setting: DynamicsSetting, controls: np.ndarray) -> np.ndarray:
+    """qpos after each step under `setting`, [steps, nq], until a geom other than the foot touches the floor."""
+    model = nominal_model("hopper").__copy__()
+    apply_dynamics(model, nominal_model("hopper"), *setting.resolve("hopper"))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    positions = []
+    for control in controls:
+        data.ctrl[:] = control
+        mujoco.mj_step(model, data)
+        if any({int(c.geom1), int(c.geom2)} != {0, 4} for c in data.contact[:data.ncon]):
+            break
+        positions.append(data.qpos.copy())
+    return np.array(positions)
+
+
+def test_hopper_holdouts_are_two_grid_cells():
+    """REFERENCE 3, "What the Hopper holdouts measure": only the foot touches the floor while the hopper is up,
+    and the foot-floor friction is max(2.0 * foot scale, 1.0 * floor scale), which the floor's scale never
+    reaches. So tests C, E and G (foot high) run the grid cell of friction 1.3, and A, B, D, F and H the cell of
+    0.7 (nominal mass both), step for step."""
+    controls = np.random.default_rng(0).uniform(-0.1, 0.1, (400, 3))
+    cells = {scale: _hopper_trajectory(DynamicsSetting.scaled(friction=scale), controls) for scale in (0.7, 1.3)}
+    # about 60 steps (0.12 s) on the foot alone at 1.3 before the leg's end touches too; the cells part at ~44
+    common = min(len(t) for t in cells.values())
+    assert common > 50
+    assert np.abs(cells[0.7][:common] - cells[1.3][:common]).max() > 1e-3
+    for setting in holdout_settings("hopper"):
+        cell = cells[1.3 if setting.name in "CEG" else 0.7]
+        trajectory = _hopper_trajectory(setting, controls)
+        steps = min(len(trajectory), len(cell))
+        assert steps > 50
+        np.testing.assert_array_equal(trajectory[:steps], cell[:steps], err_msg=f"holdout {setting.name}")
+
+
 @pytest.mark.parametrize("bad,message", [
     (dict(robot="walker"), "unknown robot"),
     (dict(num_envs=0), "num_envs must be a positive integer"),
