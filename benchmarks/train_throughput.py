@@ -12,14 +12,17 @@
 4. With `--force`: RAP-3 with force adversaries (`--adversary force`, Hopper's default: the torso pushed in x and
    z, rap.envs.adversaries) against RAP-3 with the paper's action adversaries, interleaved: the ratio of their
    training rates (issue 12 asks for force within 10% of action).
-5. With `--full-run`: the wall time of a whole `rap train` of RAP-3 Hopper, `fast` preset, 1M env steps,
+5. With `--set NAME=VALUE` (repeatable, as `rap train --set` takes them): RAP-3 `fast` with those settings,
+   timed interleaved with the plain `fast` RAP-3 and the physics of item 1, so that a candidate default's ratio
+   (issue 23 asks for >= 0.55) stands beside today's default's from the same command.
+6. With `--full-run`: the wall time of a whole `rap train` of RAP-3 Hopper, `fast` preset, 1M env steps,
    compilation, checkpoints and export included (`rap.train.start_run` into a temporary folder).
 
 Runs are interleaved and the medians reported, so that load on a shared machine hits every variant alike; each
 timed trainer first runs one warm-up iteration (compilation, first-touch allocations).
 
     python benchmarks/train_throughput.py [--iterations 4] [--repeats 3] [--phases] [--lockstep] [--paper] [--force]
-                                         [--full-run] [--only-paper] [--only-force]
+                                         [--full-run] [--only-paper] [--only-force] [--set NAME=VALUE ...]
 
 Each paper iteration prints its own ratio and the hypervisor's steal while it and its physics ran, and the
 command ends with the steal over all of it (`physics_baseline.StealMeter`): on a shared virtual machine a burst
@@ -42,19 +45,21 @@ import time
 import jax
 import numpy as np
 
-from rap.train.config import make_config
+from rap.train.config import check_settings, make_config
 from rap.train.loop import Trainer
 from rap.train.run import start_run
+from rap.train.settings import parse_assignment
 
 from physics_baseline import StealMeter, steal_text, time_rollout
 
 
 def time_training(num_adversaries: int, iterations: int, preset: str = "fast", adversary_kind: str = "action",
-                  lockstep: bool = False) -> tuple[float, float, list[dict]]:
+                  lockstep: bool = False, settings: dict | None = None) -> tuple[float, float, list[dict]]:
     """(env steps per second, wall seconds, metrics rows) over `iterations` iterations after one warm-up;
-    `lockstep`: the population's update with one row per member (R = P), the layout before packed rows."""
+    `lockstep`: the population's update with one row per member (R = P), the layout before packed rows;
+    `settings`: `rap train --set` values on top of the preset."""
     trainer = Trainer(make_config("hopper", num_adversaries=num_adversaries, preset=preset, total_steps=10**9,
-                                  seed=0, adversary_kind=adversary_kind))
+                                  seed=0, adversary_kind=adversary_kind, settings=settings or None))
     if lockstep and trainer.adversaries is not None:
         trainer.adversaries.num_rows = num_adversaries
     trainer.iterate()
@@ -122,9 +127,12 @@ def main() -> None:
     parser.add_argument("--full-run", action="store_true", help="also time a whole 1M-step RAP-3 fast run")
     parser.add_argument("--only-force", action="store_true", help="measure only the --force comparison")
     parser.add_argument("--only-paper", action="store_true", help="measure only the paper preset (--paper alone)")
+    parser.add_argument("--set", dest="assignments", action="append", default=[], metavar="NAME=VALUE",
+                        help="also time fast RAP-3 with these settings, interleaved with the plain preset")
     parser.add_argument("--lockstep", action="store_true",
                         help="also time n = 11 with the lockstep update (R = P), interleaved with the packed one")
     args = parser.parse_args()
+    args.settings = check_settings(dict(parse_assignment(text) for text in args.assignments), from_text=True)
     with StealMeter() as steal:
         measure(args)
     print(f"the hypervisor's steal over the whole command: {steal_text(steal.fraction)} (figures taken under "
@@ -149,13 +157,15 @@ def measure(args: argparse.Namespace) -> None:
         if args.only_force:
             return
     if not args.only_paper:
-        rates = {"rap3": [], "physics": []}
+        rates = {"rap3": [], "physics": [], "settings": []}
         variants = (1, 11, "11-lockstep") if args.lockstep else (1, 11)
         walls = {n: [] for n in variants}
         rows = {n: [] for n in variants}
         for _ in range(args.repeats):
             rates["rap3"].append(time_training(3, args.iterations)[0])
             rates["physics"].append(time_rollout("hopper", config.num_envs, config.physics_threads, 300))
+            if args.settings:
+                rates["settings"].append(time_training(3, args.iterations, settings=args.settings)[0])
             for n in variants:
                 _, wall, n_rows = time_training(11 if n == "11-lockstep" else n, args.iterations,
                                                 lockstep=n == "11-lockstep")
@@ -165,6 +175,10 @@ def measure(args: argparse.Namespace) -> None:
         wall1, wall11 = np.median(walls[1]), np.median(walls[11])
         print(f"fast RAP-3 training: {rap3:,.0f} env steps/s; physics only (mujoco.rollout, same batch): "
               f"{physics:,.0f}; ratio {rap3 / physics:.2f}")
+        if args.settings:
+            candidate = np.median(rates["settings"])
+            print(f"fast RAP-3 with {args.settings}: {candidate:,.0f} env steps/s; ratio to physics "
+                  f"{candidate / physics:.2f}; to the plain preset {candidate / rap3:.2f}")
         print(f"wall time for {args.iterations} iterations: n=1 {wall1:.2f} s, n=11 {wall11:.2f} s; "
               f"ratio n=11/n=1 {wall11 / wall1:.2f}")
         if args.lockstep:
