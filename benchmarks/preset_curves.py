@@ -6,7 +6,7 @@ colour per method and one line style per study, and writes the figure (PNG) and 
 Made for `results/hopper-paper` (the `paper` preset, 70M steps) beside `results/hopper-5m` (`fast`, 5M):
 
     python benchmarks/preset_curves.py results/hopper-paper results/hopper-5m --robot hopper \\
-        --methods ppo rap3 --out results/hopper-paper/curves
+        --methods ppo rap3 --out results/hopper-paper/presets/preset_curves
 """
 
 from __future__ import annotations
