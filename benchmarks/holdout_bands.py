@@ -7,36 +7,28 @@ whether the seed's mean lies inside mean +- spread. On Hopper it also reads the 
 exchanged (REFERENCE 3, "What the Hopper holdouts measure": by the physics, the paper's printed "H" row is
 test G), and says how many of a seed's eight tests are inside under each reading. Writes the table as CSV.
 
-    python benchmarks/holdout_bands.py results/hopper-paper [--out results/hopper-paper/holdout_bands.csv]
+    python benchmarks/holdout_bands.py results/hopper-paper [--out results/hopper-paper/presets/holdout_bands.csv]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import pandas as pd
 
+from rap.report.data import load_published, published_for
 from rap.util.names import method_dir_name
 
-PUBLISHED = Path(__file__).resolve().parents[1] / "src" / "rap" / "report" / "published.json"
 EXCHANGED = {"G": "H", "H": "G"}  # Hopper: the paper's printed label of the row that holds each test
-
-
-def published_tests(robot: str) -> dict[str, dict]:
-    """The paper's per-test {method: {test: {mean, plus_minus}}} for `robot`'s default friction range."""
-    for environment in json.loads(PUBLISHED.read_text())["environments"]:
-        if environment["robot"] == robot and environment["friction_ranges"] == [None]:
-            return environment.get("holdout_tests", {})
-    return {}
 
 
 def bands(study_dir: Path) -> pd.DataFrame:
     """One row per (robot, method, seed, test): ours, the paper's mean and spread, inside under each reading."""
-    rows = []
+    rows, published = [], load_published()
     for robot_dir in sorted(p for p in (study_dir / "runs").iterdir() if p.is_dir()):
-        paper = published_tests(robot_dir.name)
+        # the robot's default friction range: a run directory is named by its robot alone
+        paper = published_for(published, robot_dir.name, None).get("holdout_tests", {})
         by_dir = {method_dir_name(method): method for method in paper}
         for method_dir in sorted(p for p in robot_dir.iterdir() if p.is_dir() and p.name in by_dir):
             tests = paper[by_dir[method_dir.name]]

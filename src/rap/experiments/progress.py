@@ -28,12 +28,12 @@ class StudyProgress:
         self.totals = dict(runs)
         self.finished = set(finished)
         self.disable = disable
-        # A resumed study starts its bar at the steps already trained, so that tqdm's rate and time left count only
-        # what this process trains (a bar at 0 would read the resumed steps as one burst of millions per second).
         self.runs_bar = progress_bar(total=len(runs), initial=len(self.finished), desc=f"{desc} runs", unit="run",
                                      position=0, dynamic_ncols=True, disable=disable)
-        self.steps_bar = progress_bar(total=sum(runs.values()), initial=self._steps_now(), desc=f"{desc} env steps", unit="step",
-                                      unit_scale=True, position=1, dynamic_ncols=True, disable=disable)
+        # a resumed study's bar starts at the steps already trained, so that tqdm's rate and time left count only
+        # what this process trains (from 0 it would read the resumed steps as one burst of millions per second)
+        self.steps_bar = progress_bar(total=sum(runs.values()), initial=self._steps_now(), desc=f"{desc} env steps",
+                                      unit="step", unit_scale=True, position=1, dynamic_ncols=True, disable=disable)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, name="study-progress", daemon=True)
