@@ -525,6 +525,22 @@ def test_a_run_written_before_a_learner_option_existed_is_the_same_config(tmp_pa
     _check_config(spec, tmp_path)  # accepted
 
 
+def test_a_run_without_adversaries_is_not_refused_for_its_unused_adversary_config(tmp_path):
+    # PPO builds no adversary learner, so its adversary config shapes nothing: one made when the preset's
+    # adversary default was another is the same training; its agent config still counts
+    config = make_config("hopper", total_steps=4096)
+    spec = RunSpec(environment="hopper", method="ppo", relative_dir="runs/hopper/ppo/seed0", config=config,
+                   suites=("nominal",), episodes=1, stochastic=True, eval_seed=0)
+    stored = json.loads(config.to_json())
+    stored["adversary"].update(anneal_lr=True, lr_target_kl=None, min_std=0.5)
+    (tmp_path / "config.json").write_text(json.dumps(stored))
+    _check_config(spec, tmp_path)  # accepted
+    stored["agent"]["min_std"] = 0.0
+    (tmp_path / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(UserError, match=r"another config \(agent differ\)"):
+        _check_config(spec, tmp_path)
+
+
 @pytest.mark.parametrize("learner", ["agent", "adversary"])
 def test_a_run_whose_learner_differs_is_refused_naming_the_learner(tmp_path, learner):
     spec, stored = _paper_rap2_spec_and_its_stored_config()

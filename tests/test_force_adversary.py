@@ -195,9 +195,9 @@ def test_the_trainer_sizes_the_population_by_the_force_outputs():
 
 def test_method_names_and_study_planning():
     assert parse_method("rarl").num_adversaries == 1 and parse_method("rarl").adversary_kind == "force"
-    assert parse_method("rap-force-3").schedule == {"adversary_kind": "force"}
+    assert parse_method("rap-force-3").schedule == {"adversary_kind": "force", "nominal_share": 0.0}
     assert parse_method("rap-force-5-worst-2").schedule == {"sampling": "worst-k", "worst_k": 2,
-                                                            "adversary_kind": "force"}
+                                                            "adversary_kind": "force", "nominal_share": 0.0}
     with pytest.raises(UserError, match="one force adversary is `rarl`"):
         parse_method("rap-force-1")
     order = sorted(["rap-force-3", "rarl", "rap-5-worst-2", "rap-3", "adversary", "ppo"], key=method_sort_key)

@@ -33,9 +33,12 @@ class StepClock:
 
 @pytest.fixture(scope="module")
 def observed():
-    """Two iterations of RAP-2 with half the episodes alone, everything the loop did recorded on the side."""
+    """Two iterations of RAP-2 with half the episodes alone, everything the loop did recorded on the side; the
+    agent's rate annealed over the run (the paper's schedule, not the fast preset's KL-adaptive one), whose
+    value at each row the schedule fixes."""
     config = make_config("hopper", num_adversaries=2, num_envs=8, rollout_len=60, physics_threads=1,
-                         max_episode_steps=20, nominal_share=0.5)
+                         max_episode_steps=20, nominal_share=0.5,
+                         settings={"agent.lr_target_kl": None, "agent.anneal_lr": True})
     trainer = Trainer(config)
     clock = StepClock()
     seen = {"ended": [], "agent_stats": [], "adversary_stats": []}  # per iteration (each update runs once in one)
@@ -114,7 +117,7 @@ def test_the_agents_and_the_populations_diagnostics_are_their_own_updates(observ
 
 def test_each_rows_learning_rate_is_the_schedules_at_the_start_of_its_iteration(observed):
     config, _, rows, _ = observed
-    assert config.agent.anneal_lr and config.agent.lr_target_kl is None  # the fast preset anneals over the run
+    assert config.agent.anneal_lr and config.agent.lr_target_kl is None  # annealed over the run (the fixture's)
     for done, row in enumerate(rows):
         assert row["learning_rate"] == pytest.approx(
             config.agent.learning_rate * (1 - done / config.num_iterations), rel=1e-12)

@@ -59,9 +59,13 @@ def test_every_layer_spells_methods_and_formats_from_names():
     for count, dr in [(0, False), (1, False), (3, False), (0, True)]:
         config = make_config("hopper", num_adversaries=count, domain_randomization=dr)
         assert config.method == names.method_family(count, dr)
-        assert data.method_label(config.to_dict()) == names.method_name(count, dr)
+        # the fast preset leaves a fifth of an adversarial run's episodes alone: the label says so
+        nominal_percent = 20 if count else None
+        assert data.method_label(config.to_dict()) == names.method_name(count, dr, nominal_percent=nominal_percent)
         method = spec.parse_method(names.method_name(count, dr))
         assert (method.num_adversaries, method.domain_randomization) == (count, dr)
+        studied = make_config("hopper", num_adversaries=count, domain_randomization=dr, **method.schedule)
+        assert data.method_label(studied.to_dict()) == method.name  # a study's method is what its runs are named
         assert method.dir_name == names.method_dir_name(method.name)
     published = json.loads(resources.files("rap.report").joinpath("published.json").read_text())
     assert published["format"] == names.PUBLISHED_FORMAT

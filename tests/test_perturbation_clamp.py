@@ -104,7 +104,7 @@ def test_the_generic_batch_widens_each_copy():
 def test_the_setting_is_refused_unless_boolean():
     with pytest.raises(UserError, match="clamp_perturbed_action"):
         make_config("hopper", num_adversaries=1, settings={"clamp_perturbed_action": "sometimes"})
-    assert make_config("hopper", num_adversaries=1).clamp_perturbed_action is True
+    assert make_config("hopper", num_adversaries=1).clamp_perturbed_action is False  # the fast preset's choice
     assert make_config("hopper", num_adversaries=1, preset="paper").clamp_perturbed_action is True
 
 

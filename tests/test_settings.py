@@ -161,6 +161,22 @@ def test_the_example_settings_file_reads():
     assert config.agent.ent_coef > 0 and config.adversary.ent_coef > 0
 
 
+@pytest.mark.parametrize("committed", ["halfcheetah-rap3-default/seed0/run2000000",
+                                       "ant-ppo-default/seed0/run1000000"])
+def test_the_settings_file_of_the_fast_preset_before_issue_23_rebuilds_the_runs_made_with_it(committed):
+    # runs trained by the old default (budget ladders of 23 Dec, before the switch): the file gives their config
+    stored = json.loads((ROOT / "results" / "budget-ladder" / committed / "config.json").read_text())
+    settings = read_settings_file(ROOT / "examples" / "settings" / "fast-before-issue-23.toml")
+    identity = dict(num_adversaries=stored["num_adversaries"], seed=stored["seed"],
+                    total_steps=stored["total_steps"], physics_threads=stored["physics_threads"])
+    rebuilt = json.loads(make_config(stored["robot"], **identity, settings=settings).to_json())
+    today = json.loads(make_config(stored["robot"], **identity).to_json())
+    # the record of what was set by name (none for the old runs, the file's names here) is not the config
+    assert not stored.pop("settings", None) and rebuilt.pop("settings") and not today.pop("settings", None)
+    assert rebuilt == stored
+    assert today != stored  # today's default is another config
+
+
 # -------------------------------------------------------------------------------------------------- studies
 def study(**fields):
     base = dict(name="s", environments=["hopper"], methods=["ppo", "rap-2"], seeds=[0], total_steps=128,

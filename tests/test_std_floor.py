@@ -133,8 +133,9 @@ def test_train_with_a_std_floor_logs_and_records_it(tmp_path):
 
 def test_the_setting_reaches_both_learners_specs():
     config = make_config("hopper", num_adversaries=2, settings={"adversary.min_std": 0.05})
-    assert config.adversary.min_std == 0.05 and config.agent.min_std == 0.0
-    assert make_config("hopper").agent.min_std == 0.0 and make_config("hopper", preset="paper").agent.min_std == 0.0
+    assert config.adversary.min_std == 0.05 and config.agent.min_std == 0.1  # the fast preset floors the agent
+    assert make_config("hopper", num_adversaries=2).adversary.min_std == 0.0
+    assert make_config("hopper", preset="paper").agent.min_std == 0.0
     assert Learner(2, OBS, ACT, config.adversary, seed=0).spec.min_std == 0.05
 
 

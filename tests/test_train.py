@@ -85,7 +85,8 @@ def test_each_env_runs_one_adversary_per_episode_and_adversaries_get_minus_the_r
     """Spies on one real `Trainer.iterate()`: what the rollout produced, the rewards the learners were given after
     scaling, and the batches handed to each learner's update. The adversaries' advantages must be GAE of minus the
     (scaled) rewards of their own rollout, the agent's of plus them."""
-    trainer = Trainer(tiny_config(num_adversaries=2))  # the shapes of the other tiny runs: compiled once
+    # the paper's RAP, every episode against a member (the fast preset leaves a fifth alone: REFERENCE 13)
+    trainer = Trainer(tiny_config(num_adversaries=2, nominal_share=0.0))  # the other tiny runs' shapes: compiled once
     seen = {}
     spy_on_iteration(trainer, seen)
     for _ in range(10):  # until a rollout holds episodes that end inside it (an untrained Hopper falls soon)
@@ -486,7 +487,8 @@ def test_rollout_values_and_bootstrap_values_are_those_of_the_right_observation_
     what the simulator returned, with the learners' own filters, outside the compiled rollout step."""
     from rap.nets import population_values
 
-    config = tiny_config(num_adversaries=3, num_envs=8, rollout_len=48, max_episode_steps=12)
+    # every episode against a member, so that each adversary row has a member's value (the paper's RAP)
+    config = tiny_config(num_adversaries=3, num_envs=8, rollout_len=48, max_episode_steps=12, nominal_share=0.0)
     trainer = Trainer(config)
     trainer.iterate()  # filters and weights away from their initial values
     steps = []

@@ -70,7 +70,7 @@ def test_the_learner_adapts_each_members_rate_from_its_update_kl():
 
 
 @pytest.mark.parametrize("settings, message", [
-    ({"agent.lr_target_kl": 0.01}, "lr_target_kl (the KL-adaptive rate) and anneal_lr are two schedules"),
+    ({"agent.anneal_lr": True}, "lr_target_kl (the KL-adaptive rate) and anneal_lr are two schedules"),
     ({"agent.anneal_lr": False, "agent.lr_target_kl": 0.0}, "agent.lr_target_kl must be > 0 or none"),
     ({"adversary.anneal_lr": False, "adversary.lr_target_kl": -1.0}, "adversary.lr_target_kl must be > 0"),
 ])
@@ -109,8 +109,10 @@ def test_health_columns_equal_values_computed_outside_the_compiled_code():
         return batch
 
     trainer.sim.step, trainer._advantages = recording_step, recording_advantages
-    # the policies' stds as the parameters give them (state-independent log-std), before the update
-    agent_std = float(np.exp(np.asarray(trainer.agent.state.params["policy"]["log_std"][0])).mean())
+    # the policies' stds as the parameters give them (state-independent log-std, plus the agent's floor:
+    # std + min_std), before the update
+    assert config.agent.min_std == 0.1 and config.adversary.min_std == 0.0
+    agent_std = float((np.exp(np.asarray(trainer.agent.state.params["policy"]["log_std"][0])) + 0.1).mean())
     member_std = np.exp(np.asarray(trainer.adversaries.state.params["policy"]["log_std"])).mean(axis=1)
     rates, agent_rate = trainer.adversaries.learning_rate.copy(), float(trainer.agent.learning_rate[0])
     row = trainer.iterate()
@@ -119,13 +121,16 @@ def test_health_columns_equal_values_computed_outside_the_compiled_code():
     assert row["agent_std"] == pytest.approx(agent_std, rel=1e-6)
     for member in range(2):
         assert row[f"adversary_{member}_std"] == pytest.approx(member_std[member], rel=1e-6)
-    for name, batch in zip(("agent", "adversary"), seen["batches"]):
-        values, returns = np.asarray(batch.values, np.float64), np.asarray(batch.returns, np.float64)
+    for name, batch, members in zip(("agent", "adversary"), seen["batches"], (1, 2)):
+        # the samples some member produced: not the adversaries' rows of episodes without one (nominal_share)
+        acted = np.asarray(batch.member_index) < members
+        assert acted.all() == (name == "agent"), "the preset's share of episodes ran without an adversary"
+        values, returns = np.asarray(batch.values, np.float64)[acted], np.asarray(batch.returns, np.float64)[acted]
         by_hand = 1.0 - np.mean((returns - values - np.mean(returns - values)) ** 2) / np.var(returns)
         assert row[f"{name}_explained_variance"] == pytest.approx(by_hand, rel=1e-9)
     members = np.concatenate([m for m, _ in seen["ended"]])
     returns = np.concatenate([r for _, r in seen["ended"]])
-    assert len(set(members.tolist())) == 2, "both members ended episodes (30-step limit, 80 steps)"
+    assert set(members.tolist()) == {0, 1, 2}, "both members, and no member (2), ended episodes (30-step limit)"
     for member in range(2):
         assert row[f"adversary_{member}_return"] == pytest.approx(returns[members == member].mean(), rel=1e-12)
     # the rates this update used (the KL-adapted ones the last update left), not those it leaves
@@ -147,9 +152,11 @@ def test_a_run_whose_agent_std_is_below_the_warning_level_says_so_once(tmp_path)
 
     # exp(-3.5) = 0.030 per dimension from the start: below the level at every one of the 3 iterations
     assert np.exp(-3.5) < LOW_STD_WARNING
-    lines = train(tmp_path / "narrow", "--set", "agent.initial_log_std=-3.5")
+    lines = train(tmp_path / "narrow", "--set", "agent.initial_log_std=-3.5", "--set", "agent.min_std=0")
     assert len(lines) == 1 and "policy std is 0.030 at iteration 1" in lines[0], lines
     assert train(tmp_path / "wide") == []  # the default's std of 1
+    # the fast preset's floor (std + 0.1) keeps the same narrow policy above the level: no warning
+    assert train(tmp_path / "floored", "--set", "agent.initial_log_std=-3.5") == []
 
 
 def test_a_run_resumed_by_a_rap_that_logs_new_columns_keeps_metrics_csv_aligned(tmp_path):
@@ -249,10 +256,15 @@ def test_a_share_of_episodes_without_an_adversary_is_a_study_method_of_its_own()
     assert (method.num_adversaries, method.schedule, method.dir_name) == (3, {"nominal_share": 0.2}, "rap3nominal20")
     both = parse_method("rap-5-worst-2-nominal-10")
     assert both.schedule == {"sampling": "worst-k", "worst_k": 2, "nominal_share": 0.1}
-    assert parse_method("rap-3").schedule == {}  # the paper's RAP keeps its name and its uniform draw
+    # the paper's RAP keeps its name and its uniform draw, with every episode against an adversary, whatever
+    # the preset's default share: the fast preset's is 0.2, so that `rap train --num-adversaries 3` is rap-3-nominal-20
+    paper_rap = parse_method("rap-3")
+    assert paper_rap.schedule == {"nominal_share": 0.0}
     config = make_config("hopper", num_adversaries=3, **method.schedule)
     assert method_label(config.to_dict()) == "rap-3-nominal-20" and method_label(
-        make_config("hopper", num_adversaries=3).to_dict()) == "rap-3"
+        make_config("hopper", num_adversaries=3, **paper_rap.schedule).to_dict()) == "rap-3"
+    assert method_label(make_config("hopper", num_adversaries=3).to_dict()) == "rap-3-nominal-20"
+    assert make_config("hopper", num_adversaries=3, preset="paper").nominal_share == 0.0
     assert sorted(["rap-3-nominal-20", "rap-5", "rap-3", "ppo"], key=method_sort_key) == [
         "ppo", "rap-3", "rap-3-nominal-20", "rap-5"]
     for bad, message in [("ppo-nominal-20", "needs adversaries"), ("rap-3-nominal-0", "1 <= P <= 99"),

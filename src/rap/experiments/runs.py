@@ -205,6 +205,11 @@ def _check_config(spec: RunSpec, run_dir: Path) -> None:
     # the record of named settings says how the config was made, not what it is: the fields themselves compare
     stored.pop("settings", None)
     wanted.pop("settings", None)
+    if stored.get("num_adversaries") == wanted.get("num_adversaries") == 0:
+        # a run without adversaries builds no adversary learner (rap.train.loop.Trainer): its adversary config
+        # shapes nothing, so a preset whose adversary default changed (issue 23) still names the same training
+        stored.pop("adversary", None)
+        wanted.pop("adversary", None)
     differing = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
     if differing:
         raise UserError(f"{run_dir} holds a run with another config ({', '.join(differing)} differ); remove it "

@@ -91,13 +91,14 @@ class Method:
 
     @property
     def schedule(self) -> dict:
-        """The TrainConfig fields of the population schedule (none for the paper's uniform draw) and of a DR
-        training range other than the environment's."""
+        """The TrainConfig fields of the population schedule (none for the paper's uniform draw), of the share
+        of episodes without an adversary (every adversarial method sets it: 0 unless named `-nominal-P`, whatever
+        the preset's default) and of a DR training range other than the environment's."""
         fields = {} if self.worst_k is None else {"sampling": "worst-k", "worst_k": self.worst_k}
         if self.adversary_kind != "action":
             fields["adversary_kind"] = self.adversary_kind
-        if self.nominal_percent is not None:
-            fields["nominal_share"] = self.nominal_percent / 100
+        if self.num_adversaries >= 1:  # explicit, so that `rap-N` is the paper's RAP under any preset's default
+            fields["nominal_share"] = (self.nominal_percent or 0) / 100
         return fields if self.dr_range is None else {**fields, "dr_friction_range": self.dr_range}
 
 

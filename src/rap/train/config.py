@@ -40,6 +40,10 @@ __all__ = ["FIELD_HELP", "LEARNERS", "PPOConfig", "TrainConfig", "PRESETS", "PAP
            "config_from_dict", "describe_settings", "make_config", "setting_names"]
 
 PRESETS = ("fast", "paper")
+# the fast preset's choices of issue 23, by the validation grid on development seeds 0-4 (docs/DESIGN.md decision 11)
+FAST_TARGET_KL = 0.01  # the KL-adaptive rate's target, both learners (REFERENCE 12)
+FAST_AGENT_MIN_STD = 0.1  # the agent's std floor, std + 0.1 (REFERENCE 12, 15)
+FAST_NOMINAL_SHARE = 0.2  # with adversaries: the share of episodes without one (REFERENCE 13)
 MAX_SEED = 2**31
 INTEGER_FIELDS = ("num_adversaries", "total_steps", "seed", "num_envs", "rollout_len", "max_episode_steps",
                   "physics_threads", "checkpoint_every", "return_window")
@@ -67,9 +71,10 @@ class PPOConfig:
     init: str = "orthogonal"
     log_std_mode: str = "state_independent"
     initial_log_std: float = 0.0
-    # a smooth floor on the action std, std + min_std (0: off). The fast preset's agent std falls to 0.04 by 5M
-    # steps, the paper preset's keeps 0.16 at 70M, and robustness falls with it (BENCHMARKS.md, 'The ctrlrange
-    # clamp'); Brax floors its std with softplus + 1e-3 (REFERENCE 11/12). rap.nets.PolicySpec applies it.
+    # a smooth floor on the action std, std + min_std (0: off; the fast preset floors its agent at 0.1). Without
+    # it the fast preset's agent std fell to 0.04 by 5M steps, the paper preset's keeps 0.16 at 70M, and
+    # robustness fell with it (BENCHMARKS.md, 'The ctrlrange clamp'); Brax floors its std with softplus + 1e-3
+    # (REFERENCE 11/12). rap.nets.PolicySpec applies it.
     min_std: float = 0.0
     adam_eps: float = 1e-5
 
@@ -501,12 +506,19 @@ def _preset_config(robot: str, *, num_adversaries: int, total_steps: int, seed: 
         base = dict(num_envs=100, rollout_len=1000, agent=ppo, adversary=ppo, normalize_rewards=False,
                     checkpoint_every=1)
     else:
-        # CleanRL's MuJoCo PPO (2048 samples per iteration, minibatch 64, 10 epochs, lr 3e-4 annealed, value
+        # CleanRL's MuJoCo PPO (2048 samples per iteration, minibatch 64, 10 epochs, lr 3e-4 (annealed there), value
         # clipping 0.2 on normalised rewards), spread over 32 envs so that the physics runs batched; each
-        # adversary takes minibatches of 64 of its own samples, as the paper's RLlib did at its own size
-        ppo = PPOConfig(minibatch_size=64, vf_clip=0.2)
-        base = dict(num_envs=32, rollout_len=64, agent=ppo, adversary=ppo, normalize_rewards=True,
-                    checkpoint_every=20)
+        # adversary takes minibatches of 64 of its own samples, as the paper's RLlib did at its own size.
+        # Three changes keep a longer budget from giving a worse agent (issue 23; docs/DESIGN.md decision 11):
+        # the rate adapts to a target KL instead of annealing over the budget (REFERENCE 12), the agent's std
+        # is floored (std + 0.1, REFERENCE 12 and 15), and the adversary's push reaches the robot unclamped
+        # (REFERENCE 14). With adversaries, a fifth of the episodes run without one (REFERENCE 13): that is a
+        # change of the method, so such runs are named `rap-N-nominal-20` (rap.util.names), and a study's
+        # `rap-N` is the paper's RAP (its methods set nominal_share themselves).
+        ppo = PPOConfig(minibatch_size=64, vf_clip=0.2, anneal_lr=False, lr_target_kl=FAST_TARGET_KL)
+        base = dict(num_envs=32, rollout_len=64, agent=dataclasses.replace(ppo, min_std=FAST_AGENT_MIN_STD),
+                    adversary=ppo, normalize_rewards=True, checkpoint_every=20, clamp_perturbed_action=False,
+                    nominal_share=FAST_NOMINAL_SHARE if num_adversaries >= 1 else 0.0)
     base.update(common)
     base.update(overrides)
     return TrainConfig(**base)

@@ -382,8 +382,9 @@ def training_health(name: str, rollout: Rollout, batch: PPOBatch, num_members: i
                     per_member: bool = False) -> dict[str, float]:
     """A learner's health in this iteration's rollout, computed on the host from what the policies did:
 
-    - `<name>_std`: the policy's standard deviation, exp(log_std), averaged over the action dimensions and the
-      learner's samples (the behaviour policy of the rollout); with `per_member` (a population's), also
+    - `<name>_std`: the policy's standard deviation, exp(log_std) with any floor applied (std + min_std),
+      averaged over the action dimensions and the learner's samples (the behaviour policy of the rollout);
+      with `per_member` (a population's), also
       `<name>_<k>_std` over member k's samples (NaN for a member that did not act);
     - `<name>_explained_variance`: of the value function's predictions ``[N]`` for the GAE returns it is
       trained towards (`explained_variance`), before the update.

@@ -242,7 +242,9 @@ def _pause_iteration(run_dir: Path) -> int | None:
 
 # Below this policy std (mean over action dimensions) the agent has nearly stopped exploring: docs/REFERENCE.md
 # section 11 measured every 5M-step run of the annealed `fast` preset ending at 0.016-0.031, its updates clipped
-# on 40-57% of their samples from a std of 0.10-0.14 on; the healthy 1M-step runs ended near 0.2.
+# on 40-57% of their samples from a std of 0.10-0.14 on; the healthy 1M-step runs ended near 0.2. The fast
+# preset's floor (std + 0.1, docs/DESIGN.md decision 11) keeps its agents above it: a run that lowers or drops
+# the floor, or the paper preset's, can reach it.
 LOW_STD_WARNING = 0.05
 
 
