@@ -362,7 +362,8 @@ FIELD_HELP: dict[str, str] = {
     "sampling": "each episode's adversary: uniform (the paper) or worst-k (rap.train.sampling)",
     "worst_k": "with worst-k: how many of the hardest members the agent meets",
     "sampling_floor": "with worst-k: the probability that an episode draws uniformly from all members",
-    "nominal_share": "the share of episodes the agent runs alone, without an adversary (ours; REFERENCE 13)",
+    "nominal_share": "the share of episodes the agent runs alone, without an adversary (ours; REFERENCE 13); the "
+                     "fast preset's is 0.2 with adversaries, 0 without",
     "adversary_kind": "action (the paper's bounded action) or force (RARL's external forces)",
     "force_bodies": "with force: the bodies pushed (none: the robot's default)",
     "force_bound": "with force: the largest force per axis in newtons (none: the robot's default)",
