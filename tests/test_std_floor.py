@@ -136,6 +136,9 @@ def test_the_setting_reaches_both_learners_specs():
     assert config.adversary.min_std == 0.05 and config.agent.min_std == 0.1  # the fast preset floors the agent
     assert make_config("hopper", num_adversaries=2).adversary.min_std == 0.0
     assert make_config("hopper", preset="paper").agent.min_std == 0.0
+    # the floor's size is the robot's (chosen on Ant's validation grid; docs/DESIGN.md decision 11)
+    assert make_config("ant", num_adversaries=3).agent.min_std == 0.05 == make_config("ant").agent.min_std
+    assert make_config("halfcheetah").agent.min_std == 0.1 and make_config("ant", preset="paper").agent.min_std == 0
     assert Learner(2, OBS, ACT, config.adversary, seed=0).spec.min_std == 0.05
 
 

@@ -43,6 +43,10 @@ PRESETS = ("fast", "paper")
 # the fast preset's choices of issue 23, by the validation grid on development seeds 0-4 (docs/DESIGN.md decision 11)
 FAST_TARGET_KL = 0.01  # the KL-adaptive rate's target, both learners (REFERENCE 12)
 FAST_AGENT_MIN_STD = 0.1  # the agent's std floor, std + 0.1 (REFERENCE 12, 15)
+# robots whose floor the validation grid chose otherwise: Ant's eight actuators pay for 0.1 of added noise on
+# every one (BENCHMARKS.md, "The candidate on HalfCheetah and Ant"), as the paper chose its lambda and rate per
+# robot (REFERENCE 2)
+FAST_AGENT_MIN_STD_BY_ROBOT: dict[str, float] = {"ant": 0.05}
 FAST_NOMINAL_SHARE = 0.2  # with adversaries: the share of episodes without one (REFERENCE 13)
 MAX_SEED = 2**31
 INTEGER_FIELDS = ("num_adversaries", "total_steps", "seed", "num_envs", "rollout_len", "max_episode_steps",
@@ -512,12 +516,13 @@ def _preset_config(robot: str, *, num_adversaries: int, total_steps: int, seed: 
         # adversary takes minibatches of 64 of its own samples, as the paper's RLlib did at its own size.
         # Three changes keep a longer budget from giving a worse agent (issue 23; docs/DESIGN.md decision 11):
         # the rate adapts to a target KL instead of annealing over the budget (REFERENCE 12), the agent's std
-        # is floored (std + 0.1, REFERENCE 12 and 15), and the adversary's push reaches the robot unclamped
+        # is floored (std + 0.1, Ant's 0.05; REFERENCE 12 and 15), and the adversary's push reaches the robot unclamped
         # (REFERENCE 14). With adversaries, a fifth of the episodes run without one (REFERENCE 13): that is a
         # change of the method, so such runs are named `rap-N-nominal-20` (rap.util.names), and a study's
         # `rap-N` is the paper's RAP (its methods set nominal_share themselves).
         ppo = PPOConfig(minibatch_size=64, vf_clip=0.2, anneal_lr=False, lr_target_kl=FAST_TARGET_KL)
-        base = dict(num_envs=32, rollout_len=64, agent=dataclasses.replace(ppo, min_std=FAST_AGENT_MIN_STD),
+        floor = FAST_AGENT_MIN_STD_BY_ROBOT.get(robot, FAST_AGENT_MIN_STD)
+        base = dict(num_envs=32, rollout_len=64, agent=dataclasses.replace(ppo, min_std=floor),
                     adversary=ppo, normalize_rewards=True, checkpoint_every=20, clamp_perturbed_action=False,
                     nominal_share=FAST_NOMINAL_SHARE if num_adversaries >= 1 else 0.0)
     base.update(common)
