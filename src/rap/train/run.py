@@ -229,6 +229,17 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
 PAUSE_AFTER_ITERATION = "RAP_TEST_PAUSE_AFTER_ITERATION"
 
 
+def _pause_for_test() -> None:
+    """Stop this process with SIGSTOP (the hook above) and, once it is continued, give a SIGINT or SIGTERM sent
+    while it was stopped the time to reach its handler before the loop checks for it. The kernel may hand such
+    a signal to any of the process's threads (the physics pool's, say); CPython then runs the Python handler in
+    the main thread at its next check for pending calls, which the sleep's return is, but only once the other
+    thread's C-level handler has flagged it: without the wait the loop could check first and train one
+    iteration more (seen once in CI, 24 Dec)."""
+    os.kill(os.getpid(), signal.SIGSTOP)
+    time.sleep(0.1)
+
+
 def _pause_iteration(run_dir: Path) -> int | None:
     value = os.environ.get(PAUSE_AFTER_ITERATION, "").strip()
     if not value:
@@ -332,7 +343,7 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
                     warned_low_std = True
                     bar.write(low_std_warning(row), file=sys.stderr)
                 if trainer.iteration == pause_after:
-                    os.kill(os.getpid(), signal.SIGSTOP)
+                    _pause_for_test()
                 if stop.signum is not None:  # the iteration is complete: save it (if not just saved) and stop
                     if saved != trainer.iteration:
                         _save(trainer, run_dir, rows, writer)
