@@ -128,14 +128,26 @@ def main() -> None:
                       json.dumps({"settings": settings, "episodes": args.episodes, "budgets": summary}, indent=2))
 
 
-def folder_summary(folder: Path) -> dict[str, dict]:
-    """Per budget (as a string, ascending), over every `seed<k>/ladder.json` in `folder` that has it: the seeds
-    and each measure's values in that order, and, from the second budget on, each of nominal, grid and holdout's
-    change from the lowest budget, paired over the seeds that have both (mean, standard error, the seeds)."""
+def read_ladders(folder: Path) -> dict[int, dict]:
+    """{seed: its ladder.json ({budget: {measure: value}})} of every `seed<k>/ladder.json` in `folder`."""
     ladders = {}
     for seed_dir in folder.glob("seed*"):
         if (seed_dir / "ladder.json").is_file() and seed_dir.name[4:].isdigit():
             ladders[int(seed_dir.name[4:])] = json.loads((seed_dir / "ladder.json").read_text())
+    return ladders
+
+
+def paired_change(after: list[float], before: list[float]) -> tuple[float, float]:
+    """Mean and standard error of `after - before`, seed by seed (the same seeds in the same order, >= 2)."""
+    changes = np.asarray(after, dtype=np.float64) - np.asarray(before, dtype=np.float64)
+    return float(changes.mean()), float(changes.std(ddof=1) / np.sqrt(len(changes)))
+
+
+def folder_summary(folder: Path) -> dict[str, dict]:
+    """Per budget (as a string, ascending), over every `seed<k>/ladder.json` in `folder` that has it: the seeds
+    and each measure's values in that order, and, from the second budget on, each of nominal, grid and holdout's
+    change from the lowest budget, paired over the seeds that have both (mean, standard error, the seeds)."""
+    ladders = read_ladders(folder)
     budgets = sorted({int(budget) for ladder in ladders.values() for budget in ladder})
     base = str(budgets[0]) if budgets else None
     summary = {}
@@ -147,9 +159,9 @@ def folder_summary(folder: Path) -> dict[str, dict]:
         if budget != base and len(paired) >= 2:
             entry["paired_change"] = {}
             for key in ("nominal", "grid", "holdout"):
-                changes = np.array([ladders[seed][budget][key] - ladders[seed][base][key] for seed in paired])
-                entry["paired_change"][key] = {"from": int(base), "seeds": paired, "mean": float(changes.mean()),
-                                               "se": float(changes.std(ddof=1) / np.sqrt(len(changes)))}
+                mean, se = paired_change([ladders[seed][budget][key] for seed in paired],
+                                         [ladders[seed][base][key] for seed in paired])
+                entry["paired_change"][key] = {"from": int(base), "seeds": paired, "mean": mean, "se": se}
         summary[budget] = entry
     return summary
 
