@@ -256,6 +256,36 @@ def test_report_has_the_findings_section(study):
     assert findings["verdict"].notna().all()
 
 
+def test_a_nominal_share_variant_is_checked_against_the_paper_method_it_varies():
+    """`rap-3-nominal-20` (the default's RAP-3; the paper never ran it) is held to the paper's RAP-3 findings, and
+    its claim says so; a variant of a method the paper did not run, or one the paper did run, reads its own."""
+    from rap.report.tables import findings_table, paper_counterpart
+
+    published = {"methods": {"ppo": {"nominal": 1000, "grid": 1000, "holdout": 500},
+                             "rap-3": {"nominal": 1050, "grid": 2000, "holdout": 1500}}}
+    assert paper_counterpart(published, "rap-3-nominal-20") == "rap-3"
+    assert paper_counterpart(published, "rap-5-nominal-20") == "rap-5-nominal-20"  # the paper ran no rap-5 here
+    assert paper_counterpart(published, "rap-3") == "rap-3"
+    own = {"methods": {**published["methods"], "rap-3-nominal-20": {"grid": 900}}}
+    assert paper_counterpart(own, "rap-3-nominal-20") == "rap-3-nominal-20"
+    main = _main_rows([
+        ("ppo", {"nominal": (1000, 100, 4), "grid": (1000, 100, 4), "holdout": (500, 50, 4)}, 300),
+        ("rap-3-nominal-20", {"nominal": (1100, 100, 4), "grid": (1500, 100, 4), "holdout": (400, 50, 4)}, 400),
+        ("rap-5-nominal-20", {"nominal": (1100, 100, 4), "grid": (1500, 100, 4), "holdout": (900, 50, 4)}, 400),
+    ])
+    findings = findings_table("hopper", main, {}, published).set_index(["a", "b", "metric"])
+    grid = findings.loc[("rap-3-nominal-20", "ppo", "grid")]
+    assert (grid.paper_a, grid.paper_b, grid.ours_a, grid.verdict) == (2000, 1000, 1500, "supported")
+    assert grid.claim == ("rap-3-nominal-20 has a higher validation-grid mean than ppo "
+                          "(rap-3-nominal-20 against the paper's rap-3)")
+    assert findings.loc[("rap-3-nominal-20", "ppo", "holdout")].verdict == "not supported"  # -100, paper +1000
+    assert ("rap-3-nominal-20", "ppo", "nominal") not in findings.index  # the paper's gap is 5%: no finding
+    assert not any(a == "rap-5-nominal-20" for a, _, _ in findings.index)  # no paper numbers to read
+    mine = findings_table("hopper", main, {}, own).set_index(["a", "b", "metric"])
+    assert mine.loc[("rap-3-nominal-20", "ppo", "grid")].paper_a == 900  # its own published number
+    assert ("rap-3-nominal-20", "ppo", "holdout") not in mine.index
+
+
 def test_dr_over_the_evaluated_range_is_compared_with_the_papers_dr():
     """`dr-bad` on HalfCheetah's bad range is the paper's DR (its Table 1 setting); `dr-good` there is not."""
     from rap.report.data import load_published, published_for, published_for_methods

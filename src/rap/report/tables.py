@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from rap.util.names import ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP, RARL
+from rap.util.names import ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP, RARL, split_nominal
 
 __all__ = [
     "across_seeds",
@@ -79,6 +79,15 @@ def _lookup(table: pd.DataFrame, method: str, column: str) -> float:
 def _published(entry: dict, method: str, key: str) -> float:
     value = entry.get("methods", {}).get(method, {}).get(key)
     return float("nan") if value is None else float(value)
+
+
+def paper_counterpart(entry: dict, method: str) -> str:
+    """The method whose published numbers a finding about `method` reads: `method` itself where the paper ran it;
+    for a `-nominal-P` variant the paper did not run (a share of episodes without an adversary, REFERENCE 13),
+    the method it varies where the paper ran that (`rap-3-nominal-20` -> `rap-3`); else `method`."""
+    methods = entry.get("methods", {})
+    base, nominal_percent = split_nominal(method)
+    return base if method not in methods and nominal_percent is not None and base in methods else method
 
 
 def main_table(environment: str, methods: list[str], suites: dict[str, pd.DataFrame], published: dict) -> pd.DataFrame:
@@ -194,7 +203,10 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
     both the paper and this study ran, and every metric of the main table (nominal, validation-grid mean,
     holdout mean, worst grid cell), the paper's difference `a - b` is a finding when it is at least
     FINDING_MIN_RELATIVE_GAP of |b|; pairs are each method against PPO, and each RAP-n against the single
-    adversary. `swaps` maps a method to its swap matrix; its off-diagonal / diagonal mean (`swap_summary`; 1 =
+    adversary. A `-nominal-P` variant of a method the paper ran is checked against that method's numbers
+    (`paper_counterpart`; the default `fast` preset's RAP-3 is `rap-3-nominal-20`, docs/DESIGN.md decision 11), and
+    its claim says whose numbers they are: the paper's direction applied to the variant, never a published value
+    of the variant's own (the main table keeps "not published" for it). `swaps` maps a method to its swap matrix; its off-diagonal / diagonal mean (`swap_summary`; 1 =
     its agents do as well against other seeds' adversaries as against their own) beside the paper's gives one
     more finding per pair of swapped methods.
 
@@ -209,8 +221,11 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
     pairs = [(m, PPO) for m in ran if m != PPO and PPO in ran]
     pairs += [(m, ADVERSARY) for m in ran if m.startswith(f"{RAP}-") and ADVERSARY in ran]
     for a, b in pairs:
+        paper_name_a, paper_name_b = paper_counterpart(published, a), paper_counterpart(published, b)
+        stand_ins = [f"{ours} against the paper's {theirs}" for ours, theirs in ((a, paper_name_a), (b, paper_name_b))
+                     if ours != theirs]
         for metric, label in FINDING_METRICS.items():
-            paper_a, paper_b = _published(published, a, metric), _published(published, b, metric)
+            paper_a, paper_b = _published(published, paper_name_a, metric), _published(published, paper_name_b, metric)
             if not (np.isfinite(paper_a) and np.isfinite(paper_b)) or \
                     abs(paper_a - paper_b) < FINDING_MIN_RELATIVE_GAP * abs(paper_b):
                 continue
@@ -221,8 +236,9 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
                 terms = [_lookup(main, m, f"{metric}_std") ** 2 / _lookup(main, m, f"{metric}_seeds") for m in (a, b)]
                 standard_error = float(np.sqrt(sum(terms)))
             higher = "higher" if paper_a > paper_b else "lower"
-            rows.append(_finding(environment, f"{a} has a {higher} {label} than {b}", metric, a, b, paper_a,
-                                 paper_b, ours_a, ours_b, standard_error))
+            claim = f"{a} has a {higher} {label} than {b}" + (f" ({'; '.join(stand_ins)})" if stand_ins else "")
+            rows.append(_finding(environment, claim, metric, a, b, paper_a, paper_b, ours_a, ours_b,
+                                 standard_error))
     swap_ratios = {}
     for method, matrix in swaps.items():
         diagonal, off_diagonal = swap_summary(matrix)
