@@ -204,11 +204,11 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
     holdout mean, worst grid cell), the paper's difference `a - b` is a finding when it is at least
     FINDING_MIN_RELATIVE_GAP of |b|; pairs are each method against PPO, and each RAP-n against the single
     adversary. A `-nominal-P` variant of a method the paper ran is checked against that method's numbers
-    (`paper_counterpart`; the default `fast` preset's RAP-3 is `rap-3-nominal-20`, docs/DESIGN.md decision 11), and
-    its claim says whose numbers they are: the paper's direction applied to the variant, never a published value
-    of the variant's own (the main table keeps "not published" for it). `swaps` maps a method to its swap matrix; its off-diagonal / diagonal mean (`swap_summary`; 1 =
-    its agents do as well against other seeds' adversaries as against their own) beside the paper's gives one
-    more finding per pair of swapped methods.
+    (`paper_counterpart`; the default `fast` preset's RAP-3 is `rap-3-nominal-20`, docs/DESIGN.md decision 11),
+    and its claim says whose numbers they are: the paper's direction applied to the variant, never a published
+    value of the variant's own (the main table keeps "not published" for it). `swaps` maps a method to its swap
+    matrix; its off-diagonal / diagonal mean (`swap_summary`; 1 = its agents do as well against other seeds'
+    adversaries as against their own) beside the paper's gives one more finding per pair of swapped methods.
 
     Our difference's standard error comes from the seeds' spread, sqrt(std_a^2 / n_a + std_b^2 / n_b); the worst
     cell and the swap ratio have none. Verdicts: "supported" (same sign, beyond FINDING_CLEAR_SE standard
