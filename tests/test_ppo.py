@@ -621,9 +621,10 @@ def test_packed_rows_train_each_member_as_the_lockstep_layout_does(num_rows):
 
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # member 0: no steps, mean of none
-@pytest.mark.parametrize("num_rows", [3, 1], ids=["wrapped", "one-row"])
+@pytest.mark.parametrize("num_rows", [5, 3, 1], ids=["lockstep", "wrapped", "one-row"])
 def test_packed_rows_equal_plain_per_member_adam_steps(num_rows):
-    # the packed layout against the numpy reference itself (each member a separate learner). R = 3, the default
+    # the packed layout against the numpy reference itself (each member a separate learner). R = 5 = P is the
+    # lockstep layout, row p member p at every step with no gather or scatter of weights. R = 3, the default
     # for P = 5: rows of max(7, ceil(15 / 3)) = 7 steps, K = 0, 1, 4, 3, 7 laid end to end (slots 0 | 1-4 | 5-7 |
     # 8-14), so member 3 runs its minibatch 0 at row 1, step 0 and its 1 and 2 at row 0, steps 5-6, and member 4
     # its 0 at row 2, step 0 and its 1-6 at row 1, steps 1-6. R = 1: one member a step, 15 steps.
@@ -637,6 +638,9 @@ def test_packed_rows_equal_plain_per_member_adam_steps(num_rows):
                                    err_msg=jax.tree_util.keystr(path))
     for name in ("policy_loss", "value_loss", "grad_norm"):
         np.testing.assert_allclose(np.asarray(diagnostics[name])[1:], expected[name][1:], rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(adam_count(packed), [hp.epochs * math.ceil(count / 4) for count in counts])
+    for new_leaf, old_leaf in zip(leaves(packed.params), leaves(params)):
+        np.testing.assert_array_equal(new_leaf[0], old_leaf[0])  # member 0 has no samples: untouched
 
 
 def test_rows_per_step_is_half_the_members_and_at_least_two():

@@ -20,10 +20,14 @@ weights), but different members' are independent, so a step's R rows may hold an
 the members' minibatches end to end (K_0 of member 0, then K_1 of member 1, ...) and wrapping that line onto R
 rows of S = max(max_p K_p, ceil(sum_p K_p / R)) steps (McNaughton's wrap-around rule for preemptive scheduling)
 puts no member twice in one step, since K_p <= S; each member's minibatches keep their order because each one
-is given the minibatch index of its step's rank among the member's steps. With R = P and no wrapping this is
-the lockstep layout (step j holds every member's minibatch j); the default R (`rows_per_step`) is about half
-of P, because members' counts differ: at P = 11 on the fast preset K_p runs from 0 to 7 and lockstep rows hold
-real samples in only about half their slots (BENCHMARKS.md, "Packed rows in the population's update").
+is given the minibatch index of its step's rank among the member's steps. R = P is the lockstep layout instead:
+row p is member p at every step (step j holds every member's minibatch j), so no weights or Adam states are
+gathered or scattered, and a member whose minibatches have run out keeps its own by a select. The default R
+(`rows_per_step`) is about half of P, because members' counts differ: at P = 11 on the fast preset K_p runs
+from 0 to 7 and lockstep rows hold real samples in only about half their slots (BENCHMARKS.md, "Packed rows in
+the population's update"). A single learner (P = 1, the agent) is lockstep with every step real: its update is
+plain minibatch SGD, about a tenth faster than through one packed row (BENCHMARKS.md, "The agent's update without
+packing").
 """
 
 from __future__ import annotations
@@ -207,6 +211,11 @@ def _gather(tree, index):
     return jax.tree_util.tree_map(lambda x: x[jnp.minimum(index, x.shape[0] - 1)], tree)
 
 
+def _keep_unless(real, new, old):
+    """Every leaf ``[P, ...]`` of ``new`` where ``real`` ``[P]``, of ``old`` elsewhere."""
+    return jax.tree_util.tree_map(lambda n, o: jnp.where(real.reshape((-1,) + (1,) * (n.ndim - 1)), n, o), new, old)
+
+
 def _scatter(tree, index, rows):
     """Every leaf of ``tree`` ``[P, ...]`` with ``rows`` ``[R, ...]`` written at ``index`` ``[R]``; an index of P
     (a padded row) writes nothing. The indices of real rows are distinct (one row per member a step)."""
@@ -251,6 +260,8 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
     # The wrap-around layout (module docstring): member p's minibatches are slots [first_p, first_p + K_p) of a
     # line cut into rows of num_steps; slot t sits at row t // num_steps, step t % num_steps.
     total_parts = num_parts.sum()
+    # R = P is the lockstep layout: row p is member p at every step, so the rows need no gather or scatter
+    lockstep = num_rows == num_members
     num_steps = jnp.maximum(num_parts.max(), (total_parts + num_rows - 1) // num_rows)
     part_ends = jnp.cumsum(num_parts)  # [P]
     first_slot = part_ends - num_parts  # [P]
@@ -266,11 +277,15 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
         params, opt_state, totals, norm_total, order = carry
         # Phase 3: which member each row trains (P for a padded row), which of its minibatches, where every slot
         # reads from, and which slots are real (mask [R, M]).
-        slot = row_index * num_steps + step  # [R]
-        real = slot < total_parts
-        member = jnp.where(real, jnp.searchsorted(part_ends, slot, side="right"), num_members)  # [R]
-        own = jnp.minimum(member, num_members - 1)
-        part = jnp.where(row_index == first_row[own], step - first_step[own] + wrapped[own], step)  # [R], < K_p
+        if lockstep:  # row p: member p's minibatch `step`, if it has one
+            real = step < num_parts  # [P]
+            member, own, part = jnp.where(real, row_index, num_members), row_index, step
+        else:
+            slot = row_index * num_steps + step  # [R]
+            real = slot < total_parts
+            member = jnp.where(real, jnp.searchsorted(part_ends, slot, side="right"), num_members)  # [R]
+            own = jnp.minimum(member, num_members - 1)
+            part = jnp.where(row_index == first_row[own], step - first_step[own] + wrapped[own], step)  # [R], < K_p
         sizes = jnp.where(real, base[own] + (part < extra[own]), 0)  # [R]
         starts = member_starts[own] + part * base[own] + jnp.minimum(part, extra[own])  # [R]
         mask = slots < sizes[:, None]  # [R, M]
@@ -280,13 +295,19 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
         weights = mask.astype(dtype) / jnp.maximum(sizes, 1).astype(dtype)[:, None]
 
         # Phase 4: each row's member's loss gradient, clipped per member, one Adam step per real row.
-        row_params, row_opt_state = _gather(params, member), _gather(opt_state, member)
+        row_params, row_opt_state = (params, opt_state) if lockstep else (_gather(params, member),
+                                                                          _gather(opt_state, member))
         (_, diagnostics), grads = member_grad(row_params, minibatch, weights, state.kl_coef[own])
-        updates, row_opt_state = member_step(grads, row_opt_state, row_params)
+        updates, new_opt_state = member_step(grads, row_opt_state, row_params)
         row_rate = rates[own]  # [R], each row's member's rate
-        row_params = jax.tree_util.tree_map(lambda p, u: p - row_rate.reshape((-1,) + (1,) * (u.ndim - 1)) * u,
+        new_params = jax.tree_util.tree_map(lambda p, u: p - row_rate.reshape((-1,) + (1,) * (u.ndim - 1)) * u,
                                             row_params, updates)
-        params, opt_state = _scatter(params, member, row_params), _scatter(opt_state, member, row_opt_state)
+        if not lockstep:
+            params, opt_state = _scatter(params, member, new_params), _scatter(opt_state, member, new_opt_state)
+        elif num_members == 1:  # the loop runs K_0 steps: the one member has a minibatch at every one
+            params, opt_state = new_params, new_opt_state
+        else:  # a member whose minibatches ran out keeps its weights and Adam state
+            params, opt_state = _keep_unless(real, new_params, params), _keep_unless(real, new_opt_state, opt_state)
 
         # Phase 5: sample-weighted running sums of the diagnostics, per member.
         row_totals = jnp.stack([diagnostics[name] for name in DIAGNOSTICS]) * sizes.astype(dtype)  # [D, R]

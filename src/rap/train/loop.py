@@ -307,18 +307,25 @@ class Trainer:
         dones = terminated | truncated
         learn_rewards = self.reward_scaler.scale(rewards, dones) if self.reward_scaler else rewards
         cut = terminated if c.bootstrap_truncation else dones  # released code: the time limit was terminal
-        jobs, health = [], {}
+        # phase 3: update, the agent and the population at the same time (each is one compiled call); the agent's
+        # starts as soon as its batch is ready, the population's advantages and the health figures are taken
+        # while it runs
+        updates, batches = [], []
         if agent is not None:
-            jobs.append((self.agent, self._advantages(agent, learn_rewards, cut, truncated, c.agent)))
-            health.update(training_health("agent", agent, jobs[-1][1], 1))
+            batches.append(self._advantages(agent, learn_rewards, cut, truncated, c.agent))
+        tick = time.perf_counter()  # update_seconds: from the first update's start to the last one's end
+        if agent is not None:
+            updates.append(self._pool.submit(self.agent.update, batches[-1]))
         if adversary is not None:
             # the adversaries' reward is minus the agent's (REFERENCE 1)
-            jobs.append((self.adversaries, self._advantages(adversary, -learn_rewards, cut, truncated, c.adversary)))
-            health.update(training_health("adversary", adversary, jobs[-1][1], c.num_adversaries, per_member=True))
-
-        # phase 3: update, the agent and the population at the same time (each is one compiled call)
-        tick = time.perf_counter()
-        stats = [future.result() for future in [self._pool.submit(learner.update, batch) for learner, batch in jobs]]
+            batches.append(self._advantages(adversary, -learn_rewards, cut, truncated, c.adversary))
+            updates.append(self._pool.submit(self.adversaries.update, batches[-1]))
+        health = {}
+        if agent is not None:
+            health.update(training_health("agent", agent, batches[0], 1))
+        if adversary is not None:
+            health.update(training_health("adversary", adversary, batches[-1], c.num_adversaries, per_member=True))
+        stats = [future.result() for future in updates]
         update_seconds = time.perf_counter() - tick
         agent_stats = stats[0] if agent is not None else None
         adversary_stats = stats[-1] if adversary is not None else None
