@@ -643,6 +643,28 @@ def test_packed_rows_equal_plain_per_member_adam_steps(num_rows):
         np.testing.assert_array_equal(new_leaf[0], old_leaf[0])  # member 0 has no samples: untouched
 
 
+
+def test_flat_member_weights_round_trip_through_the_optimizer_state():
+    # the population's update carries each member's weights and Adam moments as one flat row [P, W]; row p must
+    # be member p's leaves end to end, and both conversions must give back the trees exactly
+    from rap.ppo.update import _flat_like, _flat_members, _unflat_like
+    params = make_params(3, seed=30)
+    state = init_ppo_state(params, MAIN_HP)
+    state = state._replace(opt_state=jax.tree_util.tree_map(lambda leaf: leaf + 1, state.opt_state))  # not zeros
+    flat, unravel = _flat_members(params)
+    member_1 = np.concatenate([leaf[1].ravel() for leaf in leaves(params)])
+    assert flat.shape == (3, member_1.size)
+    np.testing.assert_array_equal(np.asarray(flat[1]), member_1)
+    for back, leaf in zip(leaves(jax.vmap(unravel)(flat)), leaves(params)):
+        np.testing.assert_array_equal(back, leaf)
+    flat_opt_state = _flat_like(state.opt_state, params)
+    assert any(np.shape(leaf) == (3, member_1.size) for leaf in leaves(flat_opt_state))  # Adam's moments, flat
+    restored = _unflat_like(flat_opt_state, state.opt_state, params, unravel)
+    assert jax.tree_util.tree_structure(restored) == jax.tree_util.tree_structure(state.opt_state)
+    for back, leaf in zip(leaves(restored), leaves(state.opt_state)):
+        np.testing.assert_array_equal(back, leaf)
+
+
 def test_rows_per_step_is_half_the_members_and_at_least_two():
     assert [rows_per_step(members) for members in (1, 2, 3, 4, 5, 11)] == [1, 2, 2, 2, 3, 6]
     params, batch, orders, state, hp, _ = packed_case()

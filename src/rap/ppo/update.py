@@ -41,6 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.flatten_util import ravel_pytree
 
 from rap.nets import PolicySpec
 from rap.ppo.kl_control import update_kl_coef
@@ -206,6 +207,35 @@ def rows_per_step(num_members: int) -> int:
     return min(num_members, max(2, math.ceil(num_members / 2)))
 
 
+def _flat_members(params):
+    """Stacked member pytrees (leaves ``[P, ...]``) -> ``([P, W] flat vectors, unravel)``, where ``unravel`` maps one
+    member's ``[W]`` back to its pytree."""
+    _, unravel = ravel_pytree(jax.tree_util.tree_map(lambda leaf: leaf[0], params))
+    return jax.vmap(lambda member: ravel_pytree(member)[0])(params), unravel
+
+
+def _flat_like(tree, params):
+    """``tree`` (an optimizer state) with every subtree shaped like ``params`` made ``[P, W]`` (`_flat_members`)."""
+    structure = jax.tree_util.tree_structure(params)
+
+    def like_params(node):
+        return jax.tree_util.tree_structure(node) == structure
+
+    return jax.tree_util.tree_map(lambda node: _flat_members(node)[0] if like_params(node) else node, tree,
+                                  is_leaf=like_params)
+
+
+def _unflat_like(flat_tree, tree, params, unravel):
+    """Inverse of `_flat_like`: ``flat_tree``'s ``[P, W]`` parts back into the pytrees they were in ``tree``."""
+    structure = jax.tree_util.tree_structure(params)
+
+    def like_params(node):
+        return jax.tree_util.tree_structure(node) == structure
+
+    return jax.tree_util.tree_map(lambda node, flat: jax.vmap(unravel)(flat) if like_params(node) else flat, tree,
+                                  flat_tree, is_leaf=like_params)
+
+
 def _gather(tree, index):
     """Rows ``index`` ``[R]`` of every leaf ``[P, ...]`` (indices past the end read member P - 1)."""
     return jax.tree_util.tree_map(lambda x: x[jnp.minimum(index, x.shape[0] - 1)], tree)
@@ -269,8 +299,22 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
     wrapped = jnp.maximum(first_step + num_parts - num_steps, 0)  # [P], its minibatches in the row below
     row_index = jnp.arange(num_rows)
 
-    member_grad = jax.vmap(jax.value_and_grad(partial(ppo_member_loss, spec=spec, terms=hp.loss_terms),
-                                              has_aux=True))
+    # Each member's weights, and each weight-shaped part of its optimizer state (Adam's moments), as one flat
+    # vector [P, W]: a step's rows gather, scatter or keep three arrays rather than every leaf of three trees
+    # (7-9% off the population's update at P = 3 and 11). A lone member's steps move no rows, so it keeps its
+    # pytrees (flat, it pays the unravelling and gains nothing: BENCHMARKS.md, "Flat member weights").
+    flatten = num_members > 1
+    if flatten:
+        start_params, unravel = _flat_members(state.params)
+        start_opt_state = _flat_like(state.opt_state, state.params)
+    else:
+        start_params, start_opt_state, unravel = state.params, state.opt_state, None
+
+    def member_loss(own_params, minibatch, weights, kl_coef):
+        member_params = unravel(own_params) if flatten else own_params
+        return ppo_member_loss(member_params, minibatch, weights, kl_coef, spec=spec, terms=hp.loss_terms)
+
+    member_grad = jax.vmap(jax.value_and_grad(member_loss, has_aux=True))
     member_step = jax.vmap(optimizer.update)
 
     def minibatch_step(step, carry):
@@ -324,7 +368,10 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
 
     zeros = (jnp.zeros((len(DIAGNOSTICS), num_members), dtype), jnp.zeros((num_members,), dtype))
     params, opt_state, totals, norm_total = jax.lax.fori_loop(0, hp.epochs, epoch,
-                                                              (state.params, state.opt_state, *zeros))
+                                                              (start_params, start_opt_state, *zeros))
+    if flatten:
+        params = jax.vmap(unravel)(params)
+        opt_state = _unflat_like(opt_state, state.opt_state, state.params, unravel)
 
     # Phase 6: per-member means (0 / 0 is NaN for a member without samples) and the KL coefficients.
     diagnostics = dict(zip(DIAGNOSTICS, totals / (hp.epochs * counts.astype(dtype))))
