@@ -3,11 +3,14 @@
 1. Hopper, RAP with 3 adversaries, `fast` preset (32 envs x 64 steps per iteration): env steps per second of
    whole training iterations (the compiled rollout step for the agent and the adversaries, GAE, both PPO
    updates at once), against `mujoco.rollout` stepping the same number of envs on the same threads
-   (benchmarks/physics_baseline.py).
+   (benchmarks/physics_baseline.py). Printed twice: the medians of separate repeats (the figure since issue 9),
+   and the median over `iterations x repeats` iterations each timed between two physics-only runs of the batch
+   (`time_interleaved`, 128 steps each), which pairs every iteration with the machine's speed at that moment:
+   the first line moves by +-0.1 from one command to the next with the baseline's draw, the second by +-0.03.
 2. The wall time of n = 11 adversaries against n = 1 for the same number of steps: the population is a tensor
    axis, so RAP-11 should cost about what RAP-1 costs (DESIGN decision 2).
 3. With `--paper`: the same ratio for the `paper` preset (100 envs x 1000 steps = 100k samples per iteration),
-   each training iteration timed between two physics-only runs of the batch (`time_paper_interleaved`); the
+   each training iteration timed between two physics-only runs of the batch (`time_interleaved`); the
    median over iterations is reported.
 4. With `--force`: RAP-3 with force adversaries (`--adversary force`, Hopper's default: the torso pushed in x and
    z, rap.envs.adversaries) against RAP-3 with the paper's action adversaries, interleaved: the ratio of their
@@ -71,6 +74,7 @@ def time_training(num_adversaries: int, iterations: int, preset: str = "fast", a
 
 
 PAPER_PHYSICS_STEPS = 200  # 200 steps of the 100 envs, about 1.5 s: long enough to average, short enough to repeat
+FAST_PHYSICS_STEPS = 128  # 128 steps of the 32 envs, about 0.25 s: an iteration's rollout is 64
 
 
 def paper_config():
@@ -78,22 +82,26 @@ def paper_config():
     return make_config("hopper", num_adversaries=3, preset="paper", total_steps=10**9, seed=0)
 
 
-def time_paper_interleaved(iterations: int) -> list[dict]:
-    """RAP-3 `paper` iterations, each between two physics-only runs of the same batch in the same process.
+def fast_config():
+    """RAP-3 Hopper with the `fast` preset (today's default), the configuration the fast ratio is measured on."""
+    return make_config("hopper", num_adversaries=3, preset="fast", total_steps=10**9, seed=0)
+
+
+def time_interleaved(config, iterations: int, physics_steps: int) -> list[dict]:
+    """Training iterations of `config`, each between two physics-only runs of the same batch in the same process.
 
     Each iteration's ratio is its training rate over the mean of the physics rates just before and just after
-    it, so that the machine's drift (a third between runs minutes apart on a shared VM) falls on both sides of
-    the ratio alike. The baseline's random controls are not the policy's gait, so the iteration's own
-    `sim.step` time over its wall time (``share``: the same batch's physics, with the observation, reward and
-    resets, at the same moment) is returned beside it. Returns per iteration: ``rate``, ``physics``, ``ratio``,
-    ``share``, ``steal`` and its metrics ``row``.
+    it (`physics_steps` steps each), so that the machine's drift (a third between runs minutes apart on a shared
+    VM) falls on both sides of the ratio alike. The baseline's random controls are not the policy's gait, so the
+    iteration's own `sim.step` time over its wall time (``share``: the same batch's physics, with the
+    observation, reward and resets, at the same moment) is returned beside it. Returns per iteration: ``rate``,
+    ``physics``, ``ratio``, ``share``, ``steal`` and its metrics ``row``.
     """
-    config = paper_config()
     trainer = Trainer(config)
     trainer.iterate()  # warm-up: compilation, first-touch allocations
 
     def physics_rate() -> float:
-        return time_rollout("hopper", config.num_envs, config.physics_threads, PAPER_PHYSICS_STEPS)
+        return time_rollout(config.robot, config.num_envs, config.physics_threads, physics_steps)
 
     before, out = physics_rate(), []
     for _ in range(iterations):
@@ -108,6 +116,11 @@ def time_paper_interleaved(iterations: int) -> list[dict]:
         before = after
     trainer.close()
     return out
+
+
+def time_paper_interleaved(iterations: int) -> list[dict]:
+    """`time_interleaved` for RAP-3 `paper` iterations (100k samples each)."""
+    return time_interleaved(paper_config(), iterations, PAPER_PHYSICS_STEPS)
 
 
 def phases_of(rows: list[dict], samples_per_iteration: int) -> dict[str, float]:
@@ -179,6 +192,13 @@ def measure(args: argparse.Namespace) -> None:
             candidate = np.median(rates["settings"])
             print(f"fast RAP-3 with {args.settings}: {candidate:,.0f} env steps/s; ratio to physics "
                   f"{candidate / physics:.2f}; to the plain preset {candidate / rap3:.2f}")
+        # the same ratio with each iteration between two physics runs: the baseline's draw, which moves the
+        # line above by +-0.1 from one command to the next (BENCHMARKS.md), falls on both sides of each ratio
+        items = time_interleaved(fast_config(), args.iterations * args.repeats, FAST_PHYSICS_STEPS)
+        ratios, shares = [item["ratio"] for item in items], [item["share"] for item in items]
+        print(f"fast RAP-3, each iteration between two physics-only runs of its batch: ratio, median of "
+              f"{len(items)} iterations: {np.median(ratios):.2f} (quartiles {np.quantile(ratios, 0.25):.2f}-"
+              f"{np.quantile(ratios, 0.75):.2f}); sim.step's share of the iteration, median {np.median(shares):.2f}")
         print(f"wall time for {args.iterations} iterations: n=1 {wall1:.2f} s, n=11 {wall11:.2f} s; "
               f"ratio n=11/n=1 {wall11 / wall1:.2f}")
         if args.lockstep:
