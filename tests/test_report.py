@@ -172,10 +172,31 @@ def test_learning_curves_draw_the_agents_std_where_metrics_log_it(study):
     assert not (root / "tables" / "halfcheetah-good_agent_std.csv").exists()  # no agent_std in its metrics
 
 
+
+def test_the_friction_profile_keeps_each_seed_apart(study):
+    # each seed's grid return at each friction scale, averaged over the masses: computed here from the episodes
+    root, report = study
+    profile = pd.read_csv(root / "tables" / "hopper_friction_profile.csv")
+    for seed in (0, 1):
+        grid = pd.read_csv(root / "runs" / "hopper" / "rap3" / f"seed{seed}" / "eval" / "grid.csv")
+        for friction in SCALES:
+            row = profile[(profile["method"] == "rap-3") & (profile["seed"] == seed)
+                          & np.isclose(profile["friction_scale"], friction)]
+            assert len(row) == 1
+            assert row["return"].iloc[0] == pytest.approx(grid[np.isclose(grid["friction_scale"], friction)]
+                                                          ["return"].mean())
+            assert row["length"].iloc[0] == 1000
+    assert len(profile[profile["method"] == "ppo"]) == 2 * len(SCALES)  # two seeds, never averaged together
+    assert "### Return by friction scale, each seed" in report
+    assert "figures/hopper_friction_profile.png" in report
+    assert (root / "figures" / "hopper_friction_profile.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_figures_are_png_and_stale_ones_are_removed(study):
     root, report = study
     names = sorted(p.name for p in (root / "figures").iterdir())
-    assert names == ["halfcheetah-good_grid_dr.png", "halfcheetah-good_learning_curves.png", "hopper_grid_ppo.png",
+    assert names == ["halfcheetah-good_friction_profile.png", "halfcheetah-good_grid_dr.png",
+                     "halfcheetah-good_learning_curves.png", "hopper_friction_profile.png", "hopper_grid_ppo.png",
                      "hopper_grid_rap3.png", "hopper_learning_curves.png", "hopper_swap_rap3.png",
                      "hopper_sweep.png"]
     for name in names:

@@ -19,10 +19,12 @@ from matplotlib.figure import Figure
 from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published, load_suite,
                              load_suite_records, load_swaps, method_sort_key, published_for, published_for_methods,
                              read_study)
-from rap.report.figures import attack_figure, learning_curve_figure, noise_figure, sweep_figure
+from rap.report.figures import (attack_figure, friction_profile_figure, learning_curve_figure, noise_figure,
+                                sweep_figure)
 from rap.report.tables import (ATTACK_NOMINAL_LABEL, FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE,
-                               attack_findings, attack_table, cell_means, findings_table, holdout_tests_table,
-                               learning_curves, main_table, noise_table, swap_summary, sweep_table, uncertainty_table)
+                               attack_findings, attack_table, cell_means, findings_table, friction_profile,
+                               holdout_tests_table, learning_curves, main_table, noise_table, swap_summary,
+                               sweep_table, uncertainty_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
 from rap.util.names import AGENT_STD, DR, PPO, split_dr_range
@@ -284,6 +286,23 @@ def _grid_section(cells: pd.DataFrame, methods: list[str], writer: _Writer, envi
         lines += [f"![{environment} {method} grid]({path})", ""]
     csv = writer.table(cells, f"{environment}_grid_cells.csv")
     return lines + [f"Table (every cell): [{csv}]({csv})", ""]
+
+
+
+def _friction_section(grid: pd.DataFrame, methods: list[str], writer: _Writer, environment: str,
+                      records: pd.DataFrame) -> list[str]:
+    profile = friction_profile(grid) if len(grid) else pd.DataFrame()
+    if not len(profile) or profile["friction_scale"].nunique() < 2:
+        return []
+    path = writer.figure(friction_profile_figure(profile, methods, f"{environment}: grid return by friction scale, "
+                                                                   f"each seed ({_mode(records)})"),
+                         f"{environment}_friction_profile.png")
+    csv = writer.table(profile, f"{environment}_friction_profile.csv")
+    return ["### Return by friction scale, each seed", "",
+            f"Measured with {_measured(records)}. Each seed's validation-grid return at each friction scale, "
+            "averaged over the masses (the table has the mean episode length too). The seed-averaged grid above "
+            "can hide a seed whose gait needs friction: its line falls at the low end, its episodes ending early.",
+            "", f"![{environment} friction profile]({path})", "", f"Table: [{csv}]({csv})", ""]
 
 
 def _swap_section(swaps: list[dict], published: dict, writer: _Writer, environment: str) -> list[str]:
@@ -613,6 +632,7 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         grid = env_suites.get("grid", pd.DataFrame())
         lines += _grid_section(cell_means(grid) if len(grid) else pd.DataFrame(), methods, writer, environment,
                                records["grid"])
+        lines += _friction_section(grid, methods, writer, environment, records["grid"])
         lines += _swap_section(swaps, paper, writer, environment)
         lines += _uncertainty_sections(study_dir, env_runs, methods, writer, environment)
         lines += _noise_section(study_dir, env_runs, methods, writer, environment)

@@ -8,7 +8,8 @@ from matplotlib.figure import Figure
 
 from rap.util.names import ENV_STEPS
 
-__all__ = ["attack_figure", "learning_curve_figure", "noise_figure", "spread_bars", "sweep_figure"]
+__all__ = ["attack_figure", "friction_profile_figure", "learning_curve_figure", "noise_figure", "spread_bars",
+           "sweep_figure"]
 
 
 def spread_bars(std) -> np.ndarray | None:
@@ -106,5 +107,24 @@ def noise_figure(table: pd.DataFrame, methods: list[str], title: str) -> Figure:
         ax.set_title(target, fontsize=10)
     panels[0].set_ylabel("mean return")
     panels[1].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def friction_profile_figure(profile: pd.DataFrame, methods: list[str], title: str) -> Figure:
+    """One panel per method, one line per seed: the grid return at each friction scale, averaged over the
+    masses (`rap.report.tables.friction_profile`). Seeds are drawn apart, not averaged, so that one whose gait
+    needs friction is seen as itself."""
+    shown = [method for method in methods if (profile["method"] == method).any()]
+    fig = Figure(figsize=(3.2 * max(1, len(shown)) + 0.8, 3.6), layout="constrained")
+    axes = fig.subplots(1, max(1, len(shown)), sharey=True, squeeze=False)[0]
+    for ax, method in zip(axes, shown):
+        rows = profile[profile["method"] == method]
+        for seed, line in rows.groupby("seed", sort=True):
+            ax.plot(line["friction_scale"], line["return"], marker="o", markersize=3, label=f"seed {seed}")
+        ax.set_title(method, fontsize=10)
+        ax.set_xlabel("friction scale")
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("mean return over the masses")
     fig.suptitle(title, fontsize=10)
     return fig

@@ -24,6 +24,7 @@ __all__ = [
     "attack_table",
     "cell_means",
     "findings_table",
+    "friction_profile",
     "holdout_tests_table",
     "learning_curves",
     "main_table",
@@ -62,6 +63,16 @@ def cell_means(episodes: pd.DataFrame) -> pd.DataFrame:
     std (across seeds), seeds."""
     per_seed = seed_values(episodes, by=("setting", "mass_scale", "friction_scale"))
     return across_seeds(per_seed, by=("setting", "mass_scale", "friction_scale"))
+
+
+
+def friction_profile(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Each seed's grid return and episode length at each friction scale, averaged over the masses and their
+    episodes: environment, method, seed, friction_scale, return, length. The seed-averaged grid hides a seed
+    whose gait needs friction (its episodes end within a hundred steps below some friction: results/hopper-5m,
+    README); here it is a line that falls at the low end."""
+    keys = ["environment", "method", "seed", "friction_scale"]
+    return episodes.groupby(keys, sort=True)[["return", "length"]].mean().reset_index()
 
 
 def percent_change(value: float, baseline: float) -> float:
