@@ -30,8 +30,8 @@ import time
 import jax
 
 import rap.ppo.update as current
-from rap.train.config import make_config
-from rap.train.loop import Trainer
+
+from update_packing import collect_batches
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -53,26 +53,6 @@ def baseline_module(commit: str):
     return module
 
 
-def learner_batches(num_adversaries: int, warmup: int, count: int):
-    """The learner (the population, or the agent when `num_adversaries` is 0) and `count` of its batches."""
-    trainer = Trainer(make_config("hopper", num_adversaries=num_adversaries, preset="fast", total_steps=10**9,
-                                  seed=0, physics_threads=1))
-    learner = trainer.adversaries if num_adversaries else trainer.agent
-    for _ in range(warmup):
-        trainer.iterate()
-    kept, update = [], learner.update
-
-    def keep(batch):
-        kept.append(batch)
-        return update(batch)
-
-    learner.update = keep
-    for _ in range(count):
-        trainer.iterate()
-    trainer.close()
-    return learner, kept
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--baseline", required=True, help="the commit whose update is the baseline")
@@ -86,7 +66,7 @@ def main() -> None:
           f"{args.batches} batches x {args.repeats - 1} timed rounds; {platform.machine()}, affinity "
           f"{sorted(os.sched_getaffinity(0))}, jax {jax.__version__}")
     for num_adversaries in args.members:
-        learner, batches = learner_batches(num_adversaries, args.warmup, args.batches)
+        learner, batches = collect_batches(num_adversaries, args.warmup, args.batches)
         rows = current.rows_per_step(learner.num_members)
         seconds = {"baseline": [], "this tree": []}
         for round_index in range(args.repeats):

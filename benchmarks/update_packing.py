@@ -32,23 +32,24 @@ from rap.train.loop import Trainer
 
 
 def collect_batches(num_members: int, warmup: int, count: int):
-    """The population learner and `count` of its update batches, after `warmup` iterations of training."""
+    """The population learner of a RAP-n run (n = `num_members`; 0: the agent of a PPO run) and `count` of its
+    update batches, after `warmup` iterations of training."""
     trainer = Trainer(make_config("hopper", num_adversaries=num_members, preset="fast", total_steps=10**9, seed=0,
                                   physics_threads=1))
-    population = trainer.adversaries
+    learner = trainer.adversaries if num_members else trainer.agent
     for _ in range(warmup):
         trainer.iterate()
-    kept, update = [], population.update
+    kept, update = [], learner.update
 
     def keep(batch):
         kept.append(batch)
         return update(batch)
 
-    population.update = keep
+    learner.update = keep
     for _ in range(count):
         trainer.iterate()
     trainer.close()
-    return population, kept
+    return learner, kept
 
 
 def slot_shares(batch, minibatch_size: int, num_members: int, num_rows: int) -> tuple[list[int], float]:
