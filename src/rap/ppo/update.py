@@ -27,7 +27,7 @@ gathered or scattered, and a member whose minibatches have run out keeps its own
 from 0 to 7 and lockstep rows hold real samples in only about half their slots (BENCHMARKS.md, "Packed rows in
 the population's update"). A single learner (P = 1, the agent) is lockstep with every step real: its update is
 plain minibatch SGD, about a tenth faster than through one packed row (BENCHMARKS.md, "The agent's update without
-packing").
+packing, flat member weights, ...").
 """
 
 from __future__ import annotations
@@ -214,24 +214,22 @@ def _flat_members(params):
     return jax.vmap(lambda member: ravel_pytree(member)[0])(params), unravel
 
 
+def _shaped_like(params):
+    """A predicate: does a node of another pytree have ``params``' structure (as Adam's moments do)?"""
+    structure = jax.tree_util.tree_structure(params)
+    return lambda node: jax.tree_util.tree_structure(node) == structure
+
+
 def _flat_like(tree, params):
     """``tree`` (an optimizer state) with every subtree shaped like ``params`` made ``[P, W]`` (`_flat_members`)."""
-    structure = jax.tree_util.tree_structure(params)
-
-    def like_params(node):
-        return jax.tree_util.tree_structure(node) == structure
-
+    like_params = _shaped_like(params)
     return jax.tree_util.tree_map(lambda node: _flat_members(node)[0] if like_params(node) else node, tree,
                                   is_leaf=like_params)
 
 
 def _unflat_like(flat_tree, tree, params, unravel):
     """Inverse of `_flat_like`: ``flat_tree``'s ``[P, W]`` parts back into the pytrees they were in ``tree``."""
-    structure = jax.tree_util.tree_structure(params)
-
-    def like_params(node):
-        return jax.tree_util.tree_structure(node) == structure
-
+    like_params = _shaped_like(params)
     return jax.tree_util.tree_map(lambda node, flat: jax.vmap(unravel)(flat) if like_params(node) else flat, tree,
                                   flat_tree, is_leaf=like_params)
 
@@ -301,8 +299,8 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
 
     # Each member's weights, and each weight-shaped part of its optimizer state (Adam's moments), as one flat
     # vector [P, W]: a step's rows gather, scatter or keep three arrays rather than every leaf of three trees
-    # (7-9% off the population's update at P = 3 and 11). A lone member's steps move no rows, so it keeps its
-    # pytrees (flat, it pays the unravelling and gains nothing: BENCHMARKS.md, "Flat member weights").
+    # (3-9% off the population's update at P = 3 and 11). A lone member's steps move no rows, so it keeps its
+    # pytrees (flat, it gains nothing: BENCHMARKS.md, "The agent's update without packing, flat member weights").
     flatten = num_members > 1
     if flatten:
         start_params, unravel = _flat_members(state.params)
