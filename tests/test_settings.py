@@ -165,7 +165,9 @@ def test_the_example_settings_file_reads():
                                        "ant-ppo-default/seed0/run1000000"])
 def test_the_settings_file_of_the_fast_preset_before_issue_23_rebuilds_the_runs_made_with_it(committed):
     # runs trained by the old default (budget ladders of 23 Dec, before the switch): the file gives their config
-    stored = json.loads((ROOT / "results" / "budget-ladder" / committed / "config.json").read_text())
+    # read as rap reads a run (fields added since take their defaults, which keep the old behaviour)
+    stored = json.loads(config_from_dict(json.loads(
+        (ROOT / "results" / "budget-ladder" / committed / "config.json").read_text())).to_json())
     settings = read_settings_file(ROOT / "examples" / "settings" / "fast-before-issue-23.toml")
     identity = dict(num_adversaries=stored["num_adversaries"], seed=stored["seed"],
                     total_steps=stored["total_steps"], physics_threads=stored["physics_threads"])

@@ -26,7 +26,8 @@ from rap.util.errors import UserError
 from process_helpers import wait_until_stopped
 from train_spies import spy_on_iteration
 
-TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
+TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds",
+          "validation_seconds"}
 TINY = dict(num_envs=4, rollout_len=16, physics_threads=1, checkpoint_every=2)
 
 

@@ -186,7 +186,7 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
     lists them); config.json records what was set."""
     from rap.train.config import check_settings, make_config
     from rap.train.settings import parse_assignment, read_settings_file
-    from rap.train.run import finished_env_steps, resume_run, start_run
+    from rap.train.run import delivered_agent_line, finished_env_steps, resume_run, start_run
 
     log = None if quiet else click.echo
     if resume_dir is not None:
@@ -241,6 +241,9 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
                              friction_range=friction_range, settings=settings, **overrides)
         run_dir = start_run(config, out_dir, progress=not quiet, log=log)
     click.echo(f"run finished: {run_dir} (agent.onnx, policy.json, metrics.csv)")
+    delivered = delivered_agent_line(run_dir)
+    if delivered is not None:
+        click.echo(delivered)
 
 
 @cli.command()

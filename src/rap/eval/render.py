@@ -42,7 +42,7 @@ from PIL import Image, ImageDraw, ImageFont
 from rap.envs.dynamics import NOMINAL, DynamicsSetting, parse_setting
 from rap.envs.robots import nominal_model
 from rap.eval.policy import ActionSource, require_sampling
-from rap.eval.runner import action_noise_streams, episode_seeds, initial_states
+from rap.sim.episodes import action_noise_streams, episode_seeds, initial_states
 from rap.eval.targets import EvalTarget, load_run, target_from_onnx
 from rap.sim.batched import RobotBatch
 from rap.util.errors import UserError

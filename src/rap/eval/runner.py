@@ -24,12 +24,13 @@ from rap.envs.robots import RobotSpec
 from rap.eval.policy import ActionSource, require_sampling
 from rap.eval.suites import Suite, SuiteCase, SuiteOptions, get_suite
 from rap.eval.targets import EvalTarget
+from rap.sim.episodes import action_noise_streams, episode_seeds, initial_states
 from rap.sim.generic import make_batch
 from rap.util.errors import UserError
 from rap.util.names import RESULT_COLUMNS
 from rap.util.progress import progress_bar
 
-__all__ = ["RESULT_COLUMNS", "SuitePlan", "SuiteResult", "action_noise_streams", "evaluate_cases", "plan_suite",
+__all__ = ["RESULT_COLUMNS", "SuitePlan", "SuiteResult", "evaluate_cases", "plan_suite",
            "run_plan", "run_suite"]
 
 # one row per episode: RESULT_COLUMNS (rap.util.names), the columns of eval/<suite>.csv that the report reads
@@ -49,23 +50,6 @@ def check_sampling(target: EvalTarget, cases: list[SuiteCase]) -> None:
             require_sampling(case.adversary)
 
 
-def action_noise_streams(action_seed: int) -> tuple[np.random.Generator, np.random.Generator]:
-    """The agent's and the adversaries' standard normal streams, both from the evaluation's action seed: each
-    step draws `[E, A]` from each (E episodes per case), so that an episode's noise is a function of its index
-    and the seed alone (the module docstring)."""
-    agent, adversary = np.random.SeedSequence(action_seed).spawn(2)
-    return np.random.default_rng(agent), np.random.default_rng(adversary)
-
-
-def episode_seeds(seed: int) -> tuple[int, int, int]:
-    """Independent seeds for the initial states, the action sampling and the noise suite's noise, all from the
-    one evaluation seed (the first two are what they were before the third existed: spawned children are
-    indexed)."""
-    initial_seed, action_seed, noise_seed = (int(child.generate_state(1)[0])
-                                             for child in np.random.SeedSequence(seed).spawn(3))
-    return initial_seed, action_seed, noise_seed
-
-
 def batch_force_adversary(cases: list[SuiteCase]) -> ForceAdversary | None:
     """What the cases' adversaries push, when they are force adversaries; one batch takes one kind (and one force
     adversary's bodies and bound), so a UserError says when the cases mix them."""
@@ -74,15 +58,6 @@ def batch_force_adversary(cases: list[SuiteCase]) -> ForceAdversary | None:
         raise UserError("these cases mix adversary kinds (action adversaries, or force adversaries on different "
                         "bodies or bounds); evaluate each kind in its own suite or swap")
     return next(iter(kinds)) if kinds else None
-
-
-def initial_states(robot: RobotSpec, num_episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """`num_episodes` initial states from the simulator's own reset: qpos `[E, nq]`, qvel `[E, nv]`."""
-    sim = make_batch(robot, num_episodes, seed=seed, num_threads=1)
-    sim.reset()
-    states = sim.physics.qpos.copy(), sim.physics.qvel.copy()
-    sim.close()
-    return states
 
 
 def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case: int, *, stochastic: bool = True,

@@ -48,9 +48,11 @@ FAST_AGENT_MIN_STD = 0.1  # the agent's std floor, std + 0.1 (REFERENCE 12, 15)
 # robot (REFERENCE 2)
 FAST_AGENT_MIN_STD_BY_ROBOT: dict[str, float] = {"ant": 0.05}
 FAST_NOMINAL_SHARE = 0.2  # with adversaries: the share of episodes without one (REFERENCE 13)
+FAST_VALIDATION_EVERY = 100  # iterations between validations of the agent (rap.train.validation; DESIGN decision 12)
 MAX_SEED = 2**31
 INTEGER_FIELDS = ("num_adversaries", "total_steps", "seed", "num_envs", "rollout_len", "max_episode_steps",
-                  "physics_threads", "checkpoint_every", "return_window")
+                  "physics_threads", "checkpoint_every", "return_window", "validation_every", "validation_points",
+                  "validation_episodes")
 
 
 @dataclass(frozen=True)
@@ -167,6 +169,13 @@ class TrainConfig:
     adversary_kind: str = "action"  # the paper's action adversary, or RARL's force adversary (rap.envs.adversaries)
     force_bodies: tuple[str, ...] | None = None  # with force: the bodies pushed (None: the robot's default)
     force_bound: float | None = None  # with force: the bound in newtons (None: the robot's default)
+    # the delivered agent (rap.train.validation, ours: docs/DESIGN.md decision 12): every `validation_every`
+    # iterations and at the last, the agent runs `validation_episodes` episodes on each cell of a
+    # `validation_points` x `validation_points` sub-grid of the validation grid, and the best is kept (0: none; the
+    # last iterate is delivered, as the paper reports)
+    validation_every: int = 0
+    validation_points: int = 4
+    validation_episodes: int = 3
     # what was set by name beyond the preset (rap.train.settings), sorted (name, value) pairs: config.json's record
     settings: tuple[tuple[str, object], ...] = ()
 
@@ -197,6 +206,14 @@ class TrainConfig:
             (self.physics_threads >= 1, f"physics_threads must be >= 1, got {self.physics_threads}"),
             (self.max_episode_steps >= 1, f"max_episode_steps must be >= 1, got {self.max_episode_steps}"),
             (self.return_window >= 1, f"return_window must be >= 1, got {self.return_window}"),
+            (self.validation_every >= 0,
+             f"validation_every is iterations between validations of the agent, >= 0 (0: none), got "
+             f"{self.validation_every}"),
+            (2 <= self.validation_points <= 11,
+             f"validation_points is the validation sub-grid's values per axis, from 2 to 11 (the grid's), got "
+             f"{self.validation_points}"),
+            (self.validation_episodes >= 1,
+             f"validation_episodes is episodes per validation cell, >= 1, got {self.validation_episodes}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -371,6 +388,11 @@ FIELD_HELP: dict[str, str] = {
     "adversary_kind": "action (the paper's bounded action) or force (RARL's external forces)",
     "force_bodies": "with force: the bodies pushed (none: the robot's default)",
     "force_bound": "with force: the largest force per axis in newtons (none: the robot's default)",
+    "validation_every": "iterations between validations of the agent on a sub-grid of the validation grid; the run "
+                        "delivers the best validated agent as agent.onnx (0: none, the last iterate; ours, "
+                        "docs/DESIGN.md decision 12)",
+    "validation_points": "the validation sub-grid's values per axis, both ends included (2-11; 11: the whole grid)",
+    "validation_episodes": "sampled-action episodes per validation cell",
     # PPOConfig, for agent.FIELD and adversary.FIELD
     "learning_rate": "Adam's learning rate (the initial one when annealed)",
     "anneal_lr": "decay the learning rate linearly to 0 over the run's iterations",
@@ -524,7 +546,8 @@ def _preset_config(robot: str, *, num_adversaries: int, total_steps: int, seed: 
         floor = FAST_AGENT_MIN_STD_BY_ROBOT.get(robot, FAST_AGENT_MIN_STD)
         base = dict(num_envs=32, rollout_len=64, agent=dataclasses.replace(ppo, min_std=floor),
                     adversary=ppo, normalize_rewards=True, checkpoint_every=20, clamp_perturbed_action=False,
-                    nominal_share=FAST_NOMINAL_SHARE if num_adversaries >= 1 else 0.0)
+                    nominal_share=FAST_NOMINAL_SHARE if num_adversaries >= 1 else 0.0,
+                    validation_every=FAST_VALIDATION_EVERY)
     base.update(common)
     base.update(overrides)
     return TrainConfig(**base)

@@ -16,7 +16,7 @@ import numpy as np
 
 from rap.nets import (PolicySpec, RunningMeanStd, gaussian_log_prob, init_population_policy, init_population_value,
                       member_value, population_distribution)
-from rap.nets.export import export_member_onnx
+from rap.nets.export import export_member_onnx, member_policy_onnx
 from rap.ppo import PPOBatch, PPOState, adapt_learning_rate, init_ppo_state, ppo_update
 from rap.train.config import PPOConfig
 
@@ -217,3 +217,9 @@ class Learner:
         mean, inv_std = self.normalizer.affine()
         export_member_onnx(self.spec, jax.device_get(self.state.params["policy"]), member, mean[member],
                            inv_std[member], path, action_bound=action_bound)
+
+    def policy_onnx(self, member: int, action_bound: float) -> bytes:
+        """Member `member`'s policy with its filter as the ONNX file `export` writes, in memory."""
+        mean, inv_std = self.normalizer.affine()
+        return member_policy_onnx(self.spec, jax.device_get(self.state.params["policy"]), member, mean[member],
+                                  inv_std[member], action_bound).SerializeToString()

@@ -36,6 +36,7 @@ from rap.sim.generic import make_batch
 from rap.train.config import TrainConfig
 from rap.train.learner import ActStep, Learner, act_members, pack_steps, packed_width, unpack_steps
 from rap.train.sampling import AdversarySampler
+from rap.train.validation import AgentSelection
 from rap.util.errors import UserError
 
 __all__ = ["Rollout", "Trainer", "explained_variance", "member_returns", "rollout_step", "training_health"]
@@ -169,6 +170,7 @@ class Trainer:
         self.episodes_finished = 0
         self.recent_returns: collections.deque = collections.deque(maxlen=config.return_window)
         self.recent_lengths: collections.deque = collections.deque(maxlen=config.return_window)
+        self.selection = AgentSelection()  # the best validated agent so far (run.py validates; empty without)
         self.restart_episodes(seed=config.seed)
 
     @property

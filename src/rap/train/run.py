@@ -33,6 +33,7 @@ import numpy as np
 from rap.envs.robots import get_robot
 from rap.train.config import TrainConfig, config_from_dict
 from rap.train.loop import Trainer
+from rap.train.validation import AgentSelection, Validator
 from rap.util.errors import UserError
 from rap.util.files import atomic_write_bytes, atomic_write_text, check_output_dir
 from rap.util.interrupts import Interrupted, StopSignals, signal_name
@@ -41,9 +42,10 @@ from rap.util.progress import progress_bar
 from rap.util.provenance import record_session
 from rap.util.tensorboard import ScalarWriter
 
-__all__ = ["budget_line", "export_policies", "finished_env_steps", "resume_run", "start_run"]
+__all__ = ["budget_line", "delivered_agent_line", "export_policies", "finished_env_steps", "resume_run", "start_run"]
 
 CHECKPOINT = "checkpoint.npz"
+LAST_AGENT = "agent_last.onnx"  # with validation: the last iterate, beside the delivered agent.onnx
 
 
 # ------------------------------------------------------------------------------------------------ files
@@ -91,6 +93,8 @@ def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
         arrays.update({f"reward_scaler/{name}": value
                        for name, value in trainer.reward_scaler.state_arrays().items()})
     arrays.update({f"sampler/{name}": value for name, value in trainer.sampler.state_arrays().items()})
+    if trainer.selection.best_policy:
+        arrays["selection/policy"] = np.frombuffer(trainer.selection.best_policy, dtype=np.uint8)
     meta = {
         "format": CHECKPOINT_FORMAT,
         "iteration": trainer.iteration,
@@ -101,6 +105,7 @@ def save_checkpoint(trainer: Trainer, run_dir: Path, rows: list[dict]) -> None:
         "action_noise_rng": trainer.noise_rng.bit_generator.state,
         "recent_returns": list(trainer.recent_returns),
         "recent_lengths": list(trainer.recent_lengths),
+        "selection": trainer.selection.to_meta(),
         "metrics": [{key: _plain(value) for key, value in row.items()} for row in rows],
     }
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
@@ -168,6 +173,7 @@ def restore(trainer: Trainer, state: dict) -> list[dict]:
         if "sampler/estimates" in state:
             trainer.sampler.load_state_arrays(_prefixed(state, "sampler"))
         trainer.rng.bit_generator.state = meta["rng"]
+        trainer.selection = AgentSelection.from_checkpoint(meta.get("selection"), state.get("selection/policy"))
     except (KeyError, ValueError) as error:
         raise UserError(f"the checkpoint does not fit this run's config ({error}); was config.json edited?") \
             from error
@@ -184,10 +190,17 @@ def restore(trainer: Trainer, state: dict) -> list[dict]:
 
 # ----------------------------------------------------------------------------------------------- export
 def export_policies(trainer: Trainer, run_dir: Path) -> None:
-    """`agent.onnx`, `adversary_<k>.onnx` and `policy.json` (the contract in docs/RUN_DIR.md)."""
+    """`agent.onnx`, `adversary_<k>.onnx` and `policy.json` (the contract in docs/RUN_DIR.md). Once a run has
+    validated its agent (`validation_every`), `agent.onnx` is the best validated agent so far and
+    `agent_last.onnx` the last iterate (rap.train.validation)."""
     config = trainer.config
     robot = get_robot(config.robot)
-    trainer.agent.export(0, str(run_dir / "agent.onnx"), action_bound=robot.action_bound)
+    selection = trainer.selection
+    if selection.best_policy:
+        atomic_write_bytes(run_dir / "agent.onnx", selection.best_policy)
+        trainer.agent.export(0, str(run_dir / LAST_AGENT), action_bound=robot.action_bound)
+    else:
+        trainer.agent.export(0, str(run_dir / "agent.onnx"), action_bound=robot.action_bound)
     adversary_files = []
     force = config.force_adversary
     # an action adversary's output is clipped to eps by the simulator; a force adversary's to [-1, 1], which the
@@ -211,6 +224,10 @@ def export_policies(trainer: Trainer, run_dir: Path) -> None:
         "obs_dim": trainer.obs_dim, "action_dim": trainer.action_dim, "observation_layout": layout,
         "observe_previous_action": config.observe_previous_action, "action_bound": robot.action_bound,
         "agent": "agent.onnx",
+        # the delivered agent's iteration and env steps, its mean validation return, and the last iterate's file
+        "selection": None if not selection.best_policy else {
+            **selection.to_meta(), "last_agent": LAST_AGENT, "validation_points": config.validation_points,
+            "validation_episodes": config.validation_episodes},
         "adversary_strength": config.resolved_adversary_strength, "adversaries": adversary_files,
         "clamp_perturbed_action": config.clamp_perturbed_action,
         "adversary_kind": config.adversary_kind, "force_adversary": None if force is None else force.to_dict(),
@@ -277,6 +294,33 @@ def budget_line(config: TrainConfig, start_iteration: int = 0) -> str:
     return line + (f", continuing after iteration {start_iteration:,}" if start_iteration else "")
 
 
+def validate_agent(trainer: Trainer, validator: Validator) -> dict:
+    """Validate the agent as it is after this iteration and offer it to the run's selection; the metrics row's
+    validation columns: this agent's mean validation return, the best so far and the seconds it took (counted in
+    the run's wall time)."""
+    tick = time.perf_counter()
+    mean_return = float(validator.returns(trainer.agent).mean())
+    policy = trainer.agent.policy_onnx(0, action_bound=get_robot(trainer.config.robot).action_bound)
+    trainer.selection.offer(mean_return, trainer.iteration, trainer.env_steps, policy)
+    seconds = time.perf_counter() - tick
+    trainer.wall_seconds += seconds
+    return {"validation_return": mean_return, "validation_best_return": trainer.selection.best_return,
+            "validation_best_iteration": trainer.selection.best_iteration, "validation_seconds": seconds}
+
+
+def delivered_agent_line(run_dir: str | os.PathLike) -> str | None:
+    """What a finished run's agent.onnx is, when validation chose it (docs/DESIGN.md decision 12); else None."""
+    try:
+        selection = json.loads((Path(run_dir) / "policy.json").read_text()).get("selection")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return None
+    if not selection:
+        return None
+    return (f"agent.onnx is the agent of iteration {selection['best_iteration']:,} ({selection['best_env_steps']:,} "
+            f"env steps), the best on the validation sub-grid (mean return {selection['best_return']:.0f}); the last "
+            f"iterate is {selection['last_agent']}")
+
+
 def _save(trainer: Trainer, run_dir: Path, rows: list[dict], writer: ScalarWriter) -> None:
     """The checkpoint, then the policies of the same iteration (an interrupted run can be evaluated), then the
     TensorBoard scalars so far handed to the disk (docs/RUN_DIR.md gives the order and why it is safe)."""
@@ -318,6 +362,8 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
                desc=f"{config.robot} {config.method}{config.num_adversaries if config.method == 'rap' else ''}"
                     f"{' force' if config.adversary_kind == 'force' else ''}")
     saved = trainer.iteration  # the iteration the checkpoint on disk holds (0: none yet, or a restart)
+    # the agent's validation (rap.train.validation); a frozen agent (the attack's) is not the run's to deliver
+    validator = Validator(config) if config.validation_every and trainer.frozen_agent is None else None
     stop = StopSignals("the run stops at the end of the iteration in progress, once its checkpoint and policies "
                        "are saved (a second signal does not stop it sooner; SIGKILL does, and keeps the last "
                        "checkpoint)")
@@ -325,6 +371,9 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
         try:
             while trainer.iteration < config.num_iterations:
                 row = trainer.iterate()
+                if validator is not None and (trainer.iteration % config.validation_every == 0
+                                              or trainer.iteration == config.num_iterations):
+                    row.update(validate_agent(trainer, validator))
                 rows.append(row)
                 if columns is not None and not set(row) <= set(columns):  # new columns: the header takes them first
                     columns = metrics_columns(rows)
@@ -353,6 +402,8 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
             bar.close()
             writer.close()
             trainer.close()
+            if validator is not None:
+                validator.close()
         finished = trainer.iteration >= config.num_iterations
         if finished:
             export_policies(trainer, run_dir)
