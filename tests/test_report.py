@@ -49,6 +49,8 @@ def make_study(root: Path) -> Path:
                        "episode_return_mean": [np.nan, level / 2 + seed, level + seed]}
             if environment == "hopper":  # HalfCheetah's runs stand for runs from before agent_std was logged
                 metrics["agent_std"] = [1.0, 0.5, 0.1 * (seed + 1)]
+                # validated at iterations 2 and 3 only (validation_every 2, and the last), as rap.train.run logs it
+                metrics["validation_return"] = [np.nan, 300.0 + seed, 700.0 + 10 * seed]
             pd.DataFrame(metrics).to_csv(run / "metrics.csv", index=False)
             _episodes(rng, "nominal", [("nominal", 1.0, 1.0)], level + 200).to_csv(run / "eval/nominal.csv",
                                                                                   index=False)
@@ -170,6 +172,17 @@ def test_learning_curves_draw_the_agents_std_where_metrics_log_it(study):
     assert rap.loc[192, "std"] == pytest.approx(np.std([0.1, 0.2], ddof=1)) and rap.loc[64, "seeds"] == 2
     assert "hopper_agent_std.csv" in report
     assert not (root / "tables" / "halfcheetah-good_agent_std.csv").exists()  # no agent_std in its metrics
+
+
+def test_learning_curves_draw_the_validation_return_where_runs_validated(study):
+    root, report = study
+    validation = pd.read_csv(root / "tables" / "hopper_validation_curves.csv")
+    rap = validation[validation["method"] == "rap-3"].set_index("env_steps")
+    assert list(rap.index) == [128, 192]  # the iterations between validations are left out
+    assert rap.loc[192, "mean"] == pytest.approx(705.0) and rap.loc[128, "std"] == pytest.approx(np.std([300, 301],
+                                                                                                        ddof=1))
+    assert "hopper_validation_curves.csv" in report and "decision 12" in report
+    assert not (root / "tables" / "halfcheetah-good_validation_curves.csv").exists()  # its runs did not validate
 
 
 

@@ -22,7 +22,7 @@ import pandas as pd
 
 from rap.util import names
 from rap.util.errors import UserError
-from rap.util.names import AGENT_STD, ENV_STEPS, EPISODE_RETURN_MEAN, RESULT_COLUMNS, method_name
+from rap.util.names import AGENT_STD, ENV_STEPS, EPISODE_RETURN_MEAN, RESULT_COLUMNS, VALIDATION_RETURN, method_name
 
 __all__ = [
     "discover_runs",
@@ -165,18 +165,21 @@ def load_suite_records(study_dir: Path, runs: pd.DataFrame, stem: str) -> pd.Dat
 
 
 def load_metrics(study_dir: Path, runs: pd.DataFrame) -> pd.DataFrame:
-    """env_steps, episode_return_mean and agent_std (NaN for runs from before it was logged) of every iteration
-    of every run, with environment, method, seed."""
+    """env_steps, episode_return_mean, agent_std and validation_return of every iteration of every run, with
+    environment, method, seed (NaN where a run did not log the column: agent_std before it was logged,
+    validation_return between validations and in runs without them)."""
+    columns = (ENV_STEPS, EPISODE_RETURN_MEAN, AGENT_STD, VALIDATION_RETURN)
     tables = []
     for run in runs.itertuples(index=False):
         path = study_dir / run.run_dir / "metrics.csv"
         if path.is_file() and path.stat().st_size:
-            table = pd.read_csv(path, usecols=lambda column: column in (ENV_STEPS, EPISODE_RETURN_MEAN, AGENT_STD))
-            if AGENT_STD not in table:
-                table[AGENT_STD] = float("nan")
+            table = pd.read_csv(path, usecols=lambda column: column in columns)
+            for column in (AGENT_STD, VALIDATION_RETURN):
+                if column not in table:
+                    table[column] = float("nan")
             tables.append(table.assign(environment=run.environment, method=run.method, seed=run.seed))
     if not tables:
-        return pd.DataFrame(columns=["environment", "method", "seed", ENV_STEPS, EPISODE_RETURN_MEAN, AGENT_STD])
+        return pd.DataFrame(columns=["environment", "method", "seed", *columns])
     return pd.concat(tables, ignore_index=True)
 
 

@@ -42,13 +42,17 @@ def sweep_figure(sweep: pd.DataFrame, title: str) -> Figure:
 
 
 def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str,
-                          std_curves: pd.DataFrame | None = None) -> Figure:
+                          std_curves: pd.DataFrame | None = None,
+                          validation_curves: pd.DataFrame | None = None) -> Figure:
     """Training episode return against env steps, one line per method (mean over seeds, with a band of +- their
-    std where there are two or more); with `std_curves`, a second panel: the agent policy's std (training
-    health: a std that collapses towards 0 stops exploring, REFERENCE 11)."""
+    std where there are two or more); with `std_curves`, a panel of the agent policy's std (training health: a
+    std that collapses towards 0 stops exploring, REFERENCE 11); with `validation_curves`, one of the agents' mean
+    validation return (the run's choice of its delivered agent, docs/DESIGN.md decision 12)."""
     panels = [(curves, "training episode return", False)]
     if std_curves is not None and len(std_curves):
         panels.append((std_curves, "agent policy std (mean over action dims)", True))
+    if validation_curves is not None and len(validation_curves):
+        panels.append((validation_curves, "validation return (sub-grid, sampled)", False))
     fig = Figure(figsize=(6.4, 4.0 * len(panels)), layout="constrained")
     axes = fig.subplots(len(panels), 1, squeeze=False)[:, 0]
     for ax, (table, label, log_scale) in zip(axes, panels):

@@ -213,3 +213,5 @@ RESULT_COLUMNS = ["suite", "setting", "mass_scale", "friction_scale", "adversary
 ENV_STEPS = "env_steps"
 EPISODE_RETURN_MEAN = "episode_return_mean"
 AGENT_STD = "agent_std"  # metrics.csv: the agent policy's std, mean over action dimensions (rap.train.loop)
+# metrics.csv, at each validation: the agent's mean return on the validation sub-grid (rap.train.validation)
+VALIDATION_RETURN = "validation_return"
