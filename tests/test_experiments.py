@@ -27,9 +27,10 @@ from rap.experiments.spec import RunSpec
 from rap.train.config import make_config
 from rap.train.run import read_metrics
 from rap.util.errors import UserError
+from rap.util.names import TIMING_COLUMNS
 from process_helpers import wait_until_stopped
 
-TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
+TIMING = TIMING_COLUMNS
 TINY_TRAINING = {"num_envs": 4, "rollout_len": 16, "physics_threads": 1, "checkpoint_every": 1}
 TINY_STUDY = {"name": "tiny", "environments": ["hopper"], "methods": ["ppo", "rap-2"], "seeds": [0, 1],
               "total_steps": 4 * 16 * 2, "suites": ["nominal", "holdout"], "swap_methods": ["rap-2"], "episodes": 2,

@@ -18,8 +18,9 @@ def test_a_walker2d_rap3_agent_runs_in_gymnasiums_walker2d(tmp_path):
     result = CliRunner().invoke(cli, ["train", "--env", "walker2d", "--num-adversaries", "3", "--total-steps", "256",
                                       "--num-envs", "8", "--rollout-len", "16", "--out", str(run_dir), "--quiet"])
     assert result.exit_code == 0, result.output
+    # agent.onnx: the best validated agent (the last iteration validates, docs/DESIGN.md decision 12)
     assert sorted(p.name for p in run_dir.glob("*.onnx")) == ["adversary_0.onnx", "adversary_1.onnx",
-                                                               "adversary_2.onnx", "agent.onnx"]
+                                                               "adversary_2.onnx", "agent.onnx", "agent_last.onnx"]
     episodes = 30
     # the mean action, which gymnasium_returns takes too
     ours = run_suite(load_run(str(run_dir)), "nominal", SuiteOptions(episodes=episodes, stochastic=False),

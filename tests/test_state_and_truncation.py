@@ -30,10 +30,11 @@ from rap.sim import RobotBatch
 from rap.train.config import PPOConfig, make_config
 from rap.train.loop import Trainer
 from rap.train.run import load_checkpoint, restore, save_checkpoint
+from rap.util.names import TIMING_COLUMNS
 from test_train import numpy_gae  # step by step in float64, independent of rap.ppo.compute_gae
 from train_spies import spy_on_iteration
 
-TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
+TIMING = TIMING_COLUMNS
 
 
 def small_config(**overrides):

@@ -22,10 +22,11 @@ from rap.train.config import make_config
 from rap.train.run import PAUSE_AFTER_ITERATION, load_checkpoint, resume_run
 from rap.util.errors import UserError
 from rap.util.names import CHECKPOINT_FORMAT
+from rap.util.names import TIMING_COLUMNS
 from process_helpers import wait_until_stopped
 
 ROOT = Path(__file__).resolve().parents[1]
-TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds"}
+TIMING = TIMING_COLUMNS
 ITERATIONS = 6
 STUDY = {"name": "tiny", "environments": ["hopper"], "methods": ["ppo"], "seeds": [0, 1],
          "total_steps": 4 * 16 * ITERATIONS, "suites": ["nominal"], "episodes": 2,

@@ -23,11 +23,11 @@ from rap.train.config import PAPER_LAMBDA_LR, config_from_dict, make_config
 from rap.train.loop import Trainer
 from rap.train.run import load_checkpoint, read_metrics, restore, save_checkpoint, start_run
 from rap.util.errors import UserError
+from rap.util.names import TIMING_COLUMNS
 from process_helpers import wait_until_stopped
 from train_spies import spy_on_iteration
 
-TIMING = {"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds",
-          "validation_seconds"}
+TIMING = TIMING_COLUMNS
 TINY = dict(num_envs=4, rollout_len=16, physics_threads=1, checkpoint_every=2)
 
 

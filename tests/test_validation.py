@@ -87,7 +87,9 @@ def test_offer_keeps_the_best_and_the_earlier_of_a_tie():
 
 def test_the_run_delivers_its_best_validated_agent_and_keeps_it_through_a_resume(tmp_path):
     run = start_run(tiny_config(5), tmp_path / "run", progress=False)
-    rows = validated(read_metrics(run))
+    every = read_metrics(run)
+    assert all(np.isnan(row["validation_return"]) for row in every if row["iteration"] in (1, 3))  # a header that
+    rows = validated(every)  # never changes: the columns are in every row, empty between validations
     assert [row["iteration"] for row in rows] == [2, 4, 5]  # every 2 iterations, and the last
     best = max(rows, key=lambda row: row["validation_return"])
     np.testing.assert_allclose([row["validation_best_return"] for row in rows],
@@ -136,7 +138,7 @@ def test_a_resumed_run_takes_its_selection_from_the_checkpoint(tmp_path):
 
 def test_without_validation_the_last_iterate_is_delivered(tmp_path):
     run = start_run(tiny_config(3, validation_every=0), tmp_path / "run", progress=False)
-    assert "validation_return" not in read_metrics(run)[-1]
+    assert "validation_return" not in read_metrics(run)[-1]  # the columns come with validation only
     assert json.loads((run / "policy.json").read_text())["selection"] is None
     assert not (run / "agent_last.onnx").exists()
     assert "selection/policy" not in load_checkpoint(run)

@@ -37,7 +37,7 @@ from rap.train.validation import AgentSelection, Validator
 from rap.util.errors import UserError
 from rap.util.files import atomic_write_bytes, atomic_write_text, check_output_dir
 from rap.util.interrupts import Interrupted, StopSignals, signal_name
-from rap.util.names import CHECKPOINT_FORMAT, POLICY_FORMAT
+from rap.util.names import CHECKPOINT_FORMAT, POLICY_FORMAT, VALIDATION_RETURN
 from rap.util.progress import progress_bar
 from rap.util.provenance import record_session
 from rap.util.tensorboard import ScalarWriter
@@ -294,6 +294,11 @@ def budget_line(config: TrainConfig, start_iteration: int = 0) -> str:
     return line + (f", continuing after iteration {start_iteration:,}" if start_iteration else "")
 
 
+# a validating run's metrics row between validations
+NOT_VALIDATED = {VALIDATION_RETURN: np.nan, "validation_best_return": np.nan, "validation_best_iteration": np.nan,
+                 "validation_seconds": np.nan}
+
+
 def validate_agent(trainer: Trainer, validator: Validator) -> dict:
     """Validate the agent as it is after this iteration and offer it to the run's selection; the metrics row's
     validation columns: this agent's mean validation return, the best so far and the seconds it took (counted in
@@ -304,7 +309,7 @@ def validate_agent(trainer: Trainer, validator: Validator) -> dict:
     trainer.selection.offer(mean_return, trainer.iteration, trainer.env_steps, policy)
     seconds = time.perf_counter() - tick
     trainer.wall_seconds += seconds
-    return {"validation_return": mean_return, "validation_best_return": trainer.selection.best_return,
+    return {VALIDATION_RETURN: mean_return, "validation_best_return": trainer.selection.best_return,
             "validation_best_iteration": trainer.selection.best_iteration, "validation_seconds": seconds}
 
 
@@ -371,9 +376,9 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
         try:
             while trainer.iteration < config.num_iterations:
                 row = trainer.iterate()
-                if validator is not None and (trainer.iteration % config.validation_every == 0
-                                              or trainer.iteration == config.num_iterations):
-                    row.update(validate_agent(trainer, validator))
+                if validator is not None:  # every row has the columns, so that the header never changes
+                    due = trainer.iteration % config.validation_every == 0 or trainer.iteration == config.num_iterations
+                    row.update(validate_agent(trainer, validator) if due else NOT_VALIDATED)
                 rows.append(row)
                 if columns is not None and not set(row) <= set(columns):  # new columns: the header takes them first
                     columns = metrics_columns(rows)

@@ -63,6 +63,8 @@ __all__ = [
     "RESULT_COLUMNS",
     "STUDY_FORMAT",
     "SUITE_NAMES",
+    "TIMING_COLUMNS",
+    "VALIDATION_RETURN",
     "method_dir_name",
     "method_family",
     "method_name",
@@ -215,3 +217,6 @@ EPISODE_RETURN_MEAN = "episode_return_mean"
 AGENT_STD = "agent_std"  # metrics.csv: the agent policy's std, mean over action dimensions (rap.train.loop)
 # metrics.csv, at each validation: the agent's mean return on the validation sub-grid (rap.train.validation)
 VALIDATION_RETURN = "validation_return"
+# metrics.csv's columns that measure time: the only ones in which two runs of one seed on one machine differ
+TIMING_COLUMNS = frozenset({"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds",
+                            "validation_seconds"})
