@@ -132,8 +132,13 @@ def test_a_resumed_run_takes_its_selection_from_the_checkpoint(tmp_path):
     trainer.close()
     assert trainer.selection.best_policy == saved["selection/policy"].tobytes()
     assert trainer.selection.best_iteration == saved["meta"]["selection"]["best_iteration"] in (2, 4)
-    # a checkpoint from before validation existed restores an empty selection
+    # a checkpoint from before validation existed restores an empty selection, and so does one whose record has
+    # no policy to go with it
     assert AgentSelection.from_checkpoint(None, None) == AgentSelection()
+    record = {"best_return": 5.0, "best_iteration": 2, "best_env_steps": 256}
+    assert AgentSelection.from_checkpoint(record, None) == AgentSelection()
+    assert AgentSelection.from_checkpoint(record, np.frombuffer(b"onnx", np.uint8)) == AgentSelection(5.0, 2, 256,
+                                                                                                       b"onnx")
 
 
 def test_without_validation_the_last_iterate_is_delivered(tmp_path):
@@ -141,7 +146,10 @@ def test_without_validation_the_last_iterate_is_delivered(tmp_path):
     assert "validation_return" not in read_metrics(run)[-1]  # the columns come with validation only
     assert json.loads((run / "policy.json").read_text())["selection"] is None
     assert not (run / "agent_last.onnx").exists()
-    assert "selection/policy" not in load_checkpoint(run)
+    saved = load_checkpoint(run)
+    assert "selection/policy" not in saved
+    # before any validation the selection is empty: no return, iteration 0, env step 0
+    assert saved["meta"]["selection"] == {"best_return": None, "best_iteration": 0, "best_env_steps": 0}
 
 
 def test_the_fast_preset_validates_and_the_paper_preset_does_not():
