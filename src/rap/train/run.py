@@ -294,9 +294,9 @@ def budget_line(config: TrainConfig, start_iteration: int = 0) -> str:
     return line + (f", continuing after iteration {start_iteration:,}" if start_iteration else "")
 
 
-# a validating run's metrics row between validations
-NOT_VALIDATED = {VALIDATION_RETURN: np.nan, "validation_best_return": np.nan, "validation_best_iteration": np.nan,
-                 "validation_seconds": np.nan}
+# a validating run's metrics columns (`validate_agent` fills them in this order), empty between validations
+VALIDATION_COLUMNS = (VALIDATION_RETURN, "validation_best_return", "validation_best_iteration", "validation_seconds")
+NOT_VALIDATED = dict.fromkeys(VALIDATION_COLUMNS, np.nan)
 
 
 def validate_agent(trainer: Trainer, validator: Validator) -> dict:
@@ -309,8 +309,8 @@ def validate_agent(trainer: Trainer, validator: Validator) -> dict:
     trainer.selection.offer(mean_return, trainer.iteration, trainer.env_steps, policy)
     seconds = time.perf_counter() - tick
     trainer.wall_seconds += seconds
-    return {VALIDATION_RETURN: mean_return, "validation_best_return": trainer.selection.best_return,
-            "validation_best_iteration": trainer.selection.best_iteration, "validation_seconds": seconds}
+    return dict(zip(VALIDATION_COLUMNS, (mean_return, trainer.selection.best_return,
+                                         trainer.selection.best_iteration, seconds)))
 
 
 def delivered_agent_line(run_dir: str | os.PathLike) -> str | None:
