@@ -12,7 +12,7 @@ from rap.envs.dynamics import grid_values
 from rap.envs.robots import get_robot
 from rap.eval.runner import evaluate_cases
 from rap.eval.suites import SuiteCase
-from rap.eval.targets import load_run
+from rap.eval.targets import load_run, target_from_onnx
 from rap.train.config import make_config
 from rap.train.loop import Trainer
 from rap.train.run import load_checkpoint, read_metrics, restore, resume_run, start_run
@@ -141,6 +141,30 @@ def test_a_resumed_run_takes_its_selection_from_the_checkpoint(tmp_path):
                                                                                                        b"onnx")
 
 
+def test_kept_validated_agents_are_each_validations_agent(tmp_path):
+    # with validation_keep_agents every validated agent is a file of its iteration, through an extension too;
+    # the delivered agent.onnx is the kept file of the best iteration, and each file re-evaluated on the
+    # validation's episodes gives its row's validation return
+    run = start_run(tiny_config(3, validation_keep_agents=True), tmp_path / "run", progress=False)
+    resume_run(run, progress=False, total_steps=5 * ITERATION_STEPS)
+    rows = validated(read_metrics(run))
+    kept = sorted((run / "validated").iterdir())
+    assert [path.name for path in kept] == [f"agent_{int(row['iteration']):07d}.onnx" for row in rows] == [
+        "agent_0000002.onnx", "agent_0000003.onnx", "agent_0000004.onnx", "agent_0000005.onnx"]
+    best = json.loads((run / "policy.json").read_text())["selection"]["best_iteration"]
+    assert (run / "validated" / f"agent_{best:07d}.onnx").read_bytes() == (run / "agent.onnx").read_bytes()
+    assert (run / "validated" / "agent_0000005.onnx").read_bytes() == (run / "agent_last.onnx").read_bytes()
+    config = tiny_config(5)
+    cases = [SuiteCase(cell) for cell in validation_cells(config)]
+    for path, row in zip(kept, rows):
+        episodes = evaluate_cases(target_from_onnx(path, "hopper"), cases, config.validation_episodes,
+                                  seed=validation_seed(config), num_threads=1, progress=False)
+        assert episodes["return"].mean() == pytest.approx(row["validation_return"], rel=1e-4), path.name
+    # without the setting there is no such folder
+    plain = start_run(tiny_config(2), tmp_path / "plain", progress=False)
+    assert not (plain / "validated").exists()
+
+
 def test_without_validation_the_last_iterate_is_delivered(tmp_path):
     run = start_run(tiny_config(3, validation_every=0), tmp_path / "run", progress=False)
     assert "validation_return" not in read_metrics(run)[-1]  # the columns come with validation only
@@ -167,11 +191,21 @@ def test_the_fast_preset_validates_and_the_paper_preset_does_not():
     ("validation_points=12", "validation_points is the validation sub-grid's values per axis, from 2 to 11"),
     ("validation_episodes=0", "validation_episodes is episodes per validation cell, >= 1, got 0"),
     ("validation_every=often", "validation_every must be an integer, got 'often'"),
+    ("validation_keep_agents=perhaps", "validation_keep_agents must be a boolean (true or false), got 'perhaps'"),
 ])
 def test_bad_validation_settings_are_refused_in_one_line_and_write_nothing(tmp_path, setting, message):
     out = tmp_path / "run"
     line = one_line_error(invoke("train", "--env", "hopper", "--out", out, "--quiet", "--set", setting))
     assert message in line, line
+    assert not out.exists()
+
+
+def test_keeping_validated_agents_without_validation_is_refused(tmp_path):
+    out = tmp_path / "run"
+    line = one_line_error(invoke("train", "--env", "hopper", "--out", out, "--quiet", "--set",
+                                 "validation_keep_agents=true", "--set", "validation_every=0"))
+    assert "validation_keep_agents keeps the agents that validation_every validates: set validation_every > 0" \
+        in line, line
     assert not out.exists()
 
 

@@ -176,6 +176,9 @@ class TrainConfig:
     validation_every: int = 0
     validation_points: int = 4
     validation_episodes: int = 3
+    # keep every validated agent as validated/agent_<iteration>.onnx, so that another rule can choose among them
+    # afterwards (benchmarks/choose_validated.py); off by default: the choice above needs only the best
+    validation_keep_agents: bool = False
     # what was set by name beyond the preset (rap.train.settings), sorted (name, value) pairs: config.json's record
     settings: tuple[tuple[str, object], ...] = ()
 
@@ -214,6 +217,9 @@ class TrainConfig:
              f"{self.validation_points}"),
             (self.validation_episodes >= 1,
              f"validation_episodes is episodes per validation cell, >= 1, got {self.validation_episodes}"),
+            (not self.validation_keep_agents or self.validation_every > 0,
+             "validation_keep_agents keeps the agents that validation_every validates: set validation_every > 0 "
+             "too"),
         ]
         for ok, message in checks:
             if not ok:
@@ -393,6 +399,8 @@ FIELD_HELP: dict[str, str] = {
                         "docs/DESIGN.md decision 12)",
     "validation_points": "the validation sub-grid's values per axis, both ends included (2-11; 11: the whole grid)",
     "validation_episodes": "sampled-action episodes per validation cell",
+    "validation_keep_agents": "keep every validated agent in the run's validated/ folder, not only the best "
+                              "(docs/RUN_DIR.md)",
     # PPOConfig, for agent.FIELD and adversary.FIELD
     "learning_rate": "Adam's learning rate (the initial one when annealed)",
     "anneal_lr": "decay the learning rate linearly to 0 over the run's iterations",

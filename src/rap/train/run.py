@@ -297,16 +297,25 @@ def budget_line(config: TrainConfig, start_iteration: int = 0) -> str:
 # a validating run's metrics columns (`validate_agent` fills them in this order), empty between validations
 VALIDATION_COLUMNS = (VALIDATION_RETURN, "validation_best_return", "validation_best_iteration", "validation_seconds")
 NOT_VALIDATED = dict.fromkeys(VALIDATION_COLUMNS, np.nan)
+VALIDATED_DIR = "validated"  # with validation_keep_agents: every validated agent (docs/RUN_DIR.md)
 
 
-def validate_agent(trainer: Trainer, validator: Validator) -> dict:
-    """Validate the agent as it is after this iteration and offer it to the run's selection; the metrics row's
-    validation columns: this agent's mean validation return, the best so far and the seconds it took (counted in
-    the run's wall time)."""
+def validated_agent_name(iteration: int) -> str:
+    """The file name a kept validated agent of `iteration` has in the run's validated/ folder."""
+    return f"agent_{iteration:07d}.onnx"
+
+
+def validate_agent(trainer: Trainer, validator: Validator, keep_dir: Path | None = None) -> dict:
+    """Validate the agent as it is after this iteration and offer it to the run's selection (and, with a
+    `keep_dir`, keep it there as `agent_<iteration>.onnx`); the metrics row's validation columns: this agent's
+    mean validation return, the best so far and the seconds it took (counted in the run's wall time)."""
     tick = time.perf_counter()
     mean_return = float(validator.returns(trainer.agent).mean())
     policy = trainer.agent.policy_onnx(0, action_bound=get_robot(trainer.config.robot).action_bound)
     trainer.selection.offer(mean_return, trainer.iteration, trainer.env_steps, policy)
+    if keep_dir is not None:  # a resume re-trains the iterations after its checkpoint and rewrites the same bytes
+        keep_dir.mkdir(exist_ok=True)
+        atomic_write_bytes(keep_dir / validated_agent_name(trainer.iteration), policy)
     seconds = time.perf_counter() - tick
     trainer.wall_seconds += seconds
     return dict(zip(VALIDATION_COLUMNS, (mean_return, trainer.selection.best_return,
@@ -369,6 +378,7 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
     saved = trainer.iteration  # the iteration the checkpoint on disk holds (0: none yet, or a restart)
     # the agent's validation (rap.train.validation); a frozen agent (the attack's) is not the run's to deliver
     validator = Validator(config) if config.validation_every and trainer.frozen_agent is None else None
+    keep_dir = run_dir / VALIDATED_DIR if validator is not None and config.validation_keep_agents else None
     stop = StopSignals("the run stops at the end of the iteration in progress, once its checkpoint and policies "
                        "are saved (a second signal does not stop it sooner; SIGKILL does, and keeps the last "
                        "checkpoint)")
@@ -378,7 +388,7 @@ def _train(trainer: Trainer, run_dir: Path, rows: list[dict], progress: bool,
                 row = trainer.iterate()
                 if validator is not None:  # every row has the columns, so that the header never changes
                     due = trainer.iteration % config.validation_every == 0 or trainer.iteration == config.num_iterations
-                    row.update(validate_agent(trainer, validator) if due else NOT_VALIDATED)
+                    row.update(validate_agent(trainer, validator, keep_dir) if due else NOT_VALIDATED)
                 rows.append(row)
                 if columns is not None and not set(row) <= set(columns):  # new columns: the header takes them first
                     columns = metrics_columns(rows)
