@@ -33,7 +33,7 @@ def per_million(run_dir: Path) -> tuple[list[float], list[float]]:
     for million in range(millions):
         inside = [row for row, index in zip(rows, which) if index == million]
         validation.append(float(np.nanmean([row["validation_return"] for row in inside])))
-        training.append(float(np.mean([row["episode_return_mean"] for row in inside])))
+        training.append(float(np.nanmean([row["episode_return_mean"] for row in inside])))  # NaN: no episode ended
     return validation, training
 
 
