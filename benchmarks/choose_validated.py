@@ -6,9 +6,10 @@ A run trained with `--set validation_keep_agents=true` keeps every agent its val
 sub-grid of the validation grid, E sampled episodes a cell, on the validation's own episodes:
 `rap.train.validation`), chooses at each rung of the ladder the best agent within that budget (the earlier of a
 tie, as training does), and evaluates each chosen agent as the ladder evaluates (nominal, grid and holdouts, 10
-sampled episodes a setting at seed 0, and the deterministic nominal). The runs' own rule must choose the ladder's
-own rung agents, file for file: the script checks it. Since the validation draws from no generator of the
-training, every rule sees the same trajectory of agents, so the rules' figures pair seed by seed.
+sampled episodes a setting at seed 0, and the deterministic nominal). The run's own rule takes the run's own
+scores (metrics.csv's) and must choose the ladder's own rung agents, file for file: the script checks it. Since
+the validation draws from no generator of the training, every rule sees the same trajectory of agents, so the
+rules' figures pair seed by seed.
 
     python benchmarks/choose_validated.py results/budget-ladder/ppo-kept [--rules 4x3 11x1 4x8] [--seeds 0 1]
                                           [--threads 1] [--episodes 10]
@@ -34,8 +35,8 @@ import numpy as np
 from rap.eval import SuiteOptions, run_suite
 from rap.eval.runner import evaluate_cases
 from rap.eval.suites import SuiteCase
-from rap.eval.targets import target_from_onnx
-from rap.train.run import VALIDATED_DIR, read_config
+from rap.eval.targets import EvalTarget, target_from_onnx
+from rap.train.run import VALIDATED_DIR, read_config, read_metrics
 from rap.train.validation import validation_cells, validation_seed
 from rap.util.files import atomic_write_text
 
@@ -60,21 +61,39 @@ def kept_agents(run_dir: Path) -> dict[int, Path]:
     return {int(path.stem.split("_")[1]): path for path in sorted((run_dir / VALIDATED_DIR).glob("agent_*.onnx"))}
 
 
+def own_rule(config) -> str:
+    return f"{config.validation_points}x{config.validation_episodes}"
+
+
+def run_target(path: Path, config) -> EvalTarget:
+    """A kept agent as `rap eval` takes its run: the run's actuator clamp (a lone file's default is the clamp)."""
+    return dataclasses.replace(target_from_onnx(path, config.robot),
+                               clamp_perturbed_action=config.clamp_perturbed_action)
+
+
 def score_agents(seed_dir: Path, rules: list[str], threads: int) -> dict[str, dict[str, float]]:
-    """{file name: {rule: the agent's mean return on the rule's validation episodes}} of a seed's kept agents."""
+    """{file name: {rule: the agent's mean return on the rule's validation episodes}} of a seed's kept agents.
+
+    The run's own rule's scores are the run's own (metrics.csv's `validation_return`): a Hopper episode is
+    chaotic, so onnxruntime's rounding, which is not XLA's, gives another draw of the same rule (a relative
+    change of 1e-7 in the actions moves a trained agent's 48-episode mean by about 80)."""
     run_dir = seed_dir / "run"
     config = read_config(run_dir)
+    own = {int(row["iteration"]): float(row["validation_return"]) for row in read_metrics(run_dir)
+           if not math.isnan(row.get("validation_return", math.nan))}
     cache_path = seed_dir / "validated_scores.json"
     scores = cached(cache_path)
-    for path in kept_agents(run_dir).values():
+    for iteration, path in kept_agents(run_dir).items():
         row = scores.setdefault(path.name, {})
         for rule in rules:
+            if rule == own_rule(config):
+                row[rule] = own[iteration]
             if rule in row:
                 continue
             points, episodes = parse_rule(rule)
             rule_config = dataclasses.replace(config, validation_points=points, validation_episodes=episodes)
             cases = [SuiteCase(cell) for cell in validation_cells(rule_config)]
-            table = evaluate_cases(target_from_onnx(path, config.robot), cases, episodes,
+            table = evaluate_cases(run_target(path, config), cases, episodes,
                                    seed=validation_seed(rule_config), num_threads=threads, progress=False)
             row[rule] = float(table["return"].mean())
         atomic_write_text(cache_path, json.dumps(scores, indent=1))
@@ -87,7 +106,7 @@ def test_agent(seed_dir: Path, name: str, episodes: int, threads: int) -> dict[s
     tests = cached(cache_path)
     if name not in tests:
         config = read_config(seed_dir / "run")
-        target = target_from_onnx(seed_dir / "run" / VALIDATED_DIR / name, config.robot)
+        target = run_target(seed_dir / "run" / VALIDATED_DIR / name, config)
         out = {}
         for suite in ("nominal", "grid", "holdout"):
             table = run_suite(target, suite, SuiteOptions(episodes=episodes, seed=EVAL_SEED, stochastic=True),
@@ -149,11 +168,15 @@ def main() -> None:
                 chosen[rule].setdefault(budget, {})[seed] = {"iteration": int(name.split("_")[1][:-5]),
                                                              **test_agent(seed_dir, name, args.episodes,
                                                                           args.threads)}
-                if rule == args.rules[0] and rule == f"{config.validation_points}x{config.validation_episodes}":
-                    own = (seed_dir / f"agent_{budget}.onnx").read_bytes()
-                    if own != (seed_dir / "run" / VALIDATED_DIR / name).read_bytes():
+                if rule == own_rule(config):  # the run's own choice, from its own scores: the ladder's rung agent
+                    rung = (seed_dir / f"agent_{budget}.onnx").read_bytes()
+                    if rung != (seed_dir / "run" / VALIDATED_DIR / name).read_bytes():
                         raise SystemExit(f"seed {seed} at {budget:,}: the run's own rule chose {name}, which is not "
                                          f"the ladder's agent_{budget}.onnx")
+                    tested = chosen[rule][budget][seed]
+                    if any(not math.isclose(tested[m], ladder[str(budget)][m], rel_tol=1e-6) for m in MEASURES):
+                        print(f"  seed {seed} at {budget:,}: the rung agent tests otherwise than in ladder.json "
+                              f"({', '.join(f'{m} {tested[m]:.0f}/{ladder[str(budget)][m]:.0f}' for m in MEASURES)})")
     print("kept agents' mean whole-grid score (11x1) by env steps, millions rounded: " + ", ".join(
         f"{m}M {np.mean(v):.0f} ({len(v)})" for m, v in sorted(curve.items())))
     budgets = sorted(chosen[args.rules[0]])
