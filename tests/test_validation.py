@@ -51,7 +51,9 @@ def test_the_validation_cells_are_an_evenly_spaced_sub_grid_with_both_ends():
 # ------------------------------------------------------------------------- the returns, against rap eval
 def test_the_validation_returns_are_rap_evals_of_the_exported_agent(tmp_path):
     # the validation's own loop (the compiled policy, member 0, on the validation batch) against onnxruntime on
-    # the exported agent.onnx through rap.eval, on the same cells, episodes and seed: the same episodes
+    # the exported agent.onnx through rap.eval, on the same cells, episodes and seed: the same episodes. An
+    # untrained agent falls within a few dozen steps, before the two runtimes' rounding can part its episodes; a
+    # trained Hopper's 1000-step episodes are chaotic, and there they are two draws (docs/DESIGN.md decision 12)
     config = tiny_config(3, num_adversaries=2, clamp_perturbed_action=False, validation_every=0)
     run = start_run(config, tmp_path / "run", progress=False)
     trainer = Trainer(config)
