@@ -5,13 +5,14 @@ A run trained with `--set validation_keep_agents=true` keeps every agent its val
 (`benchmarks/budget_ladder.py`), this scores every kept agent under each rule `PxE` (the validation's P x P
 sub-grid of the validation grid, E sampled episodes a cell, on the validation's own episodes:
 `rap.train.validation`), chooses at each rung of the ladder the best agent within that budget (the earlier of a
-tie, as training does), and evaluates each chosen agent as the ladder evaluates (nominal, grid and holdouts, 10
-sampled episodes a setting at seed 0, and the deterministic nominal). The run's own rule takes the run's own
+tie, as training does; a rule `PxE+M` keeps an agent until a later one beats it by more than M), and evaluates
+each chosen agent as the ladder evaluates (nominal, grid and holdouts, 10 sampled episodes a setting at seed 0,
+and the deterministic nominal). The run's own rule takes the run's own
 scores (metrics.csv's) and must choose the ladder's own rung agents, file for file: the script checks it. Since
 the validation draws from no generator of the training, every rule sees the same trajectory of agents, so the
 rules' figures pair seed by seed.
 
-    python benchmarks/choose_validated.py results/budget-ladder/ppo-kept [--rules 4x3 11x1 4x8] [--seeds 0 1]
+    python benchmarks/choose_validated.py results/budget-ladder/ppo-kept [--rules 4x3 11x1 4x8 4x3+50] [--seeds 0 1]
                                           [--threads 1] [--episodes 10]
 
 Prints, per rule and rung, the mean over seeds of each measure and where the chosen agents come from, then each
@@ -44,12 +45,18 @@ EVAL_SEED = 0  # the ladders' and studies' evaluation seed
 MEASURES = ("nominal", "grid", "holdout", "nominal_deterministic")
 
 
-def parse_rule(text: str) -> tuple[int, int]:
-    """'4x3' -> (points per axis, episodes per cell)."""
-    match = re.fullmatch(r"(\d+)x(\d+)", text)
+def parse_rule(text: str) -> tuple[int, int, float]:
+    """'4x3' -> (points per axis, episodes per cell, margin 0); '4x3+50': a later agent replaces the kept one
+    only when it scores more than 50 above it."""
+    match = re.fullmatch(r"(\d+)x(\d+)(?:\+(\d+(?:\.\d*)?))?", text)
     if not match:
-        raise SystemExit(f"a rule is POINTSxEPISODES, for example 4x3; got {text!r}")
-    return int(match.group(1)), int(match.group(2))
+        raise SystemExit(f"a rule is POINTSxEPISODES[+MARGIN], for example 4x3 or 4x3+50; got {text!r}")
+    return int(match.group(1)), int(match.group(2)), float(match.group(3) or 0)
+
+
+def scored_rule(text: str) -> str:
+    """The rule whose scores `text` chooses by: '4x3+50' -> '4x3'."""
+    return text.split("+")[0]
 
 
 def cached(path: Path) -> dict:
@@ -90,7 +97,7 @@ def score_agents(seed_dir: Path, rules: list[str], threads: int) -> dict[str, di
                 row[rule] = own[iteration]
             if rule in row:
                 continue
-            points, episodes = parse_rule(rule)
+            points, episodes, _ = parse_rule(rule)
             rule_config = dataclasses.replace(config, validation_points=points, validation_episodes=episodes)
             cases = [SuiteCase(cell) for cell in validation_cells(rule_config)]
             table = evaluate_cases(run_target(path, config), cases, episodes,
@@ -122,12 +129,14 @@ def test_agent(seed_dir: Path, name: str, episodes: int, threads: int) -> dict[s
 
 
 def choose(scores: dict[str, dict[str, float]], iterations: dict[int, Path], rule: str, last_iteration: int) -> str:
-    """The file name of the best-scoring kept agent up to `last_iteration` (the earlier of a tie)."""
+    """The file name of the kept agent up to `last_iteration` that `rule` delivers: the best-scoring (the earlier
+    of a tie), or with a margin the last that beat the one kept before it by more than the margin."""
+    margin, scored = parse_rule(rule)[2], scored_rule(rule)
     best_name, best_score = None, -math.inf
     for iteration in sorted(iterations):
         name = iterations[iteration].name
-        if iteration <= last_iteration and scores[name][rule] > best_score:
-            best_name, best_score = name, scores[name][rule]
+        if iteration <= last_iteration and scores[name][scored] > best_score + (margin if best_name else 0):
+            best_name, best_score = name, scores[name][scored]
     return best_name
 
 
@@ -135,7 +144,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("folder", type=Path, help="a ladder folder whose runs kept their validated agents")
     parser.add_argument("--rules", nargs="+", default=["4x3", "11x1", "4x8"],
-                        help="POINTSxEPISODES; the first is the baseline of the paired differences")
+                        help="POINTSxEPISODES[+MARGIN]; the first is the baseline of the paired differences")
     parser.add_argument("--seeds", nargs="+", type=int, help="only these seeds (default: every seed of the folder)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--episodes", type=int, default=10, help="test episodes per setting (the ladders' 10)")
@@ -150,7 +159,7 @@ def main() -> None:
         raise SystemExit(f"{args.folder} has no seed<k>/run/{VALIDATED_DIR}/: train its ladder with "
                          "--set validation_keep_agents=true")
     whole = "11x1"  # the whole grid, one episode a cell: the robustness curve of the kept agents
-    rules = list(dict.fromkeys([*args.rules, whole]))
+    rules = list(dict.fromkeys([*map(scored_rule, args.rules), whole]))  # the scores the rules need
     chosen: dict[str, dict[int, dict[int, dict]]] = {rule: {} for rule in args.rules}  # rule -> budget -> seed
     curve: dict[int, list[float]] = {}
     for seed, seed_dir in seed_dirs.items():
