@@ -25,7 +25,7 @@ from rap.experiments import (STUDIES, load_study, parse_environment, parse_metho
 from rap.experiments.runs import _check_config
 from rap.experiments.spec import RunSpec
 from rap.train.config import make_config
-from rap.train.run import read_metrics
+from rap.train.run import read_metrics, start_run
 from rap.util.errors import UserError
 from rap.util.names import TIMING_COLUMNS
 from process_helpers import wait_until_stopped
@@ -549,3 +549,52 @@ def test_a_run_whose_learner_differs_is_refused_naming_the_learner(tmp_path, lea
     (tmp_path / "config.json").write_text(json.dumps(stored))
     with pytest.raises(UserError, match=rf"another config \({learner} differ\)"):
         _check_config(spec, tmp_path)
+
+
+# ------------------------------------------------------------------------------------------- adopting runs
+def _one_run_study(tmp_path: Path) -> Path:
+    return write_study(tmp_path / "one.json", methods=["ppo"], seeds=[0, 1], suites=["nominal"], swap_methods=[])
+
+
+def test_a_run_trained_before_is_adopted_not_retrained(tmp_path):
+    # a run that `rap train` (or a ladder) made with the study's config is copied in whole, and the study
+    # evaluates it without training: its metrics.csv, timing columns and all, is the adopted run's byte for byte
+    study_file = _one_run_study(tmp_path)
+    run = next(r for r in plan_runs(load_study(str(study_file))) if r.config.seed == 1)
+    mine = start_run(run.config, tmp_path / "mine", progress=False)
+    result = invoke("experiment", study_file, "--out", tmp_path / "study", "--quiet", "--adopt", mine)
+    assert result.exit_code == 0, result.output
+    assert "2 runs (1 trained now" in result.output  # seed 0 trained; seed 1 adopted
+    adopted = tmp_path / "study" / run.relative_dir
+    assert (adopted / "metrics.csv").read_bytes() == (mine / "metrics.csv").read_bytes()
+    assert (adopted / "agent.onnx").read_bytes() == (mine / "agent.onnx").read_bytes()
+    assert (adopted / "eval" / "nominal.csv").is_file()
+    assert not list(adopted.parent.glob(".*.adopting"))  # no temporary copy left behind
+    # the same command again goes on as a re-run does: the adopted run is the study's now
+    again = invoke("experiment", study_file, "--out", tmp_path / "study", "--quiet")
+    assert again.exit_code == 0 and "(0 trained now" in again.output, again.output
+
+
+def test_adopting_a_run_that_is_not_the_studys_is_a_one_line_error_and_writes_nothing(tmp_path):
+    study_file = _one_run_study(tmp_path)
+    run = plan_runs(load_study(str(study_file)))[0]
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "config.json").write_text(json.dumps({**json.loads(run.config.to_json()), "seed": 7}))
+    not_a_run = tmp_path / "notes"
+    not_a_run.mkdir()
+    (not_a_run / "notes.txt").write_text("mine")
+    twice = tmp_path / "twice"
+    twice.mkdir()
+    (twice / "config.json").write_text(run.config.to_json())
+    cases = [([other], f"{other} is none of study tiny's runs: nearest is runs/hopper/ppo/seed0, whose config "
+                       "differs in seed"),
+             ([not_a_run], f"{not_a_run} is not a run directory (no readable config.json)"),
+             ([twice, twice], "are both runs/hopper/ppo/seed0; adopt one of them")]
+    for sources, message in cases:
+        adopt = [arg for source in sources for arg in ("--adopt", source)]
+        result = invoke("experiment", study_file, "--out", tmp_path / "study", "--quiet", *adopt)
+        assert result.exit_code == 2, result.output
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("rap: error: ") and message in lines[0], result.stderr
+        assert not (tmp_path / "study").exists()

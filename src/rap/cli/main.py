@@ -426,6 +426,10 @@ def render(run_dir, out, policy, robot, setting, adversary, compare_setting, com
 @click.option("--address", default=None, help="the Ray cluster's HOST:PORT (with --backend ray)")
 @click.option("--workers", type=int, default=None, help="local backend: runs at a time, in subprocesses [default 1]")
 @click.option("--quiet", is_flag=True, help="no progress bars and no per-run lines")
+@click.option("--adopt", "adopt", multiple=True, type=click.Path(file_okay=False), metavar="RUN_DIR",
+              help="a run trained before (rap train, a ladder, another study) that is one of this study's runs: "
+                   "copied in, not retrained (repeatable; its config must be the study's run's; "
+                   "docs/STUDY_DIR.md)")
 @click.option("--plan", is_flag=True,
               help="print the runs, env steps, CPU-hours and wall time the study needs; trains and writes nothing")
 @click.option("--rate", type=float, default=None, metavar="STEPS_PER_CPU_SECOND",
@@ -436,7 +440,7 @@ def render(run_dir, out, policy, robot, setting, adversary, compare_setting, com
               help="with --plan: CPUs of each node [default: this machine's]")
 def experiment(study, out_dir, seeds, total_steps, preset, select_hparams, episodes, backend, address, workers,
                quiet, suites=None, attack_steps=None, attack_seeds=None, plan=False, rate=None, nodes=None,
-               cpus_per_node=None) -> None:
+               cpus_per_node=None, adopt=()) -> None:
     """Run a STUDY (paper-main, hopper-main, adversary-sweep, cheetah-dr-ranges, or a study JSON file) into
     --out: train and evaluate every run, swap matrices, then report.md. With --plan, only say what that takes."""
     from rap.experiments import StudyFailed, load_study, run_study
@@ -460,7 +464,7 @@ def experiment(study, out_dir, seeds, total_steps, preset, select_hparams, episo
         return
     try:
         outcome = run_study(spec, out_dir, backend=backend, address=address, workers=workers, progress=not quiet,
-                            log=(lambda line: None) if quiet else None)
+                            log=(lambda line: None) if quiet else None, adopt=adopt)
     except StudyFailed as failure:
         click.echo(f"rap: error: {failure}", err=True)
         sys.exit(1)

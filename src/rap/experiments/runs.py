@@ -40,8 +40,9 @@ from rap.util.errors import UserError
 from rap.util.files import atomic_write_text
 from rap.util.names import ENV_STEPS
 
-__all__ = ["CARRY_FILE", "SWAP_RUNS_FILE", "SwapSpec", "carry_checkpoint", "eval_is_current", "release_checkpoint",
-           "run_is_finished", "run_lock", "run_one", "run_swap", "swap_is_current", "trained_steps"]
+__all__ = ["CARRY_FILE", "SWAP_RUNS_FILE", "SwapSpec", "carry_checkpoint", "config_differences", "eval_is_current",
+           "release_checkpoint", "run_is_finished", "run_lock", "run_one", "run_swap", "swap_is_current",
+           "trained_steps"]
 
 def _scalar_defaults(cls) -> dict:
     """A config dataclass's fields with a plain default, as config.json holds them."""
@@ -189,12 +190,9 @@ def trained_steps(run_dir: Path) -> int:
     return 0
 
 
-def _check_config(spec: RunSpec, run_dir: Path) -> None:
-    """ValueError if the run directory holds a run of another config (the code's defaults changed, say)."""
-    stored = _read_json(run_dir / "config.json")
-    if stored is None:
-        raise UserError(f"{run_dir} exists but its config.json is missing or damaged; remove the directory to "
-                        "retrain that run")
+def config_differences(spec: RunSpec, stored: dict) -> list[str]:
+    """The config fields in which a run's config.json (`stored`) differs from `spec`'s: none when it is the run
+    the spec would train."""
     wanted = json.loads(spec.config.to_json())
     # a field added since the run was made reads as its default there (a new option's default leaves training as
     # it was): at the top level (dr_friction_range, say) and in each learner's PPO config (agent.min_std)
@@ -210,7 +208,16 @@ def _check_config(spec: RunSpec, run_dir: Path) -> None:
         # shapes nothing, so a preset whose adversary default changed (issue 23) still names the same training
         stored.pop("adversary", None)
         wanted.pop("adversary", None)
-    differing = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
+    return sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
+
+
+def _check_config(spec: RunSpec, run_dir: Path) -> None:
+    """ValueError if the run directory holds a run of another config (the code's defaults changed, say)."""
+    stored = _read_json(run_dir / "config.json")
+    if stored is None:
+        raise UserError(f"{run_dir} exists but its config.json is missing or damaged; remove the directory to "
+                        "retrain that run")
+    differing = config_differences(spec, stored)
     if differing:
         raise UserError(f"{run_dir} holds a run with another config ({', '.join(differing)} differ); remove it "
                         "to retrain, or use another --out")

@@ -12,6 +12,7 @@ import contextlib
 import fcntl
 import json
 import os
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,8 +22,8 @@ from tqdm import tqdm
 
 from rap.experiments.backends import Backend, Job, make_backend
 from rap.experiments.progress import StudyProgress
-from rap.experiments.runs import (SwapSpec, carry_checkpoint, release_checkpoint, run_is_finished, run_one,
-                                  run_swap, swap_is_current)
+from rap.experiments.runs import (SwapSpec, carry_checkpoint, config_differences, release_checkpoint,
+                                  run_is_finished, run_one, run_swap, swap_is_current)
 from rap.experiments.spec import RunSpec, StudySpec, parse_environment, parse_method, plan_hparam_trials, plan_runs
 from rap.report import build_report
 from rap.util.errors import UserError
@@ -263,14 +264,66 @@ def _raise_if_failed(failures: list[str], study_dir: Path, phase: str, phases: s
                           "the same command (finished runs are kept):\n" + "\n".join(failures))
 
 
+def plan_adoptions(study: StudySpec, study_dir: Path, sources: list[str | os.PathLike]) -> list[tuple[Path, RunSpec]]:
+    """(run directory, the study's run it is) for each run to adopt, checked before anything is written:
+    UserError when one is not a run, is none of the study's runs (its config differs from each), or names a
+    run that two sources or the study directory already hold otherwise (docs/STUDY_DIR.md, "Adopting runs")."""
+    if not sources:
+        return []
+    if study.select_hparams:
+        raise UserError("--adopt goes without --select-hparams: the study chooses those runs' hyper-parameters "
+                        "first, so a run trained before cannot be known to be one of them")
+    runs = plan_runs(study)
+    adoptions, taken = [], {}
+    for source in map(Path, sources):
+        stored = None
+        with contextlib.suppress(OSError, ValueError):
+            stored = json.loads((source / "config.json").read_text())
+        if not isinstance(stored, dict):
+            raise UserError(f"{source} is not a run directory (no readable config.json); give one that "
+                            "`rap train` or a study wrote")
+        differences = {run.label: config_differences(run, stored) for run in runs}
+        match = next((run for run in runs if not differences[run.label]), None)
+        if match is None:
+            nearest = min(runs, key=lambda run: len(differences[run.label]))
+            raise UserError(f"{source} is none of study {study.name}'s runs: nearest is {nearest.label}, whose "
+                            f"config differs in {', '.join(differences[nearest.label])}; adopt a run trained with "
+                            "the study's settings")
+        if match.label in taken:
+            raise UserError(f"{taken[match.label]} and {source} are both {match.label}; adopt one of them")
+        taken[match.label] = source
+        target = study_dir / match.relative_dir
+        if target.exists() and any(target.iterdir()):
+            raise UserError(f"{target} already holds {match.label}; remove it to adopt {source} there")
+        adoptions.append((source, match))
+    return adoptions
+
+
+def adopt_runs(adoptions: list[tuple[Path, RunSpec]], study_dir: Path, log: Callable[[str], None]) -> None:
+    """Copy each adopted run into its place in the study (a whole copy under a temporary name, then one rename:
+    a killed adoption leaves no half run). The study then treats it as one of its own: it resumes it if it is
+    unfinished, and evaluates it."""
+    for source, run in adoptions:
+        target = study_dir / run.relative_dir
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.with_name(f".{target.name}.adopting")
+        shutil.rmtree(partial, ignore_errors=True)
+        shutil.copytree(source, partial, ignore=shutil.ignore_patterns("*.lock", ".*.tmp"))
+        if target.exists():  # empty (checked by plan_adoptions)
+            target.rmdir()
+        os.replace(partial, target)
+        log(f"adopted {source} as {run.label}")
+
+
 def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "local", address: str | None = None,
-              workers: int | None = None, progress: bool = True,
-              log: Callable[[str], None] | None = None) -> StudyOutcome:
+              workers: int | None = None, progress: bool = True, log: Callable[[str], None] | None = None,
+              adopt: list[str | os.PathLike] = ()) -> StudyOutcome:
     """Run `study` into `out_dir` on the chosen backend and write its report (DIR/report.md).
 
     Phases: hyper-parameter trials (with `select_hparams`), then the runs, then the swap matrices; each phase
     ends before the next starts, and a phase with failures stops the study with StudyFailed. `log` gets one line
-    per finished job (default: printed above the progress bars).
+    per finished job (default: printed above the progress bars). `adopt` names run directories trained before
+    (by `rap train`, a ladder, another study) that are runs of this study: they are copied in, not retrained.
     """
     log = tqdm.write if log is None else log
     study_dir = Path(out_dir).resolve()
@@ -280,6 +333,7 @@ def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "l
     study_file = study_dir / STUDY_FILE
     # checked before the lock file is made, so that a refused study leaves no trace
     _check_study_dir(study, study_dir)
+    adoptions = plan_adoptions(study, study_dir, list(adopt))
     # connect (or fail) before anything is written, so that bad backend options leave no directory behind
     runner = make_backend(backend, address=address, workers=workers, study_dir=str(study_dir))
     try:
@@ -291,6 +345,7 @@ def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "l
                     log(line)
             if changed is None or changed:
                 _write_study_file(study, study_file)
+            adopt_runs(adoptions, study_dir, log)
             outcome = StudyOutcome(study_dir)
             selection = None
             if study.select_hparams:
