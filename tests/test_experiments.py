@@ -573,6 +573,15 @@ def test_a_run_trained_before_is_adopted_not_retrained(tmp_path):
     # the same command again goes on as a re-run does: the adopted run is the study's now
     again = invoke("experiment", study_file, "--out", tmp_path / "study", "--quiet")
     assert again.exit_code == 0 and "(0 trained now" in again.output, again.output
+    # once it is there, adopting it again is refused, and so is adopting into a study that selects hparams
+    for args, message in ((["--out", tmp_path / "study"], f"{adopted} already holds runs/hopper/ppo/seed1; remove "
+                                                          f"it to adopt {mine} there"),
+                          (["--out", tmp_path / "new", "--select-hparams"], "--adopt goes without --select-hparams")):
+        refused = invoke("experiment", study_file, "--quiet", "--adopt", mine, *args)
+        assert refused.exit_code == 2, refused.output
+        assert refused.stderr.strip() == f"rap: error: {message}" or message in refused.stderr, refused.stderr
+        assert len(refused.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "new").exists()
 
 
 def test_adopting_a_run_that_is_not_the_studys_is_a_one_line_error_and_writes_nothing(tmp_path):
