@@ -40,17 +40,23 @@ EVAL_SEED = 0  # the studies' eval_seed: every configuration meets the same init
 MEASURES = ("nominal", "grid", "holdout", "nominal_deterministic")  # the printed summary's, per budget
 
 
-def evaluate(run_dir: Path, episodes: int) -> dict:
-    """The studies' measures of the run's current agent.onnx (sampled actions), and its deterministic nominal."""
-    target = load_run(str(run_dir))
+def measure(target, episodes: int, num_threads: int | None = None) -> dict[str, float]:
+    """The studies' measures of an agent (sampled actions: nominal, grid and holdouts, each the mean over its
+    settings), and its deterministic nominal return."""
     out = {}
     for suite in ("nominal", "grid", "holdout"):
         table = run_suite(target, suite, SuiteOptions(episodes=episodes, seed=EVAL_SEED, stochastic=True),
-                          progress=False).episodes
+                          num_threads=num_threads, progress=False).episodes
         out[suite] = float(table.groupby("setting")["return"].mean().mean())
     deterministic = run_suite(target, "nominal", SuiteOptions(episodes=episodes, seed=EVAL_SEED, stochastic=False),
-                              progress=False).episodes
+                              num_threads=num_threads, progress=False).episodes
     out["nominal_deterministic"] = float(deterministic["return"].mean())
+    return out
+
+
+def evaluate(run_dir: Path, episodes: int) -> dict:
+    """`measure` of the run's current agent.onnx, with its last policy std, entropy and env steps."""
+    out = measure(load_run(str(run_dir)), episodes)
     rows = read_metrics(run_dir)
     out["agent_std"] = float(rows[-1].get("agent_std", np.nan))
     out["agent_entropy"] = float(rows[-1]["agent_entropy"])

@@ -33,7 +33,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rap.eval import SuiteOptions, run_suite
 from rap.eval.runner import evaluate_cases
 from rap.eval.suites import SuiteCase
 from rap.eval.targets import EvalTarget, target_from_onnx
@@ -41,9 +40,7 @@ from rap.train.run import VALIDATED_DIR, read_config, read_metrics
 from rap.train.validation import validation_cells, validation_seed
 from rap.util.files import atomic_write_text
 
-EVAL_SEED = 0  # the ladders' and studies' evaluation seed
-MEASURES = ("nominal", "grid", "holdout", "nominal_deterministic")
-
+from budget_ladder import MEASURES, measure, paired_change  # the ladders' evaluation, beside this script
 
 def parse_rule(text: str) -> tuple[int, int, float]:
     """'4x3' -> (points per axis, episodes per cell, margin 0); '4x3+50': a later agent replaces the kept one
@@ -113,17 +110,7 @@ def test_agent(seed_dir: Path, name: str, episodes: int, threads: int) -> dict[s
     tests = cached(cache_path)
     if name not in tests:
         config = read_config(seed_dir / "run")
-        target = run_target(seed_dir / "run" / VALIDATED_DIR / name, config)
-        out = {}
-        for suite in ("nominal", "grid", "holdout"):
-            table = run_suite(target, suite, SuiteOptions(episodes=episodes, seed=EVAL_SEED, stochastic=True),
-                              num_threads=threads, progress=False).episodes
-            out[suite] = float(table.groupby("setting")["return"].mean().mean())
-        deterministic = run_suite(target, "nominal", SuiteOptions(episodes=episodes, seed=EVAL_SEED,
-                                                                  stochastic=False),
-                                  num_threads=threads, progress=False).episodes
-        out["nominal_deterministic"] = float(deterministic["return"].mean())
-        tests[name] = out
+        tests[name] = measure(run_target(seed_dir / "run" / VALIDATED_DIR / name, config), episodes, threads)
         atomic_write_text(cache_path, json.dumps(tests, indent=1))
     return tests[name]
 
@@ -198,18 +185,16 @@ def main() -> None:
             print(f"{rule:>6} {budget:>10,} (seeds {seeds}): nominal / grid / holdouts / deterministic {means}; "
                   f"chosen iterations {steps}")
         low, high = budgets[0], budgets[-1]
-        for measure in MEASURES:
-            change = [chosen[rule][high][s][measure] - chosen[rule][low][s][measure] for s in chosen[rule][high]]
-            line = f"{'':>8}{measure} {low:,} -> {high:,}: {np.mean(change):+.0f} (se {se(change):.0f})"
+        seeds = sorted(chosen[rule][high])
+        for name in MEASURES:
+            mean, se = paired_change([chosen[rule][high][s][name] for s in seeds],
+                                     [chosen[rule][low][s][name] for s in seeds])
+            line = f"{'':>8}{name} {low:,} -> {high:,}: {mean:+.0f} (se {se:.0f})"
             if rule != args.rules[0]:
-                base = chosen[args.rules[0]][high]
-                diff = [chosen[rule][high][s][measure] - base[s][measure] for s in chosen[rule][high]]
-                line += f"; at {high:,} against {args.rules[0]} {np.mean(diff):+.0f} (se {se(diff):.0f})"
+                mean, se = paired_change([chosen[rule][high][s][name] for s in seeds],
+                                         [chosen[args.rules[0]][high][s][name] for s in seeds])
+                line += f"; at {high:,} against {args.rules[0]} {mean:+.0f} (se {se:.0f})"
             print(line)
-
-
-def se(values: list[float]) -> float:
-    return float(np.std(values, ddof=1) / np.sqrt(len(values))) if len(values) > 1 else float("nan")
 
 
 if __name__ == "__main__":
