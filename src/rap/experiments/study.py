@@ -13,7 +13,7 @@ import fcntl
 import json
 import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from rap.experiments.backends import Backend, Job, make_backend
 from rap.experiments.progress import StudyProgress
-from rap.experiments.runs import (SwapSpec, carry_checkpoint, config_differences, release_checkpoint,
+from rap.experiments.runs import (SwapSpec, _read_json, carry_checkpoint, config_differences, release_checkpoint,
                                   run_is_finished, run_one, run_swap, swap_is_current)
 from rap.experiments.spec import RunSpec, StudySpec, parse_environment, parse_method, plan_hparam_trials, plan_runs
 from rap.report import build_report
@@ -276,10 +276,8 @@ def plan_adoptions(study: StudySpec, study_dir: Path, sources: list[str | os.Pat
     runs = plan_runs(study)
     adoptions, taken = [], {}
     for source in map(Path, sources):
-        stored = None
-        with contextlib.suppress(OSError, ValueError):
-            stored = json.loads((source / "config.json").read_text())
-        if not isinstance(stored, dict):
+        stored = _read_json(source / "config.json")
+        if stored is None:
             raise UserError(f"{source} is not a run directory (no readable config.json); give one that "
                             "`rap train` or a study wrote")
         differences = {run.label: config_differences(run, stored) for run in runs}
@@ -317,7 +315,7 @@ def adopt_runs(adoptions: list[tuple[Path, RunSpec]], study_dir: Path, log: Call
 
 def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "local", address: str | None = None,
               workers: int | None = None, progress: bool = True, log: Callable[[str], None] | None = None,
-              adopt: list[str | os.PathLike] = ()) -> StudyOutcome:
+              adopt: Sequence[str | os.PathLike] = ()) -> StudyOutcome:
     """Run `study` into `out_dir` on the chosen backend and write its report (DIR/report.md).
 
     Phases: hyper-parameter trials (with `select_hparams`), then the runs, then the swap matrices; each phase
