@@ -40,17 +40,16 @@ EVAL_SEED = 0  # the studies' eval_seed: every configuration meets the same init
 MEASURES = ("nominal", "grid", "holdout", "nominal_deterministic")  # the printed summary's, per budget
 
 
-def measure(target, episodes: int, num_threads: int | None = None) -> dict[str, float]:
+def measure(target, episodes: int, num_threads: int | None = None, *, seed: int = EVAL_SEED,
+            measures: tuple[str, ...] = MEASURES) -> dict[str, float]:
     """The studies' measures of an agent (sampled actions: nominal, grid and holdouts, each the mean over its
-    settings), and its deterministic nominal return."""
+    settings), and its deterministic nominal return; `measures` a subset of them, `seed` the evaluation's."""
     out = {}
-    for suite in ("nominal", "grid", "holdout"):
-        table = run_suite(target, suite, SuiteOptions(episodes=episodes, seed=EVAL_SEED, stochastic=True),
+    for key in measures:
+        suite, stochastic = ("nominal", False) if key == "nominal_deterministic" else (key, True)
+        table = run_suite(target, suite, SuiteOptions(episodes=episodes, seed=seed, stochastic=stochastic),
                           num_threads=num_threads, progress=False).episodes
-        out[suite] = float(table.groupby("setting")["return"].mean().mean())
-    deterministic = run_suite(target, "nominal", SuiteOptions(episodes=episodes, seed=EVAL_SEED, stochastic=False),
-                              num_threads=num_threads, progress=False).episodes
-    out["nominal_deterministic"] = float(deterministic["return"].mean())
+        out[key] = float(table.groupby("setting")["return"].mean().mean())
     return out
 
 

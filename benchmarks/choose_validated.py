@@ -154,6 +154,7 @@ def main() -> None:
         scores = score_agents(seed_dir, rules, args.threads)
         config = read_config(seed_dir / "run")
         iterations = kept_agents(seed_dir / "run")
+        iteration_of = {path.name: iteration for iteration, path in iterations.items()}
         for iteration, path in iterations.items():
             curve.setdefault(round(iteration * config.samples_per_iteration / 1e6), []).append(scores[path.name][whole])
         ladder = cached(seed_dir / "ladder.json")
@@ -161,7 +162,7 @@ def main() -> None:
             last = dataclasses.replace(config, total_steps=budget).num_iterations
             for rule in args.rules:
                 name = choose(scores, iterations, rule, last)
-                chosen[rule].setdefault(budget, {})[seed] = {"iteration": int(name.split("_")[1][:-5]),
+                chosen[rule].setdefault(budget, {})[seed] = {"iteration": iteration_of[name],
                                                              **test_agent(seed_dir, name, args.episodes,
                                                                           args.threads)}
                 if rule == own_rule(config):  # the run's own choice, from its own scores: the ladder's rung agent

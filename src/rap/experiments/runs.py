@@ -86,7 +86,9 @@ def run_lock(run_dir: Path, wait_seconds: float = LOCK_WAIT_SECONDS):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _read_json(path: Path) -> dict | None:
+def read_json_object(path: Path) -> dict | None:
+    """The JSON object in `path`, or None when the file is missing, unreadable, not JSON or not an object: a
+    study's own records are re-made, not trusted, when damaged."""
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
@@ -121,7 +123,7 @@ def result_stem(spec: RunSpec, suite: str) -> str:
 def eval_is_current(spec: RunSpec, run_dir: Path, suite: str) -> bool:
     """Whether the suite's eval/<stem>.csv and .json exist and were made with this study's evaluation options."""
     stem = result_stem(spec, suite)
-    summary = _read_json(run_dir / "eval" / f"{stem}.json")
+    summary = read_json_object(run_dir / "eval" / f"{stem}.json")
     if summary is None or not (run_dir / "eval" / f"{stem}.csv").is_file():
         return False
     name, options = suite_options(spec, suite)
@@ -170,7 +172,7 @@ def run_is_finished(spec: RunSpec, run_dir: Path) -> bool:
 
 def trained_steps(run_dir: Path) -> int:
     """Env steps a run has trained so far, read from the last complete line of its metrics.csv (0 if none)."""
-    done = _read_json(run_dir / "done.json")
+    done = read_json_object(run_dir / "done.json")
     if done is not None:
         return int(done.get("env_steps", 0))
     try:
@@ -213,7 +215,7 @@ def config_differences(spec: RunSpec, stored: dict) -> list[str]:
 
 def _check_config(spec: RunSpec, run_dir: Path) -> None:
     """ValueError if the run directory holds a run of another config (the code's defaults changed, say)."""
-    stored = _read_json(run_dir / "config.json")
+    stored = read_json_object(run_dir / "config.json")
     if stored is None:
         raise UserError(f"{run_dir} exists but its config.json is missing or damaged; remove the directory to "
                         "retrain that run")
@@ -285,7 +287,7 @@ class SwapSpec:
 
 
 def swap_is_current(spec: SwapSpec, out_dir: Path) -> bool:
-    return _read_json(out_dir / SWAP_RUNS_FILE) == spec.record() and (out_dir / "swap.csv").is_file()
+    return read_json_object(out_dir / SWAP_RUNS_FILE) == spec.record() and (out_dir / "swap.csv").is_file()
 
 
 def run_swap(spec: SwapSpec, study_dir: str | os.PathLike) -> dict:

@@ -22,8 +22,8 @@ from tqdm import tqdm
 
 from rap.experiments.backends import Backend, Job, make_backend
 from rap.experiments.progress import StudyProgress
-from rap.experiments.runs import (SwapSpec, _read_json, carry_checkpoint, config_differences, release_checkpoint,
-                                  run_is_finished, run_one, run_swap, swap_is_current)
+from rap.experiments.runs import (SwapSpec, carry_checkpoint, config_differences, read_json_object,
+                                  release_checkpoint, run_is_finished, run_one, run_swap, swap_is_current)
 from rap.experiments.spec import RunSpec, StudySpec, parse_environment, parse_method, plan_hparam_trials, plan_runs
 from rap.report import build_report
 from rap.util.errors import UserError
@@ -276,7 +276,7 @@ def plan_adoptions(study: StudySpec, study_dir: Path, sources: list[str | os.Pat
     runs = plan_runs(study)
     adoptions, taken = [], {}
     for source in map(Path, sources):
-        stored = _read_json(source / "config.json")
+        stored = read_json_object(source / "config.json")
         if stored is None:
             raise UserError(f"{source} is not a run directory (no readable config.json); give one that "
                             "`rap train` or a study wrote")
