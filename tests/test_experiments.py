@@ -562,6 +562,7 @@ def test_a_run_trained_before_is_adopted_not_retrained(tmp_path):
     study_file = _one_run_study(tmp_path)
     run = next(r for r in plan_runs(load_study(str(study_file))) if r.config.seed == 1)
     mine = start_run(run.config, tmp_path / "mine", progress=False)
+    (mine / ".metrics.csv.0123456789ab.tmp").write_text("a write that was killed")  # rap.util.files' temporaries
     result = invoke("experiment", study_file, "--out", tmp_path / "study", "--quiet", "--adopt", mine)
     assert result.exit_code == 0, result.output
     assert "2 runs (1 trained now" in result.output  # seed 0 trained; seed 1 adopted
@@ -570,6 +571,7 @@ def test_a_run_trained_before_is_adopted_not_retrained(tmp_path):
     assert (adopted / "agent.onnx").read_bytes() == (mine / "agent.onnx").read_bytes()
     assert (adopted / "eval" / "nominal.csv").is_file()
     assert not list(adopted.parent.glob(".*.adopting"))  # no temporary copy left behind
+    assert not list(adopted.glob(".*.tmp"))  # nor the source's half-written files
     # the same command again goes on as a re-run does: the adopted run is the study's now
     again = invoke("experiment", study_file, "--out", tmp_path / "study", "--quiet")
     assert again.exit_code == 0 and "(0 trained now" in again.output, again.output
