@@ -37,6 +37,7 @@ LADDER_TOLERANCE = 1e-6  # seed 0 against ladder.json: the same episodes, summed
 
 
 def agent_key(path: Path, episodes: int) -> str:
+    """An agent's cache entry: its file's content (two rungs holding the same agent share it) and the episodes."""
     return f"{hashlib.sha256(path.read_bytes()).hexdigest()[:16]}-{episodes}ep"
 
 
@@ -51,7 +52,8 @@ def draws_of(seed_dir: Path, budget: int, eval_seeds: list[int], measures: list[
     for eval_seed in eval_seeds:
         missing = [key for key in measures if key not in entry.get(str(eval_seed), {})]
         if missing:
-            target = target or run_target(path, read_config(seed_dir / "run"))
+            if target is None:
+                target = run_target(path, read_config(seed_dir / "run"))
             entry.setdefault(str(eval_seed), {}).update(
                 measure(target, episodes, threads, seed=eval_seed, measures=tuple(missing)))
             atomic_write_text(cache_path, json.dumps(cache, indent=1, sort_keys=True) + "\n")
@@ -72,6 +74,8 @@ def main() -> None:
     ladders = read_ladders(args.folder)
     rungs = sorted({int(budget) for ladder in ladders.values() for budget in ladder})
     budgets = args.budgets or (rungs[:1] + rungs[-1:])
+    if args.budgets and budgets[0] == budgets[1]:
+        raise SystemExit(f"rung_draws: --budgets gives {budgets[0]:,} twice; give two rungs, LOW HIGH")
     if len(budgets) < 2 or budgets[0] == budgets[1]:
         raise SystemExit(f"rung_draws: {args.folder} has no two rungs to compare; give --budgets LOW HIGH")
     seeds = args.seeds or sorted(s for s, l in ladders.items() if all(str(b) in l for b in budgets))
