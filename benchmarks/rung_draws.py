@@ -31,7 +31,7 @@ from rap.train.run import read_config
 from rap.util.files import atomic_write_text
 
 from budget_ladder import MEASURES, measure, paired_change, read_ladders  # the ladders' evaluation
-from choose_validated import run_target  # a lone agent file with its run's clamp, as `rap eval` takes the run
+from choose_validated import cached, run_target  # a lone agent file with its run's clamp, as `rap eval` takes it
 
 LADDER_TOLERANCE = 1e-6  # seed 0 against ladder.json: the same episodes, summed in another order at most
 
@@ -46,7 +46,7 @@ def draws_of(seed_dir: Path, budget: int, eval_seeds: list[int], measures: list[
     """{eval seed: {measure: value}} of the seed's rung agent at `budget`, evaluated where not cached."""
     path = seed_dir / f"agent_{budget}.onnx"
     cache_path = seed_dir / "rung_draws.json"
-    cache = json.loads(cache_path.read_text()) if cache_path.exists() else {}
+    cache = cached(cache_path)
     entry = cache.setdefault(agent_key(path, episodes), {})
     target = None
     for eval_seed in eval_seeds:

@@ -21,9 +21,10 @@ import numpy as np
 
 from rap.eval.runner import evaluate_cases
 from rap.eval.suites import SuiteCase
-from rap.eval.targets import target_from_onnx
 from rap.train.run import read_config
 from rap.train.validation import validation_cells, validation_seed
+
+from choose_validated import run_target  # a lone agent file with its run's clamp, as `rap eval` takes the run
 
 RELATIVE_NUDGE = 1e-7  # about float32's resolution (1.2e-7): a change of the action's last bit
 
@@ -50,8 +51,7 @@ def main() -> None:
     args = parser.parse_args()
     config = read_config(args.run)
     cases = [SuiteCase(cell) for cell in validation_cells(config)]
-    base = target_from_onnx(args.run / args.agent, config.robot)
-    base = dataclasses.replace(base, clamp_perturbed_action=config.clamp_perturbed_action)
+    base = run_target(args.run / args.agent, config)
     returns = []
     for k in range(args.nudges):
         target = dataclasses.replace(base, agent=NudgedPolicy(base.agent, k * RELATIVE_NUDGE))
