@@ -163,12 +163,12 @@ def test_the_example_settings_file_reads():
 
 @pytest.mark.parametrize("committed", ["halfcheetah-rap3-default/seed0/run2000000",
                                        "ant-ppo-default/seed0/run1000000"])
-def test_the_settings_file_of_the_fast_preset_before_issue_23_rebuilds_the_runs_made_with_it(committed):
+def test_the_settings_file_of_the_fast_v1_preset_rebuilds_the_runs_made_with_it(committed):
     # runs trained by the old default (budget ladders of 23 Dec, before the switch): the file gives their config
     # read as rap reads a run (fields added since take their defaults, which keep the old behaviour)
     stored = json.loads(config_from_dict(json.loads(
         (ROOT / "results" / "budget-ladder" / committed / "config.json").read_text())).to_json())
-    settings = read_settings_file(ROOT / "examples" / "settings" / "fast-before-issue-23.toml")
+    settings = read_settings_file(ROOT / "examples" / "settings" / "fast-v1.toml")
     identity = dict(num_adversaries=stored["num_adversaries"], seed=stored["seed"],
                     total_steps=stored["total_steps"], physics_threads=stored["physics_threads"])
     rebuilt = json.loads(make_config(stored["robot"], **identity, settings=settings).to_json())
