@@ -609,3 +609,62 @@ def test_adopting_a_run_that_is_not_the_studys_is_a_one_line_error_and_writes_no
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("rap: error: ") and message in lines[0], result.stderr
         assert not (tmp_path / "study").exists()
+
+
+# ------------------------------------------------------------------------------------- suite coverage
+def test_suite_options_set_one_suites_episodes_and_points_and_a_change_re_evaluates_only_it(tmp_path):
+    """`suite_options` gives an uncertainty set 3 points per axis and 2 episodes while the study's other suites
+    keep its 1 episode; changing that coverage afterwards re-evaluates that suite alone, nothing retrained."""
+    options = {"uncertainty:m2td3-2d": {"points": 3, "episodes": 2}}
+    study_file = write_study(tmp_path / "tiny.json", seeds=[0], methods=["ppo"], swap_methods=[], episodes=1,
+                             suites=["nominal", "uncertainty:m2td3-2d"], suite_options=options)
+    study_dir = tmp_path / "study"
+    result = invoke("experiment", study_file, "--out", study_dir, "--quiet")
+    assert result.exit_code == 0, result.output
+    run = study_dir / "runs/hopper/ppo/seed0"
+    episodes = pd.read_csv(run / "eval/uncertainty_m2td3-2d.csv")
+    assert episodes["setting"].nunique() == 9 and len(episodes) == 18
+    assert len(pd.read_csv(run / "eval/nominal.csv")) == 1
+    summary = json.loads((run / "eval/uncertainty_m2td3-2d.json").read_text())
+    assert summary["uncertainty_set"]["points_per_axis"] == 3 and summary["episodes_per_setting"] == 2
+    nominal, metrics = digest(run / "eval/nominal.csv"), digest(run / "metrics.csv")
+    covered = digest(run / "eval/uncertainty_m2td3-2d.csv")
+    unchanged = invoke("experiment", study_file, "--out", study_dir, "--quiet")  # the same coverage: current
+    assert unchanged.exit_code == 0 and digest(run / "eval/uncertainty_m2td3-2d.csv") == covered
+
+    wider = write_study(tmp_path / "wider.json", seeds=[0], methods=["ppo"], swap_methods=[], episodes=1,
+                        suites=["nominal", "uncertainty:m2td3-2d"],
+                        suite_options={"uncertainty:m2td3-2d": {"points": 2, "episodes": 2}})
+    again = invoke("experiment", wider, "--out", study_dir)
+    assert again.exit_code == 0, again.output
+    assert "suite_options:" in again.output and "re-evaluates uncertainty:m2td3-2d on 1 run" in again.output
+    assert pd.read_csv(run / "eval/uncertainty_m2td3-2d.csv")["setting"].nunique() == 4
+    assert digest(run / "eval/nominal.csv") == nominal and digest(run / "metrics.csv") == metrics
+    stored = json.loads((study_dir / "study.json").read_text())["study"]
+    assert stored["suite_options"] == {"uncertainty:m2td3-2d": {"points": 2, "episodes": 2}}
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"grid": {"episodes": 2}}, "suite_options names 'grid', which is not among the study's suites"),
+    ({"nominal": {"points": 3}}, "only uncertainty suites have points per axis"),
+    ({"nominal": {"episodes": 0}}, "suite_options['nominal']['episodes'] must be an integer >= 1"),
+    ({"nominal": {"episode": 2}}, "suite_options['nominal'] has 'episode'; it takes episodes and points"),
+    ({"nominal": 3}, "suite_options['nominal'] must be a JSON object"),
+    ([1], "study field suite_options must be a JSON object"),
+])
+def test_bad_suite_options_are_refused_in_one_line(tmp_path, options, message):
+    result = invoke("experiment", write_study(tmp_path / "bad.json", suite_options=options), "--out",
+                    tmp_path / "study")
+    assert result.exit_code != 0 and message in result.output, result.output
+    assert len(result.output.strip().splitlines()) == 1 and not (tmp_path / "study").exists()
+
+
+def test_the_plan_counts_a_suites_own_coverage():
+    """The plan's evaluation steps follow suite_options: 3 x 3 points at 2 episodes are 18 episodes."""
+    from rap.experiments.plan import plan_study
+    base = dict(TINY_STUDY, methods=["ppo"], seeds=[0], swap_methods=[], episodes=1, suites=["uncertainty:m2td3-2d"])
+    plain = plan_study(load_study(write_study(Path(tempfile.mkdtemp()) / "a.json", **base).as_posix()), None)
+    covered = plan_study(load_study(write_study(
+        Path(tempfile.mkdtemp()) / "b.json", **base,
+        suite_options={"uncertainty:m2td3-2d": {"points": 3, "episodes": 2}}).as_posix()), None)
+    assert plain.jobs[0].eval_steps == 100 * 1 * 1000 and covered.jobs[0].eval_steps == 9 * 2 * 1000

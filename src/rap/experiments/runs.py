@@ -103,11 +103,11 @@ def suite_options(spec: RunSpec, suite: str) -> tuple[str, SuiteOptions]:
     attack_adversary = (argument or "action") if name == "attack" else "action"
     # the run's own thread budget for evaluation and for any attacker trained, so that a Ray task stays within
     # the CPUs it asked for
-    options = SuiteOptions(episodes=spec.episodes, friction_range=spec.config.friction_range,
+    options = SuiteOptions(episodes=spec.episodes_for(suite), friction_range=spec.config.friction_range,
                            stochastic=spec.stochastic, seed=spec.eval_seed, attack_steps=spec.attack_steps,
                            attack_seeds=spec.attack_seeds, attack_adversary=attack_adversary,
                            physics_threads=spec.config.physics_threads, uncertainty_set=uncertainty_set,
-                           progress=False)
+                           points=spec.points_for(suite), progress=False)
     return name, options
 
 
@@ -127,14 +127,15 @@ def eval_is_current(spec: RunSpec, run_dir: Path, suite: str) -> bool:
     if summary is None or not (run_dir / "eval" / f"{stem}.csv").is_file():
         return False
     name, options = suite_options(spec, suite)
-    wanted = {"episodes_per_setting": spec.episodes, "stochastic": spec.stochastic, "seed": spec.eval_seed,
-              "friction_range_name": spec.config.friction_range}
+    wanted = {"episodes_per_setting": spec.episodes_for(suite), "stochastic": spec.stochastic,
+              "seed": spec.eval_seed, "friction_range_name": spec.config.friction_range}
     if name == "attack":
         wanted.update(attack_steps=spec.attack_steps, attack_seeds=spec.attack_seeds)
         if options.attack_adversary != "action":  # an action attack's file has no such key
             wanted["attack_adversary"] = options.attack_adversary
     if name == "uncertainty":  # the same set, point for point
-        wanted["uncertainty_set"] = load_set(options.uncertainty_set, spec.config.robot).describe()
+        wanted["uncertainty_set"] = load_set(options.uncertainty_set, spec.config.robot).with_coverage(
+            options.points).describe()
     return all(summary.get(key) == value for key, value in wanted.items())
 
 

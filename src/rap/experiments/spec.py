@@ -215,6 +215,10 @@ class StudySpec:
         train_overrides: settings for every run, by the names `rap settings` lists (`num_envs`,
             `agent.ent_coef`, ...; rap.train.settings), applied after the preset.
         method_overrides: settings per method, `{"rap-3": {"agent.ent_coef": 0.01}}`, on top of train_overrides.
+        suite_options: per suite entry, another coverage than the study's: `{"uncertainty:m2td3-3d": {"points":
+            5, "episodes": 4}}`. `episodes` replaces `episodes` for that suite; `points` (uncertainty suites only)
+            the set's points per axis. A set of many points at the study's 20 episodes can cost more than the
+            training (docs/STUDY_DIR.md, "Choosing a suite's coverage").
     """
 
     name: str
@@ -235,6 +239,7 @@ class StudySpec:
     select_hparams: bool = False
     train_overrides: dict = field(default_factory=dict)
     method_overrides: dict = field(default_factory=dict)
+    suite_options: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("environments", "methods", "seeds", "suites", "swap_methods", "attack_methods",
@@ -267,6 +272,7 @@ class StudySpec:
             if name == "uncertainty":
                 for environment in self.environments:  # the set must exist for every robot of the study
                     load_set(uncertainty_set, parse_environment(environment).robot)
+        object.__setattr__(self, "suite_options", _checked_suite_options(self.suite_options, self.suites))
         for method in self.swap_methods:
             if method not in self.methods:
                 raise UserError(f"swap method {method!r} is not among the study's methods {list(self.methods)}")
@@ -341,8 +347,34 @@ class StudySpec:
 
 # StudySpec fields that change what is evaluated, not what is trained (StudySpec.evaluation_fields)
 EVALUATION_FIELDS = frozenset({"suites", "swap_methods", "attack_methods", "attack_steps", "attack_seeds",
-                               "attack_adversaries", "episodes", "stochastic", "eval_seed"})
-SELECTION_FIELDS = frozenset({"episodes", "stochastic", "eval_seed"})  # what --select-hparams trains with
+                               "attack_adversaries", "episodes", "stochastic", "eval_seed", "suite_options"})
+# what --select-hparams trains with (its trials' grid episodes follow suite_options["grid"] where given)
+SELECTION_FIELDS = frozenset({"episodes", "stochastic", "eval_seed", "suite_options"})
+SUITE_OPTION_KEYS = ("episodes", "points")
+
+
+def _checked_suite_options(options, suites: tuple[str, ...]) -> dict:
+    """`StudySpec.suite_options` checked: entries of `suites`, each a JSON object of positive integers
+    `episodes` and (uncertainty suites only) `points` >= 2; returned with its entries in `suites` order."""
+    if not isinstance(options, dict):
+        raise UserError(f"study field suite_options must be a JSON object keyed by suite, got {options!r}")
+    checked = {}
+    for entry, values in options.items():
+        if entry not in suites:
+            raise UserError(f"suite_options names {entry!r}, which is not among the study's suites {list(suites)}")
+        if not isinstance(values, dict) or not values:
+            raise UserError(f"suite_options[{entry!r}] must be a JSON object such as {{\"episodes\": 5}}, got "
+                            f"{values!r}")
+        for key, value in values.items():
+            if key not in SUITE_OPTION_KEYS:
+                raise UserError(f"suite_options[{entry!r}] has {key!r}; it takes {' and '.join(SUITE_OPTION_KEYS)}")
+            if key == "points" and split_suite_spec(entry)[0] != "uncertainty":
+                raise UserError(f"suite_options[{entry!r}]: only uncertainty suites have points per axis")
+            lowest = 2 if key == "points" else 1
+            if isinstance(value, bool) or not isinstance(value, int) or value < lowest:
+                raise UserError(f"suite_options[{entry!r}][{key!r}] must be an integer >= {lowest}, got {value!r}")
+        checked[entry] = dict(values)
+    return {entry: checked[entry] for entry in suites if entry in checked}
 
 # the JSON form of each field's default, for study files written before a field existed
 _FIELD_DEFAULTS = json.loads(json.dumps({
@@ -442,6 +474,8 @@ class RunSpec:
         suites: the suites to run on it, each into `eval/<suite>.csv` / `.json`.
         episodes, stochastic, eval_seed: evaluation options (StudySpec).
         attack_steps, attack_seeds: the `attack` suite's budget (StudySpec), where `suites` holds it.
+        suite_coverage: (suite entry, episodes or None, points or None) for the suites whose coverage
+            StudySpec.suite_options sets; `episodes_for` and `points_for` read it.
     """
 
     environment: str
@@ -454,10 +488,24 @@ class RunSpec:
     eval_seed: int
     attack_steps: int = DEFAULT_ATTACK_STEPS
     attack_seeds: int = DEFAULT_ATTACK_SEEDS
+    suite_coverage: tuple[tuple[str, int | None, int | None], ...] = ()
 
     @property
     def label(self) -> str:
         return self.relative_dir
+
+    def episodes_for(self, suite: str) -> int:
+        """Episodes per setting of a suite entry: its `suite_options` episodes, else the study's."""
+        return next((episodes for entry, episodes, _ in self.suite_coverage if entry == suite and episodes),
+                    self.episodes)
+
+    def points_for(self, suite: str) -> int | None:
+        """An uncertainty suite entry's points per axis from `suite_options`; None: the set's own."""
+        return next((points for entry, _, points in self.suite_coverage if entry == suite), None)
+
+
+def _suite_coverage(study: StudySpec) -> tuple[tuple[str, int | None, int | None], ...]:
+    return tuple((entry, values.get("episodes"), values.get("points")) for entry, values in study.suite_options.items())
 
 
 def _config(study: StudySpec, environment: Environment, method: Method, seed: int) -> TrainConfig:
@@ -501,7 +549,7 @@ def plan_runs(study: StudySpec, hparams: dict[tuple[str, str], tuple[float, floa
                 runs.append(RunSpec(environment.label, method.name,
                                     f"runs/{environment.label}/{method.dir_name}/seed{seed}", config,
                                     _suites_for(study, method), study.episodes, study.stochastic, study.eval_seed,
-                                    study.attack_steps, study.attack_seeds))
+                                    study.attack_steps, study.attack_seeds, _suite_coverage(study)))
     return runs
 
 
@@ -528,5 +576,5 @@ def plan_hparam_trials(study: StudySpec) -> list[RunSpec]:
                         f"hparams/{environment.label}/{method.dir_name}/{trial_name(gae_lambda, learning_rate)}/"
                         f"seed{HPARAM_TRIAL_SEED}",
                         with_hparams(base, gae_lambda, learning_rate), ("grid",), study.episodes, study.stochastic,
-                        study.eval_seed))
+                        study.eval_seed, suite_coverage=_suite_coverage(study)))
     return trials

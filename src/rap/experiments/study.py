@@ -127,6 +127,11 @@ def redo_lines(study: StudySpec, changed: dict[str, tuple]) -> list[str]:
                 parts.append(f"no longer evaluates {_listed(removed)} (results already in the runs' eval/ stay, "
                              "and the report still shows them)")
             what = "; ".join(parts) or "the same suites in another order: nothing to redo"
+        elif key == "suite_options":
+            entries = [entry for entry in {**(there or {}), **(here or {})}
+                       if (there or {}).get(entry) != (here or {}).get(entry) and entry in study.suites]
+            what = "; ".join(f"re-evaluates {entry} on {counted(sum(entry in run.suites for run in runs), 'run')}"
+                             for entry in entries) or "no suite of the study changes its coverage: nothing to redo"
         elif key == "swap_methods":
             removed = [method for method in there if method not in here]
             what = (f"computes the swap matrices of {_listed([m for m in here if m not in there])}"
