@@ -31,20 +31,20 @@ Every mistake is a `UserError` naming the field and the fix, raised before anyth
 from __future__ import annotations
 
 import functools
-import importlib
-import importlib.util
 import math
 import os
-import sys
 import tomllib
 from pathlib import Path
 
 import mujoco
 
-from rap.envs.adversaries import FORCE_AXES, ForceAdversary
+from rap.envs.force_adversary import FORCE_AXES, ForceAdversary
+from rap.envs.robot_spec import ResetNoise, RobotSpec
+# made here to check a file against its env; importable from here as before (rap.sim.generic)
+from rap.envs.user_env import make_user_env, user_model
 from rap.util.errors import UserError
 
-__all__ = ["is_robot_file", "load_robot_file", "make_user_env"]
+__all__ = ["is_robot_file", "load_robot_file", "make_user_env", "user_model"]
 
 ROBOT_KEYS = {"env", "name", "max_episode_steps", "kwargs"}
 RAP_KEYS = {"adversary_strength", "torso_body", "mass_range", "friction_range", "friction_geoms", "holdouts",
@@ -54,56 +54,6 @@ RAP_KEYS = {"adversary_strength", "torso_body", "mass_range", "friction_range", 
 def is_robot_file(name) -> bool:
     """Whether a robot name is a path to a robot file (it ends in `.toml`)."""
     return isinstance(name, (str, os.PathLike)) and os.fspath(name).lower().endswith(".toml")
-
-
-def _entry_point(env: str, folder: Path):
-    """The class of a `module:Class` entry, its module looked for in `folder` (the robot file's) first."""
-    module_name, _, class_name = env.partition(":")
-    candidate = folder / f"{module_name.replace('.', os.sep)}.py"
-    try:
-        if candidate.is_file():
-            spec = importlib.util.spec_from_file_location(f"rap_user_robot.{module_name}", candidate)
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[spec.name] = module
-            spec.loader.exec_module(module)
-        else:
-            module = importlib.import_module(module_name)
-    except Exception as error:  # the user's module may fail in any way while it is imported
-        raise UserError(f"robot.env {env!r}: importing {module_name} failed ({type(error).__name__}: {error}); "
-                        f"put {module_name}.py beside the robot file or make it importable") from error
-    if not hasattr(module, class_name):
-        raise UserError(f"robot.env {env!r}: {module_name} has no {class_name}")
-    return getattr(module, class_name)
-
-
-def make_user_env(env: str, kwargs: dict, folder: str | os.PathLike):
-    """A fresh instance of the robot file's env (its `unwrapped` env: rap counts the time limit itself)."""
-    import gymnasium as gym
-
-    folder = Path(folder)
-    try:
-        if ":" in env:
-            instance = _entry_point(env, folder)(**kwargs)
-        else:
-            instance = gym.make(env, disable_env_checker=True, **kwargs)
-    except UserError:
-        raise
-    except Exception as error:  # gym.make and the user's constructor raise many types
-        raise UserError(f"robot.env {env!r} could not be made ({type(error).__name__}: "
-                        f"{str(error).splitlines()[0] if str(error) else ''}); give a registered Gymnasium id or "
-                        "module:Class, and check robot.kwargs") from error
-    unwrapped = instance.unwrapped
-    model = getattr(unwrapped, "model", None)
-    if not isinstance(model, mujoco.MjModel) or not hasattr(unwrapped, "data"):
-        instance.close()
-        raise UserError(f"robot.env {env!r} is not a MuJoCo env (its unwrapped env has no MjModel `model` and "
-                        "`data`); rap robot files need a Gymnasium MujocoEnv")
-    for method in ("set_state", "_get_obs"):
-        if not callable(getattr(unwrapped, method, None)):
-            instance.close()
-            raise UserError(f"robot.env {env!r} has no {method}(); rap needs a gymnasium MujocoEnv subclass "
-                            "(set_state) with an _get_obs() that returns the observation")
-    return unwrapped
 
 
 def _table(data: dict, key: str, where: Path) -> dict:
@@ -129,8 +79,6 @@ def _names(model: mujoco.MjModel, kind: mujoco.mjtObj, count: int) -> list[str]:
 
 @functools.lru_cache(maxsize=None)
 def _load(path: str):
-    from rap.envs.robots import ResetNoise, RobotSpec  # robots imports this module
-
     where = Path(path)
     if not where.is_file():
         raise UserError(f"robot file {path} does not exist; give the path of a .toml robot file "
@@ -227,12 +175,3 @@ def load_robot_file(path: str | os.PathLike):
     """The `RobotSpec` a robot file declares (cached per path): `robot_file` set, so that it runs on the generic
     backend; holdouts and friction geoms by index, as the paper's robots have them."""
     return _load(os.fspath(path))
-
-
-def user_model(robot) -> mujoco.MjModel:
-    """The nominal model of a robot file's env, compiled by the env itself."""
-    env = make_user_env(robot.gymnasium_id, dict(robot.env_kwargs), Path(robot.robot_file).parent)
-    model = env.model
-    env.close()
-    return model
-
