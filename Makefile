@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# the main job at a small default scale: train RAP with 3 adversaries on Hopper for 200k steps (well under a
-# minute on 2 cores) and export its policies; a second `make demo` finds the finished run and only re-exports it
+# the main job at a small default scale: train RAP with 3 adversaries on Hopper for 200k steps (31 s on one core
+# of a 2-core Xeon, 25 Dec) and export its policies. A second `make demo` finds the finished run, says so and leaves it
+# as it is: `rap train --resume` of a finished run trains and rewrites nothing (it exports again only a policy
+# file that is missing; tests/test_train.py, tests/test_rough_edges.py). Delete $(DEMO_DIR) to train it anew.
 DEMO_DIR ?= runs/demo-hopper-rap3
 demo: setup
 	if [ -d $(DEMO_DIR) ]; then $(VENV)/bin/rap train --resume $(DEMO_DIR); \

@@ -94,7 +94,7 @@ def test_holdout_suite_is_tests_a_to_h_by_geom_index(tmp_path):
 
 def test_unknown_friction_range_and_suite_are_refused(tmp_path):
     target = lone_target(tmp_path)
-    with pytest.raises(ValueError, match="unknown friction range 'good' for hopper"):
+    with pytest.raises(ValueError, match="--friction-range good: hopper has a single friction range"):
         plan_suite(target, "grid", SuiteOptions(friction_range="good"))
     with pytest.raises(ValueError, match="unknown suite 'gird'; choose one of nominal, grid, holdout"):
         plan_suite(target, "gird")

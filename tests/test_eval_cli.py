@@ -87,12 +87,14 @@ BAD_EVAL = {
                      "--out", tmp / "run"],
         "Invalid value for '--env': 'walker' is neither a robot \\(hopper, halfcheetah, ant"),
     "hopper has no good range": (
-        lambda tmp: [make_run_dir(tmp), "--suite", "grid", "--friction-range", "good"], "unknown friction range"),
+        lambda tmp: [make_run_dir(tmp), "--suite", "grid", "--friction-range", "good"],
+        "--friction-range good: hopper has a single friction range, 0.7-1.3, with no name"),
     "lone policy has no adversaries": (
         lambda tmp: ["--policy", export_policy(tmp / "p.onnx"), "--env", "hopper", "--suite", "adversaries",
                      "--out", tmp / "run"], "has no adversaries"),
     "all with a bad suite option fails before the first suite": (
-        lambda tmp: [make_run_dir(tmp), "--suite", "all", "--friction-range", "bad"], "unknown friction range"),
+        lambda tmp: [make_run_dir(tmp), "--suite", "all", "--friction-range", "bad"],
+        "--friction-range bad: hopper has a single friction range"),
     "--out is an existing file": (
         lambda tmp: [make_run_dir(tmp), "--suite", "nominal", "--out", a_file(tmp / "taken.csv")],
         r"^rap: error: --out .*taken.csv is a file, not a folder; choose another --out$"),

@@ -247,10 +247,14 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
 
 
 @cli.command()
-@env_option("the robot whose paper-preset defaults are shown", default="hopper", show_default=True)
+@env_option("the robot whose defaults are shown: the paper column is the paper's configuration of that robot "
+            "(REFERENCE 2; '-' for a robot the paper did not run), and of the fast column it changes agent.min_std "
+            "(Ant's 0.05: REFERENCE 12)",
+            default="hopper", show_default=True)
 @click.option("--num-adversaries", type=click.IntRange(min=0), default=0, show_default=True,
-              help="the population size whose paper-preset defaults are shown (REFERENCE 2 tunes lambda and lr per "
-                   "configuration)")
+              help="the population size whose defaults are shown: it changes the paper column's gae_lambda and "
+                   "learning_rate (agent's and adversary's: REFERENCE 2 tunes them per configuration) and the fast "
+                   "column's nominal_share (0.2 with adversaries, 0 without: REFERENCE 13)")
 def settings(robot: str, num_adversaries: int) -> None:
     """List every config field that `rap train --set NAME=VALUE`, `--config FILE.toml` and a study file's
     train_overrides / method_overrides accept: its default under each preset and its meaning."""
@@ -396,7 +400,7 @@ def render(run_dir, out, policy, robot, setting, adversary, compare_setting, com
     lines = render_command(run_dir, out=out, policy=policy, robot=robot, setting=setting, adversary=adversary,
                            seed=seed, steps=steps, compare_setting=compare_setting, compare_run=compare_run,
                            friction_range=friction_range, width=width, height=height, stochastic=stochastic,
-                           caption=not no_caption)
+                           caption=not no_caption, warn=lambda line: click.echo(f"rap: warning: {line}", err=True))
     for line in [] if quiet else lines:
         click.echo(line)
 

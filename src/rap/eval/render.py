@@ -32,7 +32,8 @@ from __future__ import annotations
 import copy
 import math
 import os
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -40,8 +41,9 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from rap.envs.dynamics import NOMINAL, DynamicsSetting, parse_setting
-from rap.envs.robots import nominal_model
+from rap.envs.robots import HOLDOUT_NAMES, RobotSpec, nominal_model
 from rap.eval.policy import ActionSource, require_sampling
+from rap.eval.suites import friction_range_of
 from rap.sim.episodes import action_noise_streams, episode_seeds, initial_states
 from rap.eval.targets import EvalTarget, load_run, target_from_onnx
 from rap.sim.batched import RobotBatch
@@ -51,7 +53,7 @@ from rap.util.gl import GL_INSTALL_HINT
 from rap.util.text import action_mode, counted
 
 __all__ = ["MAX_FPS", "VIDEO_FORMATS", "PanelResult", "RenderPanel", "RenderResult", "frame_every",
-           "render_command", "render_video"]
+           "outside_the_suites", "render_command", "render_video"]
 
 VIDEO_FORMATS = (".gif", ".mp4")
 MAX_FPS = 50.0
@@ -378,12 +380,32 @@ def _pick_adversary(target: EvalTarget, index: int | None, from_policy: bool) ->
     return target.adversaries[index]
 
 
+def outside_the_suites(text: str, setting: DynamicsSetting, robot: RobotSpec,
+                       friction_range: str | None = None) -> list[str]:
+    """What in a `--setting` lies outside the dynamics the suites evaluate (REFERENCE 3): a scale beyond the
+    validation grid's range (which the holdouts' extremes also lie in) that is not the nominal 1. Such a setting
+    is allowed, since a video may show anything, but said, since its return compares with nothing in eval/."""
+    if str(text).strip() in ("nominal", *HOLDOUT_NAMES):  # the nominal suite's and the holdout suite's own
+        return []
+    masses = dict(setting.body_mass_scales)
+    scales = (("friction scale", setting.friction_scale, friction_range_of(robot, friction_range)),
+              (f"{robot.torso_body} mass scale", masses.get(robot.torso_body, 1.0), robot.mass_range))
+    return [f"--setting {text}: its {what} {value:g} lies outside what {robot.name}'s suites evaluate, "
+            f"{low:g}-{high:g} (the validation grid and holdouts, REFERENCE 3) and 1 (nominal); the video shows it "
+            "all the same"
+            for what, value, (low, high) in scales
+            if not (low - 1e-9 <= value <= high + 1e-9 or math.isclose(value, 1.0))]
+
+
 def render_command(run_dir: str | None, *, out: str, policy: str | None = None, robot: str | None = None,
                    setting: str | None = None, adversary: int | None = None, seed: int = 0,
                    steps: int | None = None, compare_setting: str | None = None, compare_run: str | None = None,
                    friction_range: str | None = None, width: int = 480, height: int = 360,
-                   stochastic: bool = True, caption: bool = True) -> list[str]:
-    """`rap render`: check everything, record, write `out`; returns the lines to print."""
+                   stochastic: bool = True, caption: bool = True,
+                   warn: Callable[[str], None] | None = None) -> list[str]:
+    """`rap render`: check everything, record, write `out`; returns the lines to print. A setting outside the
+    suites' dynamics (`outside_the_suites`) is said once through `warn` (default: a Python UserWarning) before
+    the episode runs."""
     if (run_dir is None) == (policy is None):
         raise UserError("give a run directory (rap render DIR --out FILE.gif) or a policy file (rap render "
                         "--policy FILE.onnx --env ROBOT --out FILE.gif), not both and not neither")
@@ -395,6 +417,7 @@ def render_command(run_dir: str | None, *, out: str, policy: str | None = None, 
         raise UserError("give --compare-setting or --compare-run, not both: a video has two panels")
     check_video_path(out)
     target = target_from_onnx(policy, robot) if policy is not None else load_run(run_dir)
+    friction_range_of(target.robot, friction_range)  # a range the robot lacks, whatever the setting
     main_setting = parse_setting(setting, target.robot, friction_range) if setting else NOMINAL
     acting = _pick_adversary(target, adversary, from_policy=policy is not None)
     suffix = f"  adversary {adversary}" if acting is not None else ""
@@ -415,6 +438,14 @@ def render_command(run_dir: str | None, *, out: str, policy: str | None = None, 
                   RenderPanel(other, main_setting, acting, _run_label(other) + conditions)]
     else:
         panels = [RenderPanel(target, main_setting, acting, _run_label(target) + conditions)]
+    notes = outside_the_suites(setting, main_setting, target.robot, friction_range) if setting else []
+    if compare_setting is not None:
+        notes += outside_the_suites(compare_setting, other_setting, target.robot, friction_range)
+    for note in notes:
+        if warn is not None:
+            warn(note)
+        else:
+            warnings.warn(note, UserWarning, stacklevel=2)
     result = render_video(panels, out, seed=seed, steps=steps, width=width, height=height, stochastic=stochastic,
                           caption=caption)
     every = "every agent step" if result.steps_per_frame == 1 else f"every {result.steps_per_frame} agent steps"

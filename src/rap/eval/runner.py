@@ -22,7 +22,7 @@ import pandas as pd
 from rap.envs.adversaries import ForceAdversary
 from rap.envs.robots import RobotSpec
 from rap.eval.policy import ActionSource, require_sampling
-from rap.eval.suites import Suite, SuiteCase, SuiteOptions, get_suite
+from rap.eval.suites import Suite, SuiteCase, SuiteOptions, friction_range_of, get_suite
 from rap.eval.targets import EvalTarget
 from rap.sim.episodes import action_noise_streams, episode_seeds, initial_states
 from rap.sim.generic import make_batch
@@ -168,6 +168,7 @@ def plan_suite(target: EvalTarget, suite: str | Suite, options: SuiteOptions = S
     suite = get_suite(suite) if isinstance(suite, str) else suite
     episodes = suite.default_episodes if options.episodes is None else check_episodes(options.episodes)
     options = replace(options, episodes=episodes)
+    friction_range_of(target.robot, options.friction_range)  # a range the robot lacks, before any episode
     if options.stochastic:  # before the cases: the attack suite's trains attackers against the sampling agent
         require_sampling(target.agent)
     cases = suite.build_cases(target, options)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from rap.envs.dynamics import DynamicsSetting, holdout_settings, validation_grid
+from rap.envs.robots import RobotSpec
 from rap.eval.figures import grid_heatmap
 from rap.eval.policy import ActionSource
 from rap.eval.targets import EvalTarget
@@ -31,8 +32,8 @@ from rap.util.text import action_mode, counted
 if TYPE_CHECKING:  # rap.eval.noise registers its suite here, so it imports this module, not the other way round
     from rap.eval.noise import NoiseSpec
 
-__all__ = ["SUITES", "Suite", "SuiteCase", "SuiteOptions", "get_suite", "register_suite", "split_suite_spec",
-           "suites_for"]
+__all__ = ["SUITES", "Suite", "SuiteCase", "SuiteOptions", "friction_range_of", "get_suite", "register_suite",
+           "split_suite_spec", "suites_for"]
 
 DEFAULT_EPISODES = 20  # REFERENCE 3 and 5: 20 rollouts per grid cell, per holdout test, per model
 
@@ -49,6 +50,23 @@ class SuiteCase:
     adversary: ActionSource | None = None
     adversary_label: str = ""
     noise: NoiseSpec | None = None  # observation or action noise throughout (the noise suite's cases)
+
+
+def friction_range_of(robot: RobotSpec, range_name: str | None) -> tuple[float, float]:
+    """The friction range `range_name` names for `robot` (None: its default), or a UserError that says which names
+    it has. Checked before any episode runs (`plan_suite`), since the nominal suite itself uses no range but its
+    results record it (`eval/<suite>.json`)."""
+    names = [name for name, _ in robot.friction_ranges]
+    if range_name is not None and range_name not in names:
+        low, high = robot.friction_range
+        if not names:
+            raise UserError(f"--friction-range {range_name}: {robot.name} has a single friction range, "
+                            f"{low:g}-{high:g}, with no name (only HalfCheetah names its ranges, good and bad: "
+                            "REFERENCE 3); leave out --friction-range")
+        raise UserError(f"--friction-range {range_name}: {robot.name}'s friction ranges are "
+                        f"{', '.join(f'{name} ({lo:g}-{hi:g})' for name, (lo, hi) in robot.friction_ranges)}; "
+                        "give one of them")
+    return robot.named_friction_range(range_name)
 
 
 @dataclass(frozen=True)

@@ -183,8 +183,11 @@ def _probe(address: str) -> None:
             pass
     except OSError as error:
         reason = error.strerror or type(error).__name__
-        raise UserError(f"no Ray cluster answers at {address} ({reason}); start one with `ray start --head "
-                        f"--port {port}` (REFERENCE 8) or give the right --address") from None
+        # Ray 2.61's `ray start --head` refuses to start without an auth token (REFERENCE 8), so the hint gives one
+        raise UserError(f"no Ray cluster answers at {address} ({reason}); start one on that machine with `export "
+                        "RAY_AUTH_TOKEN=$(python3 -c 'import secrets; print(secrets.token_hex(16))') && ray start "
+                        f"--head --port {port}` and run rap with the same RAY_AUTH_TOKEN (docs/STUDY_DIR.md, \"A Ray "
+                        "cluster\"), or give the right --address") from None
 
 
 def _ray_call(job: Job, study_dir: str) -> dict:
@@ -261,5 +264,6 @@ def make_backend(name: str, *, address: str | None, workers: int | None, study_d
         raise UserError("--workers is for the local backend; on Ray each run asks for its CPUs and the cluster "
                         "runs as many at once as it has CPUs for")
     if address is None:
-        raise UserError("--backend ray needs --address HOST:PORT of a running cluster (`ray start --head`)")
+        raise UserError("--backend ray needs --address HOST:PORT of a running cluster (docs/STUDY_DIR.md, \"A Ray "
+                        "cluster\", starts one)")
     return RayBackend(address, study_dir)

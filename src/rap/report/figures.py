@@ -53,6 +53,9 @@ def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str,
         panels.append((std_curves, "agent policy std (mean over action dims)", True))
     if validation_curves is not None and len(validation_curves):
         panels.append((validation_curves, "validation return (sub-grid, sampled)", False))
+    # a curve of few points gets a marker on each: validation comes every 100 iterations, or once in a short run,
+    # and a line through a single point draws nothing at all (issue 39)
+    few_points = 30
     fig = Figure(figsize=(6.4, 4.0 * len(panels)), layout="constrained")
     axes = fig.subplots(len(panels), 1, squeeze=False)[:, 0]
     for ax, (table, label, log_scale) in zip(axes, panels):
@@ -61,8 +64,11 @@ def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str,
             if not len(curve):
                 continue
             steps, mean, std = curve[ENV_STEPS], curve["mean"], curve["std"].fillna(0.0)
-            (line,) = ax.plot(steps, mean, label=method)
-            if curve["seeds"].max() > 1:  # one seed has no spread to draw
+            (line,) = ax.plot(steps, mean, marker="o" if len(curve) <= few_points else None, markersize=4,
+                              label=method)
+            if curve["seeds"].max() > 1 and len(curve) == 1:  # a band over one x has no width: an error bar
+                ax.errorbar(steps, mean, yerr=std, color=line.get_color(), capsize=3, linestyle="none")
+            elif curve["seeds"].max() > 1:  # one seed has no spread to draw
                 ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
         ax.set_xlabel("env steps")
         ax.set_ylabel(label)

@@ -440,8 +440,12 @@ def start_run(config: TrainConfig, out_dir: str | os.PathLike, progress: bool = 
     run_dir = Path(out_dir)
     check_output_dir(run_dir)
     if run_dir.exists() and any(run_dir.iterdir()):
-        raise FileExistsError(f"{run_dir} already exists; continue it with `rap train --resume {run_dir}` "
-                              "or choose another --out")
+        # --resume only helps where there is a run to continue (read_config needs its config.json)
+        if (run_dir / "config.json").exists():
+            raise FileExistsError(f"{run_dir} already exists; continue it with `rap train --resume {run_dir}` "
+                                  "or choose another --out")
+        raise FileExistsError(f"{run_dir} already exists and holds files but no rap run (no config.json); "
+                              "choose another --out, a new or empty folder")
     trainer = Trainer(config)  # everything the run needs is built, and so checked, before anything is created
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
