@@ -209,8 +209,9 @@ def test_figures_are_png_and_stale_ones_are_removed(study):
     root, report = study
     names = sorted(p.name for p in (root / "figures").iterdir())
     assert names == ["halfcheetah-good_friction_profile.png", "halfcheetah-good_grid_dr.png",
-                     "halfcheetah-good_learning_curves.png", "hopper_friction_profile.png", "hopper_grid_ppo.png",
-                     "hopper_grid_rap3.png", "hopper_learning_curves.png", "hopper_swap_rap3.png",
+                     "halfcheetah-good_holdout_profile.png", "halfcheetah-good_learning_curves.png",
+                     "hopper_friction_profile.png", "hopper_grid_ppo.png", "hopper_grid_rap3.png",
+                     "hopper_holdout_profile.png", "hopper_learning_curves.png", "hopper_swap_rap3.png",
                      "hopper_sweep.png"]
     for name in names:
         assert (root / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -446,3 +447,30 @@ def test_the_attack_tables_nominal_column_is_the_nominal_suites_measurement_or_s
     assert int(rows["ppo"][2]) == int(main["ppo"][1]) + 37
     assert ("on 2 of 2 runs it is not the main table's nominal measurement" in older
             and "drew the sampled actions' noise per batch" in older)
+
+
+def test_the_statistics_section_gives_each_seeds_measure_its_bootstrap_interval_and_redraws_byte_for_byte(study):
+    """The field's statistics (docs/STATISTICS.md) read the same per-seed values as the main table: the
+    interval is recomputed here from the episode files, and a second build writes the same bytes."""
+    from rap.report.statistics import bootstrap_interval, interquartile_mean, mean_score, seeded_generator
+    root, report = study
+    stats = pd.read_csv(root / "tables" / "hopper_statistics.csv")
+    row = stats[(stats["measure"] == "holdout") & (stats["method"] == "rap-3")].iloc[0]
+    per_seed = np.array([[pd.read_csv(root / f"runs/hopper/rap3/seed{s}/eval/holdout.csv")["return"].mean()]
+                         for s in (0, 1)])
+    for name, statistic in (("mean", mean_score), ("iqm", interquartile_mean)):
+        expected = bootstrap_interval(per_seed, statistic, seeded_generator("hopper", "holdout", "rap-3", name))
+        assert (row[name], row[f"{name}_low"], row[f"{name}_high"]) == pytest.approx(expected)
+    assert row["seeds"] == 2 and row["tasks"] == 1
+    rows = table_rows(report, "hopper", "The field's statistics (interquartile means, bootstrap intervals)")
+    assert rows["holdout"][0] == "ppo" or "holdout" in rows  # the table is there, keyed by measure
+    improvement = pd.read_csv(root / "tables" / "hopper_improvement.csv")
+    assert improvement[["measure", "method", "baseline"]].values.tolist() == [
+        ["nominal", "rap-3", "ppo"], ["grid", "rap-3", "ppo"], ["holdout", "rap-3", "ppo"]]
+    # both rap-3 seeds (level 800) lie above both ppo seeds (level 500): P = 1 on every resample
+    assert improvement["probability"].tolist() == [1.0, 1.0, 1.0] and (improvement["low"] == 1.0).all()
+    assert set(improvement["verdict"]) == {"rap-3 better"}
+    before = {path.name: path.read_bytes() for folder in ("tables", "figures") for path in (root / folder).iterdir()}
+    build_report(root)
+    after = {path.name: path.read_bytes() for folder in ("tables", "figures") for path in (root / folder).iterdir()}
+    assert after == before

@@ -16,15 +16,16 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published, load_suite,
-                             load_suite_records, load_swaps, method_sort_key, published_for, published_for_methods,
-                             read_study)
+from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published,
+                             load_published_m2td3, load_suite, load_suite_records, load_swaps, method_sort_key,
+                             published_for, published_for_methods, published_m2td3_for, read_study)
 from rap.report.figures import (attack_figure, friction_profile_figure, learning_curve_figure, noise_figure,
-                                sweep_figure)
+                                performance_profile_figure, sweep_figure)
+from rap.report.statistics import BOOTSTRAP_REPS, BOOTSTRAP_SEED, performance_profile, seeded_generator
 from rap.report.tables import (ATTACK_NOMINAL_LABEL, FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE,
-                               attack_findings, attack_table, cell_means, findings_table, friction_profile,
-                               holdout_tests_table, learning_curves, main_table, noise_table, swap_summary,
-                               sweep_table, uncertainty_table)
+                               WORST_POINT, attack_findings, attack_table, cell_means, findings_table, friction_profile,
+                               holdout_tests_table, improvement_table, learning_curves, main_table, noise_table,
+                               setting_matrix, statistics_table, swap_summary, sweep_table, uncertainty_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
 from rap.util.names import AGENT_STD, DR, PPO, VALIDATION_RETURN, split_dr_range
@@ -252,6 +253,70 @@ def _findings_section(findings: pd.DataFrame, writer: _Writer, environment: str)
             f"Verdicts: {summary}.", "", f"Table: [{csv}]({csv})", ""]
 
 
+def _statistic_measures(study_dir: Path, env_runs: pd.DataFrame, env_suites: dict[str, pd.DataFrame]) -> \
+        dict[str, tuple[pd.DataFrame, bool]]:
+    """The measures the field's statistics cover: nominal, grid and holdouts, then each uncertainty set's mean
+    over points and worst point ({name: (per-episode table, is a worst point)})."""
+    measures = {suite: (env_suites[suite], False) for suite in MAIN_SUITES if len(env_suites.get(suite, ()))}
+    stems = sorted({path.stem for run in env_runs.itertuples(index=False)
+                    for path in (study_dir / run.run_dir / "eval").glob("uncertainty_*.json")})
+    for stem in stems:
+        episodes = load_suite(study_dir, env_runs, stem)
+        if len(episodes):
+            name = stem.removeprefix("uncertainty_")
+            measures[f"{name} mean"] = (episodes, False)
+            measures[f"{name} {WORST_POINT}"] = (episodes, True)
+    return measures
+
+
+def _interval(point: float, low: float, high: float) -> str:
+    return f"{point:.0f} [{low:.0f}, {high:.0f}]"
+
+
+def _statistics_section(measures: dict[str, tuple[pd.DataFrame, bool]], methods: list[str], writer: _Writer,
+                        environment: str) -> list[str]:
+    if not measures:
+        return []
+    stats = statistics_table(environment, methods, measures)
+    improvements = improvement_table(environment, methods, measures)
+    stats_csv = writer.table(stats, f"{environment}_statistics.csv")
+    rows = [[r.measure, r.method, r.seeds, _interval(r.mean, r.mean_low, r.mean_high),
+             _interval(r.iqm, r.iqm_low, r.iqm_high)] for r in stats.itertuples(index=False)]
+    lines = ["### The field's statistics (interquartile means, bootstrap intervals)", "",
+             "The protocol of Agarwal et al. 2021 (rliable's, docs/STATISTICS.md). A method's score on a measure "
+             "is one value per seed, as in the main table (its mean over the grid's cells, the holdout tests or "
+             "a set's points, or its worst point). The mean and the interquartile mean (IQM: the mean of the "
+             "middle half of the seeds' scores) each with its 95% bootstrap interval "
+             f"({BOOTSTRAP_REPS:,} resamples of the seeds, seeded: {BOOTSTRAP_SEED} and the measure's names; "
+             "one robot is one stratum, so within a robot the stratified bootstrap resamples its seeds).", "",
+             _markdown_table(["measure", "method", "seeds", "mean [95% CI]", "IQM [95% CI]"], rows), "",
+             f"Table: [{stats_csv}]({stats_csv})", ""]
+    if len(improvements):
+        improvements_csv = writer.table(improvements, f"{environment}_improvement.csv")
+        rows = [[r.measure, f"{r.method} over {r.baseline}", f"{r.probability:.2f} [{r.low:.2f}, {r.high:.2f}]",
+                 r.verdict] for r in improvements.itertuples(index=False)]
+        lines += ["The probability of improvement over PPO: the chance that a seed of the method scores above a "
+                  "seed of PPO on the measure (ties count half), with its 95% interval (both methods' seeds "
+                  "resampled apart). A verdict needs the interval to exclude 1/2.", "",
+                  _markdown_table(["measure", "comparison", "P(better) [95% CI]", "verdict"], rows), "",
+                  f"Table: [{improvements_csv}]({improvements_csv})", ""]
+    if "holdout" in measures:
+        episodes = measures["holdout"][0]
+        scores = {method: setting_matrix(episodes, method) for method in methods}
+        scores = {method: matrix for method, matrix in scores.items() if len(matrix)}
+        everything = np.concatenate([matrix.ravel() for matrix in scores.values()])
+        thresholds = np.linspace(everything.min(), everything.max(), 101)
+        profiles = {method: performance_profile(matrix, thresholds,
+                                                seeded_generator(environment, "holdout", method, "profile"))
+                    for method, matrix in scores.items()}
+        path = writer.figure(performance_profile_figure(
+            profiles, thresholds, f"{environment}: holdout tests A-H, performance profile (95% bands, seeds "
+            "resampled)", "holdout"),
+            f"{environment}_holdout_profile.png")
+        lines += [f"![{environment} holdout performance profile]({path})", ""]
+    return lines
+
+
 def _holdout_section(tests: pd.DataFrame, methods: list[str], writer: _Writer, environment: str,
                      measured: str) -> list[str]:
     if not len(tests):
@@ -467,6 +532,7 @@ def _uncertainty_sections(study_dir: Path, env_runs: pd.DataFrame, methods: list
                   f"({NOT_PUBLISHED}).", "",
                   _markdown_table(["method", "seeds", "points", "mean over points", "worst point",
                                    "worst point of the seed-averaged set"], rows), "", f"Table: [{csv}]({csv})", ""]
+        lines += _m2td3_published_lines(chosen)
         if len(chosen["axes"]) == 2 and chosen["sample"] is None:
             points = chosen["points_per_axis"]
             values = [np.linspace(a["range"][0], a["range"][1], points) for a in chosen["axes"]]
@@ -487,6 +553,28 @@ def _uncertainty_sections(study_dir: Path, env_runs: pd.DataFrame, methods: list
                 path = writer.figure(fig, f"{environment}_{stem}_{_dir_name(method)}.png")
                 lines += [f"![{environment} {method} {chosen['name']}]({path})", ""]
     return lines
+
+
+def _m2td3_published_lines(chosen: dict) -> list[str]:
+    """M2TD3's published numbers on this built-in set (docs/REFERENCE.md section 16), where there are any."""
+    published = load_published_m2td3()
+    entry = published_m2td3_for(published, chosen["robot"], chosen["name"])
+    # the report reads only saved files (docs/ARCHITECTURE.md): the built-in set's recorded source names M2TD3,
+    # a user's TOML set of the same name does not
+    if not entry or not str(chosen.get("source", "")).startswith("M2TD3"):
+        return []
+
+    def value(pair) -> str:
+        mean, error = pair
+        return f"{mean:.0f}" + (f" ± {error:.0f}" if error is not None else " (about)")
+
+    rows = [[method, value(entry["worst"][method]) if method in entry.get("worst", {}) else NOT_PUBLISHED,
+             value(entry["mean"][method]) if method in entry.get("mean", {}) else NOT_PUBLISHED]
+            for method in published["methods"]]
+    return ["Published on this set (M2TD3's tables, docs/REFERENCE.md section 16): the worst point and the mean "
+            "over the set, mean ± standard error over seeds. Their setting differs: gym v2 on MuJoCo 1.5, other "
+            "nominal masses, 4-5M steps of TD3-family learners, 10 points per axis and 30 episodes a point.", "",
+            _markdown_table(["method (published)", "worst point", "mean over the set"], rows), ""]
 
 
 def _noise_section(study_dir: Path, env_runs: pd.DataFrame, methods: list[str], writer: _Writer,
@@ -634,6 +722,8 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         if any(len(table) for table in env_suites.values()):  # a study of other suites only has no main table
             lines += _main_section(main, writer, environment, _measured(main_records))
             lines += _findings_section(findings_table(environment, main, env_swaps, paper), writer, environment)
+        lines += _statistics_section(_statistic_measures(study_dir, env_runs, env_suites), methods, writer,
+                                     environment)
         holdout = env_suites.get("holdout", pd.DataFrame())
         lines += _holdout_section(holdout_tests_table(environment, methods, holdout, paper), methods, writer,
                                   environment, _measured(records["holdout"]))

@@ -30,12 +30,14 @@ __all__ = [
     "load_hparam_selection",
     "load_metrics",
     "load_published",
+    "load_published_m2td3",
     "load_suite",
     "load_suite_records",
     "load_swaps",
     "method_label",
     "method_sort_key",
     "published_for",
+    "published_m2td3_for",
     "published_for_methods",
     "read_study",
 ]
@@ -44,6 +46,16 @@ __all__ = [
 def load_published() -> dict:
     """published.json: the paper's numbers with their sources (REFERENCE 5, REFERENCE 2, the paper's tables)."""
     return json.loads(resources.files("rap.report").joinpath("published.json").read_text())
+
+
+def load_published_m2td3() -> dict:
+    """published_m2td3.json: M2TD3's published worst points (and means) on its sets, docs/REFERENCE.md section 16."""
+    return json.loads(resources.files("rap.report").joinpath("published_m2td3.json").read_text())
+
+
+def published_m2td3_for(published: dict, robot: str, set_name: str) -> dict:
+    """{"worst": {method: [mean, se or None]}, "mean": {...}} for a robot's built-in set, {} where none."""
+    return published["sets"].get(robot, {}).get(set_name, {})
 
 
 def published_for(published: dict, robot: str, friction_range: str | None) -> dict:

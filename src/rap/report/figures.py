@@ -8,8 +8,8 @@ from matplotlib.figure import Figure
 
 from rap.util.names import ENV_STEPS
 
-__all__ = ["attack_figure", "friction_profile_figure", "learning_curve_figure", "noise_figure", "spread_bars",
-           "sweep_figure"]
+__all__ = ["attack_figure", "friction_profile_figure", "learning_curve_figure", "noise_figure",
+           "performance_profile_figure", "spread_bars", "sweep_figure"]
 
 
 def spread_bars(std) -> np.ndarray | None:
@@ -137,4 +137,23 @@ def friction_profile_figure(profile: pd.DataFrame, methods: list[str], title: st
         ax.legend(fontsize=7)
     axes[0].set_ylabel("mean return over the masses")
     fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def performance_profile_figure(profiles: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+                               thresholds: np.ndarray, title: str, measure: str) -> Figure:
+    """Fraction of (seed, setting) scores above each return threshold, one line per method with its 95% band
+    from resampling whole seeds (rap.report.statistics.performance_profile; `profiles` maps a method to its
+    (fraction, lower, upper), each [thresholds]): a line that lies above another everywhere is better at every
+    threshold (Agarwal et al. 2021, docs/STATISTICS.md)."""
+    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    for method, (fraction, low, high) in profiles.items():
+        (line,) = ax.plot(thresholds, fraction, label=method)
+        ax.fill_between(thresholds, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+    ax.set_xlabel(f"{measure} return threshold")
+    ax.set_ylabel("fraction of (seed, test) scores above it")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
     return fig

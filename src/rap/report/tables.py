@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from rap.report.statistics import (bootstrap_interval, improvement_interval, interquartile_mean, mean_score,
+                                   seeded_generator)
 from rap.util.names import ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP, RARL, split_nominal
 
 __all__ = [
@@ -26,11 +28,15 @@ __all__ = [
     "findings_table",
     "friction_profile",
     "holdout_tests_table",
+    "improvement_table",
     "learning_curves",
     "main_table",
     "noise_table",
     "percent_change",
+    "score_matrix",
     "seed_values",
+    "setting_matrix",
+    "statistics_table",
     "swap_summary",
     "sweep_table",
     "uncertainty_table",
@@ -367,3 +373,76 @@ def noise_table(environment: str, methods: list[str], episodes: pd.DataFrame) ->
     table = table[table["method"].isin(methods)].copy()
     table["_order"] = table["method"].map(method_order) * len(order) + table["setting"].map(order)
     return table.sort_values("_order").drop(columns="_order").reset_index(drop=True)
+
+
+# ------------------------------------------------------------------------------- the field's statistics
+WORST_POINT = "worst point"  # a measure's task: each seed's lowest point mean of an uncertainty set
+IMPROVEMENT_VERDICTS = ("{x} better", "{y} better", "within the interval")
+
+
+def score_matrix(episodes: pd.DataFrame, method: str, worst_point: bool = False) -> np.ndarray:
+    """One method's [seeds, 1] scores on a measure (rap.report.statistics): each seed's mean return over the
+    measure's settings, each setting weighted alike (the main table's per-seed value); seeds that lack a setting
+    are left out. With `worst_point`, each seed's lowest setting mean (an uncertainty set's worst point,
+    REFERENCE 10)."""
+    settings = setting_matrix(episodes, method)
+    if not len(settings):
+        return np.empty((0, 1))
+    return (settings.min(axis=1) if worst_point else settings.mean(axis=1))[:, None]
+
+
+def setting_matrix(episodes: pd.DataFrame, method: str) -> np.ndarray:
+    """One method's [seeds, settings] mean returns, the settings in their first order (a performance profile's
+    scores); seeds that lack a setting are left out."""
+    chosen = episodes[episodes["method"] == method]
+    if not len(chosen):
+        return np.empty((0, 0))
+    per_setting = chosen.groupby(["seed", "setting"], sort=False)["return"].mean().unstack("setting")
+    return per_setting[list(dict.fromkeys(chosen["setting"]))].dropna().to_numpy()
+
+
+def statistics_table(environment: str, methods: list[str], measures: dict[str, tuple[pd.DataFrame, bool]]) -> \
+        pd.DataFrame:
+    """Mean and IQM with 95% stratified-bootstrap intervals per (measure, method): `measures` maps a measure's
+    name to (its per-episode table, whether it is a worst point). Columns: environment, measure, method, seeds,
+    tasks, mean, mean_low, mean_high, iqm, iqm_low, iqm_high."""
+    rows = []
+    for measure, (episodes, worst_point) in measures.items():
+        for method in methods:
+            scores = score_matrix(episodes, method, worst_point)
+            if not len(scores):
+                continue
+            row = {"environment": environment, "measure": measure, "method": method, "seeds": scores.shape[0],
+                   "tasks": scores.shape[1]}
+            for name, statistic in (("mean", mean_score), ("iqm", interquartile_mean)):
+                point, low, high = bootstrap_interval(scores, statistic,
+                                                      seeded_generator(environment, measure, method, name))
+                row.update({name: point, f"{name}_low": low, f"{name}_high": high})
+            rows.append(row)
+    columns = ["environment", "measure", "method", "seeds", "tasks", "mean", "mean_low", "mean_high", "iqm",
+               "iqm_low", "iqm_high"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def improvement_table(environment: str, methods: list[str], measures: dict[str, tuple[pd.DataFrame, bool]],
+                      baseline: str = PPO) -> pd.DataFrame:
+    """The probability of improvement of every other method over `baseline` per measure, with its 95% interval
+    and a verdict: "X better" where the interval lies above 1/2, "PPO better" where below, else "within the
+    interval". Columns: environment, measure, method, baseline, probability, low, high, verdict."""
+    rows = []
+    for measure, (episodes, worst_point) in measures.items():
+        reference = score_matrix(episodes, baseline, worst_point)
+        if not len(reference):
+            continue
+        for method in methods:
+            scores = score_matrix(episodes, method, worst_point)
+            if method == baseline or not len(scores) or scores.shape[1] != reference.shape[1]:
+                continue
+            probability, low, high = improvement_interval(
+                scores, reference, seeded_generator(environment, measure, method, baseline, "improvement"))
+            better, worse, neither = IMPROVEMENT_VERDICTS
+            verdict = (better if low > 0.5 else worse if high < 0.5 else neither).format(x=method, y=baseline)
+            rows.append({"environment": environment, "measure": measure, "method": method, "baseline": baseline,
+                         "probability": probability, "low": low, "high": high, "verdict": verdict})
+    columns = ["environment", "measure", "method", "baseline", "probability", "low", "high", "verdict"]
+    return pd.DataFrame(rows, columns=columns)

@@ -1,0 +1,145 @@
+"""The field's statistics for few seeds (Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice",
+NeurIPS; docs/STATISTICS.md): interquartile means, stratified-bootstrap confidence intervals, the probability of
+improvement and performance profiles.
+
+The protocol is rliable's (google-research/rliable, the paper's library), written here with numpy alone:
+rliable 1.2.0, its latest release, requires `arch < 8`, and arch 7 does not import under pandas 3, which rap
+depends on (docs/STATISTICS.md, "Why not rliable itself", gives the error). The definitions, each checked by
+hand-worked cases in tests/test_statistics.py:
+
+- Scores form a matrix `[runs, tasks]` in which each column's runs were trained apart from every other
+  column's: rliable's tasks are games, each with its own runs. Here a column is a robot (a per-robot table has
+  one), a row a training seed, an entry the seed's value on a measure (its nominal mean, grid mean, holdout
+  mean, an uncertainty set's mean or worst point). The settings that one seed's agent is evaluated on (grid
+  cells, holdout tests) are not tasks of this kind: they share the agent, so they are averaged into its entry
+  first, or, in a performance profile, resampled together with their run (docs/STATISTICS.md, "Why the grid's
+  cells are not tasks").
+- The mean is the mean of all entries; the interquartile mean (IQM) the mean of the entries left after the
+  lowest and the highest `floor(n / 4)` of the `n` entries are cut (scipy's `trim_mean(x, 0.25)`, rliable's
+  `aggregate_iqm`).
+- A stratified bootstrap resamples the runs with replacement in each task independently (rliable's
+  `StratifiedBootstrap`); the 95% interval is the 2.5th and 97.5th percentiles of the statistic over the
+  resamples (rliable's default, `method="percentile"`).
+- The probability of improvement of X over Y is, per task, the Mann-Whitney statistic `P(x > y) + P(x = y) / 2`
+  over the pairs of X's and Y's runs, averaged over the tasks; its interval resamples X's and Y's runs
+  independently, each stratified by task (rliable's `StratifiedIndependentBootstrap`).
+- A performance profile is the fraction of a run x setting matrix's entries above each threshold `tau`, with a
+  band from resampling whole runs (each with all its settings).
+
+Every bootstrap draws from a generator seeded by `BOOTSTRAP_SEED` and the name of what it measures (never the
+order of the methods), so that `rap report` redraws every interval byte for byte, and adding a method leaves the
+others' intervals as they were.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Callable
+
+import numpy as np
+
+__all__ = ["BOOTSTRAP_REPS", "BOOTSTRAP_SEED", "CONFIDENCE", "bootstrap_interval", "improvement_interval",
+           "interquartile_mean", "mean_score", "performance_profile", "probability_of_improvement",
+           "seeded_generator", "stratified_resamples"]
+
+BOOTSTRAP_SEED = 0
+BOOTSTRAP_REPS = 10_000  # rliable's examples use 2,000-50,000; at 10,000 a 95% bound moves by well under 1% of a CI
+CONFIDENCE = 0.95
+_CHUNK = 1_000  # resamples drawn at a time: a grid's [1000, 10, 121] indices are 9.7 MB
+
+
+def seeded_generator(*names: str) -> np.random.Generator:
+    """A generator seeded by BOOTSTRAP_SEED and the names of what it measures (e.g. environment, measure,
+    method): the same names always draw the same resamples."""
+    return np.random.default_rng([BOOTSTRAP_SEED, *(zlib.crc32(name.encode()) for name in names)])
+
+
+def _matrix(scores) -> np.ndarray:
+    matrix = np.asarray(scores, dtype=float)
+    if matrix.ndim == 1:
+        matrix = matrix[:, None]
+    if matrix.ndim != 2 or matrix.shape[0] < 1 or matrix.shape[1] < 1:
+        raise ValueError(f"scores must be a [runs, tasks] matrix with at least one of each, got shape {matrix.shape}")
+    return matrix
+
+
+def mean_score(scores: np.ndarray) -> np.ndarray:
+    """Mean over runs and tasks. scores: [..., runs, tasks] -> [...]."""
+    return scores.mean(axis=(-2, -1))
+
+
+def interquartile_mean(scores: np.ndarray) -> np.ndarray:
+    """Mean of the middle entries after cutting floor(n / 4) of the n = runs * tasks entries at each end.
+    scores: [..., runs, tasks] -> [...]."""
+    flat = np.sort(scores.reshape(*scores.shape[:-2], -1), axis=-1)
+    cut = flat.shape[-1] // 4
+    return flat[..., cut:flat.shape[-1] - cut].mean(axis=-1)
+
+
+def stratified_resamples(scores, reps: int, rng: np.random.Generator):
+    """Yield [chunk, runs, tasks] resamples of `scores` ([runs, tasks]), `reps` in all: each task's column
+    drawn from that column's own runs, with replacement, independently of the other tasks."""
+    matrix = _matrix(scores)
+    runs, tasks = matrix.shape
+    columns = np.arange(tasks)
+    for start in range(0, reps, _CHUNK):
+        chunk = min(_CHUNK, reps - start)
+        rows = rng.integers(0, runs, size=(chunk, runs, tasks))
+        yield matrix[rows, columns]
+
+
+def _percentiles(values: np.ndarray) -> tuple[float, float]:
+    tail = 100 * (1 - CONFIDENCE) / 2
+    low, high = np.percentile(values, [tail, 100 - tail])
+    return float(low), float(high)
+
+
+def bootstrap_interval(scores, statistic: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator,
+                       reps: int = BOOTSTRAP_REPS) -> tuple[float, float, float]:
+    """(point estimate, lower, upper): the statistic of `scores` ([runs, tasks]) and its 95% percentile interval
+    over `reps` stratified resamples. `statistic` maps [..., runs, tasks] to [...] (mean_score,
+    interquartile_mean)."""
+    matrix = _matrix(scores)
+    values = np.concatenate([statistic(sample) for sample in stratified_resamples(matrix, reps, rng)])
+    return (float(statistic(matrix)), *_percentiles(values))
+
+
+def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np.ndarray:
+    """P(X > Y) + P(X = Y) / 2 over the pairs of runs, per task, averaged over tasks.
+    scores_x: [..., runs_x, tasks], scores_y: [..., runs_y, tasks] -> [...]."""
+    x = scores_x[..., :, None, :]  # [..., runs_x, 1, tasks]
+    y = scores_y[..., None, :, :]  # [..., 1, runs_y, tasks]
+    wins = (x > y).mean(axis=(-3, -2)) + 0.5 * (x == y).mean(axis=(-3, -2))  # [..., tasks]
+    return wins.mean(axis=-1)
+
+
+def improvement_interval(scores_x, scores_y, rng: np.random.Generator,
+                         reps: int = BOOTSTRAP_REPS) -> tuple[float, float, float]:
+    """(P(X > Y), lower, upper): the probability of improvement of X over Y ([runs_x, tasks], [runs_y, tasks],
+    the same tasks) and its 95% interval, X's and Y's runs resampled independently, each stratified by task."""
+    x, y = _matrix(scores_x), _matrix(scores_y)
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"X and Y must have the same tasks, got {x.shape[1]} and {y.shape[1]}")
+    pairs = zip(stratified_resamples(x, reps, rng), stratified_resamples(y, reps, rng))
+    values = np.concatenate([probability_of_improvement(sample_x, sample_y) for sample_x, sample_y in pairs])
+    return (float(probability_of_improvement(x, y)), *_percentiles(values))
+
+
+def performance_profile(scores, thresholds, rng: np.random.Generator,
+                        reps: int = BOOTSTRAP_REPS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(fraction, lower, upper), each [thresholds]: the fraction of the entries of `scores` ([runs, settings],
+    every setting measured on each run's agent) above each threshold, and its 95% band from resampling whole
+    runs with replacement, so that the settings of one agent stay together."""
+    matrix = _matrix(scores)
+    taus = np.asarray(thresholds, dtype=float)
+
+    def above(sample: np.ndarray) -> np.ndarray:  # [..., runs, settings] -> [..., thresholds]
+        flat = sample.reshape(*sample.shape[:-2], -1)
+        return (flat[..., None, :] > taus[:, None]).mean(axis=-1)
+
+    runs = matrix.shape[0]
+    chunks = [above(matrix[rng.integers(0, runs, size=(min(_CHUNK, reps - start), runs))])
+              for start in range(0, reps, _CHUNK)]
+    tail = 100 * (1 - CONFIDENCE) / 2
+    low, high = np.percentile(np.concatenate(chunks), [tail, 100 - tail], axis=0)
+    return above(matrix), low, high
