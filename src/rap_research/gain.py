@@ -1,24 +1,21 @@
 """Does an agent expect weaker actuators than the robot has? Its nominal return with its actions scaled down.
 
-For each run, evaluates the agent on the nominal robot with its clipped action multiplied by a gain g (0.7, 0.8,
-0.9 and 1.0, the agent as it is), sampled actions as the studies evaluate, and reports how often it commands
-its bound (|a| > 0.99 in any dimension of a step's action rows). With `--adversaries`, also each of the run's
-adversaries on the nominal robot: the return against it, its clipped push's mean and std per dimension, and the
+For each run, the agent is evaluated on the nominal robot with its clipped action multiplied by a gain g (0.7,
+0.8, 0.9 and 1.0, the agent as it is), sampled actions as the studies evaluate, with how often it commands its
+bound (|a| > 0.99 in any dimension of a step's action rows). With `adversaries`, also each of the run's
+adversaries on the nominal robot: the return against it, its clipped push's mean and std per dimension, the
 return against that mean push held constant, and the push's slope on the agent's own clipped action per
-dimension (least squares over the steps): an adversary that opposes the agent's command in proportion to it
-is a weaker actuator of gain 1 + slope, whatever the sign of its mean push. `--agent FILE` evaluates another
-agent with the run's adversaries (a budget ladder's `agent_<budget>.onnx`).
+dimension (least squares over the steps): an adversary that opposes the agent's command in proportion to it is
+a weaker actuator of gain 1 + slope, whatever the sign of its mean push.
 
 An agent that scores far better at g < 1 than at g = 1 has learned for an actuator weaker than the nominal one
 (REFERENCE 14: MuJoCo's ctrlrange clamp makes a push of random sign a mean weakening of a saturated agent).
-
-    python benchmarks/gain_probe.py RUN_DIR [RUN_DIR ...] [--episodes 10] [--adversaries] [--agent FILE]
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 
@@ -27,6 +24,8 @@ from rap.eval import load_run
 from rap.eval.policy import OnnxPolicy
 from rap.eval.runner import evaluate_cases
 from rap.eval.suites import SuiteCase
+
+__all__ = ["GAINS", "gain_probe"]
 
 GAINS = (0.7, 0.8, 0.9, 1.0)
 
@@ -77,9 +76,12 @@ class ConstantPush(_Wrapped):
         return np.broadcast_to(self.push, (len(obs), self.action_dim)).copy()
 
 
-def probe(run_dir: str, episodes: int, adversaries: bool, agent_file: str | None = None) -> None:
+def gain_probe(run_dir: str, episodes: int, adversaries: bool, log: Callable[[str], None],
+               agent_file: str | None = None) -> None:
+    """Print the run's agent (or `agent_file`, another agent of the same run: a ladder's agent_<budget>.onnx)
+    at each gain, and with `adversaries` what each of the run's adversaries does to it."""
     target = load_run(run_dir)
-    if agent_file is not None:  # another agent of the same run, e.g. a budget ladder's agent_<budget>.onnx
+    if agent_file is not None:
         target = dataclasses.replace(target, agent=OnnxPolicy(agent_file))
     bound = target.robot.action_bound
     cells = []
@@ -89,7 +91,7 @@ def probe(run_dir: str, episodes: int, adversaries: bool, agent_file: str | None
                                progress=False)
         saturated = float((np.abs(np.concatenate(agent.rows)) > 0.99 * bound).mean())
         cells.append(f"x{gain:g}: {table['return'].mean():.0f} (at the bound {saturated:.2f})")
-    print(f"{run_dir}\n  nominal, agent's action scaled: " + " | ".join(cells), flush=True)
+    log(f"{run_dir}\n  nominal, agent's action scaled: " + " | ".join(cells))
     if not adversaries:
         return
     for k, source in enumerate(target.adversaries):
@@ -102,24 +104,6 @@ def probe(run_dir: str, episodes: int, adversaries: bool, agent_file: str | None
         slope = (centred * (pushes - mean_push)).mean(0) / np.maximum((centred**2).mean(0), 1e-12)
         constant = evaluate_cases(target, [SuiteCase(DynamicsSetting(), ConstantPush(source, mean_push), f"{k}")],
                                   episodes, progress=False)
-        print(f"  adversary {k}: return {table['return'].mean():.0f}, push mean {np.round(mean_push, 3)}, std "
-              f"{np.round(pushes.std(0), 3)}, slope on the agent's action {np.round(slope, 3)}; its mean push as a "
-              f"constant: return {constant['return'].mean():.0f}", flush=True)
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", help="run directories")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--adversaries", action="store_true",
-                        help="also each adversary's return and pushes, and the return against its mean push")
-    parser.add_argument("--agent", help="evaluate this ONNX agent instead of the run's agent.onnx (one run only)")
-    args = parser.parse_args()
-    if args.agent and len(args.runs) != 1:
-        parser.error("--agent replaces one run's agent: give one run directory")
-    for run_dir in args.runs:
-        probe(run_dir, args.episodes, args.adversaries, args.agent)
-
-
-if __name__ == "__main__":
-    main()
+        log(f"  adversary {k}: return {table['return'].mean():.0f}, push mean {np.round(mean_push, 3)}, std "
+            f"{np.round(pushes.std(0), 3)}, slope on the agent's action {np.round(slope, 3)}; its mean push as a "
+            f"constant: return {constant['return'].mean():.0f}")

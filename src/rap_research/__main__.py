@@ -1,0 +1,3 @@
+from rap_research.cli import main
+
+main()
