@@ -3,7 +3,7 @@
 It stands above every layer of rap (docs/ARCHITECTURE.md) and may import any of them; nothing in rap imports it
 (tests/test_research.py checks both), so rap's own package stays what a user installs it for.
 
-| subcommand | question | replaces (benchmarks/, until 26 Dec) |
+| subcommand | question | replaces (the scripts of `benchmarks/` at 14af10d) |
 | --- | --- | --- |
 | `ladder` | does a configuration gain from budget? its delivered agents' measures at several budgets | `budget_ladder.py` and `learning.py` |
 | `summary` | a ladder folder's rungs over its seeds | the end of `budget_ladder.py` |

@@ -74,6 +74,7 @@ def score_agents(seed_dir: Path, rules: list[str], threads: int) -> dict[str, di
     scores = SCORES.read(seed_dir)
     for iteration, path in kept_agents(run_dir).items():
         row = scores.setdefault(path.name, {})
+        before = dict(row)
         for rule in rules:
             if rule == own_rule(config):
                 row[rule] = own[iteration]
@@ -85,7 +86,8 @@ def score_agents(seed_dir: Path, rules: list[str], threads: int) -> dict[str, di
             table = evaluate_cases(run_target(path, config), cases, episodes,
                                    seed=validation_seed(rule_config), num_threads=threads, progress=False)
             row[rule] = float(table["return"].mean())
-        SCORES.write(seed_dir, scores)
+        if row != before:  # each agent's scores as soon as they are known: a stopped command keeps them
+            SCORES.write(seed_dir, scores)
     return scores
 
 

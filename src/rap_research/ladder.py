@@ -13,7 +13,7 @@ The folder of one ladder (`<out>/<name>/`):
   agent's action std, `rap_research.evaluate.agent_std`), `delivered_iteration` (the iteration that agent
   was trained to: policy.json's `selection`, DESIGN decision 12, or the last), `last_iterate_std` and
   `last_iterate_entropy` (metrics.csv's `agent_std` and `agent_entropy` of the rung's last iteration: the
-  policy that ran its last rollout), `env_steps` and `seconds`. Rungs written before 26 Dec name the last two
+  policy that ran its last rollout), `env_steps` and `seconds`. Rungs written before 25 Dec name the last two
   `agent_std` and `agent_entropy` and have no delivered figures; `read_ladders` reads both.
 - `seed<k>/agent_<budget>.onnx`: the delivered agent at each rung of a one-run ladder.
 - `summary.json`: per rung, every seed's figures and the paired change from the lowest rung.
@@ -54,7 +54,7 @@ __all__ = ["LadderSpec", "compare_lines", "folder_summary", "parse_budgets", "re
 
 RUN = "run"  # a one-run ladder's run directory in each seed's folder
 CHECKPOINT = "checkpoint.npz"
-# rungs before 26 Dec named the last iterate's figures as metrics.csv does
+# rungs before 25 Dec named the last iterate's figures as metrics.csv does
 OLD_NAMES = {"agent_std": "last_iterate_std", "agent_entropy": "last_iterate_entropy"}
 PAIRED = ("nominal", "grid", "holdout")  # the measures whose change from the lowest rung the summary pairs
 # REFERENCE 6: published PPO at 1M steps, training-episode returns (CleanRL v4, 3 seeds; rl-baselines3-zoo, one run)
@@ -232,7 +232,7 @@ def run_ladder(spec: LadderSpec, log: Callable[[str], None]) -> dict:
 # ---------------------------------------------------------------------------------------------- reading
 def read_ladders(folder: Path) -> dict[int, dict[str, dict]]:
     """{seed: {budget: the rung's figures}} of every `seed<k>/ladder.json` in `folder`, the figures of rungs
-    before 26 Dec under today's names (OLD_NAMES). A UserError when there is none: not a ladder folder."""
+    before 25 Dec under today's names (OLD_NAMES). A UserError when there is none: not a ladder folder."""
     folder = Path(folder)
     ladders = {}
     for seed_dir in folder.glob("seed*"):
