@@ -102,7 +102,7 @@ def _ladder_folder(folder: Path, rungs: dict[int, dict[str, dict]]) -> Path:
 
 
 def test_summary_and_compare_read_old_and_new_rungs(tmp_path):
-    old = {"nominal": 1000.0, "grid": 800.0, "holdout": 500.0, "agent_std": 0.3}  # before 26 Dec: no delivered std
+    old = {"nominal": 1000.0, "grid": 800.0, "holdout": 500.0, "agent_std": 0.3}  # before 25 Dec: no delivered std
     new = {"nominal": 1500.0, "grid": 900.0, "holdout": 400.0, "delivered_std": 0.2, "last_iterate_std": 0.25}
     folder = _ladder_folder(tmp_path / "a", {0: {"1000000": old, "5000000": new},
                                              1: {"1000000": {**old, "grid": 600.0}, "5000000": {**new, "grid": 1000.0}}})
