@@ -1,5 +1,6 @@
-"""The Python API a notebook user relies on: README's runnable examples, every `>>>` example in the package,
-paths given as `pathlib.Path`, result files written as a consistent pair, and Gymnasium's env checker."""
+"""The Python API a notebook user relies on: the runnable examples of README.md and docs/USAGE.md, every `>>>`
+example in the package, paths given as `pathlib.Path`, result files written as a consistent pair, and Gymnasium's
+env checker."""
 
 import doctest
 import importlib
@@ -24,33 +25,37 @@ SRC = ROOT / "src" / "rap"
 
 
 # ------------------------------------------------------------------------------------------------- README
+DOCS_WITH_EXAMPLES = ("README.md", "docs/USAGE.md")  # the README's reference moved to docs/USAGE.md (issue 39)
+
+
 def readme_blocks():
-    """The ```python blocks of README.md preceded by `<!-- test -->` (or `<!-- test: slow -->`)."""
-    text = (ROOT / "README.md").read_text()
+    """The ```python blocks of README.md and docs/USAGE.md preceded by `<!-- test -->` (or `<!-- test: slow -->`)."""
     pattern = re.compile(r"<!-- test(: slow)? -->\s*\n```python\n(.*?)\n```", re.DOTALL)
     blocks = []
-    for match in pattern.finditer(text):
-        line = text[:match.start()].count("\n") + 1
-        marks = [pytest.mark.slow] if match.group(1) else []
-        blocks.append(pytest.param(match.group(2), id=f"README.md:{line}", marks=marks))
+    for name in DOCS_WITH_EXAMPLES:
+        text = (ROOT / name).read_text()
+        for match in pattern.finditer(text):
+            line = text[:match.start()].count("\n") + 1
+            marks = [pytest.mark.slow] if match.group(1) else []
+            blocks.append(pytest.param(match.group(2), id=f"{name}:{line}", marks=marks))
     return blocks
 
 
 def test_readme_marks_its_runnable_blocks():
     ids = [block.id for block in readme_blocks()]
-    assert len(ids) >= 2, "README.md's Python API and simulator examples are marked <!-- test -->"
+    assert len(ids) >= 2, "docs/USAGE.md's Python API and simulator examples are marked <!-- test -->"
 
 
 @pytest.mark.parametrize("code", readme_blocks())
 def test_readme_example_runs(code, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)  # the examples write relative paths (runs/...)
-    exec(compile(code, "README.md", "exec"), {"__name__": "__readme__"})
+    exec(compile(code, "docs/USAGE.md", "exec"), {"__name__": "__readme__"})
     if "start_run" in code:
         out = capsys.readouterr().out
         assert re.search(r"nominal: mean return -?\d+\.\d over 2 episodes", out), out
         assert (tmp_path / "runs" / "hopper-api" / "eval" / "nominal.json").is_file()
         # run again: the example resumes the finished run instead of failing on an existing directory
-        exec(compile(code, "README.md", "exec"), {"__name__": "__readme__"})
+        exec(compile(code, "docs/USAGE.md", "exec"), {"__name__": "__readme__"})
 
 
 # ----------------------------------------------------------------------------------------------- doctests
