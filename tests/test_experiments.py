@@ -320,7 +320,7 @@ def test_a_killed_study_rerun_skips_finished_runs_and_completes_the_rest(tmp_pat
     (["{dir}/tiny.json", "--out", "{dir}/new", "--preset", "huge"],
      "Invalid value for '--preset': 'huge' is not one of 'fast', 'paper'"),
     (["{dir}/missing.json", "--out", "{dir}/new"], "no study file"),
-    (["{dir}/tiny.json", "--out", "{dir}/existing", "--seeds", "0-2"], "holds another study (seeds: [0, 1] there"),
+    (["{dir}/tiny.json", "--out", "{dir}/existing", "--preset", "paper"], "holds another study (preset: 'fast' there"),
     (["{dir}/tiny.json", "--out", "{dir}/new", "--suites", "nominal,gird"], "unknown suite 'gird'"),
     (["{dir}/tiny.json", "--out", "{dir}/new", "--attack-steps", "0"], "attack_steps must be a positive integer"),
     (["{dir}/tiny.json", "--out", "{dir}/new", "--attack-seeds", "-1"], "attack_seeds must be a positive integer"),
@@ -668,3 +668,68 @@ def test_the_plan_counts_a_suites_own_coverage():
         Path(tempfile.mkdtemp()) / "b.json", **base,
         suite_options={"uncertainty:m2td3-2d": {"points": 3, "episodes": 2}}).as_posix()), None)
     assert plain.jobs[0].eval_steps == 100 * 1 * 1000 and covered.jobs[0].eval_steps == 9 * 2 * 1000
+
+
+# ------------------------------------------------------------------------------------------- growth
+def test_a_study_grows_by_seeds_and_methods_keeping_its_runs_and_refuses_to_lose_any(tmp_path):
+    """hopper-5m grows from 5 seeds to 10 and by two methods (issue 38): the same study file with more seeds or
+    methods trains only the new runs; the runs it held keep their bytes; a study that would drop a run, or
+    that trains otherwise, is refused in one line and writes nothing."""
+    study_dir = tmp_path / "study"
+    first = write_study(tmp_path / "first.json", methods=["ppo"], seeds=[0], swap_methods=[])
+    assert invoke("experiment", first, "--out", study_dir, "--quiet").exit_code == 0
+    kept = study_dir / "runs/hopper/ppo/seed0"
+    before = {path.name: digest(path) for path in kept.rglob("*") if path.is_file()}
+    grown = write_study(tmp_path / "grown.json", methods=["ppo", "rap-2"], seeds=[0, 1])
+    result = invoke("experiment", grown, "--out", study_dir)
+    assert result.exit_code == 0, result.output
+    assert "seeds: [0] there, [0, 1] here: adds 2 runs to train (seeds 1); the runs it holds are kept" in result.output
+    assert "methods: ['ppo'] there, ['ppo', 'rap-2'] here: adds 2 runs to train (methods rap-2)" in result.output
+    assert {path.name: digest(path) for path in kept.rglob("*") if path.is_file()} == before
+    assert all((study_dir / "runs" / run / "done.json").is_file() for run in TINY_RUNS)
+    assert (study_dir / "swap/hopper/rap2/swap.csv").is_file()
+    # a finished study leaves no lock file, neither its own nor its runs' (rap.util.files.file_lock)
+    assert not [path for path in study_dir.rglob("*") if path.name.endswith(".lock")]
+    stored = json.loads((study_dir / "study.json").read_text())
+    assert stored["runs"] == [f"runs/{run}" for run in TINY_RUNS] and stored["study"]["seeds"] == [0, 1]
+    study_file = (study_dir / "study.json").read_bytes()
+    for changes, message in (({"seeds": [1]}, "a study may grow by environments, methods or seeds, not lose runs"),
+                             ({"seeds": [0, 1], "total_steps": 4 * 16 * 3}, "holds another study")):
+        refused = invoke("experiment", write_study(tmp_path / "bad.json", **changes), "--out", study_dir)
+        assert refused.exit_code != 0 and message in refused.output, refused.output
+        assert len(refused.output.strip().splitlines()) == 1
+        assert (study_dir / "study.json").read_bytes() == study_file
+
+
+# ------------------------------------------------------------------------------- evaluation provenance
+def test_an_evaluation_records_its_policies_and_is_redone_when_the_agent_changes(tmp_path):
+    """eval/<suite>.json names the policy files it measured (sha256) and the agent's iteration; a study
+    re-evaluates a suite whose agent.onnx changed since (a resume, a re-export), and keeps one whose file from
+    before this record existed lacks it."""
+    study_file = write_study(tmp_path / "tiny.json", methods=["rap-2"], seeds=[0], swap_methods=[],
+                             train_overrides={**TINY_TRAINING, "validation_every": 1})
+    study_dir = tmp_path / "study"
+    assert invoke("experiment", study_file, "--out", study_dir, "--quiet").exit_code == 0
+    run = study_dir / "runs/hopper/rap2/seed0"
+    summary = json.loads((run / "eval/nominal.json").read_text())
+    files = summary["policies"]["files"]
+    assert list(files) == ["agent.onnx", "adversary_0.onnx", "adversary_1.onnx"]
+    assert files["agent.onnx"] == hashlib.sha256((run / "agent.onnx").read_bytes()).hexdigest()
+    policy = json.loads((run / "policy.json").read_text())
+    assert summary["policies"]["agent_iteration"] == policy["selection"]["best_iteration"]
+    # an agent that changed under the evaluation: another policy's bytes in agent.onnx
+    other = (run / "agent_last.onnx").read_bytes()
+    assert other != (run / "agent.onnx").read_bytes()
+    (run / "agent.onnx").write_bytes(other)
+    holdout = digest(run / "eval/holdout.json")
+    # a file from before the record: without "policies" it still reads as current
+    del summary["policies"]
+    legacy = run / "eval/holdout.json"
+    stored = json.loads(legacy.read_text())
+    stored.pop("policies")
+    legacy.write_text(json.dumps(stored))
+    holdout = digest(legacy)
+    assert invoke("experiment", study_file, "--out", study_dir, "--quiet").exit_code == 0
+    redone = json.loads((run / "eval/nominal.json").read_text())
+    assert redone["policies"]["files"]["agent.onnx"] == hashlib.sha256(other).hexdigest()
+    assert digest(legacy) == holdout

@@ -85,6 +85,8 @@ def suite_summary(result: SuiteResult) -> dict:
         "seed": options.seed,
         "episodes_per_setting": options.episodes,
         "friction_range_name": options.friction_range,
+        # which agent (and adversaries) this measured: a study re-evaluates a suite whose policies changed
+        **({"policies": target.policies} if target.policies else {}),
         "friction_range": list(target.robot.named_friction_range(options.friction_range)),
         "mass_range": list(target.robot.mass_range),
         **budget,

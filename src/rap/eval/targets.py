@@ -7,9 +7,10 @@ a one-line message and nothing written.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from rap.envs.adversaries import ForceAdversary
 from rap.envs.robots import RobotSpec, get_robot
@@ -18,7 +19,7 @@ from rap.util.errors import UserError
 from rap.util.names import POLICY_FORMAT
 from rap.util.text import counted
 
-__all__ = ["POLICY_FORMAT", "EvalTarget", "load_run", "target_from_onnx"]
+__all__ = ["POLICY_FORMAT", "EvalTarget", "load_run", "policy_digests", "target_from_onnx"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,9 @@ class EvalTarget:
             None for action adversaries. Each of them carries it too (`ActionSource.force_adversary`).
         clamp_perturbed_action: whether MuJoCo clamps agent + adversary to the actuators' ctrlrange, as the run
             trained (`rap.sim.batched.RobotBatch`; REFERENCE 14); it matters only where an adversary acts.
+        policies: which policy files were evaluated, `{file name: sha256 of its bytes}` (agent first), and the
+            agent's training iteration as `policy.json`'s selection names it; a suite's JSON records them, so
+            that an evaluation made before the run was resumed or re-exported no longer reads as current.
     """
 
     label: str
@@ -49,6 +53,24 @@ class EvalTarget:
     adversary_strength: float
     force_adversary: ForceAdversary | None = None
     clamp_perturbed_action: bool = True
+    policies: dict = field(default_factory=dict)
+
+
+def policy_digests(run_dir: str | os.PathLike) -> dict:
+    """`{"files": {name: sha256}, "agent_iteration": int or None}` of the policies `policy.json` lists (agent,
+    then adversaries), as `load_run` records them; UserError where policy.json or a file is missing."""
+    run_dir = os.fspath(run_dir)
+    meta = _read_policy_json(run_dir)
+    files = {}
+    for name in (meta["agent"], *meta.get("adversaries", [])):
+        try:
+            with open(os.path.join(run_dir, name), "rb") as handle:
+                files[name] = hashlib.sha256(handle.read()).hexdigest()
+        except OSError as error:
+            raise UserError(f"{run_dir}/{name} cannot be read ({error.strerror}); re-export the run") from None
+    selection = meta.get("selection") or {}
+    iteration = selection.get("best_iteration")
+    return {"files": files, "agent_iteration": None if iteration is None else int(iteration)}
 
 
 def _read_policy_json(run_dir: str) -> dict:
@@ -110,7 +132,8 @@ def load_run(run_dir: str | os.PathLike) -> EvalTarget:
     return EvalTarget(label=label, source=run_dir, robot=robot, agent=agent, adversaries=tuple(adversaries),
                       observe_previous_action=observe_previous_action, adversary_strength=strength,
                       force_adversary=force,
-                      clamp_perturbed_action=bool(meta.get("clamp_perturbed_action", True)))
+                      clamp_perturbed_action=bool(meta.get("clamp_perturbed_action", True)),
+                      policies=policy_digests(run_dir))
 
 
 def target_from_onnx(policy_path: str | os.PathLike, robot: str | RobotSpec, *,

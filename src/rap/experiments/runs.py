@@ -19,10 +19,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import fcntl
 import json
 import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,12 +30,12 @@ from rap.envs.uncertainty import load_set
 from rap.eval.suites import SuiteOptions, get_suite, split_suite_spec
 from rap.eval.swap import swap_matrix, write_swap_result
 from rap.eval.tables import write_suite_result
-from rap.eval.targets import load_run
+from rap.eval.targets import load_run, policy_digests
 from rap.experiments.spec import RunSpec
 from rap.train.config import LEARNERS, PPOConfig, TrainConfig
 from rap.train.run import resume_run, start_run
 from rap.util.errors import UserError
-from rap.util.files import atomic_write_text
+from rap.util.files import atomic_write_text, file_lock
 from rap.util.names import ENV_STEPS
 
 __all__ = ["CARRY_FILE", "SWAP_RUNS_FILE", "SwapSpec", "carry_checkpoint", "config_differences", "eval_is_current",
@@ -66,24 +64,16 @@ CARRY_TEXT = ("# written by rap: this study run is unfinished, so git keeps its 
 
 @contextlib.contextmanager
 def run_lock(run_dir: Path, wait_seconds: float = LOCK_WAIT_SECONDS):
-    """Hold an exclusive lock on `run_dir` (a `.NAME.lock` file beside it) for the block."""
+    """Hold an exclusive lock on `run_dir` (a `.NAME.lock` file beside it, deleted when released) for the block."""
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     path = run_dir.parent / f".{run_dir.name}.lock"
-    with open(path, "a+") as handle:
-        deadline = time.monotonic() + wait_seconds
-        while True:
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if time.monotonic() > deadline:
-                    raise UserError(f"run {run_dir} is locked by another process ({path}); wait for the other "
-                                    "`rap experiment` to finish or stop it") from None
-                time.sleep(0.2)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+
+    def busy() -> UserError:
+        return UserError(f"run {run_dir} is locked by another process ({path}); wait for the other `rap "
+                         "experiment` to finish or stop it")
+
+    with file_lock(path, wait_seconds, busy):
+        yield
 
 
 def read_json_object(path: Path) -> dict | None:
@@ -136,6 +126,8 @@ def eval_is_current(spec: RunSpec, run_dir: Path, suite: str) -> bool:
     if name == "uncertainty":  # the same set, point for point
         wanted["uncertainty_set"] = load_set(options.uncertainty_set, spec.config.robot).with_coverage(
             options.points).describe()
+    if "policies" in summary:  # files from before rap recorded the policies were measured on the same agent
+        wanted["policies"] = policy_digests(run_dir)
     return all(summary.get(key) == value for key, value in wanted.items())
 
 

@@ -9,7 +9,6 @@ holds no study.json (a run directory, say): a study is never mixed into other fi
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import os
 import shutil
@@ -27,7 +26,7 @@ from rap.experiments.runs import (SwapSpec, carry_checkpoint, config_differences
 from rap.experiments.spec import RunSpec, StudySpec, parse_environment, parse_method, plan_hparam_trials, plan_runs
 from rap.report import build_report
 from rap.util.errors import UserError
-from rap.util.files import atomic_write_text, check_output_dir
+from rap.util.files import atomic_write_text, check_output_dir, file_lock
 from rap.util.names import STUDY_FORMAT
 from rap.util.text import action_mode, counted
 
@@ -54,18 +53,14 @@ class StudyOutcome:
 
 @contextlib.contextmanager
 def _study_lock(study_dir: Path):
-    """One `rap experiment` per study directory at a time (the lock dies with its process)."""
-    path = study_dir / ".study.lock"
-    with open(path, "a+") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise UserError(f"another `rap experiment` is running on {study_dir}; wait for it to end, or use "
-                            "another --out") from None
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+    """One `rap experiment` per study directory at a time (`.study.lock`, deleted when the study ends; the lock
+    dies with its process)."""
+    def busy() -> UserError:
+        return UserError(f"another `rap experiment` is running on {study_dir}; wait for it to end, or use another "
+                         "--out")
+
+    with file_lock(study_dir / ".study.lock", 0, busy):
+        yield
 
 
 def _check_study_file(study: StudySpec, path: Path) -> dict[str, tuple]:
@@ -78,11 +73,25 @@ def _check_study_file(study: StudySpec, path: Path) -> dict[str, tuple]:
     if not isinstance(stored, dict) or stored.get("format") != STUDY_FORMAT:
         raise UserError(f"{path} is not a rap study file ({STUDY_FORMAT}); use another --out")
     changed = study.changed_fields(stored.get("study", {}))
-    if set(changed) - study.evaluation_fields:
-        differences = "; ".join(f"{key}: {there!r} there, {here!r} here" for key, (there, here) in changed.items())
+    training = set(changed) - study.evaluation_fields
+    differences = "; ".join(f"{key}: {there!r} there, {here!r} here" for key, (there, here) in changed.items())
+    if training - GROWTH_FIELDS:
         raise UserError(f"{path.parent} holds another study ({differences}); repeat the original "
                         "command to continue it, or use another --out")
+    if training:
+        planned = {run.relative_dir for run in plan_runs(study)}
+        lost = [run for run in stored.get("runs", []) if run not in planned]
+        if lost:
+            raise UserError(f"{path.parent} holds runs this study lacks ({_listed(lost[:3])}"
+                            f"{', ...' if len(lost) > 3 else ''}; {differences}): a study may grow by "
+                            "environments, methods or seeds, not lose runs; keep them in the study, or use another "
+                            "--out")
     return changed
+
+
+# StudySpec fields whose change may only add runs: each run the study holds keeps its place and config (a run
+# whose config differs is refused when it is reached, rap.experiments.runs._check_config), so the study grows
+GROWTH_FIELDS = frozenset({"environments", "methods", "seeds"})
 
 
 def _check_study_dir(study: StudySpec, study_dir: Path) -> dict[str, tuple] | None:
@@ -108,13 +117,20 @@ def _listed(values) -> str:
 
 
 def redo_lines(study: StudySpec, changed: dict[str, tuple]) -> list[str]:
-    """One line per changed evaluation option (`StudySpec.evaluation_fields`): the option, its value there
-    (study.json) and here, and what this invocation redoes for it. Nothing is retrained."""
+    """One line per changed option: an evaluation option (`StudySpec.evaluation_fields`) with what this
+    invocation redoes for it (nothing is retrained), or a growth field (GROWTH_FIELDS) with the runs it adds."""
     runs = plan_runs(study)
     swaps = plan_swaps(study, runs)
     lines = []
     for key, (there, here) in changed.items():
         head = f"{key}: {there!r} there, {here!r} here: "
+        if key in GROWTH_FIELDS:
+            added = [value for value in here if value not in there]
+            new_runs = [run for run in runs if _run_field(run, key) in added]
+            what = (f"adds {counted(len(new_runs), 'run')} to train ({key} {_listed(added)}); the runs it holds are "
+                    "kept" + (", and the swap matrices of grown methods are recomputed" if swaps else ""))
+            lines.append(head + what)
+            continue
         if key in ("episodes", "stochastic", "eval_seed"):
             what = (f"re-evaluates every suite of {counted(len(runs), 'run')}"
                     + (f" and recomputes {counted(len(swaps), 'swap matrix', 'swap matrices')}" if swaps else ""))
@@ -143,6 +159,11 @@ def redo_lines(study: StudySpec, changed: dict[str, tuple]) -> list[str]:
                     "no run is attacked (attack_methods is empty): nothing to redo")
         lines.append(head + what + "; nothing is retrained")
     return lines
+
+
+def _run_field(run, key: str):
+    """A planned run's value of a growth field (its environment, method or seed)."""
+    return {"environments": run.environment, "methods": run.method, "seeds": run.config.seed}[key]
 
 
 def _write_study_file(study: StudySpec, path: Path) -> None:
@@ -343,7 +364,7 @@ def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "l
         study_dir.mkdir(parents=True, exist_ok=True)
         with _study_lock(study_dir):
             changed = _check_study_dir(study, study_dir)
-            if changed:  # other evaluation options than study.json's: say what they redo, then record them
+            if changed:  # other options than study.json's (evaluation, growth): say what they redo, then record them
                 for line in redo_lines(study, changed):
                     log(line)
             if changed is None or changed:

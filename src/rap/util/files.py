@@ -1,17 +1,23 @@
 """Crash-safe files: everything rap writes goes to a temporary name in the same folder and is moved into place
 with `os.replace`, which is atomic, so a process killed at any instant leaves the old file or the new one,
-never a torn one."""
+never a torn one. And `file_lock`, the lock files of studies and runs, which leave nothing behind."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import secrets
-from collections.abc import Callable, Sequence
+import time
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 from rap.util.errors import UserError
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_group", "atomic_write_text", "check_output_dir"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_group", "atomic_write_text", "check_output_dir",
+           "file_lock"]
+
+LOCK_POLL_SECONDS = 0.2
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> None:
@@ -95,3 +101,43 @@ def check_output_dir(path: str | os.PathLike, option: str = "--out") -> None:
     if existing.exists() and not existing.is_dir():
         where = "is a file" if existing == path else f"cannot be created: {existing} is a file"
         raise UserError(f"{option} {path} {where}, not a folder; choose another {option}")
+
+
+@contextlib.contextmanager
+def file_lock(path: str | os.PathLike, wait_seconds: float, busy: Callable[[], Exception]) -> Iterator[None]:
+    """Hold an exclusive `flock` on the file `path` for the block: created if missing, deleted on release, so
+    that a finished study leaves no lock files. Raises `busy()` when another process holds it for longer than
+    `wait_seconds` (0: do not wait). The lock dies with its process.
+
+    Deleting a lock file is safe because a process that opened it before it was deleted checks, once it holds
+    the lock, that `path` still names the file it locked (the same inode); if not (deleted, or made anew), it
+    lets go and locks the file that `path` names now. The holder deletes the file before it unlocks."""
+    path = os.fspath(path)
+    deadline = time.monotonic() + wait_seconds
+    while True:
+        handle = open(path, "a+")
+        try:
+            while True:
+                try:
+                    fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if time.monotonic() >= deadline:
+                        raise busy() from None
+                    time.sleep(LOCK_POLL_SECONDS)
+            try:
+                current = os.stat(path).st_ino == os.fstat(handle.fileno()).st_ino
+            except FileNotFoundError:
+                current = False
+        except BaseException:
+            handle.close()
+            raise
+        if current:
+            break
+        handle.close()  # locked a file its holder deleted meanwhile: try the one `path` names now
+    try:
+        yield
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+        handle.close()  # closing the last descriptor releases the flock
