@@ -18,19 +18,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
 from rap.envs.dynamics import DynamicsSetting, holdout_settings, validation_grid
 from rap.envs.robots import RobotSpec
 from rap.eval.figures import grid_heatmap
+from rap.eval.noise_spec import NoiseSpec
 from rap.eval.policy import ActionSource
 from rap.eval.targets import EvalTarget
 from rap.util.errors import UserError
 from rap.util.names import DEFAULT_ATTACK_SEEDS, DEFAULT_ATTACK_STEPS
 from rap.util.text import action_mode, counted
-
-if TYPE_CHECKING:  # rap.eval.noise registers its suite here, so it imports this module, not the other way round
-    from rap.eval.noise import NoiseSpec
 
 __all__ = ["SUITES", "Suite", "SuiteCase", "SuiteOptions", "friction_range_of", "get_suite", "register_suite",
            "split_suite_spec", "suites_for"]
