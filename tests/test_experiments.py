@@ -683,8 +683,10 @@ def test_a_study_grows_by_seeds_and_methods_keeping_its_runs_and_refuses_to_lose
     grown = write_study(tmp_path / "grown.json", methods=["ppo", "rap-2"], seeds=[0, 1])
     result = invoke("experiment", grown, "--out", study_dir)
     assert result.exit_code == 0, result.output
-    assert "seeds: [0] there, [0, 1] here: adds 2 runs to train (seeds 1); the runs it holds are kept" in result.output
-    assert "methods: ['ppo'] there, ['ppo', 'rap-2'] here: adds 2 runs to train (methods rap-2)" in result.output
+    assert "seeds: [0] there, [0, 1] here: grows the study" in result.output
+    assert "methods: ['ppo'] there, ['ppo', 'rap-2'] here: grows the study" in result.output
+    assert ("the grown study trains 3 new runs (runs/hopper/ppo/seed1, runs/hopper/rap2/seed0, runs/hopper/rap2/seed1) "
+            "and keeps the 1 run it holds") in result.output
     assert {path.name: digest(path) for path in kept.rglob("*") if path.is_file()} == before
     assert all((study_dir / "runs" / run / "done.json").is_file() for run in TINY_RUNS)
     assert (study_dir / "swap/hopper/rap2/swap.csv").is_file()
@@ -733,3 +735,27 @@ def test_an_evaluation_records_its_policies_and_is_redone_when_the_agent_changes
     redone = json.loads((run / "eval/nominal.json").read_text())
     assert redone["policies"]["files"]["agent.onnx"] == hashlib.sha256(other).hexdigest()
     assert digest(legacy) == holdout
+
+
+def test_method_seeds_train_some_methods_on_other_seeds_and_grow_like_seeds(tmp_path):
+    """method_seeds: rap-2 on seed 0 alone while ppo trains seeds 0 and 1; growing rap-2 to seed 1 later adds that
+    run only; a bad entry is refused in one line."""
+    study = load_study(write_study(tmp_path / "a.json", method_seeds={"rap-2": "0"}).as_posix())
+    assert [run.relative_dir for run in plan_runs(study)] == ["runs/hopper/ppo/seed0", "runs/hopper/ppo/seed1",
+                                                             "runs/hopper/rap2/seed0"]
+    assert study.seeds_of("rap-2") == (0,) and study.seeds_of("ppo") == (0, 1)
+    study_dir = tmp_path / "study"
+    first = write_study(tmp_path / "first.json", method_seeds={"rap-2": [0]}, swap_methods=[])
+    assert invoke("experiment", first, "--out", study_dir, "--quiet").exit_code == 0
+    assert not (study_dir / "runs/hopper/rap2/seed1").exists()
+    grown = invoke("experiment", write_study(tmp_path / "grown.json", swap_methods=[]), "--out", study_dir)
+    assert grown.exit_code == 0, grown.output
+    assert "the grown study trains 1 new run (runs/hopper/rap2/seed1) and keeps the 3 runs it holds" in grown.output
+    for method_seeds, message in (({"rap-9": "0"}, "method_seeds names 'rap-9', which is not among"),
+                                  ({"rap-2": []}, "method_seeds['rap-2'] must list seeds"),
+                                  ({"rap-2": [0, 0]}, "names a seed twice"),
+                                  ({"rap-2": [-1]}, "seeds must be integers >= 0")):
+        refused = invoke("experiment", write_study(tmp_path / "bad.json", method_seeds=method_seeds), "--out",
+                         tmp_path / "new")
+        assert refused.exit_code != 0 and message in refused.output, refused.output
+        assert len(refused.output.strip().splitlines()) == 1 and not (tmp_path / "new").exists()

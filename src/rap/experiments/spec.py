@@ -193,6 +193,8 @@ class StudySpec:
         environments: environment names (`hopper`, `halfcheetah-good`), in report order.
         methods: method names (`ppo`, `adversary`, `rap-3`, `dr`), in report order.
         seeds: training seeds; REFERENCE 5 used 0-9.
+        method_seeds: other seeds for some methods, `{"rap-5": [0, 1, 2, 3, 4]}` (or `"0-4"`): a method listed
+            here trains these seeds instead of `seeds` (fewer seeds for the costly or secondary methods).
         total_steps: env steps per run.
         preset: `fast` or `paper` (rap.train.config).
         suites: evaluation suites every run gets (`adversaries` only on runs that have adversaries);
@@ -240,6 +242,7 @@ class StudySpec:
     train_overrides: dict = field(default_factory=dict)
     method_overrides: dict = field(default_factory=dict)
     suite_options: dict = field(default_factory=dict)
+    method_seeds: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("environments", "methods", "seeds", "suites", "swap_methods", "attack_methods",
@@ -256,6 +259,7 @@ class StudySpec:
         for seed in self.seeds:
             if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
                 raise UserError(f"seeds must be integers >= 0, got {seed!r}")
+        object.__setattr__(self, "method_seeds", _checked_method_seeds(self.method_seeds, self.methods))
         for what, values in (("environment", self.environments), ("method", self.methods),
                              ("seed", self.seeds), ("suite", self.suites)):
             if not values:
@@ -318,6 +322,10 @@ class StudySpec:
                                                       in zip(self.method_overrides, overrides.values())})
         plan_runs(self)  # every run's config is built once here, so a bad combination fails before any run
 
+    def seeds_of(self, method: str) -> tuple[int, ...]:
+        """The seeds `method` trains: its `method_seeds`, else the study's `seeds`."""
+        return tuple(self.method_seeds.get(method, self.seeds))
+
     def to_dict(self) -> dict:
         """The JSON form stored in study.json (lists, not tuples, so that it compares equal after a reload)."""
         return json.loads(json.dumps(dataclasses.asdict(self)))
@@ -351,6 +359,29 @@ EVALUATION_FIELDS = frozenset({"suites", "swap_methods", "attack_methods", "atta
 # what --select-hparams trains with (its trials' grid episodes follow suite_options["grid"] where given)
 SELECTION_FIELDS = frozenset({"episodes", "stochastic", "eval_seed", "suite_options"})
 SUITE_OPTION_KEYS = ("episodes", "points")
+
+
+def _checked_method_seeds(method_seeds, methods: tuple[str, ...]) -> dict:
+    """`StudySpec.method_seeds` checked: study methods, each with a non-empty list of distinct seeds >= 0 (a
+    `"0-4"` text is parsed); returned by canonical method name, in `methods` order, seeds as lists."""
+    if not isinstance(method_seeds, dict):
+        raise UserError(f"study field method_seeds must be a JSON object of method -> seeds, got {method_seeds!r}")
+    checked = {}
+    for method, seeds in method_seeds.items():
+        name = parse_method(method).name
+        if name not in methods:
+            raise UserError(f"method_seeds names {method!r}, which is not among the study's methods {list(methods)}")
+        if isinstance(seeds, str):
+            seeds = parse_seeds(seeds)
+        if isinstance(seeds, (bytes, dict)) or not hasattr(seeds, "__iter__") or not list(seeds):
+            raise UserError(f"method_seeds[{method!r}] must list seeds (e.g. \"0-4\" or [0, 1]), got {seeds!r}")
+        seeds = list(seeds)
+        if any(isinstance(seed, bool) or not isinstance(seed, int) or seed < 0 for seed in seeds):
+            raise UserError(f"method_seeds[{method!r}]: seeds must be integers >= 0, got {seeds!r}")
+        if len(set(seeds)) != len(seeds):
+            raise UserError(f"method_seeds[{method!r}] names a seed twice ({seeds}); list each seed once")
+        checked[name] = seeds
+    return {method: checked[method] for method in methods if method in checked}
 
 
 def _checked_suite_options(options, suites: tuple[str, ...]) -> dict:
@@ -541,7 +572,7 @@ def plan_runs(study: StudySpec, hparams: dict[tuple[str, str], tuple[float, floa
     runs = []
     for environment in map(parse_environment, study.environments):
         for method in map(parse_method, study.methods):
-            for seed in study.seeds:
+            for seed in study.seeds_of(method.name):
                 config = _config(study, environment, method, seed)
                 chosen = (hparams or {}).get((environment.label, method.name))
                 if chosen is not None:

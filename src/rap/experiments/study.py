@@ -91,7 +91,7 @@ def _check_study_file(study: StudySpec, path: Path) -> dict[str, tuple]:
 
 # StudySpec fields whose change may only add runs: each run the study holds keeps its place and config (a run
 # whose config differs is refused when it is reached, rap.experiments.runs._check_config), so the study grows
-GROWTH_FIELDS = frozenset({"environments", "methods", "seeds"})
+GROWTH_FIELDS = frozenset({"environments", "methods", "seeds", "method_seeds"})
 
 
 def _check_study_dir(study: StudySpec, study_dir: Path) -> dict[str, tuple] | None:
@@ -116,20 +116,17 @@ def _listed(values) -> str:
     return ", ".join(map(str, values)) or "none"
 
 
-def redo_lines(study: StudySpec, changed: dict[str, tuple]) -> list[str]:
+def redo_lines(study: StudySpec, changed: dict[str, tuple], study_runs_before: list[str] | None = None) -> list[str]:
     """One line per changed option: an evaluation option (`StudySpec.evaluation_fields`) with what this
-    invocation redoes for it (nothing is retrained), or a growth field (GROWTH_FIELDS) with the runs it adds."""
+    invocation redoes for it (nothing is retrained), or a growth field (GROWTH_FIELDS) with the runs it adds
+    (`study_runs_before`: the run directories study.json listed)."""
     runs = plan_runs(study)
     swaps = plan_swaps(study, runs)
     lines = []
     for key, (there, here) in changed.items():
         head = f"{key}: {there!r} there, {here!r} here: "
         if key in GROWTH_FIELDS:
-            added = [value for value in here if value not in there]
-            new_runs = [run for run in runs if _run_field(run, key) in added]
-            what = (f"adds {counted(len(new_runs), 'run')} to train ({key} {_listed(added)}); the runs it holds are "
-                    "kept" + (", and the swap matrices of grown methods are recomputed" if swaps else ""))
-            lines.append(head + what)
+            lines.append(head + "grows the study")
             continue
         if key in ("episodes", "stochastic", "eval_seed"):
             what = (f"re-evaluates every suite of {counted(len(runs), 'run')}"
@@ -158,12 +155,14 @@ def redo_lines(study: StudySpec, changed: dict[str, tuple]) -> list[str]:
                     f"({_listed(study.attack_methods)}) where its results were made otherwise" if attacked else
                     "no run is attacked (attack_methods is empty): nothing to redo")
         lines.append(head + what + "; nothing is retrained")
+    if set(changed) & GROWTH_FIELDS:
+        held = set(study_runs_before or ())
+        new_runs = [run.relative_dir for run in runs if run.relative_dir not in held]
+        shown = _listed(new_runs[:3]) + (", ..." if len(new_runs) > 3 else "")
+        lines.append(f"the grown study trains {counted(len(new_runs), 'new run')} ({shown}) and keeps the "
+                     f"{counted(len(runs) - len(new_runs), 'run')} it holds"
+                     + ("; swap matrices whose runs changed are recomputed" if swaps else ""))
     return lines
-
-
-def _run_field(run, key: str):
-    """A planned run's value of a growth field (its environment, method or seed)."""
-    return {"environments": run.environment, "methods": run.method, "seeds": run.config.seed}[key]
 
 
 def _write_study_file(study: StudySpec, path: Path) -> None:
@@ -365,7 +364,8 @@ def run_study(study: StudySpec, out_dir: str | os.PathLike, *, backend: str = "l
         with _study_lock(study_dir):
             changed = _check_study_dir(study, study_dir)
             if changed:  # other options than study.json's (evaluation, growth): say what they redo, then record them
-                for line in redo_lines(study, changed):
+                stored_runs = json.loads(study_file.read_text()).get("runs", [])
+                for line in redo_lines(study, changed, stored_runs):
                     log(line)
             if changed is None or changed:
                 _write_study_file(study, study_file)
