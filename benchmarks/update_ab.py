@@ -1,14 +1,14 @@
 """The PPO update of this tree against the same update of another commit, interleaved in one process.
 
-Machine speed on a shared 2-core VM drifts by a third between runs (BENCHMARKS.md), so two trees timed one after
-the other compare the machine's moods. This loads the baseline commit's `rap/ppo/update.py` (`git show
-COMMIT:src/rap/ppo/update.py`) as a second module beside this tree's, and times both on the same batches,
-alternating: for each n in `--members` (0: the agent of a PPO run, P = 1; n >= 1: the population of a RAP-n run),
-a Hopper `fast` trainer (seed 0, one physics thread) runs `--warmup` iterations, the learner's batches of the
-next `--batches` iterations are kept, and each is updated by both modules `--repeats` times (the first round,
-which compiles, is not counted). Printed per n: the median wall time of an update in each and their ratio. The
-baseline module is only the update; everything it imports (losses, networks, optimizer) is this tree's, so a
-commit whose update needs another tree's helpers cannot be compared this way.
+Machine speed on a shared 2-core VM drifts by a third between runs (docs/research/speed-history.md, "How to measure
+on this machine"), so two trees timed one after the other compare the machine's moods. This loads the baseline
+commit's `rap/ppo/update.py` (`git show COMMIT:src/rap/ppo/update.py`) as a second module beside this tree's, and
+times both on the same batches, alternating: for each n in `--members` (0: the agent of a PPO run, P = 1; n >= 1:
+the population of a RAP-n run), a Hopper `fast` trainer (seed 0, one physics thread) runs `--warmup` iterations, the
+learner's batches of the next `--batches` iterations are kept, and each is updated by both modules `--repeats` times
+(the first round, which compiles, is not counted). Printed per n: the median wall time of an update in each and
+their ratio. The baseline module is only the update; everything it imports (losses, networks, optimizer) is this
+tree's, so a commit whose update needs another tree's helpers cannot be compared this way.
 
     python benchmarks/update_ab.py --baseline 5d3f53a [--members 0 3 11] [--warmup 20] [--batches 4] [--repeats 6]
 

@@ -1,6 +1,6 @@
 """The optional floor on a policy's action std (`agent.min_std`, `adversary.min_std`): std + min_std wherever the
 distribution is computed, off (bit for bit unchanged) at 0, exported as computed, set and refused like every
-setting (BENCHMARKS.md, 'The ctrlrange clamp', for why)."""
+setting (docs/research/learning-over-budget.md, 'The ctrlrange clamp', for why)."""
 
 import json
 

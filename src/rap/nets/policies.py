@@ -40,8 +40,9 @@ class PolicySpec:
     logaddexp(log_std, log(min_std)), i.e. std + min_std, wherever (mean, log_std) is computed
     (`member_distribution`: rollouts, the PPO loss, its entropy and KL, the logged std, the ONNX export).
     At long budgets the fast preset's agent std shrinks to 0.04 (5M steps) while the paper preset's stays at
-    0.16 after 70M, and the robustness measures fall with it (BENCHMARKS.md, 'The ctrlrange clamp'); Brax
-    floors its std with softplus + 1e-3 (docs/REFERENCE.md 11/12 list other implementations' guards).
+    0.16 after 70M, and the robustness measures fall with it (docs/research/learning-over-budget.md, 'The
+    ctrlrange clamp'); Brax floors its std with softplus + 1e-3 (docs/REFERENCE.md 11/12 list other
+    implementations' guards).
     """
 
     obs_dim: int

@@ -24,10 +24,10 @@ is given the minibatch index of its step's rank among the member's steps. R = P 
 row p is member p at every step (step j holds every member's minibatch j), so no weights or Adam states are
 gathered or scattered, and a member whose minibatches have run out keeps its own by a select. The default R
 (`rows_per_step`) is about half of P, because members' counts differ: at P = 11 on the fast preset K_p runs
-from 0 to 7 and lockstep rows hold real samples in only about half their slots (BENCHMARKS.md, "Packed rows in
-the population's update"). A single learner (P = 1, the agent) is lockstep with every step real: its update is
-plain minibatch SGD, about a tenth faster than through one packed row (BENCHMARKS.md, "The agent's update without
-packing, flat member weights, ...").
+from 0 to 7 and lockstep rows hold real samples in only about half their slots (docs/research/speed-history.md,
+"Packed rows in the population's update"). A single learner (P = 1, the agent) is lockstep with every step real:
+its update is plain minibatch SGD, about a tenth faster than through one packed row
+(docs/research/speed-history.md, "The agent's update without packing, flat member weights, ...").
 """
 
 from __future__ import annotations
@@ -163,9 +163,9 @@ def member_shuffles(key, member_index, *, num_members: int, epochs: int) -> np.n
     own samples come from a numpy generator seeded by (``key``'s words, p), one epoch after another, so they
     depend only on its own sample count, never on the other members' (members stay independent, DESIGN
     decision 2). Drawn with numpy, not in the compiled update: XLA's CPU sort took 0.4 s of a 3.6 s profiled
-    `paper` update to order 10 x 100k keys, numpy takes 26 ms (BENCHMARKS.md, "The paper preset's remaining
-    overheads"). ``key`` is a JAX PRNG key (raw ``uint32[2]`` or typed); ``member_index`` ``[N]`` ints in
-    [0, num_members).
+    `paper` update to order 10 x 100k keys, numpy takes 26 ms (docs/research/speed-history.md, "The paper
+    preset's remaining overheads"). ``key`` is a JAX PRNG key (raw ``uint32[2]`` or typed); ``member_index``
+    ``[N]`` ints in [0, num_members).
     """
     key = jnp.asarray(key)
     words = np.asarray(jax.random.key_data(key) if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key)
@@ -200,9 +200,10 @@ def rows_per_step(num_members: int) -> int:
     R rows of S = max(max_p K_p, ceil(sum_p K_p / R)) steps hold every member's minibatches. A step's cost
     grows with its rows, and each step has a fixed part too (gathering and scattering the rows' weights and
     optimizer states, the loop): fewer rows fill more slots but take more steps. Measured on Hopper's own
-    batches (`benchmarks/update_packing.py`, BENCHMARKS.md): at P = 11 (K_p from 0 to 7, 36-39 minibatches an
-    epoch) R = 4-6 cost 0.62-0.66 of the lockstep R = 11 and R = 8 0.76; at P = 3, R = 2 costs 0.77-0.89 and
-    R = 1 1.13-1.14, one-row steps paying their fixed part 34 times an epoch.
+    batches (`benchmarks/update_packing.py`, docs/research/speed-history.md, "Packed rows in the population's
+    update"): at P = 11 (K_p from 0 to 7, 36-39 minibatches an epoch) R = 4-6 cost 0.62-0.66 of the lockstep
+    R = 11 and R = 8 0.76; at P = 3, R = 2 costs 0.77-0.89 and R = 1 1.13-1.14, one-row steps paying their fixed
+    part 34 times an epoch.
     """
     return min(num_members, max(2, math.ceil(num_members / 2)))
 
@@ -300,7 +301,8 @@ def ppo_update_with_orders(state: PPOState, batch: PPOBatch, orders, learning_ra
     # Each member's weights, and each weight-shaped part of its optimizer state (Adam's moments), as one flat
     # vector [P, W]: a step's rows gather, scatter or keep three arrays rather than every leaf of three trees
     # (3-9% off the population's update at P = 3 and 11). A lone member's steps move no rows, so it keeps its
-    # pytrees (flat, it gains nothing: BENCHMARKS.md, "The agent's update without packing, flat member weights").
+    # pytrees (flat, it gains nothing: docs/research/speed-history.md, "The agent's update without packing, flat
+    # member weights").
     flatten = num_members > 1
     if flatten:
         start_params, unravel = _flat_members(state.params)

@@ -433,7 +433,7 @@ def finish_step(batch, action: np.ndarray, reward: np.ndarray, terminated: np.nd
     time limit, and reset the envs whose episode ended (`terminated` `[N]`) or leave them out (autoreset=False),
     keeping their final observation. `stepped` `[N]` are the envs this step advanced, None for all of them (the
     rollout's case, which skips the masking: a step costs some 40 small numpy calls, each several times slower
-    after the physics than warm, BENCHMARKS.md "The paper preset's remaining overheads")."""
+    after the physics than warm, docs/research/speed-history.md, "The paper preset's remaining overheads")."""
     if stepped is None:
         batch._prev_action = action  # this step's own array (compose_action's), kept rather than copied
         batch._episode_return += reward

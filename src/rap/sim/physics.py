@@ -57,9 +57,11 @@ class BatchPhysics:
         self._batch.reset()
         # every simulation's state row as mj_resetData leaves it (the model's defaults: qpos0, zero velocities,
         # warm start, controls and applied forces, time 0); `reset` copies rows of it instead of calling the C
-        # reset, which costs about 110 us a simulation on a cold cache, most of a rollout's reset time
-        # (BENCHMARKS.md, "The paper preset's remaining overheads"). None of the fields a dynamics setting
-        # writes (DYNAMICS_FIELDS) enters those defaults, so one copy serves every setting.
+        # reset, which costs about 110 us a simulation on a cold cache (a figure from de71a53 that no committed
+        # measurement records), most of a rollout's reset time (docs/research/speed-history.md, "The paper
+        # preset's remaining overheads": a paper iteration's resets took 0.60 s, 0.034-0.040 s with the copied
+        # rows). None of the fields a dynamics setting writes (DYNAMICS_FIELDS) enters those defaults, so one
+        # copy serves every setting.
         self._state = self._batch.state
         self._reset_rows = self._state.copy()
 

@@ -13,7 +13,7 @@ Presets:
 - `fast`: CleanRL-style small-budget settings for 1-5M steps on a laptop (REFERENCE 2, last paragraph): 2048
   samples per iteration, minibatches of 64 (32 of them for the agent), 10 epochs. Measured on Hopper, these
   reach about twice the 1M-step return of 8192-sample iterations with minibatch 1024, at a higher update cost
-  per sample (BENCHMARKS.md).
+  per sample (ad hoc, 13 Dec; no committed record holds the figure).
 
 Minibatch sizes are per policy, as RLlib trains each policy of a multi-agent run on its own batch: adversary k
 splits the samples of its own episodes into minibatches of `minibatch_size`, so with n adversaries each takes
@@ -44,8 +44,8 @@ PRESETS = ("fast", "paper")
 FAST_TARGET_KL = 0.01  # the KL-adaptive rate's target, both learners (REFERENCE 12)
 FAST_AGENT_MIN_STD = 0.1  # the agent's std floor, std + 0.1 (REFERENCE 12, 15)
 # robots whose floor the validation grid chose otherwise: Ant's eight actuators pay for 0.1 of added noise on
-# every one (BENCHMARKS.md, "The candidate on HalfCheetah and Ant"), as the paper chose its lambda and rate per
-# robot (REFERENCE 2)
+# every one (docs/research/learning-over-budget.md, "The candidate on HalfCheetah and Ant"), as the paper chose
+# its lambda and rate per robot (REFERENCE 2)
 FAST_AGENT_MIN_STD_BY_ROBOT: dict[str, float] = {"ant": 0.05}
 FAST_NOMINAL_SHARE = 0.2  # with adversaries: the share of episodes without one (REFERENCE 13)
 FAST_VALIDATION_EVERY = 100  # iterations between validations of the agent (rap.train.validation; DESIGN decision 12)
@@ -79,8 +79,8 @@ class PPOConfig:
     initial_log_std: float = 0.0
     # a smooth floor on the action std, std + min_std (0: off; the fast preset floors its agent at 0.1). Without
     # it the fast preset's agent std fell to 0.04 by 5M steps, the paper preset's keeps 0.16 at 70M, and
-    # robustness fell with it (BENCHMARKS.md, 'The ctrlrange clamp'); Brax floors its std with softplus + 1e-3
-    # (REFERENCE 11/12). rap.nets.PolicySpec applies it.
+    # robustness fell with it (docs/research/learning-over-budget.md, 'The ctrlrange clamp'); Brax floors its
+    # std with softplus + 1e-3 (REFERENCE 11/12). rap.nets.PolicySpec applies it.
     min_std: float = 0.0
     adam_eps: float = 1e-5
 
@@ -177,7 +177,7 @@ class TrainConfig:
     validation_points: int = 4
     validation_episodes: int = 3
     # keep every validated agent as validated/agent_<iteration>.onnx, so that another rule can choose among them
-    # afterwards (benchmarks/choose_validated.py); off by default: the choice above needs only the best
+    # afterwards (`python -m rap_research choose`); off by default: the choice above needs only the best
     validation_keep_agents: bool = False
     # what was set by name beyond the preset (rap.train.settings), sorted (name, value) pairs: config.json's record
     settings: tuple[tuple[str, object], ...] = ()
@@ -421,7 +421,8 @@ FIELD_HELP: dict[str, str] = {
     "init": "weight initialisation: orthogonal (CleanRL) or xavier (RLlib)",
     "log_std_mode": "state_independent (a learned vector) or network (the policy outputs it, RLlib)",
     "initial_log_std": "the policy's initial log standard deviation",
-    "min_std": "a smooth floor on the action std: std + min_std (0: off; BENCHMARKS.md, 'The ctrlrange clamp')",
+    "min_std": "a smooth floor on the action std: std + min_std (0: off; "
+               "docs/research/learning-over-budget.md, 'The ctrlrange clamp')",
     "adam_eps": "Adam's epsilon",
 }
 

@@ -143,9 +143,10 @@ class Learner:
         current filters (those the rollout acted with).
 
         A rollout's values are taken here after its last step rather than at each step: products of 1024 rows
-        instead of T products of E, and a per-step call with only the policy in it (BENCHMARKS.md, "Host-drawn
-        action noise, values after the rollout"). Each member's rows go through its own network alone, in
-        compiled calls of `VALUE_CHUNK` rows (one shape for every rollout: no iteration recompiles)."""
+        instead of T products of E, and a per-step call with only the policy in it
+        (docs/research/speed-history.md, "Host-drawn action noise, values after the rollout"). Each member's
+        rows go through its own network alone, in compiled calls of `VALUE_CHUNK` rows (one shape for every
+        rollout: no iteration recompiles)."""
         params, mean, inv_std = self.act_inputs()
         members = np.asarray(members)
         if members.shape != (len(raw_obs),):

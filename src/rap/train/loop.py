@@ -82,8 +82,8 @@ def rollout_step(specs: tuple[PolicySpec, ...], learners: tuple, obs, noise):
     REFERENCE 1). ``noise`` ``[E, sum of the learners' A]`` float32 is standard normal, learner i's actions
     reading its columns in order. It is drawn on the host (`Trainer.action_noise`): threefry's key split and
     normal draw made up a third of this call's kernels and about a quarter of its time after a physics step
-    (BENCHMARKS.md, "Host-drawn action noise, values after the rollout"). Returns every learner's `ActStep`,
-    packed (`rap.train.learner.pack_steps`).
+    (docs/research/speed-history.md, "Host-drawn action noise, values after the rollout"). Returns every
+    learner's `ActStep`, packed (`rap.train.learner.pack_steps`).
     """
     bounds = np.cumsum([0] + [spec.act_dim for spec in specs])
     steps = tuple(act_members(spec, params, mean, inv_std, obs, members, noise[:, lo:hi])
@@ -222,8 +222,8 @@ class Trainer:
         agent_members = np.zeros(num_envs, dtype=np.int32)
         physics_seconds = 0.0
         # every call's packed outputs, kept whole, and each learner's fields as views of them ([T, E, ...]),
-        # filled row by row: unpacking the fields at every step cost more than the one copy (BENCHMARKS.md, "The
-        # paper preset's remaining overheads")
+        # filled row by row: unpacking the fields at every step cost more than the one copy
+        # (docs/research/speed-history.md, "The paper preset's remaining overheads")
         packed_steps = np.zeros((steps, num_envs, packed_width(self.obs_dim, action_dims)), dtype=np.float32)
         stacked = {name: step for (name, _), step in
                    zip(learning, unpack_steps(packed_steps, self.obs_dim, action_dims))}

@@ -9,9 +9,9 @@ far. That agent is the run's `agent.onnx`; the last iterate is `agent_last.onnx`
 
 Why: one run's robustness swings from checkpoint to checkpoint by more than it gains with budget. RAP-3 seed 0
 of the default's ladder scores 1757, 1024, 1940 and 1325 on the grid at 1M, 2M, 3M and 5M steps
-(results/budget-ladder, BENCHMARKS.md "Choosing the delivered agent on the validation grid"), so the last
-iterate is one draw from a wide spread, and a longer run only draws later. Keeping the best validated agent
-makes a longer run a choice among more agents.
+(results/budget-ladder, docs/research/learning-over-budget.md, "Choosing the delivered agent on the validation
+grid"), so the last iterate is one draw from a wide spread, and a longer run only draws later. Keeping the best
+validated agent makes a longer run a choice among more agents.
 
 The validation episodes are seeded as `rap eval`'s are (`rap.sim.episodes`), from a seed of their own (the
 run's seed and VALIDATION_SEED_OFFSET), the same at every validation: agents of one run are compared on common

@@ -10,7 +10,7 @@ its `EventsWriter` frames and names the file, its protobuf classes encode each r
 synchronous writer rather than tensorboardX's `SummaryWriter`, which hands every scalar to a background thread
 through a multiprocessing queue and writes it out up to two minutes later: one `Event` holds all of an
 iteration's scalars here, written when it is added (0.34 ms for 60 scalars on this machine, against 10.6 ms for
-60 `SummaryWriter.add_scalar` calls, 7% of a fast-preset iteration; BENCHMARKS.md, "TensorBoard scalars").
+60 `SummaryWriter.add_scalar` calls, 7% of a fast-preset iteration; docs/research/speed-history.md).
 """
 
 from __future__ import annotations
