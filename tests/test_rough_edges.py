@@ -1,7 +1,8 @@
 """The rough edges a new user hit on a fresh clone (issue 39, item 8), each pinned at a tiny size through the
 command line where it has one: the learning-curve figure with one validation point, `rap train --out` into a
-folder that is not a run, `rap render` outside the suites' dynamics, `rap eval --friction-range` on a robot
-without named ranges, a damaged `checkpoint.json`, a second `make demo`, `rap settings`' help, and the Ray hint.
+folder that is not a run, `rap render` outside the suites' dynamics, `rap eval --friction-range` (and `rap
+train`'s) on a robot without named ranges, a damaged `checkpoint.json`, a second `make demo`, `rap settings`'
+help, and the Ray hint.
 """
 
 from __future__ import annotations
@@ -159,6 +160,21 @@ def test_render_refuses_a_friction_range_hopper_lacks(tmp_path):
     line = one_line_error(invoke("render", RAP3, "--friction-range", "good", "--out", tmp_path / "x.gif"))
     assert "hopper has a single friction range" in line, line
     assert not (tmp_path / "x.gif").exists()
+
+
+@pytest.mark.parametrize("options, option", [(["--friction-range", "good"], "--friction-range"),
+                                             (["--domain-randomization", "--dr-friction-range", "good"],
+                                              "--dr-friction-range")])
+def test_train_refuses_a_friction_range_hopper_lacks_as_eval_does(tmp_path, options, option):
+    out = tmp_path / "run"
+    line = one_line_error(invoke("train", "--env", "hopper", *options, "--total-steps", 64, "--out", out, "--quiet"))
+    assert f"{option} good: hopper has a single friction range, 0.7-1.3, with no name" in line, line
+    assert line.endswith(f"leave out {option}") and "one of none" not in line, line
+    assert not out.exists()
+    # the same range given by name (--set) names the robot's one range too, without an option to leave out
+    line = one_line_error(invoke("train", "--env", "hopper", "--set", "friction_range=good", "--out", out))
+    assert "unknown friction range 'good' for hopper: hopper has a single friction range, 0.7-1.3" in line, line
+    assert "one of none" not in line and not out.exists()
 
 
 # ------------------------------------------------------------------------------ e. a damaged checkpoint.json

@@ -218,6 +218,12 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
         robot = robot if robot is not None else settings.get("robot")
         if robot is None or out_dir is None:
             raise UserError("give --env ROBOT and --out DIR (or --resume DIR to continue a run)")
+        if friction_range is not None or dr_friction_range is not None:
+            from rap.envs.robots import get_robot
+
+            spec = get_robot(robot)  # a range the robot lacks, worded as rap eval words it
+            spec.named_friction_range(friction_range, option="--friction-range")
+            spec.named_friction_range(dr_friction_range, option="--dr-friction-range")
         overrides = {key: value for key, value in dict(num_envs=num_envs, rollout_len=rollout_len,
                                                        physics_threads=physics_threads,
                                                        checkpoint_every=checkpoint_every).items()

@@ -152,15 +152,34 @@ class RobotSpec:
             raise UserError(f"unknown holdout test {test!r} for {self.name}; choose one of {', '.join(table)}")
         return table[test]
 
-    def named_friction_range(self, range_name: str | None) -> tuple[float, float]:
-        """The friction range called `range_name` ("good"/"bad" for HalfCheetah), or the default one."""
+    def named_friction_range(self, range_name: str | None, option: str | None = None) -> tuple[float, float]:
+        """The friction range called `range_name` ("good"/"bad" for HalfCheetah), or the default one.
+
+        A name the robot lacks is a UserError in the one wording every command uses (`friction_range_refusal`):
+        with `option` (how the user gave the name, e.g. "--friction-range") it starts with that option and says
+        to leave it out; without, with "unknown friction range 'NAME' for ROBOT"."""
         if range_name is None:
             return self.friction_range
         table = dict(self.friction_ranges)
         if range_name not in table:
-            choices = ", ".join(table) or "none (this robot has a single friction range)"
-            raise UserError(f"unknown friction range {range_name!r} for {self.name}; choose one of {choices}")
+            raise UserError(self.friction_range_refusal(range_name, option))
         return table[range_name]
+
+    def friction_range_refusal(self, range_name: str, option: str | None = None) -> str:
+        """Why `range_name` names none of this robot's friction ranges, and what to give instead: its one range,
+        which has no name, or the names it has, each with its range. `option`: as in `named_friction_range`."""
+        if not self.friction_ranges:
+            low, high = self.friction_range
+            told = (f"{self.name} has a single friction range, {low:g}-{high:g}, with no name (only HalfCheetah "
+                    "names its ranges, good and bad: REFERENCE 3)")
+            advice = f"leave out {option}" if option is not None else "leave the range out"
+        else:
+            told = (f"{self.name}'s friction ranges are "
+                    f"{', '.join(f'{name} ({lo:g}-{hi:g})' for name, (lo, hi) in self.friction_ranges)}")
+            advice = "give one of them"
+        start = (f"{option} {range_name}" if option is not None
+                 else f"unknown friction range {range_name!r} for {self.name}")
+        return f"{start}: {told}; {advice}"
 
     def load_model(self) -> mujoco.MjModel:
         """The nominal model, compiled fresh from Gymnasium's asset (the caller may change it).

@@ -50,19 +50,9 @@ class SuiteCase:
 
 def friction_range_of(robot: RobotSpec, range_name: str | None) -> tuple[float, float]:
     """The friction range `range_name` names for `robot` (None: its default), or a UserError that says which names
-    it has. Checked before any episode runs (`plan_suite`), since the nominal suite itself uses no range but its
-    results record it (`eval/<suite>.json`)."""
-    names = [name for name, _ in robot.friction_ranges]
-    if range_name is not None and range_name not in names:
-        low, high = robot.friction_range
-        if not names:
-            raise UserError(f"--friction-range {range_name}: {robot.name} has a single friction range, "
-                            f"{low:g}-{high:g}, with no name (only HalfCheetah names its ranges, good and bad: "
-                            "REFERENCE 3); leave out --friction-range")
-        raise UserError(f"--friction-range {range_name}: {robot.name}'s friction ranges are "
-                        f"{', '.join(f'{name} ({lo:g}-{hi:g})' for name, (lo, hi) in robot.friction_ranges)}; "
-                        "give one of them")
-    return robot.named_friction_range(range_name)
+    it has, as every command words it (`RobotSpec.friction_range_refusal`). Checked before any episode runs
+    (`plan_suite`), since the nominal suite itself uses no range but its results record it (`eval/<suite>.json`)."""
+    return robot.named_friction_range(range_name, option="--friction-range")
 
 
 @dataclass(frozen=True)
