@@ -9,7 +9,8 @@ from click.testing import CliRunner
 
 from rap.cli.main import cli
 from rap.experiments import load_study
-from rap.experiments.plan import (EVAL_RATE_HOPPER, PHYSICS_SHARE, SIMULATOR_RATES, TRAIN_RATES_HOPPER, eval_rate,
+from rap.util.errors import UserError
+from rap.experiments.plan import (EVAL_RATE_HOPPER, FAST_RUN_RATES, PHYSICS_SHARE, SIMULATOR_RATES, TRAIN_RATES_HOPPER, eval_rate,
                                   plan_study, schedule_seconds, train_rate)
 
 # 4 envs x 16 steps = 64 samples an iteration: 150 env steps round up to 3 iterations, 192 env steps
@@ -59,18 +60,29 @@ def test_a_small_studys_env_steps_and_cpu_hours_are_the_hand_count(tmp_path):
 
 def test_measured_rates_are_the_cited_figures():
     assert train_rate("paper", "hopper") == pytest.approx(7_695 / 2)
-    assert train_rate("fast", "hopper") == pytest.approx(1_001_472 / 133.5 / 2)
+    # the fast preset: each kind's median run rate over the run's 2 CPUs (rap.experiments.plan, FAST_RUN_RATES)
+    assert train_rate("fast", "hopper", adversarial=False) == pytest.approx(15_943 / 2)
+    assert train_rate("fast", "hopper", adversarial=True) == pytest.approx(12_140 / 2)
+    assert train_rate("fast", "halfcheetah", adversarial=False) == pytest.approx(17_839 / 2)
+    assert train_rate("fast", "ant", adversarial=True) == pytest.approx(6_215 / 2)
     assert eval_rate("hopper") == pytest.approx(1_119_209 / 66.6 / 2) == pytest.approx(EVAL_RATE_HOPPER)
     # another robot: Hopper's iteration with its physics share scaled by the simulator's speed ratio
     ratio = SIMULATOR_RATES["hopper"] / SIMULATOR_RATES["ant"]
     share = PHYSICS_SHARE["paper"]
     assert train_rate("paper", "ant") == pytest.approx(TRAIN_RATES_HOPPER["paper"] / (share * ratio + 1 - share))
     assert train_rate("paper", "halfcheetah") > train_rate("paper", "hopper") > train_rate("paper", "ant")
+    walker = SIMULATOR_RATES["hopper"] / SIMULATOR_RATES["walker2d"]
+    fast_share = PHYSICS_SHARE["fast"]
+    assert train_rate("fast", "walker2d", adversarial=False) == pytest.approx(
+        FAST_RUN_RATES[("hopper", False)] / 2 / (fast_share * walker + 1 - fast_share))
     plan = plan_study(load_study("hopper-main", seeds="0"))
-    ppo = plan.phase("runs")[0]
-    assert ppo.cpu_seconds == pytest.approx(ppo.train_steps / train_rate("fast", "hopper")
-                                            + ppo.attack_steps / train_rate("fast", "hopper")
+    ppo, adversary = plan.phase("runs")[:2]
+    assert ppo.cpu_seconds == pytest.approx(ppo.train_steps / train_rate("fast", "hopper", adversarial=False)
+                                            + ppo.attack_steps / train_rate("fast", "hopper", adversarial=True)
                                             + ppo.eval_steps / eval_rate("hopper"))
+    assert adversary.cpu_seconds == pytest.approx(adversary.train_steps / train_rate("fast", "hopper")
+                                                  + adversary.attack_steps / train_rate("fast", "hopper")
+                                                  + adversary.eval_steps / eval_rate("hopper"))
 
 
 def test_wall_time_on_k_nodes_of_c_cores_counts_runs_as_whole_tasks(tmp_path):
@@ -105,8 +117,11 @@ def test_plan_prints_the_study_and_writes_nothing(tmp_path):
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["small.json"]
     measured = invoke("experiment", "paper-main", "--plan", "--preset", "paper", "--seeds", "0-9")
     assert measured.exit_code == 0, measured.output
-    assert "150 runs" in measured.output and "BENCHMARKS.md" in measured.output
+    assert "150 runs" in measured.output and "BENCHMARKS.md" in measured.output and "done.json" in measured.output
     assert "rate, training (paper), env steps per CPU-second: hopper 3,848, halfcheetah" in measured.output
+    fast = invoke("experiment", "paper-main", "--plan", "--seeds", "0-9")
+    assert ("rate, training (fast), env steps per CPU-second: hopper without adversaries 7,972, hopper with "
+            "adversaries 6,070, halfcheetah without adversaries 8,920") in fast.output
 
 
 PLAN = ["{study}", "--plan", "--out", "{dir}/study"]
@@ -145,3 +160,14 @@ def test_a_robot_without_a_measured_rate_needs_one(tmp_path):
     given = invoke("experiment", study, "--plan", "--rate", 500)
     assert given.exit_code == 0, given.output
     assert "2 runs, 0 hyper-parameter trials" in given.output
+
+
+def test_a_plan_on_a_one_cpu_machine_takes_a_node_as_large_as_its_largest_job(tmp_path, monkeypatch):
+    """The local backend runs a run (2 CPUs asked) on one core too, so the default node is never smaller than a
+    job; a node given as too small is still refused."""
+    from rap.experiments.plan import plan_command
+    monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0})
+    lines = plan_command(load_study(str(small_study(tmp_path))))
+    assert any(line.startswith("wall time on 1 node of 2 CPUs") for line in lines)
+    with pytest.raises(UserError, match="more than a node's 1"):
+        plan_command(load_study(str(small_study(tmp_path))), cpus_per_node=1)

@@ -29,37 +29,52 @@ from rap.envs.robots import get_robot
 from rap.eval.suites import get_suite
 from rap.eval.targets import EvalTarget
 from rap.experiments.runs import suite_options
-from rap.experiments.spec import RunSpec, StudySpec, plan_hparam_trials, plan_runs
+from rap.experiments.spec import RunSpec, StudySpec, parse_method, plan_hparam_trials, plan_runs
 from rap.experiments.study import plan_swaps, run_job
 from rap.train.config import make_config
 from rap.util.errors import UserError
 
-__all__ = ["EVAL_RATE_HOPPER", "PHASES", "TRAIN_RATES_HOPPER", "PlannedJob", "StudyPlan", "check_cluster", "eval_rate",
+__all__ = ["EVAL_RATE_HOPPER", "FAST_RUN_RATES", "PHASES", "TRAIN_RATES_HOPPER", "PlannedJob", "StudyPlan", "check_cluster", "eval_rate",
            "plan_command", "plan_lines", "plan_study", "schedule_seconds", "train_rate"]
 
-# Measured rates (BENCHMARKS.md; the project's 2-core AMD EPYC, both cores, 2 physics threads), Hopper RAP-3, in
-# env steps per CPU-second (the measured env steps/s over the 2 cores):
-# - paper preset: 7,695 env steps/s of training ("The paper preset's remaining overheads", the paper ratio
-#   again, 17 Dec 16:04-16:11 UTC, median of 3 repeats);
-# - fast preset: a whole 1M-step `rap train` (1,001,472 env steps), compilation and export included, in 133.5 s
-#   ("The speed figures once more, in a slow phase of the machine", 17 Dec 19:33-19:38 UTC).
-TRAIN_RATES_HOPPER = {"paper": 7_695 / 2, "fast": 1_001_472 / 133.5 / 2}
-# the share of those iterations spent in `sim.step` (physics, observation, reward, resets): the paper preset's
-# median share 0.63 (BENCHMARKS.md, the same section), and the 1M-step fast run's 70.3 s of 133.5 s
+# Measured rates (the project's 2-core AMD EPYC), in env steps per CPU-second of a job.
+# - paper preset, Hopper RAP-3: 7,695 env steps/s of training on both cores with 2 physics threads
+#   (docs/research/speed-history.md, "The paper preset's remaining overheads", the paper ratio again, 17 Dec
+#   16:04-16:11 UTC, median of 3 repeats); other robots are derived from it (below).
+TRAIN_RATES_HOPPER = {"paper": 7_695 / 2}
+# - fast preset (as it is since 24 Dec: DESIGN decisions 11 and 12, validations included), physics on 1 thread:
+#   each run's env steps over its `done.json` wall_seconds, the median over the committed runs of each kind, one
+#   run a core. A run asks for 2 CPUs (max(physics_threads, 2)) and uses about one core, so the rate per CPU it
+#   holds is half the run's own. Runs with adversaries (any number; the attack suite's attackers too) apart from
+#   runs without. Measured 24-25 Dec (docs/research/speed-history.md, "The fast preset's rates, run by run"):
+#   Hopper PPO and DR: budget-ladder/ppo-validated seeds 0-9 and hopper-5m DR seeds 0-4 (15 runs, 11,370-17,430);
+#   Hopper RAP-3: budget-ladder/rap3-validated seeds 0-9 (7,747-14,742);
+#   HalfCheetah PPO: halfcheetah-5m PPO seeds 0-6 (15,277-19,162);
+#   HalfCheetah RAP-3: budget-ladder/halfcheetah-rap3-validated seeds 0-4, 2M steps (20,176-21,223);
+#   Ant PPO and RAP-3: budget-ladder/ant-ppo-validated and ant-rap3-validated seeds 0-4, 1M steps (5,159-6,818,
+#   4,938-6,534).
+FAST_RUN_RATES = {("hopper", False): 15_943, ("hopper", True): 12_140, ("halfcheetah", False): 17_839,
+                  ("halfcheetah", True): 20_794, ("ant", False): 6_343, ("ant", True): 6_215}
+FAST_RUN_CPUS = 2
+# the share of a paper iteration spent in `sim.step` (physics, observation, reward, resets): the median 0.63
+# (docs/research/speed-history.md, "The paper preset's remaining overheads"); the fast preset's, 70.3 s of a
+# 133.5 s 1M-step run (17 Dec 19:33 UTC, BENCHMARKS.md "Headline figures"), before 24 Dec's preset
 PHYSICS_SHARE = {"paper": 0.63, "fast": 70.3 / 133.5}
 # The batched simulator's env steps/s per robot, 64 envs, 2 threads, all in one command (BENCHMARKS.md,
 # "Simulator throughput", column (a), the Intel machine, 15 Dec 10:39 UTC): only their ratios to Hopper are used.
-# Another robot's training rate is Hopper's with its physics share scaled by that ratio (derived, not measured).
+# A robot without a measured rate takes Hopper's with its physics share scaled by that ratio (derived).
 SIMULATOR_RATES = {"hopper": 28_682, "halfcheetah": 69_292, "ant": 9_845, "walker2d": 21_312, "swimmer": 48_183,
                    "humanoid": 8_837}
 # evaluation: the full Hopper grid with a trained policy, 1,119,209 env steps in 66.6 s on 2 threads (BENCHMARKS.md,
-# "The full Hopper grid with a trained policy", 13 Dec, quiet); other robots scaled by the same ratios, since
-# evaluation runs at the physics limit
+# "Speed", "The full Hopper grid with a trained policy", 13 Dec, quiet); other robots scaled by the same ratios,
+# since evaluation runs at the physics limit (HalfCheetah's so derived, 40,600 a 2-CPU run, against 31,000-42,000
+# measured in halfcheetah-5m's grid evaluations, one thread: results/halfcheetah-5m/README.md)
 EVAL_RATE_HOPPER = 1_119_209 / 66.6 / 2
-RATE_SOURCE = ("measured on a 2-core AMD EPYC (BENCHMARKS.md): Hopper RAP-3 training, paper preset 7,695 env "
-               "steps/s on 2 cores (17 Dec 16:04 UTC), fast preset a 1M-step run in 133.5 s (17 Dec 19:33 UTC); "
-               "Hopper grid evaluation 1,119,209 env steps in 66.6 s (13 Dec); other robots scaled from Hopper by "
-               "their simulator speed (BENCHMARKS.md, simulator throughput), not measured")
+RATE_SOURCE = ("measured on a 2-core AMD EPYC: fast-preset training, the committed runs' done.json of Hopper, "
+               "HalfCheetah and Ant with and without adversaries (24-25 Dec, one run a core, a run's 2 CPUs); "
+               "paper-preset Hopper training 7,695 env steps/s on 2 cores (17 Dec); Hopper grid evaluation "
+               "1,119,209 env steps in 66.6 s (13 Dec); other robots scaled from Hopper by their simulator speed "
+               "(BENCHMARKS.md, simulator throughput), not measured")
 PHASES = ("hyper-parameter trials", "runs", "swap matrices")
 
 
@@ -74,14 +89,21 @@ def _no_rate(robot: str) -> UserError:
                      f"{', '.join(SIMULATOR_RATES)}); give --rate STEPS_PER_CPU_SECOND")
 
 
-def train_rate(preset: str, robot: str) -> float:
-    """Training env steps per CPU-second of `preset` on `robot`: Hopper's measured rate, with its physics share
-    scaled by the robot's simulator speed relative to Hopper's for the other robots."""
+def train_rate(preset: str, robot: str, adversarial: bool = True) -> float:
+    """Training env steps per CPU-second of `preset` on `robot`, for a run with adversaries or without: the
+    measured rate where there is one (FAST_RUN_RATES), else Hopper's with its physics share scaled by the robot's
+    simulator speed relative to Hopper's (derived)."""
     key = _robot_key(robot)
     if key is None:
         raise _no_rate(robot)
+    if preset == "fast":
+        if (key, adversarial) in FAST_RUN_RATES:
+            return FAST_RUN_RATES[(key, adversarial)] / FAST_RUN_CPUS
+        hopper = FAST_RUN_RATES[("hopper", adversarial)] / FAST_RUN_CPUS
+    else:
+        hopper = TRAIN_RATES_HOPPER[preset]
     share = PHYSICS_SHARE[preset]
-    return TRAIN_RATES_HOPPER[preset] / (share * SIMULATOR_RATES["hopper"] / SIMULATOR_RATES[key] + 1 - share)
+    return hopper / (share * SIMULATOR_RATES["hopper"] / SIMULATOR_RATES[key] + 1 - share)
 
 
 def eval_rate(robot: str) -> float:
@@ -144,7 +166,9 @@ def _run_jobs(phase: str, runs: list[RunSpec], rate: float | None) -> list[Plann
         train = config.num_iterations * config.samples_per_iteration
         evaluation, attack = _suite_steps(run)
         if rate is None:
-            cpu_seconds = (train / train_rate(config.preset, config.robot) + attack / train_rate("fast", config.robot)
+            adversarial = config.num_adversaries > 0
+            cpu_seconds = (train / train_rate(config.preset, config.robot, adversarial)
+                           + attack / train_rate("fast", config.robot, adversarial=True)
                            + evaluation / eval_rate(config.robot))
         else:
             cpu_seconds = (train + attack + evaluation) / rate
@@ -274,12 +298,22 @@ def plan_lines(plan: StudyPlan, nodes: int, cpus_per_node: int) -> list[str]:
                  f"most {total['eval_steps']:,}")
     if plan.rate is None:
         robots = list(dict.fromkeys(job.robot for job in plan.jobs))  # in study order
-        for what, rate in ((f"training ({study.preset})", lambda robot: train_rate(study.preset, robot)),
-                           ("attackers (fast)", lambda robot: train_rate("fast", robot)), ("evaluation", eval_rate)):
+        adversarial = [parse_method(method).num_adversaries > 0 for method in study.methods]
+        kinds = [kind for kind in (False, True) if kind in adversarial]
+        for what, rate in ((f"training ({study.preset})", lambda robot, kind: train_rate(study.preset, robot, kind)),
+                           ("attackers (fast)", lambda robot, kind: train_rate("fast", robot, True)),
+                           ("evaluation", lambda robot, kind: eval_rate(robot))):
             if what.startswith("attackers") and not total["attack_steps"]:
                 continue
-            lines.append(f"rate, {what}, env steps per CPU-second: "
-                         + ", ".join(f"{get_robot(robot).name} {rate(robot):,.0f}" for robot in robots))
+            parts = []
+            for robot in robots:
+                values = {kind: rate(robot, kind) for kind in (kinds if what.startswith("training") else [True])}
+                if len(set(values.values())) == 1:  # one rate for both kinds (the paper preset's, evaluation)
+                    parts.append(f"{get_robot(robot).name} {next(iter(values.values())):,.0f}")
+                else:
+                    parts.extend(f"{get_robot(robot).name} {'with' if kind else 'without'} adversaries {value:,.0f}"
+                                 for kind, value in values.items())
+            lines.append(f"rate, {what}, env steps per CPU-second: " + ", ".join(parts))
         lines.append(f"rates: {RATE_SOURCE}")
     else:
         lines.append(f"rate: {plan.rate:,g} env steps per CPU-second for every env step (--rate)")
@@ -298,9 +332,12 @@ def plan_lines(plan: StudyPlan, nodes: int, cpus_per_node: int) -> list[str]:
 
 def plan_command(study: StudySpec, *, rate: float | None = None, nodes: int | None = None,
                  cpus_per_node: int | None = None) -> list[str]:
-    """`rap experiment STUDY --plan`: the plan's lines, on 1 node of this machine's CPUs unless told otherwise."""
+    """`rap experiment STUDY --plan`: the plan's lines, on 1 node of this machine's CPUs unless told otherwise
+    (at least as many as the largest job asks for: the local backend runs a 2-CPU run on one core too)."""
     nodes = 1 if nodes is None else nodes
+    plan = plan_study(study, rate)
     if cpus_per_node is None:
-        cpus_per_node = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        cpus_per_node = max([available, *(job.cpus for job in plan.jobs)])
     check_cluster(nodes, cpus_per_node)
-    return plan_lines(plan_study(study, rate), nodes, cpus_per_node)
+    return plan_lines(plan, nodes, cpus_per_node)
