@@ -564,12 +564,15 @@ def _m2td3_published_lines(chosen: dict) -> list[str]:
     if not entry or not str(chosen.get("source", "")).startswith("M2TD3"):
         return []
 
-    def value(pair) -> str:
+    def value(pair, method: str) -> str:
         mean, error = pair
-        return f"{mean:.0f}" + (f" ± {error:.0f}" if error is not None else " (about)")
+        if error is not None:
+            return f"{mean:.0f} ± {error:.0f}"
+        # TD3's worst points are back-solved from a normalised table (its note); the means come without errors
+        return f"about {mean:.0f}" if method in published.get("notes", {}) else f"{mean:.0f}"
 
-    rows = [[method, value(entry["worst"][method]) if method in entry.get("worst", {}) else NOT_PUBLISHED,
-             value(entry["mean"][method]) if method in entry.get("mean", {}) else NOT_PUBLISHED]
+    rows = [[method] + [value(entry[kind][method], method) if method in entry.get(kind, {}) else NOT_PUBLISHED
+                        for kind in ("worst", "mean")]
             for method in published["methods"]]
     return ["Published on this set (M2TD3's tables, docs/REFERENCE.md section 16): the worst point and the mean "
             "over the set, mean ± standard error over seeds. Their setting differs: gym v2 on MuJoCo 1.5, other "
