@@ -685,8 +685,8 @@ def test_a_study_grows_by_seeds_and_methods_keeping_its_runs_and_refuses_to_lose
     assert result.exit_code == 0, result.output
     assert "seeds: [0] there, [0, 1] here: grows the study" in result.output
     assert "methods: ['ppo'] there, ['ppo', 'rap-2'] here: grows the study" in result.output
-    assert ("the grown study trains 3 new runs (runs/hopper/ppo/seed1, runs/hopper/rap2/seed0, runs/hopper/rap2/seed1) "
-            "and keeps the 1 run it holds") in result.output
+    assert ("the grown study adds 3 runs (runs/hopper/ppo/seed1, runs/hopper/rap2/seed0, runs/hopper/rap2/seed1), to "
+            "be trained or adopted (--adopt), and keeps the 1 run it holds") in result.output
     assert {path.name: digest(path) for path in kept.rglob("*") if path.is_file()} == before
     assert all((study_dir / "runs" / run / "done.json").is_file() for run in TINY_RUNS)
     assert (study_dir / "swap/hopper/rap2/swap.csv").is_file()
@@ -750,7 +750,8 @@ def test_method_seeds_train_some_methods_on_other_seeds_and_grow_like_seeds(tmp_
     assert not (study_dir / "runs/hopper/rap2/seed1").exists()
     grown = invoke("experiment", write_study(tmp_path / "grown.json", swap_methods=[]), "--out", study_dir)
     assert grown.exit_code == 0, grown.output
-    assert "the grown study trains 1 new run (runs/hopper/rap2/seed1) and keeps the 3 runs it holds" in grown.output
+    assert ("the grown study adds 1 run (runs/hopper/rap2/seed1), to be trained or adopted (--adopt), and keeps the 3 "
+            "runs it holds") in grown.output
     for method_seeds, message in (({"rap-9": "0"}, "method_seeds names 'rap-9', which is not among"),
                                   ({"rap-2": []}, "method_seeds['rap-2'] must list seeds"),
                                   ({"rap-2": [0, 0]}, "names a seed twice"),

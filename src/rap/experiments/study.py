@@ -159,8 +159,8 @@ def redo_lines(study: StudySpec, changed: dict[str, tuple], study_runs_before: l
         held = set(study_runs_before or ())
         new_runs = [run.relative_dir for run in runs if run.relative_dir not in held]
         shown = _listed(new_runs[:3]) + (", ..." if len(new_runs) > 3 else "")
-        lines.append(f"the grown study trains {counted(len(new_runs), 'new run')} ({shown}) and keeps the "
-                     f"{counted(len(runs) - len(new_runs), 'run')} it holds"
+        lines.append(f"the grown study adds {counted(len(new_runs), 'run')} ({shown}), to be trained or adopted "
+                     f"(--adopt), and keeps the {counted(len(runs) - len(new_runs), 'run')} it holds"
                      + ("; swap matrices whose runs changed are recomputed" if swaps else ""))
     return lines
 
