@@ -8,9 +8,15 @@ import pandas as pd
 import pytest
 
 from rap.report.statistics import (bootstrap_interval, improvement_interval, interquartile_mean, mean_score,
-                                   performance_profile, probability_of_improvement, seeded_generator,
+                                   performance_profile, probability_of_improvement, run_resamples, seeded_generator,
                                    stratified_resamples)
 from rap.report.tables import improvement_table, score_matrix, setting_matrix, statistics_table
+
+
+# test_the_reports_intervals_are_pinned_across_versions: IQM 1480.67 with its interval, at BOOTSTRAP_SEED 0 and
+# 10,000 resamples (25 Dec 2026)
+PINNED_IQM = (1480.6666666666667, 1150.0, 1766.666667)
+PINNED_MEAN = (1180.250799, 1785.918697)
 
 
 def column(*values):
@@ -135,3 +141,73 @@ def test_the_tables_give_every_method_its_intervals_and_a_verdict_only_beyond_on
     assert improvements.loc["dr", "probability"] == pytest.approx(0.40)
     assert improvements.loc["dr", "verdict"] == "within the interval"
     assert improvements.loc["dr", "low"] < 0.5 < improvements.loc["dr", "high"]
+
+
+def test_the_interval_is_the_2_5th_to_97_5th_percentile_of_the_enumerated_bootstrap():
+    """Five seeds 0, 1, 2, 3, 10: the 5^5 = 3,125 equally likely resamples, enumerated, put the bootstrap mean's
+    2.5th and 97.5th percentiles at 0.8 and 6.8 (the 5th-95th would be 1.0-6.2, the 1.5th-98.5th 0.6-7.0);
+    10,000 drawn resamples land on the same two values, and the profile's and the improvement's bands use the
+    same percentiles."""
+    scores = column(0, 1, 2, 3, 10)
+    means = [np.mean(draw) for draw in itertools.product(scores.ravel(), repeat=5)]
+    assert np.percentile(means, [2.5, 97.5]) == pytest.approx([0.8, 6.8])
+    # drawn, within one step (0.2) of the enumerated bounds: the 97.5th lies where the distribution's steps are
+    # 0.97 and 0.98 apart, so a draw may land on the step below
+    point, low, high = bootstrap_interval(scores, mean_score, seeded_generator("enumerated"))
+    assert point == pytest.approx(3.2) and low == pytest.approx(0.8, abs=0.21) and high == pytest.approx(6.8, abs=0.21)
+    # the levels themselves, free of the draw: a statistic that ignores its resample and counts 0, 1, ..., 999 in
+    # each chunk of resamples gives the 2.5th and 97.5th percentiles of ten copies of that ramp
+    def ramp_statistic(sample):  # [chunk, runs, tasks] -> [chunk]; the point estimate (one matrix) reads 0
+        return np.arange(len(sample), dtype=float) if sample.ndim == 3 else np.float64(0)
+
+    ramp = bootstrap_interval(scores, ramp_statistic, seeded_generator("ramp"))
+    assert ramp[1:] == pytest.approx(tuple(np.percentile(np.tile(np.arange(1000.0), 10), [2.5, 97.5])))
+    # the profile's band at a threshold of 3.1: the fraction of a resample's five scores above it (the seed
+    # scoring 10) is k / 5, k ~ Binomial(5, 1/5): P(k = 0) = 0.33, P(k >= 3) = 0.058, P(k >= 4) = 0.0067
+    _, low, high = performance_profile(scores, [3.1], seeded_generator("enumerated"))
+    assert (low[0], high[0]) == (0.0, 0.6)
+
+
+def test_resamples_come_in_the_number_asked_for_and_whole_runs_stay_together():
+    matrix = np.arange(12, dtype=float).reshape(4, 3)  # run r holds 3r, 3r + 1, 3r + 2
+    for reps in (1, 999, 1000, 2500):
+        assert sum(len(chunk) for chunk in stratified_resamples(matrix, reps, seeded_generator("n"))) == reps
+        assert sum(len(chunk) for chunk in run_resamples(matrix, reps, seeded_generator("n"))) == reps
+    whole = np.concatenate(list(run_resamples(matrix, 500, seeded_generator("n"))))
+    assert whole.shape == (500, 4, 3) and (whole[..., 1] == whole[..., 0] + 1).all()
+    assert (whole[..., 2] == whole[..., 0] + 2).all() and set(np.unique(whole[..., 0])) == {0.0, 3.0, 6.0, 9.0}
+
+
+def test_the_probability_of_improvement_compares_runs_within_each_task_before_averaging():
+    """Three runs of X, two of Y, three tasks: per task P = (wins + ties / 2) / 6, then the mean of the tasks.
+    Task 0: X 1, 2, 3 against Y 2, 0 -> wins (1, 0), (2, 0), (3, 2), (3, 0), tie (2, 2): 4.5 / 6. Task 1: X 5, 5,
+    0 against Y 1, 9 -> wins (5, 1) twice: 2 / 6. Task 2: X 7, 7, 7 against Y 7, 7: six ties, 3 / 6.
+    Mean (4.5 + 2 + 3) / 18."""
+    x = np.array([[1.0, 5.0, 7.0], [2.0, 5.0, 7.0], [3.0, 0.0, 7.0]])
+    y = np.array([[2.0, 1.0, 7.0], [0.0, 9.0, 7.0]])
+    assert probability_of_improvement(x, y) == pytest.approx(9.5 / 18)
+    assert probability_of_improvement(y, x) == pytest.approx(1 - 9.5 / 18)
+
+
+@pytest.mark.parametrize("scores", [np.ones((2, 2, 2)), np.ones((0, 1)), np.ones((3, 0))])
+def test_scores_that_are_not_a_runs_by_tasks_matrix_are_refused(scores):
+    with pytest.raises(ValueError, match=r"\[runs, tasks\] matrix"):
+        bootstrap_interval(scores, mean_score, seeded_generator("bad"))
+
+
+def test_a_profile_counts_scores_strictly_above_a_threshold():
+    fraction, _, _ = performance_profile(column(1, 2, 3, 4), [2.0, 4.0], seeded_generator("strict"))
+    np.testing.assert_allclose(fraction, [0.5, 0.0])
+
+
+def test_the_reports_intervals_are_pinned_across_versions():
+    """A committed report's intervals must redraw the same under a later rap: the seed (BOOTSTRAP_SEED), the number
+    of resamples and the way they are drawn are part of every committed table (these numbers were computed at the
+    commit that introduced them; a deliberate change updates them and every committed report)."""
+    scores = column(1492.0, 1100.0, 1800.0, 1250.0, 1700.0)
+    point, low, high = bootstrap_interval(scores, interquartile_mean, seeded_generator("hopper", "grid", "ppo", "iqm"))
+    assert (point, round(low, 6), round(high, 6)) == PINNED_IQM
+    # ten continuous scores: every resample counts (one more or fewer moves the interpolated bounds)
+    spread = np.random.default_rng(3).normal(1500.0, 300.0, size=(10, 1))
+    _, low, high = bootstrap_interval(spread, mean_score, seeded_generator("pinned", "mean"))
+    assert (round(low, 6), round(high, 6)) == PINNED_MEAN

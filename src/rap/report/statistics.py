@@ -39,13 +39,16 @@ from collections.abc import Callable
 import numpy as np
 
 __all__ = ["BOOTSTRAP_REPS", "BOOTSTRAP_SEED", "CONFIDENCE", "bootstrap_interval", "improvement_interval",
-           "interquartile_mean", "mean_score", "performance_profile", "probability_of_improvement",
+           "interquartile_mean", "mean_score", "performance_profile", "probability_of_improvement", "run_resamples",
            "seeded_generator", "stratified_resamples"]
 
 BOOTSTRAP_SEED = 0
-BOOTSTRAP_REPS = 10_000  # rliable's examples use 2,000-50,000; at 10,000 a 95% bound moves by well under 1% of a CI
+# rliable's examples use 2,000-50,000. At 10,000, PPO's Hopper grid mean over 5 seeds (hopper-5m) drawn with 20
+# other generator seeds: its lower bound's std 5.9, 1.3% of the interval's width of 448; the upper bound and
+# both IQM bounds did not move (five seeds' resamples take few distinct values)
+BOOTSTRAP_REPS = 10_000
 CONFIDENCE = 0.95
-_CHUNK = 1_000  # resamples drawn at a time: a grid's [1000, 10, 121] indices are 9.7 MB
+_CHUNK = 1_000  # resamples drawn at a time, so that a profile's [chunk, thresholds, entries] stays small
 
 
 def seeded_generator(*names: str) -> np.random.Generator:
@@ -88,10 +91,20 @@ def stratified_resamples(scores, reps: int, rng: np.random.Generator):
         yield matrix[rows, columns]
 
 
-def _percentiles(values: np.ndarray) -> tuple[float, float]:
+def run_resamples(scores, reps: int, rng: np.random.Generator):
+    """Yield [chunk, runs, settings] resamples of `scores` ([runs, settings]), `reps` in all: whole runs drawn
+    with replacement, each with all its settings (the settings share the run's agent)."""
+    matrix = _matrix(scores)
+    runs = matrix.shape[0]
+    for start in range(0, reps, _CHUNK):
+        yield matrix[rng.integers(0, runs, size=(min(_CHUNK, reps - start), runs))]
+
+
+def _percentiles(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 95% percentile interval's bounds over the resamples (axis 0 of `values`)."""
     tail = 100 * (1 - CONFIDENCE) / 2
-    low, high = np.percentile(values, [tail, 100 - tail])
-    return float(low), float(high)
+    low, high = np.percentile(values, [tail, 100 - tail], axis=0)
+    return low, high
 
 
 def bootstrap_interval(scores, statistic: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator,
@@ -101,7 +114,8 @@ def bootstrap_interval(scores, statistic: Callable[[np.ndarray], np.ndarray], rn
     interquartile_mean)."""
     matrix = _matrix(scores)
     values = np.concatenate([statistic(sample) for sample in stratified_resamples(matrix, reps, rng)])
-    return (float(statistic(matrix)), *_percentiles(values))
+    low, high = _percentiles(values)
+    return float(statistic(matrix)), float(low), float(high)
 
 
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np.ndarray:
@@ -122,7 +136,8 @@ def improvement_interval(scores_x, scores_y, rng: np.random.Generator,
         raise ValueError(f"X and Y must have the same tasks, got {x.shape[1]} and {y.shape[1]}")
     pairs = zip(stratified_resamples(x, reps, rng), stratified_resamples(y, reps, rng))
     values = np.concatenate([probability_of_improvement(sample_x, sample_y) for sample_x, sample_y in pairs])
-    return (float(probability_of_improvement(x, y)), *_percentiles(values))
+    low, high = _percentiles(values)
+    return float(probability_of_improvement(x, y)), float(low), float(high)
 
 
 def performance_profile(scores, thresholds, rng: np.random.Generator,
@@ -137,9 +152,5 @@ def performance_profile(scores, thresholds, rng: np.random.Generator,
         flat = sample.reshape(*sample.shape[:-2], -1)
         return (flat[..., None, :] > taus[:, None]).mean(axis=-1)
 
-    runs = matrix.shape[0]
-    chunks = [above(matrix[rng.integers(0, runs, size=(min(_CHUNK, reps - start), runs))])
-              for start in range(0, reps, _CHUNK)]
-    tail = 100 * (1 - CONFIDENCE) / 2
-    low, high = np.percentile(np.concatenate(chunks), [tail, 100 - tail], axis=0)
+    low, high = _percentiles(np.concatenate([above(sample) for sample in run_resamples(matrix, reps, rng)]))
     return above(matrix), low, high
