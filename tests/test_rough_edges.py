@@ -15,7 +15,6 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from click.testing import CliRunner
 
 from rap.cli.main import cli
 from rap.report.figures import learning_curve_figure
@@ -23,6 +22,7 @@ from rap.train.config import describe_settings, make_config
 from rap.train.run import start_run
 from rap.util import gl
 from rap.util.names import ENV_STEPS
+from cli_helpers import invoke, one_line_error
 
 ROOT = Path(__file__).resolve().parents[1]
 RAP3 = ROOT / "results" / "hopper-small" / "runs" / "hopper" / "rap3" / "seed0"  # committed: a trained run
@@ -31,15 +31,6 @@ can_render = gl.has_display() or os.environ.get("MUJOCO_GL") or gl.choose_gl_bac
 needs_gl = pytest.mark.skipif(not can_render, reason="no display and neither EGL nor OSMesa installed")
 
 
-def invoke(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
-
-
-def one_line_error(result) -> str:
-    assert result.exit_code == 2, (result.output, result.exception)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("rap: error: "), result.stderr
-    return lines[0]
 
 
 def tree_digest(path: Path) -> dict:

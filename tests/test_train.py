@@ -14,9 +14,6 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 
-from click.testing import CliRunner
-
-from rap.cli.main import cli
 from rap.eval.policy import OnnxPolicy
 from rap.nets import member_distribution
 from rap.train.config import PAPER_LAMBDA_LR, config_from_dict, make_config
@@ -26,6 +23,7 @@ from rap.util.errors import UserError
 from rap.util.names import TIMING_COLUMNS
 from process_helpers import wait_until_stopped
 from train_spies import spy_on_iteration
+from cli_helpers import invoke, one_line_error
 
 TIMING = TIMING_COLUMNS
 TINY = dict(num_envs=4, rollout_len=16, physics_threads=1, checkpoint_every=2)
@@ -260,15 +258,6 @@ def test_bad_input_is_a_one_line_error_and_touches_nothing(tmp_path, args, messa
 TINY_ARGS = ["--num-envs", 4, "--rollout-len", 16, "--physics-threads", 1, "--checkpoint-every", 2]
 
 
-def invoke(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
-
-
-def one_line_error(result) -> str:
-    assert result.exit_code == 2, (result.output, result.exception)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("rap: error: "), result.stderr
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

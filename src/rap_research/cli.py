@@ -89,18 +89,11 @@ def ladder(name, out, robot, num_adversaries, preset, seeds, budgets, assignment
     validated agent, agent.onnx), that agent's action std and the last iterate's. Run the same command again to
     go on, here or in a clone: measured rungs are skipped, and an unfinished ladder's runs carry their
     checkpoints in git until every rung asked for is measured (src/rap_research/ladder.py)."""
-    from rap.train.config import check_settings
-    from rap.train.settings import parse_assignment, read_settings_file
+    from rap.train.config import settings_from_command_line
 
     from rap_research.ladder import PUBLISHED_PPO_1M, LadderSpec, parse_budgets, run_ladder, summary_lines
 
-    settings = check_settings(read_settings_file(config_file)) if config_file is not None else {}
-    typed = [parse_assignment(text) for text in assignments]
-    names = [key for key, _ in typed]
-    twice = sorted({key for key in names if names.count(key) > 1})
-    if twice:
-        raise UserError(f"--set gives {', '.join(twice)} more than once; give each setting once")
-    settings.update(check_settings(dict(typed), from_text=True))
+    settings = settings_from_command_line(config_file, assignments)
     spec = LadderSpec(folder=out / name, robot=robot, num_adversaries=num_adversaries, preset=preset,
                       settings=settings, seeds=parse_seeds(seeds), budgets=parse_budgets(budgets), episodes=episodes,
                       measures=_measures(measures), physics_threads=threads)

@@ -184,8 +184,7 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
 
     Every field of the config can be set by name with --set NAME=VALUE or --config FILE.toml (`rap settings`
     lists them); config.json records what was set."""
-    from rap.train.config import check_settings, make_config
-    from rap.train.settings import parse_assignment, read_settings_file
+    from rap.train.config import make_config, settings_from_command_line
     from rap.train.run import delivered_agent_line, finished_env_steps, resume_run, start_run
 
     log = None if quiet else click.echo
@@ -203,13 +202,7 @@ def train(ctx, robot, num_adversaries, total_steps, seed, out_dir, preset, domai
                        "than that to train it further")
             return
     else:
-        settings = check_settings(read_settings_file(config_file)) if config_file is not None else {}
-        typed = [parse_assignment(text) for text in assignments]
-        names = [name for name, _ in typed]
-        twice = sorted({name for name in names if names.count(name) > 1})
-        if twice:
-            raise UserError(f"--set gives {', '.join(twice)} more than once; give each setting once")
-        settings.update(check_settings(dict(typed), from_text=True))
+        settings = settings_from_command_line(config_file, assignments)
         for param in ctx.command.params:  # a field given by its own option and by name: which one was meant?
             field_name = OPTION_FIELDS.get(param.name, param.name)
             if field_name in settings and ctx.get_parameter_source(param.name) not in DEFAULTS:

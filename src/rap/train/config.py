@@ -32,12 +32,12 @@ from rap.envs.adversaries import ADVERSARY_KINDS, ForceAdversary, force_adversar
 from rap.envs.robots import get_robot
 from rap.nets.policies import is_std_floor
 from rap.ppo import PPOHyperParams
-from rap.train.settings import convert_value, field_types, suggest
+from rap.train.settings import convert_value, field_types, parse_assignment, read_settings_file, suggest
 from rap.util.errors import UserError
 from rap.util.names import DR, method_family
 
 __all__ = ["FIELD_HELP", "LEARNERS", "PPOConfig", "TrainConfig", "PRESETS", "PAPER_LAMBDA_LR", "apply_settings",
-           "config_from_dict", "describe_settings", "make_config", "setting_names"]
+           "config_from_dict", "describe_settings", "make_config", "setting_names", "settings_from_command_line"]
 
 PRESETS = ("fast", "paper")
 # the fast preset's choices of issue 23, by the validation grid on development seeds 0-4 (docs/DESIGN.md decision 11)
@@ -442,6 +442,20 @@ def _setting_types() -> dict:
 def setting_names() -> list[str]:
     """Every name `--set`, `--config`, a study's overrides and `make_config(settings=...)` accept."""
     return list(_setting_types())
+
+
+def settings_from_command_line(config_file, assignments) -> dict:
+    """`--config FILE` (a settings TOML; None for none) with `--set NAME=VALUE`s on top, each checked and typed
+    (`check_settings`); UserError for a setting given twice by `--set`, an unknown name or a wrong type. Used by
+    `rap train` and the research tool's `ladder`, so both read settings alike."""
+    settings = check_settings(read_settings_file(config_file)) if config_file is not None else {}
+    typed = [parse_assignment(text) for text in assignments]
+    names = [name for name, _ in typed]
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        raise UserError(f"--set gives {', '.join(twice)} more than once; give each setting once")
+    settings.update(check_settings(dict(typed), from_text=True))
+    return settings
 
 
 def check_settings(settings: dict, *, from_text: bool = False) -> dict:
