@@ -1,0 +1,44 @@
+"""The committed studies under results/ redraw as committed: `rap report` on a copy of each finished study writes
+the same report.md and tables, byte for byte (issue 38: a report that `rap report` redraws byte for byte). A study
+in flight (a run of its study.json without done.json) is left out: its report is redrawn when it finishes."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from rap.report import build_report
+
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+
+
+def finished_studies() -> list[str]:
+    studies = []
+    for study_file in sorted(RESULTS.glob("*/study.json")):
+        study_dir = study_file.parent
+        runs = json.loads(study_file.read_text()).get("runs", [])
+        if (study_dir / "report.md").is_file() and runs and all((study_dir / run / "done.json").is_file()
+                                                               for run in runs):
+            studies.append(study_dir.name)
+    return studies
+
+
+@pytest.mark.slow  # seven studies' reports, figures included: a few minutes
+@pytest.mark.parametrize("name", finished_studies())
+def test_a_finished_study_redraws_its_committed_report_and_tables(name, tmp_path):
+    committed = RESULTS / name
+    copy = tmp_path / name
+    shutil.copytree(committed, copy, ignore=shutil.ignore_patterns("*.lock", ".*.tmp", "tensorboard"))
+    build_report(copy)
+    assert (copy / "report.md").read_bytes() == (committed / "report.md").read_bytes(), (
+        f"results/{name}/report.md is not what `rap report` draws now: run `rap report results/{name}` and commit")
+    tables = sorted(path.name for path in (committed / "tables").glob("*.csv"))
+    assert sorted(path.name for path in (copy / "tables").glob("*.csv")) == tables
+    for table in tables:
+        assert (copy / "tables" / table).read_bytes() == (committed / "tables" / table).read_bytes(), table
+
+
+def test_the_finished_studies_are_found():
+    """The list above is not empty by accident: hopper-small is a finished study."""
+    assert "hopper-small" in finished_studies()
