@@ -253,19 +253,24 @@ def _findings_section(findings: pd.DataFrame, writer: _Writer, environment: str)
             f"Verdicts: {summary}.", "", f"Table: [{csv}]({csv})", ""]
 
 
-def _statistic_measures(study_dir: Path, env_runs: pd.DataFrame, env_suites: dict[str, pd.DataFrame]) -> \
+def _uncertainty_episodes(study_dir: Path, env_runs: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Every uncertainty set any run was evaluated on: {result stem (`uncertainty_m2td3-2d`): its per-episode
+    table}, read once for the set's own section and for the field's statistics."""
+    stems = sorted({path.stem for run in env_runs.itertuples(index=False)
+                    for path in (study_dir / run.run_dir / "eval").glob("uncertainty_*.json")})
+    tables = {stem: load_suite(study_dir, env_runs, stem) for stem in stems}
+    return {stem: table for stem, table in tables.items() if len(table)}
+
+
+def _statistic_measures(env_suites: dict[str, pd.DataFrame], uncertainty: dict[str, pd.DataFrame]) -> \
         dict[str, tuple[pd.DataFrame, bool]]:
     """The measures the field's statistics cover: nominal, grid and holdouts, then each uncertainty set's mean
     over points and worst point ({name: (per-episode table, is a worst point)})."""
     measures = {suite: (env_suites[suite], False) for suite in MAIN_SUITES if len(env_suites.get(suite, ()))}
-    stems = sorted({path.stem for run in env_runs.itertuples(index=False)
-                    for path in (study_dir / run.run_dir / "eval").glob("uncertainty_*.json")})
-    for stem in stems:
-        episodes = load_suite(study_dir, env_runs, stem)
-        if len(episodes):
-            name = stem.removeprefix("uncertainty_")
-            measures[f"{name} mean"] = (episodes, False)
-            measures[f"{name} {WORST_POINT}"] = (episodes, True)
+    for stem, episodes in uncertainty.items():
+        name = stem.removeprefix("uncertainty_")
+        measures[f"{name} mean"] = (episodes, False)
+        measures[f"{name} {WORST_POINT}"] = (episodes, True)
     return measures
 
 
@@ -497,16 +502,11 @@ def _attack_section(attacks: pd.DataFrame, findings: pd.DataFrame, records: pd.D
     return lines
 
 
-def _uncertainty_sections(study_dir: Path, env_runs: pd.DataFrame, methods: list[str], writer: _Writer,
-                          environment: str) -> list[str]:
-    """One section per uncertainty set any run was evaluated on (eval/uncertainty_<set>.csv)."""
-    stems = sorted({path.stem for run in env_runs.itertuples(index=False)
-                    for path in (study_dir / run.run_dir / "eval").glob("uncertainty_*.json")})
+def _uncertainty_sections(study_dir: Path, env_runs: pd.DataFrame, uncertainty: dict[str, pd.DataFrame],
+                          methods: list[str], writer: _Writer, environment: str) -> list[str]:
+    """One section per uncertainty set any run was evaluated on (`uncertainty`: _uncertainty_episodes)."""
     lines = []
-    for stem in stems:
-        episodes = load_suite(study_dir, env_runs, stem)
-        if not len(episodes):
-            continue
+    for stem, episodes in uncertainty.items():
         described = next(json.loads(path.read_text()) for run in env_runs.itertuples(index=False)
                          if (path := study_dir / run.run_dir / "eval" / f"{stem}.json").is_file())
         chosen = described["uncertainty_set"]
@@ -725,8 +725,8 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         if any(len(table) for table in env_suites.values()):  # a study of other suites only has no main table
             lines += _main_section(main, writer, environment, _measured(main_records))
             lines += _findings_section(findings_table(environment, main, env_swaps, paper), writer, environment)
-        lines += _statistics_section(_statistic_measures(study_dir, env_runs, env_suites), methods, writer,
-                                     environment)
+        uncertainty = _uncertainty_episodes(study_dir, env_runs)
+        lines += _statistics_section(_statistic_measures(env_suites, uncertainty), methods, writer, environment)
         holdout = env_suites.get("holdout", pd.DataFrame())
         lines += _holdout_section(holdout_tests_table(environment, methods, holdout, paper), methods, writer,
                                   environment, _measured(records["holdout"]))
@@ -735,7 +735,7 @@ def build_report(study_dir: str | os.PathLike) -> Path:
                                records["grid"])
         lines += _friction_section(grid, methods, writer, environment, records["grid"])
         lines += _swap_section(swaps, paper, writer, environment)
-        lines += _uncertainty_sections(study_dir, env_runs, methods, writer, environment)
+        lines += _uncertainty_sections(study_dir, env_runs, uncertainty, methods, writer, environment)
         lines += _noise_section(study_dir, env_runs, methods, writer, environment)
         nominal = env_suites.get("nominal", pd.DataFrame(columns=["method", "seed", "return"]))
         for kind, stem in (("action", "attack"), ("force", "attack_force")):
