@@ -257,7 +257,7 @@ class StudySpec:
         object.__setattr__(self, "attack_methods", tuple(parse_method(m).name for m in self.attack_methods))
         object.__setattr__(self, "train_overrides", dict(self.train_overrides))
         for seed in self.seeds:
-            if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            if not _is_seed(seed):
                 raise UserError(f"seeds must be integers >= 0, got {seed!r}")
         object.__setattr__(self, "method_seeds", _checked_method_seeds(self.method_seeds, self.methods))
         for what, values in (("environment", self.environments), ("method", self.methods),
@@ -361,6 +361,11 @@ SELECTION_FIELDS = frozenset({"episodes", "stochastic", "eval_seed", "suite_opti
 SUITE_OPTION_KEYS = ("episodes", "points")
 
 
+def _is_seed(value) -> bool:
+    """A training seed: an integer >= 0 (not a bool)."""
+    return not isinstance(value, bool) and isinstance(value, int) and value >= 0
+
+
 def _checked_method_seeds(method_seeds, methods: tuple[str, ...]) -> dict:
     """`StudySpec.method_seeds` checked: study methods, each with a non-empty list of distinct seeds >= 0 (a
     `"0-4"` text is parsed); returned by canonical method name, in `methods` order, seeds as lists."""
@@ -376,7 +381,7 @@ def _checked_method_seeds(method_seeds, methods: tuple[str, ...]) -> dict:
         if isinstance(seeds, (bytes, dict)) or not hasattr(seeds, "__iter__") or not list(seeds):
             raise UserError(f"method_seeds[{method!r}] must list seeds (e.g. \"0-4\" or [0, 1]), got {seeds!r}")
         seeds = list(seeds)
-        if any(isinstance(seed, bool) or not isinstance(seed, int) or seed < 0 for seed in seeds):
+        if not all(map(_is_seed, seeds)):
             raise UserError(f"method_seeds[{method!r}]: seeds must be integers >= 0, got {seeds!r}")
         if len(set(seeds)) != len(seeds):
             raise UserError(f"method_seeds[{method!r}] names a seed twice ({seeds}); list each seed once")
