@@ -87,6 +87,9 @@ def test_format_strings_are_spelled_only_in_names():
 
 
 def test_result_columns_are_one_list():
-    from rap.eval import RESULT_COLUMNS, runner, tables
+    from rap.eval import RESULT_COLUMNS, get_suite, runner
 
-    assert RESULT_COLUMNS is names.RESULT_COLUMNS is runner.RESULT_COLUMNS is tables.RESULT_COLUMNS
+    assert RESULT_COLUMNS is names.RESULT_COLUMNS is runner.RESULT_COLUMNS
+    # a suite's files take them, in their order, and only the posture suite's one more column
+    assert runner.episode_columns(get_suite("grid")) == RESULT_COLUMNS
+    assert runner.episode_columns(get_suite("posture")) == [*RESULT_COLUMNS, names.UPRIGHT_SHARE]

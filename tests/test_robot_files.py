@@ -62,6 +62,7 @@ def test_the_generic_batch_is_the_env_itself_step_for_step():
         assert np.array_equal(step.final_obs[1, 9:], sent[1])
         if terminated:
             break
+    np.testing.assert_array_equal(batch.torso_up(), 1.0)  # the root is the cart, on a slider: it never tilts
     alone.close()
     batch.close()
 

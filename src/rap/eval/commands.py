@@ -15,6 +15,7 @@ from rap.eval.tables import write_suite_result
 from rap.eval.targets import load_run, target_from_onnx
 from rap.util.errors import UserError
 from rap.util.files import check_output_dir
+from rap.util.names import UPRIGHT_MAJORITY, UPRIGHT_SHARE
 from rap.util.text import action_mode, counted
 
 __all__ = ["eval_command", "swap_command"]
@@ -74,6 +75,11 @@ def eval_command(run_dir: str | None, *, suite: str, policy: str | None = None, 
                      f"{counted(len(cases), 'setting')}, mean return "
                      f"{result.episodes['return'].mean():.1f}, worst setting {worst_name} {worst['mean']:.1f} -> "
                      f"{', '.join(paths)}")
+        if plan.suite.records_upright:
+            shares = result.episodes[UPRIGHT_SHARE]
+            upright = int((shares > UPRIGHT_MAJORITY).sum())
+            lines.append(f"posture: {upright} of {counted(len(shares), 'episode')} upright (the torso up for more "
+                         f"than half its steps); mean upright share {shares.mean():.2f}")
         if plan.suite.summarize is not None and "set_summary" in (extra := plan.suite.summarize(result)):
             summary = extra["set_summary"]
             above = (f", {summary['fraction_at_or_above_threshold']:.0%} of points at or above {summary['threshold']:g}"

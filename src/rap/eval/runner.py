@@ -27,10 +27,10 @@ from rap.eval.targets import EvalTarget
 from rap.sim.episodes import action_noise_streams, episode_seeds, initial_states
 from rap.sim.generic import make_batch
 from rap.util.errors import UserError
-from rap.util.names import RESULT_COLUMNS
+from rap.util.names import RESULT_COLUMNS, UPRIGHT_SHARE
 from rap.util.progress import progress_bar
 
-__all__ = ["RESULT_COLUMNS", "SuitePlan", "SuiteResult", "evaluate_cases", "plan_suite",
+__all__ = ["RESULT_COLUMNS", "SuitePlan", "SuiteResult", "episode_columns", "evaluate_cases", "plan_suite",
            "run_plan", "run_suite"]
 
 # one row per episode: RESULT_COLUMNS (rap.util.names), the columns of eval/<suite>.csv that the report reads
@@ -62,13 +62,14 @@ def batch_force_adversary(cases: list[SuiteCase]) -> ForceAdversary | None:
 
 def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case: int, *, stochastic: bool = True,
                    seed: int = 0, num_threads: int | None = None, progress: bool = True,
-                   desc: str = "eval") -> pd.DataFrame:
+                   desc: str = "eval", record_upright: bool = False) -> pd.DataFrame:
     """Run `episodes_per_case` episodes of every case, all together in one batch of C * E envs.
 
     `stochastic`: sample every action (agent and adversaries) from its policy's distribution, as the paper's
     rollouts did (REFERENCE 5), with the per-episode noise of the module docstring; False: the mean actions.
     Returns a DataFrame of C * E rows, case-major: `case` (index into `cases`), `episode` (0..E-1), `return`,
-    `length`.
+    `length`, and with `record_upright` `upright_share`: the share of the episode's steps after which the torso
+    pointed up (`RobotBatch.torso_up` > 0; the posture suite's measure, docs/USAGE.md "Posture").
     """
     episodes_per_case = check_episodes(episodes_per_case)
     if not cases:
@@ -110,6 +111,7 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
     returns = np.zeros(num_envs)
     lengths = np.zeros(num_envs, dtype=np.int64)
     active = np.ones(num_envs, dtype=bool)
+    upright_steps = np.zeros(num_envs, dtype=np.int64)
     agent_action = np.zeros((num_envs, sim.action_dim))
     adversary_action = np.zeros((num_envs, sim.adversary_dim)) if adversary_groups else None
     try:
@@ -139,6 +141,8 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
                         adversary_action[acting] = adversary.act(
                             obs[acting], None if adversary_rows is None else adversary_rows[episode_of_env[acting]])
                 result = sim.step(agent_action, adversary_action, active=active)
+                if record_upright:
+                    upright_steps[rows] += sim.torso_up()[rows] > 0
                 done = result.done
                 returns[done] = result.episode_return[done]
                 lengths[done] = result.episode_length[done]
@@ -150,7 +154,15 @@ def evaluate_cases(target: EvalTarget, cases: list[SuiteCase], episodes_per_case
                 bar.update(len(rows) + int(np.maximum(sim.max_episode_steps - lengths[done], 0).sum()))
     finally:
         sim.close()
-    return pd.DataFrame({"case": case_of_env, "episode": episode_of_env, "return": returns, "length": lengths})
+    table = pd.DataFrame({"case": case_of_env, "episode": episode_of_env, "return": returns, "length": lengths})
+    if record_upright:
+        table[UPRIGHT_SHARE] = upright_steps / lengths
+    return table
+
+
+def episode_columns(suite: Suite) -> list[str]:
+    """The columns of a suite's `eval/<suite>.csv`: RESULT_COLUMNS, then the posture suite's `upright_share`."""
+    return [*RESULT_COLUMNS, UPRIGHT_SHARE] if suite.records_upright else list(RESULT_COLUMNS)
 
 
 @dataclass(frozen=True)
@@ -212,7 +224,7 @@ def run_plan(plan: SuitePlan, *, num_threads: int | None = None, progress: bool 
     """Run a planned suite in one batch; returns its tidy per-episode table."""
     runs = evaluate_cases(plan.target, plan.cases, plan.options.episodes, stochastic=plan.options.stochastic,
                           seed=plan.options.seed, num_threads=num_threads, progress=progress,
-                          desc=f"{plan.target.label} {plan.suite.name}")
+                          desc=f"{plan.target.label} {plan.suite.name}", record_upright=plan.suite.records_upright)
     case_rows = pd.DataFrame({
         "setting": [case.setting.name for case in plan.cases],
         # a setting of named parameters (an uncertainty set's point) has neither scale; its name says its point
@@ -224,9 +236,10 @@ def run_plan(plan: SuitePlan, *, num_threads: int | None = None, progress: bool 
     })
     table = case_rows.iloc[runs["case"]].reset_index(drop=True)
     table.insert(0, "suite", plan.suite.name)
-    table = pd.concat([table, runs[["episode", "return", "length"]]], axis=1)
+    measured = episode_columns(plan.suite)
+    table = pd.concat([table, runs[measured[RESULT_COLUMNS.index("episode"):]]], axis=1)
     table["case"] = runs["case"]
-    return SuiteResult(plan, table[[*RESULT_COLUMNS, "case"]])
+    return SuiteResult(plan, table[[*measured, "case"]])
 
 
 def run_suite(target: EvalTarget, suite: str | Suite = "nominal", options: SuiteOptions = SuiteOptions(), *,

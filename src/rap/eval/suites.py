@@ -6,6 +6,9 @@ Built in:
 - `nominal`: the unchanged robot;
 - `grid`: the 11 x 11 torso-mass scale x all-geom friction scale validation grid (REFERENCE 3), mass-major;
 - `holdout`: tests A-H by geom index (REFERENCE 3);
+- `posture`: the nominal robot's episodes again (the same episodes as `nominal`'s: rap.eval.runner), each
+  also recording the share of its steps with the torso upright. It tells a gait apart that a return cannot:
+  HalfCheetah's seeds that score about 1,800 run on their backs (docs/USAGE.md, "Posture");
 - `adversaries`: the run's own trained adversaries, each in turn, on the nominal robot. The released code never
   applied them at evaluation (REFERENCE 1 / issue 4); here they act through `RobotBatch.step`'s adversary
   action, clipped to eps, or as forces on their bodies for force adversaries (`rap.envs.adversaries`).
@@ -25,7 +28,7 @@ from rap.eval.noise_spec import NoiseSpec
 from rap.eval.policy import ActionSource
 from rap.eval.targets import EvalTarget
 from rap.util.errors import UserError
-from rap.util.names import DEFAULT_ATTACK_SEEDS, DEFAULT_ATTACK_STEPS
+from rap.util.names import DEFAULT_ATTACK_SEEDS, DEFAULT_ATTACK_STEPS, UPRIGHT_MAJORITY, UPRIGHT_SHARE
 from rap.util.text import action_mode, counted
 
 __all__ = ["SUITES", "Suite", "SuiteCase", "SuiteOptions", "friction_range_of", "get_suite", "register_suite",
@@ -125,6 +128,8 @@ class Suite:
             `eval/<name>.png`.
         summarize: optional (result) -> dict of further entries for `eval/<name>.json`.
         file_stem: optional (robot, options) -> the result files' stem instead of `name` (one per set, say).
+        records_upright: its episodes also record how long the torso stayed upright (`upright_share`, the
+            posture suite's).
     """
 
     name: str
@@ -136,6 +141,7 @@ class Suite:
     draw: Callable | None = None
     summarize: Callable | None = None
     file_stem: Callable | None = None
+    records_upright: bool = False
 
 
 SUITES: dict[str, Suite] = {}
@@ -201,5 +207,14 @@ register_suite(Suite("nominal", "the unchanged robot", _nominal_cases))
 register_suite(Suite("grid", "11 x 11 torso-mass x friction validation grid (REFERENCE 3)", _grid_cases,
                      draw=grid_heatmap))
 register_suite(Suite("holdout", "holdout tests A-H, by geom index (REFERENCE 3)", _holdout_cases))
+def _posture_summary(result) -> dict:
+    """`eval/posture.json`'s further entries: the mean upright share and how many episodes ran upright (more
+    than half their steps with the torso up)."""
+    shares = result.episodes[UPRIGHT_SHARE]
+    return {"upright_share_mean": float(shares.mean()), "upright_episodes": int((shares > UPRIGHT_MAJORITY).sum())}
+
+
+register_suite(Suite("posture", "the nominal robot, recording how long the torso stays upright", _nominal_cases,
+                     in_all=False, summarize=_posture_summary, records_upright=True))
 register_suite(Suite("adversaries", "the run's own adversaries, each in turn, on the nominal robot",
                      _adversary_cases, needs_adversaries=True))

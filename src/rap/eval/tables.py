@@ -11,9 +11,8 @@ import os
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rap.eval.runner import SuiteResult
+from rap.eval.runner import SuiteResult, episode_columns
 from rap.util.files import atomic_write_bytes, atomic_write_group
-from rap.util.names import RESULT_COLUMNS
 
 __all__ = ["csv_bytes", "json_bytes", "png_bytes", "suite_summary", "write_csv", "write_figure", "write_json",
            "write_suite_result"]
@@ -122,7 +121,7 @@ def write_suite_result(result: SuiteResult, out_dir: str | os.PathLike) -> list[
     """
     stem = os.path.join(os.fspath(out_dir), result.name)
     csv_file, json_file, png_file = f"{stem}.csv", f"{stem}.json", f"{stem}.png"
-    files = [(csv_file, csv_bytes(result.episodes[RESULT_COLUMNS]))]
+    files = [(csv_file, csv_bytes(result.episodes[episode_columns(result.plan.suite)]))]
     figure = result.plan.suite.draw(result) if result.plan.suite.draw is not None else None
     if figure is not None:
         files.append((png_file, png_bytes(figure)))

@@ -20,12 +20,13 @@ from rap.report.data import (discover_runs, load_hparam_selection, load_metrics,
                              load_published_m2td3, load_suite, load_suite_records, load_swaps, method_sort_key,
                              published_for, published_for_methods, published_m2td3_for, read_study)
 from rap.report.figures import (attack_figure, friction_profile_figure, learning_curve_figure, noise_figure,
-                                performance_profile_figure, sweep_figure)
+                                performance_profile_figure, posture_figure, sweep_figure)
 from rap.report.statistics import BOOTSTRAP_REPS, BOOTSTRAP_SEED, performance_profile, seeded_generator
 from rap.report.tables import (ATTACK_NOMINAL_LABEL, FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE,
                                WORST_POINT, attack_findings, attack_table, cell_means, findings_table, friction_profile,
                                holdout_tests_table, improvement_table, learning_curves, main_table, noise_table,
-                               setting_matrix, statistics_table, swap_summary, sweep_table, uncertainty_table)
+                               posture_seeds, posture_table, setting_matrix, statistics_table, swap_summary,
+                               sweep_table, uncertainty_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
 from rap.util.names import AGENT_STD, DR, PPO, VALIDATION_RETURN, split_dr_range
@@ -319,6 +320,55 @@ def _statistics_section(measures: dict[str, tuple[pd.DataFrame, bool]], methods:
             "resampled)", "holdout"),
             f"{environment}_holdout_profile.png")
         lines += [f"![{environment} holdout performance profile]({path})", ""]
+    return lines
+
+
+def _p_value(value: float) -> str:
+    return "" if not _finite(value) else "< 0.001" if value < 0.001 else f"{value:.3f}"
+
+
+def _posture_section(posture: pd.DataFrame, methods: list[str], writer: _Writer, environment: str,
+                     measured: str) -> list[str]:
+    if not len(posture):
+        return []
+    seeds = posture_seeds(posture)
+    table = posture_table(environment, methods, seeds)
+    baselines = [column.removeprefix("p_vs_") for column in table.columns if column.startswith("p_vs_")]
+    seeds_csv = writer.table(seeds, f"{environment}_posture_seeds.csv")
+    table_csv = writer.table(table, f"{environment}_posture.csv")
+    rows = [[r["method"], f"{r['upright']} of {r['seeds']} ({r['share_low']:.0%}-{r['share_high']:.0%})",
+             *(_ours(r[column]) if _finite(r[column]) else "no such seed"
+               for column in ("upright_return", "other_return")),
+             *(_p_value(r[f"p_vs_{b}"]) for b in baselines)] for _, r in table.iterrows()]
+    against = " and ".join(f"{b}'s" for b in baselines)
+    lines = ["### Posture on the nominal robot: which seeds run upright", "",
+             "The posture suite (`rap eval --suite posture`, docs/USAGE.md \"Posture\") replays the nominal "
+             f"episodes ({measured}) and records the share of each episode's steps after which the torso points "
+             "up. A seed runs upright when that share, averaged over its episodes, is above one half. Beside each "
+             "count, the 95% Wilson interval of the share of seeds"
+             + (f", and Fisher's exact two-sided p-value of the count against {against}" if baselines else "")
+             + " (rap.report.statistics).", "",
+             _markdown_table(["method", "seeds upright (95% CI)", "nominal return, upright seeds",
+                              "nominal return, the others", *(f"p vs {b}" for b in baselines)], rows), ""]
+    upright, down = seeds.loc[seeds["upright"], "return"], seeds.loc[~seeds["upright"], "return"]
+    if len(upright) and len(down):
+        if down.max() < upright.min():
+            lines += [f"Every seed whose torso is down most of the time scores at most {down.max():.0f}, every "
+                      f"upright seed at least {upright.min():.0f}: a threshold on the nominal return anywhere "
+                      f"between (their midpoint is {(down.max() + upright.min()) / 2:.0f}) sorts the seeds as "
+                      "their posture does.", ""]
+        else:
+            lines += [f"The two postures' returns overlap (a seed with its torso down scores up to "
+                      f"{down.max():.0f}, an upright one as little as {upright.min():.0f}): no threshold on the "
+                      "nominal return sorts the seeds as their posture does.", ""]
+    else:
+        lines += [f"All {counted(len(seeds), 'seed')} " + ("run upright." if len(upright) else
+                                                           "keep the torso down most of the time."), ""]
+    path = writer.figure(posture_figure(seeds, [m for m in methods if m in set(seeds["method"])],
+                                        f"{environment}: nominal return and posture of each seed"),
+                         f"{environment}_posture.png")
+    lines += [f"![{environment} posture]({path})", "", f"Tables: [{table_csv}]({table_csv}), "
+              f"[{seeds_csv}]({seeds_csv}) (each seed's upright share and return)", ""]
     return lines
 
 
@@ -727,6 +777,8 @@ def build_report(study_dir: str | os.PathLike) -> Path:
             lines += _findings_section(findings_table(environment, main, env_swaps, paper), writer, environment)
         uncertainty = _uncertainty_episodes(study_dir, env_runs)
         lines += _statistics_section(_statistic_measures(env_suites, uncertainty), methods, writer, environment)
+        lines += _posture_section(load_suite(study_dir, env_runs, "posture"), methods, writer, environment,
+                                  _measured(load_suite_records(study_dir, env_runs, "posture")))
         holdout = env_suites.get("holdout", pd.DataFrame())
         lines += _holdout_section(holdout_tests_table(environment, methods, holdout, paper), methods, writer,
                                   environment, _measured(records["holdout"]))

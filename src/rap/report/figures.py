@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 from rap.util.names import ENV_STEPS
 
 __all__ = ["attack_figure", "friction_profile_figure", "learning_curve_figure", "noise_figure",
-           "performance_profile_figure", "spread_bars", "sweep_figure"]
+           "performance_profile_figure", "posture_figure", "spread_bars", "sweep_figure"]
 
 
 def spread_bars(std) -> np.ndarray | None:
@@ -156,4 +156,30 @@ def performance_profile_figure(profiles: dict[str, tuple[np.ndarray, np.ndarray,
     ax.set_ylim(-0.02, 1.02)
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
+    return fig
+
+
+def posture_figure(seeds: pd.DataFrame, methods: list[str], title: str) -> Figure:
+    """Each seed's nominal return, one column of points per method (`rap.report.tables.posture_seeds`): filled
+    where the seed runs upright, a cross where its torso is down most of the time. Points of a column are spread
+    sideways by seed, so that equal returns stay apart."""
+    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    kinds = ((True, "o", "C0", "upright"), (False, "x", "C3", "torso down most of the time"))
+    labelled = set()
+    for column, method in enumerate(methods):
+        chosen = seeds[seeds["method"] == method].sort_values("seed")
+        offsets = np.linspace(-0.25, 0.25, len(chosen)) if len(chosen) > 1 else np.zeros(len(chosen))
+        x, y, upright = column + offsets, chosen["return"].to_numpy(), chosen["upright"].to_numpy(dtype=bool)
+        for kind, marker, color, label in kinds:
+            picked = upright == kind
+            if picked.any():
+                ax.scatter(x[picked], y[picked], marker=marker, color=color,
+                           label=None if label in labelled else label)
+                labelled.add(label)
+    ax.set_xticks(range(len(methods)), methods, rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("nominal return (mean over the seed's episodes)")
+    ax.set_title(title, fontsize=10)
+    if labelled:
+        ax.legend(fontsize=8)
     return fig

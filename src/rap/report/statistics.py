@@ -26,6 +26,14 @@ hand-worked cases in tests/test_statistics.py:
 - A performance profile is the fraction of a run x setting matrix's entries above each threshold `tau`, with a
   band from resampling whole runs (each with all its settings).
 
+Counts of seeds (how many of a method's seeds run upright: the report's posture section) take the two
+standard small-sample tools instead, as a bootstrap of ten 0/1 values takes few distinct values:
+
+- the Wilson score interval of a proportion (Wilson 1927; Brown, Cai and DasGupta 2001 recommend it over the
+  normal approximation for small n), `wilson_interval`;
+- Fisher's exact test of two proportions, two-sided: the probability, with both margins of the 2 x 2 table fixed,
+  of a table no more likely than the one observed (the definition scipy's `fisher_exact` uses), `fisher_exact`.
+
 Every bootstrap draws from a generator seeded by `BOOTSTRAP_SEED` and the name of what it measures (never the
 order of the methods), so that `rap report` redraws every interval byte for byte, and adding a method leaves the
 others' intervals as they were.
@@ -33,14 +41,16 @@ others' intervals as they were.
 
 from __future__ import annotations
 
+import math
 import zlib
 from collections.abc import Callable
+from statistics import NormalDist
 
 import numpy as np
 
-__all__ = ["BOOTSTRAP_REPS", "BOOTSTRAP_SEED", "CONFIDENCE", "bootstrap_interval", "improvement_interval",
-           "interquartile_mean", "mean_score", "performance_profile", "probability_of_improvement", "run_resamples",
-           "seeded_generator", "stratified_resamples"]
+__all__ = ["BOOTSTRAP_REPS", "BOOTSTRAP_SEED", "CONFIDENCE", "bootstrap_interval", "fisher_exact",
+           "improvement_interval", "interquartile_mean", "mean_score", "performance_profile", "probability_of_improvement", "run_resamples",
+           "seeded_generator", "stratified_resamples", "wilson_interval"]
 
 BOOTSTRAP_SEED = 0
 # rliable's examples use 2,000-50,000. At 10,000, PPO's Hopper grid mean over 5 seeds (hopper-5m) drawn with 20
@@ -154,3 +164,31 @@ def performance_profile(scores, thresholds, rng: np.random.Generator,
 
     low, high = _percentiles(np.concatenate([above(sample) for sample in run_resamples(matrix, reps, rng)]))
     return above(matrix), low, high
+
+
+# ------------------------------------------------------------------------------------------ counts of seeds
+def wilson_interval(successes: int, trials: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """The Wilson score interval of the proportion `successes / trials` (the module docstring); (nan, nan)
+    without trials."""
+    if trials < 1:
+        return float("nan"), float("nan")
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    share = successes / trials
+    centre = (share + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z / (1 + z * z / trials) * math.sqrt(share * (1 - share) / trials + z * z / (4 * trials * trials))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def fisher_exact(successes_x: int, trials_x: int, successes_y: int, trials_y: int) -> float:
+    """Fisher's exact two-sided p-value for `successes_x / trials_x` against `successes_y / trials_y`: the sum
+    of the hypergeometric probabilities of every table with the observed margins that is no more likely than
+    the observed one (the module docstring)."""
+    successes, total = successes_x + successes_y, trials_x + trials_y
+    low, high = max(0, successes - trials_y), min(successes, trials_x)
+
+    def probability(k: int) -> float:  # x's successes being k, given the margins
+        return math.comb(trials_x, k) * math.comb(trials_y, successes - k) / math.comb(total, successes)
+
+    observed = probability(successes_x)
+    # scipy's relative tolerance, so that tables exactly as likely as the observed one are not lost to rounding
+    return min(1.0, sum(p for p in map(probability, range(low, high + 1)) if p <= observed * (1 + 1e-7)))

@@ -16,9 +16,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from rap.report.statistics import (bootstrap_interval, improvement_interval, interquartile_mean, mean_score,
-                                   seeded_generator)
-from rap.util.names import ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP, RARL, split_nominal
+from rap.report.statistics import (bootstrap_interval, fisher_exact, improvement_interval, interquartile_mean,
+                                   mean_score, seeded_generator, wilson_interval)
+from rap.util.names import (ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP, RARL, UPRIGHT_MAJORITY,
+                            UPRIGHT_SHARE, split_nominal)
 
 __all__ = [
     "across_seeds",
@@ -33,6 +34,9 @@ __all__ = [
     "main_table",
     "noise_table",
     "percent_change",
+    "posture_baselines",
+    "posture_seeds",
+    "posture_table",
     "score_matrix",
     "seed_values",
     "setting_matrix",
@@ -445,4 +449,49 @@ def improvement_table(environment: str, methods: list[str], measures: dict[str, 
             rows.append({"environment": environment, "measure": measure, "method": method, "baseline": baseline,
                          "probability": probability, "low": low, "high": high, "verdict": verdict})
     columns = ["environment", "measure", "method", "baseline", "probability", "low", "high", "verdict"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+# ------------------------------------------------------------------------------------------------ posture
+def posture_seeds(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Each seed's posture on the nominal robot, from the posture suite's episodes: environment, method, seed,
+    upright_share (the mean over its episodes of each one's share of steps with the torso up), return (mean),
+    upright (upright_share > UPRIGHT_MAJORITY: the torso up for most of the seed's time)."""
+    keys = ["environment", "method", "seed"]
+    seeds = episodes.groupby(keys, sort=False)[[UPRIGHT_SHARE, "return"]].mean().reset_index()
+    seeds["upright"] = seeds[UPRIGHT_SHARE] > UPRIGHT_MAJORITY
+    return seeds
+
+
+def posture_baselines(methods: list[str]) -> list[str]:
+    """The methods every other method's upright count is tested against: PPO, and the first one-adversary
+    method (whose count a population's is set beside: does the population change the odds?)."""
+    single = [m for m in methods if split_nominal(m)[0] == ADVERSARY]
+    return [m for m in (PPO, *single[:1]) if m in methods]
+
+
+def posture_table(environment: str, methods: list[str], seeds: pd.DataFrame) -> pd.DataFrame:
+    """Per method, how many seeds run upright (`posture_seeds`): seeds, upright (count), share with its 95%
+    Wilson interval (share_low, share_high), the mean nominal return of its upright seeds and of its others
+    (upright_return, other_return; NaN for none), and Fisher's exact two-sided p-value of its count against each
+    baseline's (`p_vs_<baseline>`, `posture_baselines`; NaN against itself)."""
+    counts = {}
+    for method in methods:
+        chosen = seeds[seeds["method"] == method]
+        if len(chosen):
+            counts[method] = (int(chosen["upright"].sum()), len(chosen), chosen)
+    baselines = [b for b in posture_baselines(list(counts)) if b in counts]
+    rows = []
+    for method, (upright, total, chosen) in counts.items():
+        low, high = wilson_interval(upright, total)
+        row = {"environment": environment, "method": method, "seeds": total, "upright": upright,
+               "share": upright / total, "share_low": low, "share_high": high,
+               "upright_return": chosen.loc[chosen["upright"], "return"].mean(),
+               "other_return": chosen.loc[~chosen["upright"], "return"].mean()}
+        for baseline in baselines:
+            row[f"p_vs_{baseline}"] = (float("nan") if baseline == method
+                                       else fisher_exact(upright, total, *counts[baseline][:2]))
+        rows.append(row)
+    columns = ["environment", "method", "seeds", "upright", "share", "share_low", "share_high", "upright_return",
+               "other_return", *(f"p_vs_{b}" for b in baselines)]
     return pd.DataFrame(rows, columns=columns)

@@ -41,7 +41,10 @@ from rap.envs.robots import AntHealth, HopperHealth, RobotSpec, get_robot, nomin
 from rap.sim.physics import make_physics
 from rap.util.errors import UserError
 
-__all__ = ["BatchStep", "RobotBatch"]
+__all__ = ["ROOT_BODY", "BatchStep", "RobotBatch"]
+
+
+ROOT_BODY = 1  # MuJoCo's body 0 is the world; body 1 is the root of a robot's tree (its torso: `torso_up`)
 
 
 @dataclass
@@ -287,6 +290,12 @@ class RobotBatch:
         if self.observe_previous_action:
             parts.append(self._prev_action)
         return np.concatenate(parts, axis=1)
+
+    def torso_up(self) -> np.ndarray:
+        """`[N]` how upright each env's root body is: the world-z component of its own z axis (1 upright, -1 on
+        its back). The root is the model's first body after the world (`ROOT_BODY`), the torso of every built-in
+        robot."""
+        return self.physics.body_up(ROOT_BODY)
 
     def _healthy(self) -> np.ndarray:
         """`[N]` bool, Gymnasium v5's `is_healthy` evaluated over the batch."""

@@ -25,13 +25,14 @@ import copy
 from collections.abc import Sequence
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from rap.envs.adversaries import ForceAdversary
 from rap.envs.dynamics import (DynamicsSampler, DynamicsSetting, FixedDynamics, apply_setting, per_env_samplers)
 from rap.envs.robot_file import make_user_env
 from rap.envs.robots import RobotSpec, get_robot
-from rap.sim.batched import BatchStep, RobotBatch, finish_step, widen_ctrlrange
+from rap.sim.batched import ROOT_BODY, BatchStep, RobotBatch, finish_step, widen_ctrlrange
 from rap.util.errors import UserError
 
 __all__ = ["GenericBatch", "make_batch"]
@@ -141,6 +142,15 @@ class GenericBatch:
         for i, env in enumerate(self.envs):
             env.set_state(qpos[i], qvel[i])
             self._obs[i] = env._get_obs()
+
+    def torso_up(self) -> np.ndarray:
+        """`[N]` each copy's root body's up component in its current state, as `RobotBatch.torso_up` (the copy's
+        own `mj_kinematics`: after `env.step` its xmat is a substep behind)."""
+        up = np.empty(self.num_envs)
+        for i, env in enumerate(self.envs):
+            mujoco.mj_kinematics(env.unwrapped.model, env.unwrapped.data)
+            up[i] = env.unwrapped.data.xmat[ROOT_BODY, 8]
+        return up
 
     def observe(self) -> np.ndarray:
         """`[N, obs_dim]`: each copy's own observation, then the previous perturbed action."""

@@ -51,6 +51,7 @@ class BatchPhysics:
         self._xpos = self._batch.bind("xpos") if track_body is not None else None
         self._track_body = track_body
         self._xfrc = None  # the state rows' xfrc_applied `[N, nbody, 6]`, bound at the first step with forces
+        self._xmat = None  # every body's orientation `[N, nbody, 9]`, bound at the first `body_up` (posture)
         # per-simulation copies of the model fields dynamics settings change (DESIGN decision 4): the paper's
         # two from the start, any other (rap.envs.dynamics.DYNAMICS_FIELDS) when a setting first writes it
         self._expanded = {name: self._batch.expand(name) for name in ("geom_friction", "body_mass")}
@@ -126,6 +127,15 @@ class BatchPhysics:
     def body_xpos(self) -> np.ndarray:
         """`[N, 3]` xpos of the tracked body, as left by the last call (one substep behind after a step)."""
         return self._xpos[:, self._track_body]
+
+    def body_up(self, body: int) -> np.ndarray:
+        """`[N]` the world-z component of body `body`'s own z axis in the current state (xmat's last entry: 1
+        upright, -1 upside down). A forward of every env computes it: it refreshes derived fields only, never
+        the state rows, so no later step changes (as `reset`'s forward); only the posture suite asks."""
+        if self._xmat is None:
+            self._xmat = self._batch.bind("xmat")
+        self._batch.forward(np.arange(self.num_envs))
+        return self._xmat[:, body, 8].copy()
 
     def cfrc_ext(self) -> np.ndarray:
         raise NotImplementedError("BatchPhysics does not compute cfrc_ext; use ThreadedPhysics")
@@ -244,6 +254,16 @@ class ThreadedPhysics:
 
     def body_xpos(self) -> np.ndarray:
         return self._xpos
+
+    def body_up(self, body: int) -> np.ndarray:
+        """`[N]` the world-z component of body `body`'s own z axis in the current state, as
+        `BatchPhysics.body_up`: each env's `mj_kinematics` (after a step, MjData's xmat is a substep behind),
+        which the next step recomputes anyway; only the posture suite asks, so no step pays for it."""
+        up = np.empty(self.num_envs)
+        for i, (m, d) in enumerate(zip(self._models, self._datas)):
+            mujoco.mj_kinematics(m, d)
+            up[i] = d.xmat[body, 8]
+        return up
 
     def cfrc_ext(self) -> np.ndarray:
         """`[N, nbody, 6]` external contact forces after the last step (as Gymnasium v5 computes them)."""

@@ -61,6 +61,8 @@ __all__ = [
     "RAP_FORCE",
     "RARL",
     "RESULT_COLUMNS",
+    "UPRIGHT_MAJORITY",
+    "UPRIGHT_SHARE",
     "STUDY_FORMAT",
     "SUITE_NAMES",
     "TIMING_COLUMNS",
@@ -201,7 +203,7 @@ PUBLISHED_FORMAT = "rap-published/1"  # rap/report/published.json, the paper's n
 # ------------------------------------------------------------------------------------------------ suites
 # the evaluation suites `rap eval --suite` and study files name (rap.eval.suites registers them; "all" runs
 # every suite marked in_all); here so that the CLI can list them without importing the evaluation layer
-SUITE_NAMES = ("nominal", "grid", "holdout", "adversaries", "attack", "uncertainty", "noise")
+SUITE_NAMES = ("nominal", "grid", "holdout", "posture", "adversaries", "attack", "uncertainty", "noise")
 # the attack suite's budget, the one default of `rap eval --suite attack`, `SuiteOptions` and a study's
 # attack_steps / attack_seeds: 300k steps of a fresh adversary halve some 1M-step agents' returns (issue 10)
 DEFAULT_ATTACK_STEPS = 300_000
@@ -211,6 +213,10 @@ DEFAULT_ATTACK_SEEDS = 3
 # eval/<suite>.csv, one row per episode (issue 4): `adversary` is "" for none, `friction_scale` empty where
 # geoms differ (holdouts); the report reads these files
 RESULT_COLUMNS = ["suite", "setting", "mass_scale", "friction_scale", "adversary", "episode", "return", "length"]
+# the posture suite's further column: the share of an episode's steps with the torso upright (RobotBatch.torso_up)
+UPRIGHT_SHARE = "upright_share"
+# an episode runs upright, and a seed does on average over its episodes, above this share (docs/USAGE.md "Posture")
+UPRIGHT_MAJORITY = 0.5
 # metrics.csv columns that studies and reports read (training writes one row per iteration)
 ENV_STEPS = "env_steps"
 EPISODE_RETURN_MEAN = "episode_return_mean"
