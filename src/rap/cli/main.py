@@ -485,6 +485,18 @@ def report(study_dir: str) -> None:
     click.echo(f"report: {build_report(study_dir)}")
 
 
+@cli.command()
+@click.argument("study_dirs", nargs=-1, required=True, type=click.Path(file_okay=False))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="folder for summary.md, table1.csv and m2td3.csv")
+def summary(study_dirs: tuple[str, ...], out_dir: str) -> None:
+    """The paper's Table 1 and the M2TD3 table across STUDY_DIRS, read from their reports' tables (draw each
+    with `rap report` first), each row's verdict from its bootstrap interval."""
+    from rap.report.summary import write_summary
+
+    click.echo(f"summary: {write_summary(study_dirs, out_dir)}")
+
+
 def main() -> None:
     cli(prog_name="rap")
 

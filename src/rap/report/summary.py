@@ -1,0 +1,259 @@
+"""`write_summary(STUDY_DIRS, OUT)`: the paper's Table 1 and the M2TD3 table across studies (`rap summary`).
+
+It reads what `rap report` wrote into each study's `tables/` (docs/STUDY_DIR.md), never the episodes again, so
+every number in the summary is the number in that study's report.md:
+
+- `<env>_main.csv`: each method's measures and the paper's, the paper's read for the method it varies where a
+  `-nominal-P` variant has none of its own (rap.report.tables.paper_counterpart);
+- `<env>_statistics.csv`: the mean and IQM of each (measure, method) with their 95% bootstrap intervals;
+- `<env>_improvement.csv`: the probability of improvement over PPO with its interval.
+
+A Table 1 row's verdict comes from that interval (docs/STATISTICS.md): **supported** where the interval lies on
+the paper's side of 1/2 (above it where the paper has the method above PPO, below it where below), **not
+supported** where it lies on the other side, and otherwise "within the interval", with the direction of our
+means beside the paper's.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import pandas as pd
+
+from rap.report.data import (discover_runs, load_published, load_published_m2td3, published_for,
+                             published_for_methods)
+from rap.report.tables import WORST_POINT, paper_counterpart, percent_change
+from rap.util.errors import UserError
+from rap.util.files import atomic_write
+from rap.util.names import PPO
+
+__all__ = ["SUMMARY_FILE", "TABLE1_MEASURES", "m2td3_table", "table1", "write_summary"]
+
+SUMMARY_FILE = "summary.md"
+TABLE1_MEASURES = ("nominal", "grid", "holdout")  # the paper's Table 1 columns that every study evaluates
+M2TD3_SETS = ("m2td3-2d", "m2td3-3d")
+
+
+def _read(path: Path, optional: bool = False) -> pd.DataFrame:
+    """A report table; an optional one (the improvement table, which a report without PPO seeds lacks) is
+    empty where missing."""
+    if optional and not path.is_file():
+        return pd.DataFrame(columns=["measure", "method", "probability", "low", "high"])
+    if not path.is_file():
+        raise UserError(f"{path} is missing: draw the study's report first (`rap report {path.parent.parent}`)")
+    return pd.read_csv(path)
+
+
+def _environments(study_dir: Path) -> list[str]:
+    found = sorted(p.name.removesuffix("_statistics.csv") for p in (study_dir / "tables").glob("*_statistics.csv"))
+    if not found:
+        raise UserError(f"{study_dir} has no tables/*_statistics.csv: give a study directory whose report `rap "
+                        "report` has drawn")
+    return found
+
+
+def _verdict(paper_change: float, probability_low: float, probability_high: float, our_change: float) -> str:
+    """The verdict of a Table 1 row (the module docstring)."""
+    above, below = probability_low > 0.5, probability_high < 0.5
+    if not math.isfinite(paper_change) or paper_change == 0:
+        return "above PPO" if above else "below PPO" if below else "within the interval"
+    if (above and paper_change > 0) or (below and paper_change < 0):
+        return "supported"
+    if above or below:
+        return "not supported (beyond the interval)"
+    same = (our_change > 0) == (paper_change > 0)
+    return f"within the interval ({'same' if same else 'opposite'} direction)"
+
+
+def _paper_entry(study_dir: Path, environment: str, methods: list[str]) -> dict:
+    """The paper's published entry for an environment of a study (its robot and friction range read from the
+    runs' config.json), with `dr-RANGE` aliases as the report has them."""
+    runs = discover_runs(study_dir)
+    fact = runs[runs["environment"] == environment].iloc[0]
+    friction_range = fact["friction_range"] if isinstance(fact["friction_range"], str) else None
+    return published_for_methods(published_for(load_published(), fact["robot"], friction_range), methods)
+
+
+def _published(entry: dict, method: str, measure: str) -> float:
+    value = entry.get("methods", {}).get(method, {}).get(measure)
+    return math.nan if value is None else float(value)
+
+
+def table1(study_dirs: list[Path]) -> pd.DataFrame:
+    """One row per (study, environment, measure, method) of TABLE1_MEASURES: study, environment, measure,
+    method, seeds, mean, mean_low, mean_high, iqm, iqm_low, iqm_high, paper and paper_method (the method whose
+    published number it is: the one a `-nominal-P` variant varies, rap.report.tables.paper_counterpart),
+    change_pct, paper_change_pct (from PPO, ours on the seed means and the paper's on its means), probability, probability_low, probability_high
+    (of improvement over PPO; NaN for PPO), verdict."""
+    rows = []
+    for study_dir in study_dirs:
+        for environment in _environments(study_dir):
+            tables = study_dir / "tables"
+            main = _read(tables / f"{environment}_main.csv").set_index("method")
+            paper_entry = _paper_entry(study_dir, environment, list(main.index))
+            stats = _read(tables / f"{environment}_statistics.csv")
+            improvement = _read(tables / f"{environment}_improvement.csv", optional=True)
+            for stat in stats[stats["measure"].isin(TABLE1_MEASURES)].itertuples(index=False):
+                measure, method = stat.measure, stat.method
+                counterpart = paper_counterpart(paper_entry, method)
+                paper = _published(paper_entry, counterpart, measure)
+                paper_ppo = _published(paper_entry, PPO, measure)
+                ours_ppo = main.at[PPO, f"{measure}_mean"] if PPO in main.index else math.nan
+                row = {"study": study_dir.name, "environment": environment, "measure": measure, "method": method,
+                       **{key: getattr(stat, key) for key in ("seeds", "mean", "mean_low", "mean_high", "iqm",
+                                                              "iqm_low", "iqm_high")},
+                       "paper": paper, "paper_method": counterpart if math.isfinite(paper) else "",
+                       "change_pct": math.nan if method == PPO else percent_change(stat.mean, ours_ppo),
+                       "paper_change_pct": math.nan if method == PPO else percent_change(paper, paper_ppo)}
+                chosen = improvement[(improvement["measure"] == measure) & (improvement["method"] == method)]
+                if len(chosen):
+                    pick = chosen.iloc[0]
+                    row.update(probability=pick["probability"], probability_low=pick["low"],
+                               probability_high=pick["high"],
+                               verdict=_verdict(row["paper_change_pct"], pick["low"], pick["high"],
+                                                row["change_pct"]))
+                else:
+                    row.update(probability=math.nan, probability_low=math.nan, probability_high=math.nan,
+                               verdict="the baseline" if method == PPO else "no PPO seeds to compare with")
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def m2td3_table(study_dirs: list[Path]) -> pd.DataFrame:
+    """Our agents on the M2TD3 sets beside the published M2TD3, DR and TD3 numbers (docs/REFERENCE.md section
+    16): one row per (environment, set, method): source ("ours" or "published"), study, seeds, worst, worst_low,
+    worst_high (ours: the mean over seeds of each seed's worst point, with its bootstrap interval; published: the
+    mean and its standard error as low/high = mean -/+ se), mean_over_set (with mean_low, mean_high)."""
+    published = load_published_m2td3()
+    rows = []
+    for study_dir in study_dirs:
+        for environment in _environments(study_dir):
+            stats = _read(study_dir / "tables" / f"{environment}_statistics.csv")
+            robot = environment.split("-")[0]
+            for set_name in M2TD3_SETS:
+                worst = stats[stats["measure"] == f"{set_name} {WORST_POINT}"].set_index("method")
+                mean = stats[stats["measure"] == f"{set_name} mean"].set_index("method")
+                for method in worst.index:
+                    rows.append({"environment": environment, "set": set_name, "method": method, "source": "ours",
+                                 "study": study_dir.name, "seeds": worst.at[method, "seeds"],
+                                 "worst": worst.at[method, "mean"], "worst_low": worst.at[method, "mean_low"],
+                                 "worst_high": worst.at[method, "mean_high"],
+                                 "mean_over_set": mean.at[method, "mean"] if method in mean.index else math.nan,
+                                 "mean_low": mean.at[method, "mean_low"] if method in mean.index else math.nan,
+                                 "mean_high": mean.at[method, "mean_high"] if method in mean.index else math.nan})
+                entry = published["sets"].get(robot, {}).get(set_name, {}) if len(worst) else {}
+                for method in published["methods"] if entry else ():
+                    value, error = entry.get("worst", {}).get(method, (math.nan, None))
+                    mean_value, _ = entry.get("mean", {}).get(method, (math.nan, None))
+                    spread = math.nan if error is None else error
+                    rows.append({"environment": environment, "set": set_name, "method": method,
+                                 "source": "published", "study": "", "seeds": math.nan, "worst": value,
+                                 "worst_low": value - spread, "worst_high": value + spread,
+                                 "mean_over_set": mean_value, "mean_low": math.nan, "mean_high": math.nan})
+    return pd.DataFrame(rows)
+
+
+# ----------------------------------------------------------------------------------------------- markdown
+def _interval(value: float, low: float, high: float) -> str:
+    if not math.isfinite(value):
+        return "not published"
+    return f"{value:.0f} [{low:.0f}, {high:.0f}]" if math.isfinite(low) else f"{value:.0f}"
+
+
+def _pct(value: float) -> str:
+    return f"{value:+.1f}%" if math.isfinite(value) else ""
+
+
+def _markdown(headers: list[str], rows: list[list[str]]) -> list[str]:
+    return (["| " + " | ".join(headers) + " |", "|" + "|".join(" --- " for _ in headers) + "|"]
+            + ["| " + " | ".join(row) + " |" for row in rows])
+
+
+def _table1_lines(table: pd.DataFrame) -> list[str]:
+    rows = [[r.environment, r.measure, r.method, str(int(r.seeds)), _interval(r.mean, r.mean_low, r.mean_high),
+             _interval(r.iqm, r.iqm_low, r.iqm_high),
+             _interval(r.paper, math.nan, math.nan) + ("" if r.paper_method in ("", r.method) else
+                                                      f" ({r.paper_method})"),
+             " / ".join(filter(None, (_pct(r.change_pct), _pct(r.paper_change_pct)))) or "",
+             "" if not math.isfinite(r.probability) else
+             f"{r.probability:.2f} [{r.probability_low:.2f}, {r.probability_high:.2f}]", r.verdict]
+            for r in table.itertuples(index=False)]
+    return _markdown(["robot", "measure", "method", "seeds", "mean [95% CI]", "IQM [95% CI]", "paper",
+                      "vs PPO: ours / paper", "P(above PPO) [95% CI]", "verdict"], rows)
+
+
+def _names(methods: list[str]) -> str:
+    """`a's`, `a's and b's`, `a's, b's and c's`."""
+    owned = [f"{m}'s" for m in methods]
+    return owned[0] if len(owned) == 1 else ", ".join(owned[:-1]) + " and " + owned[-1]
+
+
+def _m2td3_lines(table: pd.DataFrame) -> list[str]:
+    notes = load_published_m2td3().get("notes", {})  # TD3's worst points: back-solved, no standard error
+    lines = []
+    for (environment, set_name), group in table.groupby(["environment", "set"], sort=False):
+        ours = group[group["source"] == "ours"]
+        rows = [[r.method + ("" if r.source == "ours" else " (published)"),
+                 "" if not math.isfinite(r.seeds) else str(int(r.seeds)),
+                 _interval(r.worst, r.worst_low, r.worst_high) if r.source == "ours" else
+                 (f"{r.worst:.0f} ± {r.worst_high - r.worst:.0f}" if math.isfinite(r.worst_high)
+                  else f"about {r.worst:.0f}" if r.method in notes else _interval(r.worst, math.nan, math.nan)),
+                 _interval(r.mean_over_set, r.mean_low, r.mean_high)] for r in group.itertuples(index=False)]
+        best = ours.loc[ours["worst"].idxmax()]
+        others = ours.drop(index=best.name)
+        clear = [m for m, high in zip(others["method"], others["worst_high"]) if high < best["worst_low"]]
+        overlapping = [m for m in others["method"] if m not in clear]
+        verdict = (f"Most robust by the worst point: **{best['method']}** ({best['worst']:.0f})"
+                   + ("." if not len(others) else
+                      "; its interval lies above every other method's." if not overlapping else
+                      f"; its interval overlaps {_names(overlapping)}"
+                      + (f" and lies above {_names(clear)}." if clear else "."))
+                   + (" The published M2TD3 worst point lies above every one of ours."
+                      if _published_best(group) > ours["worst_high"].max() else ""))
+        lines += [f"### {environment}, {set_name}", "",
+                  *_markdown(["method", "seeds", "worst point [95% CI]", "mean over the set [95% CI]"], rows), "",
+                  verdict, ""]
+    return lines
+
+
+def _published_best(group: pd.DataFrame) -> float:
+    published = group[(group["source"] == "published") & (group["method"] == "M2TD3")]["worst"]
+    return float(published.iloc[0]) if len(published) else math.nan
+
+
+def write_summary(study_dirs, out_dir) -> Path:
+    """Write OUT/summary.md, OUT/table1.csv and OUT/m2td3.csv from the studies' report tables; returns the
+    summary's path. Every file is made before any is written; UserError for a study without drawn tables."""
+    study_dirs = [Path(d) for d in study_dirs]
+    for study_dir in study_dirs:
+        if not study_dir.is_dir():
+            raise UserError(f"no study directory at {study_dir}; give the --out of a `rap experiment`")
+    first = table1(study_dirs)
+    benchmark = m2td3_table(study_dirs)
+    out_dir = Path(out_dir)
+    names = ", ".join(f"[{d.name}]({Path(os.path.relpath(d, out_dir)).as_posix()}/report.md)" for d in study_dirs)
+    lines = ["# Table 1 and the M2TD3 benchmark across studies", "",
+             f"Drawn by `rap summary` from the report tables of {names} (rap.report.summary): every number is its "
+             "study report's. Means and interquartile means over seeds with 95% stratified-bootstrap intervals; "
+             "P(above PPO) is the probability of improvement over PPO with its interval, and the verdict reads "
+             "it: supported where the interval lies on the paper's side of 1/2, not supported where on the "
+             "other, else within the interval (docs/STATISTICS.md).", "",
+             "## Table 1", "", *_table1_lines(first), "", "Table: [table1.csv](table1.csv)", ""]
+    if len(benchmark):
+        lines += ["## The M2TD3 benchmark: the worst point and the mean over the set", "",
+                  "Ours: the mean over seeds of each seed's worst point (and its mean over the set), with 95% "
+                  "bootstrap intervals. Published: M2TD3's tables (docs/REFERENCE.md section 16), mean ± standard "
+                  "error over their seeds, in another setting: gym v2 on MuJoCo 1.5 against Gymnasium v5 on MuJoCo "
+                  "4, other nominal masses, 4-5M steps of TD3-family learners against our 5M of PPO, 10 points "
+                  "per axis and 30 episodes a point against our coverage (each study's README).", "",
+                  *_m2td3_lines(benchmark), "Table: [m2td3.csv](m2td3.csv)", ""]
+    files = {"table1.csv": first.to_csv(index=False), "m2td3.csv": benchmark.to_csv(index=False),
+             SUMMARY_FILE: "\n".join(lines).rstrip() + "\n"}
+    for name, text in files.items():
+        def write(tmp: str, text=text) -> None:
+            with open(tmp, "w") as handle:
+                handle.write(text)
+        atomic_write(out_dir / name, write)
+    return out_dir / SUMMARY_FILE

@@ -1,0 +1,117 @@
+"""`rap summary`: Table 1 and the M2TD3 table across studies, read from the studies' report tables, each row's
+verdict from its probability-of-improvement interval (rap.report.summary)."""
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from rap.cli.main import cli
+from rap.report import build_report
+from rap.report.summary import _verdict, write_summary
+from test_report import make_study
+
+
+def _stats_row(measure, method, mean, low, high, seeds=10):
+    return {"environment": "hopper", "measure": measure, "method": method, "seeds": seeds, "tasks": 1,
+            "mean": mean, "mean_low": low, "mean_high": high, "iqm": mean + 1, "iqm_low": low + 1,
+            "iqm_high": high + 1}
+
+
+def make_tables(root: Path) -> Path:
+    """A study directory holding only what `rap summary` reads: one run's config.json (for the robot) and the
+    report's three tables for Hopper, written by hand."""
+    run = root / "runs" / "hopper" / "ppo" / "seed0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"robot": "hopper", "num_adversaries": 0,
+                                                 "domain_randomization": False, "friction_range": None, "seed": 0}))
+    tables = root / "tables"
+    tables.mkdir()
+    methods = ["ppo", "dr", "rap-3-nominal-20"]
+    main = {"method": methods}
+    for measure, values in (("nominal", (2500.0, 2400.0, 2600.0)), ("grid", (1500.0, 1600.0, 1900.0)),
+                            ("holdout", (700.0, 1000.0, 600.0))):
+        main[f"{measure}_mean"] = values
+    pd.DataFrame(main).to_csv(tables / "hopper_main.csv", index=False)
+    rows = []
+    for measure in ("nominal", "grid", "holdout"):
+        for method, mean in zip(methods, main[f"{measure}_mean"]):
+            rows.append(_stats_row(measure, method, mean, mean - 200, mean + 200))
+    rows += [_stats_row("m2td3-2d worst point", "ppo", 320.0, 220.0, 440.0),
+             _stats_row("m2td3-2d worst point", "dr", 290.0, 180.0, 380.0),
+             _stats_row("m2td3-2d worst point", "rap-3-nominal-20", 150.0, 120.0, 180.0),
+             _stats_row("m2td3-2d mean", "ppo", 1900.0, 1800.0, 2000.0)]
+    pd.DataFrame(rows).to_csv(tables / "hopper_statistics.csv", index=False)
+    improvement = [("nominal", "dr", 0.4, 0.1, 0.7), ("nominal", "rap-3-nominal-20", 0.6, 0.3, 0.9),
+                   ("grid", "dr", 0.6, 0.3, 0.9), ("grid", "rap-3-nominal-20", 0.8, 0.55, 1.0),
+                   ("holdout", "dr", 0.9, 0.7, 1.0), ("holdout", "rap-3-nominal-20", 0.2, 0.0, 0.45)]
+    pd.DataFrame([{"environment": "hopper", "measure": m, "method": x, "baseline": "ppo", "probability": p,
+                   "low": lo, "high": hi, "verdict": ""} for m, x, p, lo, hi in improvement]).to_csv(
+        tables / "hopper_improvement.csv", index=False)
+    return root
+
+
+def test_a_verdict_reads_the_interval_against_the_papers_direction():
+    assert _verdict(+72.6, 0.55, 1.0, +20.0) == "supported"
+    assert _verdict(-32.0, 0.0, 0.4, -10.0) == "supported"  # the paper has the method below PPO, and so do we
+    assert _verdict(+72.6, 0.0, 0.45, -20.0) == "not supported (beyond the interval)"
+    assert _verdict(+72.6, 0.3, 0.9, +10.0) == "within the interval (same direction)"
+    assert _verdict(+72.6, 0.1, 0.7, -10.0) == "within the interval (opposite direction)"
+    assert _verdict(float("nan"), 0.6, 0.9, +5.0) == "above PPO"  # no published number to agree with
+
+
+def test_table1_rows_take_the_papers_numbers_for_the_method_a_variant_varies(tmp_path):
+    root = make_tables(tmp_path / "hopper-5m")
+    summary = write_summary([root], tmp_path / "out").read_text()
+    table = pd.read_csv(tmp_path / "out" / "table1.csv")
+    rap3 = table[(table["method"] == "rap-3-nominal-20")].set_index("measure")
+    # Hopper's published RAP-3 (docs/REFERENCE.md section 5): grid 2039, holdouts 1598; PPO 1182, 472
+    assert rap3.at["grid", "paper"] == 2039 and rap3.at["grid", "paper_method"] == "rap-3"
+    assert rap3.at["grid", "change_pct"] == pytest.approx(100 * 400 / 1500)
+    assert rap3.at["grid", "paper_change_pct"] == pytest.approx(100 * (2039 - 1182) / 1182)
+    assert rap3.at["grid", "verdict"] == "supported"
+    assert rap3.at["holdout", "verdict"] == "not supported (beyond the interval)"
+    dr = table[table["method"] == "dr"].set_index("measure")
+    assert dr.at["grid", "verdict"] == "within the interval (same direction)"
+    assert dr.at["nominal", "verdict"] == "within the interval (opposite direction)"  # 2400 < 2500; paper 3400
+    assert table[table["method"] == "ppo"]["verdict"].eq("the baseline").all()
+    assert "| hopper | grid | rap-3-nominal-20 | 10 | 1900 [1700, 2100] | 1901 [1701, 2101] | 2039 (rap-3) | " \
+           "+26.7% / +72.5% | 0.80 [0.55, 1.00] | supported |" in summary
+    assert "(../hopper-5m/report.md)" in summary  # linked from the summary's own folder
+
+
+def test_the_m2td3_table_sets_ours_beside_the_published_and_names_the_most_robust(tmp_path):
+    root = make_tables(tmp_path / "hopper-5m")
+    summary = write_summary([root], tmp_path / "out").read_text()
+    benchmark = pd.read_csv(tmp_path / "out" / "m2td3.csv")
+    published = benchmark[benchmark["source"] == "published"].set_index("method")
+    assert published.at["M2TD3", "worst"] == 533 and published.at["M2TD3", "worst_high"] == 533 + 28
+    assert "| TD3 (published) |  | about 22 |" in summary  # back-solved, no standard error
+    assert "| M2TD3 (published) |  | 533 ± 28 | 2510 |" in summary
+    # PPO's interval [220, 440] overlaps DR's [180, 380] and lies above RAP-3's [120, 180]; M2TD3's 533 lies
+    # above every one of ours (the highest upper bound is 440)
+    assert ("Most robust by the worst point: **ppo** (320); its interval overlaps dr's and lies above "
+            "rap-3-nominal-20's. The published M2TD3 worst point lies above every one of ours.") in summary
+    assert "m2td3-3d" not in summary  # a set no run was evaluated on has no table
+
+
+def test_a_study_report_and_its_summary_agree_number_for_number(tmp_path):
+    root = make_study(tmp_path / "study")
+    build_report(root)
+    write_summary([root], tmp_path / "out")
+    table = pd.read_csv(tmp_path / "out" / "table1.csv")
+    stats = pd.read_csv(root / "tables" / "hopper_statistics.csv")
+    merged = table.merge(stats, on=["environment", "measure", "method"], suffixes=("", "_report"))
+    assert len(merged) == len(stats[stats["measure"].isin(["nominal", "grid", "holdout"])]) > 0
+    for column in ("mean", "mean_low", "mean_high", "iqm", "iqm_low", "iqm_high"):
+        assert (merged[column] == merged[f"{column}_report"]).all()
+
+
+def test_a_study_without_drawn_tables_is_refused_in_one_line(tmp_path):
+    (tmp_path / "bare" / "runs").mkdir(parents=True)
+    result = CliRunner().invoke(cli, ["summary", str(tmp_path / "bare"), "--out", str(tmp_path / "out")])
+    assert result.exit_code != 0
+    assert "has no tables/*_statistics.csv" in result.output and len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
