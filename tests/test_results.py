@@ -39,6 +39,35 @@ def test_a_finished_study_redraws_its_committed_report_and_tables(name, tmp_path
         assert (copy / "tables" / table).read_bytes() == (committed / "tables" / table).read_bytes(), table
 
 
+# the studies of results/summary (issue 38), as results/README.md draws it:
+# `rap summary results/hopper-5m results/halfcheetah-5m results/ant-5m --out results/summary`
+SUMMARY_STUDIES = ("hopper-5m", "halfcheetah-5m", "ant-5m")
+
+
+@pytest.mark.slow
+def test_the_committed_summary_is_what_rap_summary_draws_from_the_committed_reports(tmp_path):
+    from rap.report.summary import write_summary
+
+    present = [name for name in SUMMARY_STUDIES if name in finished_studies()]
+    if not (RESULTS / "summary").is_dir() or not present:
+        pytest.skip("results/summary is drawn once a study of issue 38 has finished")
+    # what the summary reads of each study (its report's tables, its runs' config.json), copied beside an
+    # output folder of the same name, so that its links to the reports read as the committed ones
+    copies = []
+    for name in present:
+        for path in [*(RESULTS / name / "tables").glob("*.csv"), *(RESULTS / name / "runs").rglob("config.json")]:
+            target = tmp_path / name / path.relative_to(RESULTS / name)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, target)
+        copies.append(tmp_path / name)
+    out = tmp_path / "summary"
+    write_summary(copies, out)
+    for name in ("summary.md", "table1.csv", "m2td3.csv"):
+        drawn = (out / name).read_text()
+        assert drawn == (RESULTS / "summary" / name).read_text(), (
+            f"results/summary/{name} is not what `rap summary` draws from {', '.join(present)}: redraw and commit")
+
+
 def test_the_finished_studies_are_found():
     """The list above is not empty by accident: hopper-small is a finished study."""
     assert "hopper-small" in finished_studies()
