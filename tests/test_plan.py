@@ -63,7 +63,7 @@ def test_measured_rates_are_the_cited_figures():
     # the fast preset: each kind's median run rate over the run's 2 CPUs (rap.experiments.plan, FAST_RUN_RATES)
     assert train_rate("fast", "hopper", adversarial=False) == pytest.approx(15_943 / 2)
     assert train_rate("fast", "hopper", adversarial=True) == pytest.approx(12_140 / 2)
-    assert train_rate("fast", "halfcheetah", adversarial=False) == pytest.approx(17_839 / 2)
+    assert train_rate("fast", "halfcheetah", adversarial=False) == pytest.approx(17_896 / 2)
     assert train_rate("fast", "ant", adversarial=True) == pytest.approx(6_215 / 2)
     assert eval_rate("hopper") == pytest.approx(1_119_209 / 66.6 / 2) == pytest.approx(EVAL_RATE_HOPPER)
     # another robot: Hopper's iteration with its physics share scaled by the simulator's speed ratio
@@ -121,7 +121,7 @@ def test_plan_prints_the_study_and_writes_nothing(tmp_path):
     assert "rate, training (paper), env steps per CPU-second: hopper 3,848, halfcheetah" in measured.output
     fast = invoke("experiment", "paper-main", "--plan", "--seeds", "0-9")
     assert ("rate, training (fast), env steps per CPU-second: hopper without adversaries 7,972, hopper with "
-            "adversaries 6,070, halfcheetah without adversaries 8,920") in fast.output
+            "adversaries 6,070, halfcheetah without adversaries 8,948") in fast.output
 
 
 PLAN = ["{study}", "--plan", "--out", "{dir}/study"]

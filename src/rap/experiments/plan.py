@@ -49,12 +49,14 @@ TRAIN_RATES_HOPPER = {"paper": 7_695 / 2}
 #   runs without. Measured 24-25 Dec (docs/research/speed-history.md, "The fast preset's rates, run by run"):
 #   Hopper PPO and DR: budget-ladder/ppo-validated seeds 0-9 and hopper-5m DR seeds 0-4 (15 runs, 11,370-17,430);
 #   Hopper RAP-3: budget-ladder/rap3-validated seeds 0-9 (7,747-14,742);
-#   HalfCheetah PPO: halfcheetah-5m PPO seeds 0-6 (15,277-19,162);
-#   HalfCheetah RAP-3: budget-ladder/halfcheetah-rap3-validated seeds 0-4, 2M steps (20,176-21,223);
+#   HalfCheetah PPO: halfcheetah-5m PPO seeds 0-9 (15,277-19,593);
+#   HalfCheetah with adversaries: halfcheetah-5m's adversary-nominal-20 seeds 0-9 and rap-3-nominal-20 seeds 0-3
+#   (12,384-15,434; the budget ladder's 2M-step RAP-3 runs, 20,176-21,223, were timed on a quieter machine and
+#   had made the adversarial rate the faster of the two);
 #   Ant PPO and RAP-3: budget-ladder/ant-ppo-validated and ant-rap3-validated seeds 0-4, 1M steps (5,159-6,818,
 #   4,938-6,534).
-FAST_RUN_RATES = {("hopper", False): 15_943, ("hopper", True): 12_140, ("halfcheetah", False): 17_839,
-                  ("halfcheetah", True): 20_794, ("ant", False): 6_343, ("ant", True): 6_215}
+FAST_RUN_RATES = {("hopper", False): 15_943, ("hopper", True): 12_140, ("halfcheetah", False): 17_896,
+                  ("halfcheetah", True): 14_184, ("ant", False): 6_343, ("ant", True): 6_215}
 FAST_RUN_CPUS = 2
 # the share of a paper iteration spent in `sim.step` (physics, observation, reward, resets): the median 0.63
 # (docs/research/speed-history.md, "The paper preset's remaining overheads"); the fast preset's, 70.3 s of a
