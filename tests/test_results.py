@@ -62,7 +62,9 @@ def test_the_committed_summary_is_what_rap_summary_draws_from_the_committed_repo
         copies.append(tmp_path / name)
     out = tmp_path / "summary"
     write_summary(copies, out)
-    for name in ("summary.md", "table1.csv", "m2td3.csv"):
+    committed = sorted(path.name for path in (RESULTS / "summary").iterdir())
+    assert sorted(path.name for path in out.iterdir()) == committed
+    for name in committed:
         drawn = (out / name).read_text()
         assert drawn == (RESULTS / "summary" / name).read_text(), (
             f"results/summary/{name} is not what `rap summary` draws from {', '.join(present)}: redraw and commit")

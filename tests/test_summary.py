@@ -115,3 +115,22 @@ def test_a_study_without_drawn_tables_is_refused_in_one_line(tmp_path):
     assert result.exit_code != 0
     assert "has no tables/*_statistics.csv" in result.output and len(result.output.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_the_posture_counts_of_each_report_are_set_side_by_side(tmp_path):
+    root = make_tables(tmp_path / "hopper-5m")
+    pd.DataFrame([{"environment": "hopper", "method": "ppo", "seeds": 10, "upright": 5, "share": 0.5,
+                   "share_low": 0.2366, "share_high": 0.7634, "upright_return": 4500.0, "other_return": 1900.0,
+                   "p_vs_ppo": float("nan")},
+                  {"environment": "hopper", "method": "dr", "seeds": 10, "upright": 9, "share": 0.9,
+                   "share_low": 0.596, "share_high": 0.982, "upright_return": 4000.0, "other_return": 1800.0,
+                   "p_vs_ppo": 0.141}]).to_csv(root / "tables" / "hopper_posture.csv", index=False)
+    summary = write_summary([root], tmp_path / "out").read_text()
+    assert "| hopper | ppo | 5 of 10 (24%-76%) |  |" in summary
+    assert "| hopper | dr | 9 of 10 (60%-98%) | ppo 0.141 |" in summary
+    assert pd.read_csv(tmp_path / "out" / "posture.csv")["study"].eq("hopper-5m").all()
+
+
+def test_a_summary_without_posture_tables_writes_no_posture_file(tmp_path):
+    write_summary([make_tables(tmp_path / "hopper-5m")], tmp_path / "out")
+    assert not (tmp_path / "out" / "posture.csv").exists()

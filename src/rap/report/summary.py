@@ -29,7 +29,7 @@ from rap.util.errors import UserError
 from rap.util.files import atomic_write
 from rap.util.names import PPO
 
-__all__ = ["SUMMARY_FILE", "TABLE1_MEASURES", "m2td3_table", "table1", "write_summary"]
+__all__ = ["SUMMARY_FILE", "TABLE1_MEASURES", "m2td3_table", "posture_counts", "table1", "write_summary"]
 
 SUMMARY_FILE = "summary.md"
 TABLE1_MEASURES = ("nominal", "grid", "holdout")  # the paper's Table 1 columns that every study evaluates
@@ -223,9 +223,26 @@ def _published_best(group: pd.DataFrame) -> float:
     return float(published.iloc[0]) if len(published) else math.nan
 
 
+def posture_counts(study_dirs: list[Path]) -> pd.DataFrame:
+    """Each study's posture table (`<env>_posture.csv`, rap.report.tables.posture_table) where its report has
+    one, with a study column: how many of each method's seeds run upright."""
+    tables = [_read(path).assign(study=study_dir.name) for study_dir in study_dirs
+              for path in sorted((study_dir / "tables").glob("*_posture.csv"))]
+    return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame()
+
+
+def _posture_lines(table: pd.DataFrame) -> list[str]:
+    p_columns = [c for c in table.columns if c.startswith("p_vs_")]
+    rows = [[r["environment"], r["method"], f"{r['upright']:.0f} of {r['seeds']:.0f} "
+             f"({r['share_low']:.0%}-{r['share_high']:.0%})",
+             "; ".join(f"{c.removeprefix('p_vs_')} {r[c]:.3f}" for c in p_columns if pd.notna(r[c]))]
+            for _, r in table.iterrows()]
+    return _markdown(["robot", "method", "seeds upright (95% Wilson interval)", "Fisher's exact p against"], rows)
+
+
 def write_summary(study_dirs, out_dir) -> Path:
-    """Write OUT/summary.md, OUT/table1.csv and OUT/m2td3.csv from the studies' report tables; returns the
-    summary's path. Every file is made before any is written; UserError for a study without drawn tables."""
+    """Write OUT/summary.md, OUT/table1.csv, OUT/m2td3.csv and, where a report counted postures,
+    OUT/posture.csv from the studies' report tables; returns the summary's path. Every file is made before any is written; UserError for a study without drawn tables."""
     study_dirs = [Path(d) for d in study_dirs]
     for study_dir in study_dirs:
         if not study_dir.is_dir():
@@ -249,7 +266,15 @@ def write_summary(study_dirs, out_dir) -> Path:
                   "4, other nominal masses, 4-5M steps of TD3-family learners against our 5M of PPO, 10 points "
                   "per axis and 30 episodes a point against our coverage (each study's README).", "",
                   *_m2td3_lines(benchmark), "Table: [m2td3.csv](m2td3.csv)", ""]
+    postures = posture_counts(study_dirs)
+    if len(postures):
+        lines += ["## Posture: how many seeds run upright", "",
+                  "Each method's seeds whose torso is up for more than half of their nominal steps (the posture "
+                  "suite, docs/USAGE.md \"Posture\": HalfCheetah's lower mode runs on its back), from each "
+                  "report's posture table.", "", *_posture_lines(postures), "", "Table: [posture.csv](posture.csv)",
+                  ""]
     files = {"table1.csv": first.to_csv(index=False), "m2td3.csv": benchmark.to_csv(index=False),
+             **({"posture.csv": postures.to_csv(index=False)} if len(postures) else {}),
              SUMMARY_FILE: "\n".join(lines).rstrip() + "\n"}
     for name, text in files.items():
         def write(tmp: str, text=text) -> None:
