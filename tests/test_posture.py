@@ -121,6 +121,11 @@ def test_the_wilson_interval_matches_hand_worked_values():
     low, high = wilson_interval(0, 10)
     assert low == pytest.approx(0.0, abs=1e-12) and high == pytest.approx(0.277533, abs=1e-6)
     assert wilson_interval(10, 10)[1] == 1.0 and np.isnan(wilson_interval(0, 0)).all()
+    # 1 of 1: centre (1 + z^2/2) / (1 + z^2) = 0.603275, half-width z / (1 + z^2) * sqrt(z^2/4) = 0.396725
+    low, high = wilson_interval(1, 1)
+    assert low == pytest.approx(0.206549, abs=1e-6) and high == 1.0
+    # 9 of 9: the upper bound's rounding reaches 1.0000000000000002, clipped to a share
+    assert wilson_interval(9, 9)[1] == 1.0
 
 
 def test_fishers_exact_test_matches_hand_worked_tables():
@@ -131,6 +136,11 @@ def test_fishers_exact_test_matches_hand_worked_tables():
     assert fisher_exact(4, 4, 1, 4) == pytest.approx(8 / 56)
     assert fisher_exact(10, 10, 0, 10) == pytest.approx(2 / 184756)  # C(20, 10) = 184,756
     assert fisher_exact(6, 10, 5, 10) == pytest.approx(1.0)
+    # 2 of 3 against 2 of 7 (4 successes): k = 0..3 weigh C(3,k) C(7,4-k) = 35, 105, 63, 7 (of 210); the observed
+    # k = 2 weighs 63, so k in {0, 2, 3}: 105 / 210 (the 105 table, less than twice as likely, is not counted)
+    assert fisher_exact(2, 3, 2, 7) == 0.5
+    # every table counts: the sum's rounding reaches 1.0000000000000002, clipped to a probability
+    assert fisher_exact(3, 5, 4, 7) == 1.0
     assert fisher_exact(1, 4, 3, 4) == fisher_exact(3, 4, 1, 4)  # two-sided
 
 

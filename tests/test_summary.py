@@ -11,21 +11,22 @@ from click.testing import CliRunner
 from rap.cli.main import cli
 from rap.report import build_report
 from rap.report.summary import _verdict, write_summary
+from rap.util.errors import UserError
 from test_report import make_study
 
 
-def _stats_row(measure, method, mean, low, high, seeds=10):
-    return {"environment": "hopper", "measure": measure, "method": method, "seeds": seeds, "tasks": 1,
+def _stats_row(measure, method, mean, low, high, seeds=10, environment="hopper"):
+    return {"environment": environment, "measure": measure, "method": method, "seeds": seeds, "tasks": 1,
             "mean": mean, "mean_low": low, "mean_high": high, "iqm": mean + 1, "iqm_low": low + 1,
             "iqm_high": high + 1}
 
 
-def make_tables(root: Path) -> Path:
+def make_tables(root: Path, robot: str = "hopper") -> Path:
     """A study directory holding only what `rap summary` reads: one run's config.json (for the robot) and the
-    report's three tables for Hopper, written by hand."""
-    run = root / "runs" / "hopper" / "ppo" / "seed0"
+    report's three tables for the robot, written by hand."""
+    run = root / "runs" / robot / "ppo" / "seed0"
     run.mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps({"robot": "hopper", "num_adversaries": 0,
+    (run / "config.json").write_text(json.dumps({"robot": robot, "num_adversaries": 0,
                                                  "domain_randomization": False, "friction_range": None, "seed": 0}))
     tables = root / "tables"
     tables.mkdir()
@@ -34,22 +35,22 @@ def make_tables(root: Path) -> Path:
     for measure, values in (("nominal", (2500.0, 2400.0, 2600.0)), ("grid", (1500.0, 1600.0, 1900.0)),
                             ("holdout", (700.0, 1000.0, 600.0))):
         main[f"{measure}_mean"] = values
-    pd.DataFrame(main).to_csv(tables / "hopper_main.csv", index=False)
+    pd.DataFrame(main).to_csv(tables / f"{robot}_main.csv", index=False)
     rows = []
     for measure in ("nominal", "grid", "holdout"):
         for method, mean in zip(methods, main[f"{measure}_mean"]):
-            rows.append(_stats_row(measure, method, mean, mean - 200, mean + 200))
-    rows += [_stats_row("m2td3-2d worst point", "ppo", 320.0, 220.0, 440.0),
-             _stats_row("m2td3-2d worst point", "dr", 290.0, 180.0, 380.0),
-             _stats_row("m2td3-2d worst point", "rap-3-nominal-20", 150.0, 120.0, 180.0),
-             _stats_row("m2td3-2d mean", "ppo", 1900.0, 1800.0, 2000.0)]
-    pd.DataFrame(rows).to_csv(tables / "hopper_statistics.csv", index=False)
+            rows.append(_stats_row(measure, method, mean, mean - 200, mean + 200, environment=robot))
+    rows += [_stats_row("m2td3-2d worst point", "ppo", 320.0, 220.0, 440.0, environment=robot),
+             _stats_row("m2td3-2d worst point", "dr", 290.0, 180.0, 380.0, environment=robot),
+             _stats_row("m2td3-2d worst point", "rap-3-nominal-20", 150.0, 120.0, 180.0, environment=robot),
+             _stats_row("m2td3-2d mean", "ppo", 1900.0, 1800.0, 2000.0, environment=robot)]
+    pd.DataFrame(rows).to_csv(tables / f"{robot}_statistics.csv", index=False)
     improvement = [("nominal", "dr", 0.4, 0.1, 0.7), ("nominal", "rap-3-nominal-20", 0.6, 0.3, 0.9),
                    ("grid", "dr", 0.6, 0.3, 0.9), ("grid", "rap-3-nominal-20", 0.8, 0.55, 1.0),
                    ("holdout", "dr", 0.9, 0.7, 1.0), ("holdout", "rap-3-nominal-20", 0.2, 0.0, 0.45)]
-    pd.DataFrame([{"environment": "hopper", "measure": m, "method": x, "baseline": "ppo", "probability": p,
+    pd.DataFrame([{"environment": robot, "measure": m, "method": x, "baseline": "ppo", "probability": p,
                    "low": lo, "high": hi, "verdict": ""} for m, x, p, lo, hi in improvement]).to_csv(
-        tables / "hopper_improvement.csv", index=False)
+        tables / f"{robot}_improvement.csv", index=False)
     return root
 
 
@@ -60,6 +61,19 @@ def test_a_verdict_reads_the_interval_against_the_papers_direction():
     assert _verdict(+72.6, 0.3, 0.9, +10.0) == "within the interval (same direction)"
     assert _verdict(+72.6, 0.1, 0.7, -10.0) == "within the interval (opposite direction)"
     assert _verdict(float("nan"), 0.6, 0.9, +5.0) == "above PPO"  # no published number to agree with
+    assert _verdict(float("nan"), 0.0, 0.3, -5.0) == "below PPO"
+    assert _verdict(float("nan"), 0.1, 0.7, 0.0) == "within the interval"
+    assert _verdict(0.0, 0.6, 0.9, +5.0) == "above PPO"  # the paper's methods level: no direction to agree with
+    # an interval that reaches 1/2 is no verdict either way
+    assert _verdict(+72.6, 0.5, 0.9, +10.0) == "within the interval (same direction)"
+    assert _verdict(+72.6, 0.1, 0.5, -10.0) == "within the interval (opposite direction)"
+    # small published changes count with their sign, as do small changes of ours
+    assert _verdict(+0.5, 0.6, 0.9, +5.0) == "supported" and _verdict(-0.5, 0.1, 0.4, -5.0) == "supported"
+    assert _verdict(+72.6, 0.2, 0.8, +0.5) == "within the interval (same direction)"
+    assert _verdict(-0.5, 0.2, 0.8, +0.5) == "within the interval (opposite direction)"
+    assert _verdict(+72.6, 0.2, 0.8, 0.0) == "within the interval (opposite direction)"  # level is not above
+    assert _verdict(+0.5, 0.1, 0.4, -5.0) == "not supported (beyond the interval)"
+    assert _verdict(+0.5, 0.2, 0.8, +0.5) == "within the interval (same direction)"
 
 
 def test_table1_rows_take_the_papers_numbers_for_the_method_a_variant_varies(tmp_path):
@@ -88,6 +102,7 @@ def test_the_m2td3_table_sets_ours_beside_the_published_and_names_the_most_robus
     benchmark = pd.read_csv(tmp_path / "out" / "m2td3.csv")
     published = benchmark[benchmark["source"] == "published"].set_index("method")
     assert published.at["M2TD3", "worst"] == 533 and published.at["M2TD3", "worst_high"] == 533 + 28
+    assert published.at["M2TD3", "worst_low"] == 533 - 28
     assert "| TD3 (published) |  | about 22 |" in summary  # back-solved, no standard error
     assert "| M2TD3 (published) |  | 533 ± 28 | 2510 |" in summary
     # PPO's interval [220, 440] overlaps DR's [180, 380] and lies above RAP-3's [120, 180]; M2TD3's 533 lies
@@ -128,9 +143,74 @@ def test_the_posture_counts_of_each_report_are_set_side_by_side(tmp_path):
     summary = write_summary([root], tmp_path / "out").read_text()
     assert "| hopper | ppo | 5 of 10 (24%-76%) |  |" in summary
     assert "| hopper | dr | 9 of 10 (60%-98%) | ppo 0.141 |" in summary
-    assert pd.read_csv(tmp_path / "out" / "posture.csv")["study"].eq("hopper-5m").all()
+    posture = pd.read_csv(tmp_path / "out" / "posture.csv")
+    assert posture["study"].eq("hopper-5m").all() and posture.columns[0] == "environment"  # no index column
 
 
 def test_a_summary_without_posture_tables_writes_no_posture_file(tmp_path):
     write_summary([make_tables(tmp_path / "hopper-5m")], tmp_path / "out")
     assert not (tmp_path / "out" / "posture.csv").exists()
+
+
+def test_studies_keep_their_order_and_the_csvs_carry_no_index(tmp_path):
+    studies = [make_tables(tmp_path / "hopper-5m"), make_tables(tmp_path / "ant-5m", robot="ant")]
+    summary = write_summary(studies, tmp_path / "out").read_text()
+    assert summary.index("### hopper, m2td3-2d") < summary.index("### ant, m2td3-2d")
+    table = pd.read_csv(tmp_path / "out" / "table1.csv")
+    assert list(table["study"].drop_duplicates()) == ["hopper-5m", "ant-5m"] and table.columns[0] == "study"
+    assert pd.read_csv(tmp_path / "out" / "m2td3.csv").columns[0] == "environment"
+    # Ant's published RAP-3 grid (docs/REFERENCE.md section 5): 6432
+    ant = table[(table["environment"] == "ant") & (table["measure"] == "grid")].set_index("method")
+    assert ant.at["rap-3-nominal-20", "paper"] == 6432
+
+
+def test_a_friction_range_the_paper_did_not_evaluate_has_no_published_numbers(tmp_path):
+    root = make_tables(tmp_path / "cheetah", robot="halfcheetah")
+    for path in (root / "tables").glob("halfcheetah_*.csv"):
+        table = pd.read_csv(path)
+        table["environment"] = "halfcheetah-good"
+        table.to_csv(root / "tables" / path.name.replace("halfcheetah_", "halfcheetah-good_"), index=False)
+        path.unlink()
+    config = root / "runs" / "halfcheetah" / "ppo" / "seed0" / "config.json"
+    config.write_text(json.dumps({**json.loads(config.read_text()), "friction_range": "good"}))
+    write_summary([root], tmp_path / "out")
+    table = pd.read_csv(tmp_path / "out" / "table1.csv")
+    assert set(table["environment"]) == {"halfcheetah-good"} and table["paper"].isna().all()
+
+
+def test_the_worst_points_tie_is_an_overlap_and_only_m2td3_itself_is_the_published_bar(tmp_path):
+    root = make_tables(tmp_path / "hopper-5m")
+    stats = pd.read_csv(root / "tables" / "hopper_statistics.csv")
+    worst = stats["measure"] == "m2td3-2d worst point"
+    # RAP-3's upper bound touches PPO's lower bound (220); PPO's upper bound 500 is above DR (TD3)'s published
+    # 468 but below M2TD3's 533
+    stats.loc[worst & (stats["method"] == "rap-3-nominal-20"), "mean_high"] = 220.0
+    stats.loc[worst & (stats["method"] == "ppo"), "mean_high"] = 500.0
+    stats.to_csv(root / "tables" / "hopper_statistics.csv", index=False)
+    summary = write_summary([root], tmp_path / "out").read_text()
+    assert ("its interval overlaps dr's and rap-3-nominal-20's. The published M2TD3 worst point lies above every "
+            "one of ours.") in summary
+
+
+def test_three_names_are_listed_with_commas_and_an_and():
+    from rap.report.summary import _names
+
+    assert _names(["a"]) == "a's" and _names(["a", "b", "c"]) == "a's, b's and c's"
+
+
+def test_missing_tables_and_folders_are_refused(tmp_path):
+    root = make_tables(tmp_path / "hopper-5m")
+    (root / "tables" / "hopper_main.csv").unlink()
+    with pytest.raises(UserError, match="hopper_main.csv is missing: draw the study's report first"):
+        write_summary([root], tmp_path / "out")
+    with pytest.raises(UserError, match="no study directory at"):
+        write_summary([tmp_path / "nowhere"], tmp_path / "out")
+
+
+def test_ours_level_with_m2td3_is_not_below_it(tmp_path):
+    root = make_tables(tmp_path / "hopper-5m")
+    stats = pd.read_csv(root / "tables" / "hopper_statistics.csv")
+    stats.loc[(stats["measure"] == "m2td3-2d worst point") & (stats["method"] == "ppo"), "mean_high"] = 533.0
+    stats.to_csv(root / "tables" / "hopper_statistics.csv", index=False)
+    summary = write_summary([root], tmp_path / "out").read_text()
+    assert "Most robust by the worst point: **ppo**" in summary and "lies above every one of ours" not in summary
