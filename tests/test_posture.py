@@ -145,11 +145,12 @@ def test_fishers_exact_test_matches_hand_worked_tables():
 
 
 # ----------------------------------------------------------------------------------------- the report
-METHODS = {"ppo": 0, "adversary": 1, "rap3": 3}
+METHODS = {"ppo": 0, "adversary": 1, "rap3": 3, "rap5": 5}
 # per method, each seed's (upright share, return) on the nominal robot
 SEEDS = {"ppo": [(0.9, 4000.0), (0.1, 1900.0), (0.05, 1800.0), (0.02, 1700.0)],
          "adversary": [(0.95, 5000.0), (0.8, 3000.0), (0.9, 4500.0), (0.2, 1850.0)],
-         "rap3": [(1.0, 5200.0), (0.97, 5100.0), (0.7, 3500.0), (0.6, 3300.0)]}
+         "rap3": [(1.0, 5200.0), (0.97, 5100.0), (0.7, 3500.0), (0.6, 3300.0)],
+         "rap5": [(0.9, 4800.0), (0.1, 1750.0)]}
 
 
 def make_posture_study(root: Path, seeds=SEEDS) -> Path:
@@ -190,11 +191,19 @@ def test_the_report_counts_each_methods_upright_seeds_with_their_intervals(tmp_p
     assert rows["ppo"][3:] == ["", f"{34 / 70:.3f}"]
     assert rows["adversary"][3:] == [f"{34 / 70:.3f}", ""]
     assert rows["rap-3"][3:] == [f"{8 / 56:.3f}", "1.000"]
+    assert rows["rap-5"][0] == "1 of 2 (9%-91%)"  # Wilson, 1 of 2: [0.0945, 0.9055]
+    # the populations pooled: RAP-3's 4 of 4 and RAP-5's 1 of 2, 5 of 6; against PPO's 1 of 4 (6 successes of
+    # 10: k = 2..6 of 6 weigh C(6,k) C(4,6-k) = 15, 80, 90, 24, 1 of C(10,6) = 210, the observed k = 5 weighs 24,
+    # so k in {2, 5, 6}: 40 / 210) and the one adversary's 3 of 4 (8 of 10: k = 4..6 weigh 15, 24, 6 of 45; the
+    # observed k = 5 weighs 24, so all three: 1)
+    pooled = rows["populations pooled: rap-3 + rap-5"]
+    assert pooled[0] == "5 of 6 (44%-97%)" and pooled[3:] == [f"{40 / 210:.3f}", "1.000"]
+    assert "the last row pools the seeds of every method with a population of adversaries" in section
     assert "scores at most 1900, every upright seed at least 3000" in section
     assert "midpoint is 2450" in section
     assert (root / "figures" / "halfcheetah_posture.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     seeds = pd.read_csv(root / "tables" / "halfcheetah_posture_seeds.csv")
-    assert seeds["upright"].sum() == 8 and len(seeds) == 12
+    assert seeds["upright"].sum() == 9 and len(seeds) == 14
 
 
 def test_the_report_says_when_no_return_threshold_sorts_the_postures(tmp_path):

@@ -23,10 +23,10 @@ from rap.report.figures import (attack_figure, friction_profile_figure, learning
                                 performance_profile_figure, posture_figure, sweep_figure)
 from rap.report.statistics import BOOTSTRAP_REPS, BOOTSTRAP_SEED, performance_profile, seeded_generator
 from rap.report.tables import (ATTACK_NOMINAL_LABEL, FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE,
-                               WORST_POINT, attack_findings, attack_table, cell_means, findings_table, friction_profile,
-                               holdout_tests_table, improvement_table, learning_curves, main_table, noise_table,
-                               posture_seeds, posture_table, setting_matrix, statistics_table, swap_summary,
-                               sweep_table, uncertainty_table)
+                               POOLED_PREFIX, WORST_POINT, attack_findings, attack_table, cell_means, findings_table,
+                               friction_profile, holdout_tests_table, improvement_table, learning_curves, main_table,
+                               noise_table, posture_seeds, posture_table, setting_matrix, statistics_table,
+                               swap_summary, sweep_table, uncertainty_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
 from rap.util.names import AGENT_STD, DR, PPO, VALIDATION_RETURN, split_dr_range
@@ -327,12 +327,12 @@ def _p_value(value: float) -> str:
     return "" if not _finite(value) else "< 0.001" if value < 0.001 else f"{value:.3f}"
 
 
-def _posture_section(posture: pd.DataFrame, methods: list[str], writer: _Writer, environment: str,
-                     measured: str) -> list[str]:
+def _posture_section(posture: pd.DataFrame, methods: list[str], populations: list[str], writer: _Writer,
+                     environment: str, measured: str) -> list[str]:
     if not len(posture):
         return []
     seeds = posture_seeds(posture)
-    table = posture_table(environment, methods, seeds)
+    table = posture_table(environment, methods, seeds, populations)
     baselines = [column.removeprefix("p_vs_") for column in table.columns if column.startswith("p_vs_")]
     seeds_csv = writer.table(seeds, f"{environment}_posture_seeds.csv")
     table_csv = writer.table(table, f"{environment}_posture.csv")
@@ -347,7 +347,9 @@ def _posture_section(posture: pd.DataFrame, methods: list[str], writer: _Writer,
              "up. A seed runs upright when that share, averaged over its episodes, is above one half. Beside each "
              "count, the 95% Wilson interval of the share of seeds"
              + (f", and Fisher's exact two-sided p-value of the count against {against}" if baselines else "")
-             + " (rap.report.statistics).", "",
+             + " (rap.report.statistics)"
+             + ("; the last row pools the seeds of every method with a population of adversaries"
+                if table["method"].str.startswith(POOLED_PREFIX).any() else "") + ".", "",
              _markdown_table(["method", "seeds upright (95% CI)", "nominal return, upright seeds",
                               "nominal return, the others", *(f"p vs {b}" for b in baselines)], rows), ""]
     upright, down = seeds.loc[seeds["upright"], "return"], seeds.loc[~seeds["upright"], "return"]
@@ -777,8 +779,9 @@ def build_report(study_dir: str | os.PathLike) -> Path:
             lines += _findings_section(findings_table(environment, main, env_swaps, paper), writer, environment)
         uncertainty = _uncertainty_episodes(study_dir, env_runs)
         lines += _statistics_section(_statistic_measures(env_suites, uncertainty), methods, writer, environment)
-        lines += _posture_section(load_suite(study_dir, env_runs, "posture"), methods, writer, environment,
-                                  _measured(load_suite_records(study_dir, env_runs, "posture")))
+        populations = sorted(set(env_runs.loc[env_runs["num_adversaries"] >= 2, "method"]), key=method_sort_key)
+        lines += _posture_section(load_suite(study_dir, env_runs, "posture"), methods, populations, writer,
+                                  environment, _measured(load_suite_records(study_dir, env_runs, "posture")))
         holdout = env_suites.get("holdout", pd.DataFrame())
         lines += _holdout_section(holdout_tests_table(environment, methods, holdout, paper), methods, writer,
                                   environment, _measured(records["holdout"]))

@@ -34,6 +34,7 @@ __all__ = [
     "main_table",
     "noise_table",
     "percent_change",
+    "POOLED_PREFIX",
     "posture_baselines",
     "posture_seeds",
     "posture_table",
@@ -470,17 +471,27 @@ def posture_baselines(methods: list[str]) -> list[str]:
     return [m for m in (PPO, *single[:1]) if m in methods]
 
 
-def posture_table(environment: str, methods: list[str], seeds: pd.DataFrame) -> pd.DataFrame:
+POOLED_PREFIX = "populations pooled: "  # posture_table's row of every population method's seeds together
+
+
+def posture_table(environment: str, methods: list[str], seeds: pd.DataFrame,
+                  populations: list[str] = ()) -> pd.DataFrame:
     """Per method, how many seeds run upright (`posture_seeds`): seeds, upright (count), share with its 95%
     Wilson interval (share_low, share_high), the mean nominal return of its upright seeds and of its others
     (upright_return, other_return; NaN for none), and Fisher's exact two-sided p-value of its count against each
-    baseline's (`p_vs_<baseline>`, `posture_baselines`; NaN against itself)."""
+    baseline's (`p_vs_<baseline>`, `posture_baselines`; NaN against itself). With two or more `populations`
+    (the methods with two or more adversaries) a last row pools their seeds, method `populations pooled: A + B`:
+    does a population, whatever its size, change the odds against one adversary?"""
     counts = {}
     for method in methods:
         chosen = seeds[seeds["method"] == method]
         if len(chosen):
             counts[method] = (int(chosen["upright"].sum()), len(chosen), chosen)
     baselines = [b for b in posture_baselines(list(counts)) if b in counts]
+    pooled = [m for m in populations if m in counts]
+    if len(pooled) >= 2:
+        chosen = seeds[seeds["method"].isin(pooled)]
+        counts[POOLED_PREFIX + " + ".join(pooled)] = (int(chosen["upright"].sum()), len(chosen), chosen)
     rows = []
     for method, (upright, total, chosen) in counts.items():
         low, high = wilson_interval(upright, total)
