@@ -214,3 +214,14 @@ def test_ours_level_with_m2td3_is_not_below_it(tmp_path):
     stats.to_csv(root / "tables" / "hopper_statistics.csv", index=False)
     summary = write_summary([root], tmp_path / "out").read_text()
     assert "Most robust by the worst point: **ppo**" in summary and "lies above every one of ours" not in summary
+
+
+def test_one_seed_gets_no_verdict(tmp_path):
+    root = make_tables(tmp_path / "hopper-5m")
+    stats = pd.read_csv(root / "tables" / "hopper_statistics.csv")
+    stats.loc[stats["method"] == "dr", "seeds"] = 1  # a study in flight: one seed of DR finished
+    stats.to_csv(root / "tables" / "hopper_statistics.csv", index=False)
+    write_summary([root], tmp_path / "out")
+    table = pd.read_csv(tmp_path / "out" / "table1.csv")
+    assert table.loc[table["method"] == "dr", "verdict"].eq("one seed: no interval, no verdict").all()
+    assert table.loc[table["method"] == "rap-3-nominal-20", "verdict"].ne("one seed: no interval, no verdict").all()

@@ -11,7 +11,8 @@ every number in the summary is the number in that study's report.md:
 A Table 1 row's verdict comes from that interval (docs/STATISTICS.md): **supported** where the interval lies on
 the paper's side of 1/2 (above it where the paper has the method above PPO, below it where below), **not
 supported** where it lies on the other side, and otherwise "within the interval", with the direction of our
-means beside the paper's.
+means beside the paper's. A method with one seed so far (a study in flight) gets no verdict: one seed resamples
+to itself, so its interval is a point.
 """
 
 from __future__ import annotations
@@ -108,7 +109,11 @@ def table1(study_dirs: list[Path]) -> pd.DataFrame:
                        "change_pct": math.nan if method == PPO else percent_change(stat.mean, ours_ppo),
                        "paper_change_pct": math.nan if method == PPO else percent_change(paper, paper_ppo)}
                 chosen = improvement[(improvement["measure"] == measure) & (improvement["method"] == method)]
-                if len(chosen):
+                if len(chosen) and stat.seeds < 2:  # one seed resamples to itself: its interval is a point
+                    pick = chosen.iloc[0]
+                    row.update(probability=pick["probability"], probability_low=pick["low"],
+                               probability_high=pick["high"], verdict="one seed: no interval, no verdict")
+                elif len(chosen):
                     pick = chosen.iloc[0]
                     row.update(probability=pick["probability"], probability_low=pick["low"],
                                probability_high=pick["high"],
