@@ -2,6 +2,7 @@
 numbers beside ours, figures as PNG, and it reads files only (no JAX, no MuJoCo)."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -474,3 +475,25 @@ def test_the_statistics_section_gives_each_seeds_measure_its_bootstrap_interval_
     build_report(root)
     after = {path.name: path.read_bytes() for folder in ("tables", "figures") for path in (root / folder).iterdir()}
     assert after == before
+
+
+def test_a_population_is_also_set_against_its_one_adversary_in_the_report(tmp_path):
+    root = make_study(tmp_path / "study")
+    for seed in (0, 1):  # one adversary's seeds: rap-3's runs with every return 400 lower, below both rap-3 seeds
+        source, run = root / f"runs/hopper/rap3/seed{seed}", root / f"runs/hopper/adversary/seed{seed}"
+        shutil.copytree(source, run)
+        config = json.loads((run / "config.json").read_text())
+        (run / "config.json").write_text(json.dumps({**config, "num_adversaries": 1}))
+        for suite in ("nominal", "grid", "holdout"):
+            episodes = pd.read_csv(run / f"eval/{suite}.csv")
+            episodes["return"] -= 400.0
+            episodes.to_csv(run / f"eval/{suite}.csv", index=False)
+    report = build_report(root).read_text()
+    improvement = pd.read_csv(root / "tables" / "hopper_improvement.csv")
+    against = improvement[improvement["baseline"] == "adversary"]
+    assert against[["measure", "method"]].values.tolist() == [["nominal", "rap-3"], ["grid", "rap-3"],
+                                                              ["holdout", "rap-3"]]
+    assert (against["probability"] == 1.0).all() and set(against["verdict"]) == {"rap-3 better"}
+    assert set(improvement.loc[improvement["baseline"] == "ppo", "method"]) == {"adversary", "rap-3"}
+    assert "| grid | rap-3 over adversary | 1.00 [1.00, 1.00] | rap-3 better |" in report
+    assert "for each population its one adversary" in report

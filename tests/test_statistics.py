@@ -10,7 +10,8 @@ import pytest
 from rap.report.statistics import (bootstrap_interval, improvement_interval, interquartile_mean, mean_score,
                                    performance_profile, probability_of_improvement, run_resamples, seeded_generator,
                                    stratified_resamples)
-from rap.report.tables import improvement_table, score_matrix, setting_matrix, statistics_table
+from rap.report.tables import (ONE_SEED_VERDICT, improvement_table, population_improvements, score_matrix,
+                               setting_matrix, single_adversary_of, statistics_table)
 
 
 # test_the_reports_intervals_are_pinned_across_versions: IQM 1480.67 with its interval, at BOOTSTRAP_SEED 0 and
@@ -141,6 +142,41 @@ def test_the_tables_give_every_method_its_intervals_and_a_verdict_only_beyond_on
     assert improvements.loc["dr", "probability"] == pytest.approx(0.40)
     assert improvements.loc["dr", "verdict"] == "within the interval"
     assert improvements.loc["dr", "low"] < 0.5 < improvements.loc["dr", "high"]
+
+
+@pytest.mark.parametrize("method, single", [
+    ("rap-3", "adversary"), ("rap-3-nominal-20", "adversary-nominal-20"), ("rap-5-worst-2", "adversary"),
+    ("rap-force-3", "rarl"), ("rap-force-3-nominal-20", "rarl-nominal-20"),
+    ("adversary", None), ("ppo", None), ("dr", None), ("rarl", None), ("rap-11-nominal-50", None)])
+def test_a_population_is_set_against_the_one_adversary_that_differs_from_it_only_in_the_population(method, single):
+    methods = ["ppo", "dr", "adversary", "adversary-nominal-20", "rarl", "rarl-nominal-20", method]
+    assert single_adversary_of(method, methods) == single
+
+
+def test_each_population_is_compared_with_its_own_one_adversary_and_nothing_else():
+    # rap-3-nominal-20: 10, 20, 30 against adversary-nominal-20's 15, 25: wins 1 + 2 of 6, P = 0.5; rap-3: 100,
+    # 101 against adversary's 0, 1: P = 1. rap-5-nominal-50 has no one adversary with its share: no row.
+    episodes = pd.concat([_episodes("rap-3-nominal-20", {s: {"A": [v]} for s, v in enumerate((10, 20, 30))}),
+                          _episodes("adversary-nominal-20", {s: {"A": [v]} for s, v in enumerate((15, 25))}),
+                          _episodes("rap-3", {s: {"A": [100 + s]} for s in range(2)}),
+                          _episodes("adversary", {s: {"A": [s]} for s in range(2)}),
+                          _episodes("rap-5-nominal-50", {s: {"A": [s]} for s in range(2)}),
+                          _episodes("ppo", {s: {"A": [s]} for s in range(2)})])
+    methods = ["ppo", "adversary", "adversary-nominal-20", "rap-3", "rap-3-nominal-20", "rap-5-nominal-50"]
+    table = population_improvements("hopper", methods, {"grid": (episodes, False)})
+    assert table[["method", "baseline"]].values.tolist() == [["rap-3", "adversary"],
+                                                              ["rap-3-nominal-20", "adversary-nominal-20"]]
+    rows = table.set_index("method")
+    assert rows.at["rap-3-nominal-20", "probability"] == pytest.approx(0.5)
+    assert rows.at["rap-3", "probability"] == 1.0 and rows.at["rap-3", "verdict"] == "rap-3 better"
+    assert not len(population_improvements("hopper", ["ppo", "rap-3"], {"grid": (episodes, False)}))
+
+
+def test_a_method_with_one_seed_gets_an_improvement_but_no_verdict():
+    episodes = pd.concat([_episodes("rap-3", {0: {"A": [100]}}), _episodes("ppo", {s: {"A": [s]} for s in range(4)})])
+    row = improvement_table("hopper", ["ppo", "rap-3"], {"grid": (episodes, False)}).iloc[0]
+    assert row["probability"] == 1.0 and row["low"] == row["high"] == 1.0  # a point, not an interval
+    assert row["verdict"] == ONE_SEED_VERDICT
 
 
 def test_the_interval_is_the_2_5th_to_97_5th_percentile_of_the_enumerated_bootstrap():

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from rap.cli.main import cli
 from rap.report import build_report
-from rap.report.summary import _verdict, write_summary
+from rap.report.summary import _verdict, against_adversary, write_summary
 from rap.util.errors import UserError
 from test_report import make_study
 
@@ -225,3 +225,50 @@ def test_one_seed_gets_no_verdict(tmp_path):
     table = pd.read_csv(tmp_path / "out" / "table1.csv")
     assert table.loc[table["method"] == "dr", "verdict"].eq("one seed: no interval, no verdict").all()
     assert table.loc[table["method"] == "rap-3-nominal-20", "verdict"].ne("one seed: no interval, no verdict").all()
+
+
+def _with_adversary(root: Path) -> Path:
+    """make_tables' study with a one adversary beside its RAP-3, and RAP-3's improvement over it."""
+    tables = root / "tables"
+    main = pd.read_csv(tables / "hopper_main.csv")
+    main.loc[len(main)] = {"method": "adversary-nominal-20", "nominal_mean": 2300.0, "grid_mean": 1000.0,
+                           "holdout_mean": 800.0}
+    main.to_csv(tables / "hopper_main.csv", index=False)
+    stats = pd.read_csv(tables / "hopper_statistics.csv")
+    extra = [_stats_row(m, "adversary-nominal-20", v, v - 100, v + 100, seeds=5)
+             for m, v in (("nominal", 2300.0), ("grid", 1000.0), ("holdout", 800.0))]
+    pd.concat([stats, pd.DataFrame(extra)]).to_csv(tables / "hopper_statistics.csv", index=False)
+    improvement = pd.read_csv(tables / "hopper_improvement.csv")
+    extra = [{"environment": "hopper", "measure": m, "method": "rap-3-nominal-20", "baseline": "adversary-nominal-20",
+              "probability": p, "low": lo, "high": hi, "verdict": ""}
+             for m, p, lo, hi in (("nominal", 0.7, 0.4, 0.95), ("grid", 0.9, 0.7, 1.0), ("holdout", 0.3, 0.05, 0.6),
+                                  ("m2td3-2d mean", 0.1, 0.0, 0.2))]
+    pd.concat([improvement, pd.DataFrame(extra)]).to_csv(tables / "hopper_improvement.csv", index=False)
+    return root
+
+
+def test_a_population_against_its_one_adversary_reads_the_papers_numbers_for_both(tmp_path):
+    root = _with_adversary(make_tables(tmp_path / "hopper-5m"))
+    table = against_adversary([root]).set_index("measure")
+    assert list(table.index) == ["nominal", "grid", "holdout"]  # Table 1's measures only
+    # Hopper's published RAP-3 and one adversary (docs/REFERENCE.md section 5): grid 2039 and 1094, holdouts 1598
+    # and 913
+    assert (table.at["grid", "paper"], table.at["grid", "paper_baseline"]) == (2039, 1094)
+    assert table.at["grid", "change_pct"] == pytest.approx(100 * (1900 - 1000) / 1000)
+    assert table.at["grid", "paper_change_pct"] == pytest.approx(100 * (2039 - 1094) / 1094)
+    assert table.at["grid", "verdict"] == "supported"
+    assert table.at["holdout", "verdict"] == "within the interval (opposite direction)"  # 600 < 800; paper above
+    assert (table.at["grid", "seeds"], table.at["grid", "baseline_seeds"]) == (10, 5)
+    summary = write_summary([root], tmp_path / "out").read_text()
+    assert ("| hopper | grid | rap-3-nominal-20 over adversary-nominal-20 | 10 / 5 | 1900 / 1000 | 2039 / 1094 | "
+            "+90.0% / +86.4% | 0.90 [0.70, 1.00] | supported |") in summary
+    assert pd.read_csv(tmp_path / "out" / "against_adversary.csv").equals(against_adversary([root]))
+    # Table 1 reads only the rows against PPO: RAP-3's grid row keeps its P(above PPO) of 0.8
+    first = pd.read_csv(tmp_path / "out" / "table1.csv")
+    rap3 = first[first["method"] == "rap-3-nominal-20"].set_index("measure")
+    assert rap3.at["grid", "probability"] == 0.8 and len(rap3) == 3
+
+
+def test_a_study_without_a_population_and_its_one_adversary_writes_no_such_table(tmp_path):
+    summary = write_summary([make_tables(tmp_path / "hopper-5m")], tmp_path / "out").read_text()
+    assert "H2" not in summary and not (tmp_path / "out" / "against_adversary.csv").exists()

@@ -25,8 +25,8 @@ from rap.report.statistics import BOOTSTRAP_REPS, BOOTSTRAP_SEED, performance_pr
 from rap.report.tables import (ATTACK_NOMINAL_LABEL, FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE,
                                POOLED_PREFIX, WORST_POINT, attack_findings, attack_table, cell_means, findings_table,
                                friction_profile, holdout_tests_table, improvement_table, learning_curves, main_table,
-                               noise_table, posture_seeds, posture_table, setting_matrix, statistics_table,
-                               swap_summary, sweep_table, uncertainty_table)
+                               noise_table, population_improvements, posture_seeds, posture_table, setting_matrix,
+                               statistics_table, swap_summary, sweep_table, uncertainty_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
 from rap.util.names import AGENT_STD, DR, PPO, VALIDATION_RETURN, split_dr_range
@@ -285,6 +285,9 @@ def _statistics_section(measures: dict[str, tuple[pd.DataFrame, bool]], methods:
         return []
     stats = statistics_table(environment, methods, measures)
     improvements = improvement_table(environment, methods, measures)
+    against_single = population_improvements(environment, methods, measures)
+    if len(against_single):  # the paper's H2 (section 6.1): a population against one adversary, not only PPO
+        improvements = pd.concat([improvements, against_single], ignore_index=True)
     stats_csv = writer.table(stats, f"{environment}_statistics.csv")
     rows = [[r.measure, r.method, r.seeds, _interval(r.mean, r.mean_low, r.mean_high),
              _interval(r.iqm, r.iqm_low, r.iqm_high)] for r in stats.itertuples(index=False)]
@@ -301,9 +304,15 @@ def _statistics_section(measures: dict[str, tuple[pd.DataFrame, bool]], methods:
         improvements_csv = writer.table(improvements, f"{environment}_improvement.csv")
         rows = [[r.measure, f"{r.method} over {r.baseline}", f"{r.probability:.2f} [{r.low:.2f}, {r.high:.2f}]",
                  r.verdict] for r in improvements.itertuples(index=False)]
-        lines += ["The probability of improvement over PPO: the chance that a seed of the method scores above a "
-                  "seed of PPO on the measure (ties count half), with its 95% interval (both methods' seeds "
-                  "resampled apart). A verdict needs the interval to exclude 1/2.", "",
+        baselines = [text for text, present in (
+            ("PPO for every method", (improvements["baseline"] == PPO).any()),
+            ("for each population its one adversary (the same kind of adversary and the same share of episodes "
+             "without one, so that only the population differs: the paper's H2)", len(against_single) > 0))
+            if present]
+        lines += ["The probability of improvement of a method over a baseline: the chance that a seed of the "
+                  "method scores above a seed of the baseline on the measure (ties count half), with its 95% "
+                  "interval (both methods' seeds resampled apart). A verdict needs the interval to exclude 1/2. "
+                  f"The baselines: {', and '.join(baselines)}.", "",
                   _markdown_table(["measure", "comparison", "P(better) [95% CI]", "verdict"], rows), "",
                   f"Table: [{improvements_csv}]({improvements_csv})", ""]
     if "holdout" in measures:

@@ -6,13 +6,15 @@ every number in the summary is the number in that study's report.md:
 - `<env>_main.csv`: each method's measures and the paper's, the paper's read for the method it varies where a
   `-nominal-P` variant has none of its own (rap.report.tables.paper_counterpart);
 - `<env>_statistics.csv`: the mean and IQM of each (measure, method) with their 95% bootstrap intervals;
-- `<env>_improvement.csv`: the probability of improvement over PPO with its interval.
+- `<env>_improvement.csv`: the probability of improvement over PPO with its interval, and of each population
+  over its one adversary (rap.report.tables.population_improvements).
 
 A Table 1 row's verdict comes from that interval (docs/STATISTICS.md): **supported** where the interval lies on
 the paper's side of 1/2 (above it where the paper has the method above PPO, below it where below), **not
 supported** where it lies on the other side, and otherwise "within the interval", with the direction of our
-means beside the paper's. A method with one seed so far (a study in flight) gets no verdict: one seed resamples
-to itself, so its interval is a point.
+means beside the paper's. A population's row against its one adversary (the paper's H2) reads the same way,
+the paper's change being its population's number against its one adversary's. A method with one seed so far
+(a study in flight) gets no verdict: one seed resamples to itself, so its interval is a point.
 """
 
 from __future__ import annotations
@@ -25,14 +27,16 @@ import pandas as pd
 
 from rap.report.data import (discover_runs, load_published, load_published_m2td3, published_for,
                              published_for_methods)
-from rap.report.tables import WORST_POINT, paper_counterpart, percent_change
+from rap.report.tables import ONE_SEED_VERDICT, WORST_POINT, paper_counterpart, percent_change
 from rap.util.errors import UserError
 from rap.util.files import atomic_write
 from rap.util.names import PPO
 
-__all__ = ["SUMMARY_FILE", "TABLE1_MEASURES", "m2td3_table", "posture_counts", "table1", "write_summary"]
+__all__ = ["SUMMARY_FILE", "TABLE1_MEASURES", "against_adversary", "m2td3_table", "posture_counts", "table1",
+           "write_summary"]
 
 SUMMARY_FILE = "summary.md"
+AGAINST_ADVERSARY_FILE = "against_adversary.csv"  # the populations against one adversary (the paper's H2)
 TABLE1_MEASURES = ("nominal", "grid", "holdout")  # the paper's Table 1 columns that every study evaluates
 M2TD3_SETS = ("m2td3-2d", "m2td3-3d")
 
@@ -41,7 +45,7 @@ def _read(path: Path, optional: bool = False) -> pd.DataFrame:
     """A report table; an optional one (the improvement table, which a report without PPO seeds lacks) is
     empty where missing."""
     if optional and not path.is_file():
-        return pd.DataFrame(columns=["measure", "method", "probability", "low", "high"])
+        return pd.DataFrame(columns=["measure", "method", "baseline", "probability", "low", "high"])
     if not path.is_file():
         raise UserError(f"{path} is missing: draw the study's report first (`rap report {path.parent.parent}`)")
     return pd.read_csv(path)
@@ -86,8 +90,8 @@ def table1(study_dirs: list[Path]) -> pd.DataFrame:
     """One row per (study, environment, measure, method) of TABLE1_MEASURES: study, environment, measure,
     method, seeds, mean, mean_low, mean_high, iqm, iqm_low, iqm_high, paper and paper_method (the method whose
     published number it is: the one a `-nominal-P` variant varies, rap.report.tables.paper_counterpart),
-    change_pct, paper_change_pct (from PPO, ours on the seed means and the paper's on its means), probability, probability_low, probability_high
-    (of improvement over PPO; NaN for PPO), verdict."""
+    change_pct, paper_change_pct (from PPO, ours on the seed means and the paper's on its means), probability,
+    probability_low, probability_high (of improvement over PPO; NaN for PPO), verdict."""
     rows = []
     for study_dir in study_dirs:
         for environment in _environments(study_dir):
@@ -96,6 +100,7 @@ def table1(study_dirs: list[Path]) -> pd.DataFrame:
             paper_entry = _paper_entry(study_dir, environment, list(main.index))
             stats = _read(tables / f"{environment}_statistics.csv")
             improvement = _read(tables / f"{environment}_improvement.csv", optional=True)
+            improvement = improvement[improvement["baseline"] == PPO]
             for stat in stats[stats["measure"].isin(TABLE1_MEASURES)].itertuples(index=False):
                 measure, method = stat.measure, stat.method
                 counterpart = paper_counterpart(paper_entry, method)
@@ -112,7 +117,7 @@ def table1(study_dirs: list[Path]) -> pd.DataFrame:
                 if len(chosen) and stat.seeds < 2:  # one seed resamples to itself: its interval is a point
                     pick = chosen.iloc[0]
                     row.update(probability=pick["probability"], probability_low=pick["low"],
-                               probability_high=pick["high"], verdict="one seed: no interval, no verdict")
+                               probability_high=pick["high"], verdict=ONE_SEED_VERDICT)
                 elif len(chosen):
                     pick = chosen.iloc[0]
                     row.update(probability=pick["probability"], probability_low=pick["low"],
@@ -124,6 +129,45 @@ def table1(study_dirs: list[Path]) -> pd.DataFrame:
                                verdict="the baseline" if method == PPO else "no PPO seeds to compare with")
                 rows.append(row)
     return pd.DataFrame(rows)
+
+
+def against_adversary(study_dirs: list[Path]) -> pd.DataFrame:
+    """Each population against its one adversary on TABLE1_MEASURES (the paper's H2), from the improvement
+    tables' rows whose baseline is not PPO: study, environment, measure, method, baseline, seeds,
+    baseline_seeds, mean, baseline_mean, paper, paper_baseline (the published numbers of the methods they vary,
+    rap.report.tables.paper_counterpart), change_pct, paper_change_pct (from the one adversary), probability,
+    probability_low, probability_high (of improvement over it), verdict."""
+    rows = []
+    for study_dir in study_dirs:
+        for environment in _environments(study_dir):
+            tables = study_dir / "tables"
+            improvement = _read(tables / f"{environment}_improvement.csv", optional=True)
+            improvement = improvement[(improvement["baseline"] != PPO)
+                                      & improvement["measure"].isin(TABLE1_MEASURES)]
+            if not len(improvement):
+                continue
+            main = _read(tables / f"{environment}_main.csv").set_index("method")
+            paper_entry = _paper_entry(study_dir, environment, list(main.index))
+            stats = _read(tables / f"{environment}_statistics.csv").set_index(["measure", "method"])
+            for pick in improvement.itertuples(index=False):
+                measure, method, baseline = pick.measure, pick.method, pick.baseline
+                paper = _published(paper_entry, paper_counterpart(paper_entry, method), measure)
+                paper_baseline = _published(paper_entry, paper_counterpart(paper_entry, baseline), measure)
+                mean, baseline_mean = (stats.at[(measure, m), "mean"] for m in (method, baseline))
+                seeds, baseline_seeds = (int(stats.at[(measure, m), "seeds"]) for m in (method, baseline))
+                row = {"study": study_dir.name, "environment": environment, "measure": measure, "method": method,
+                       "baseline": baseline, "seeds": seeds, "baseline_seeds": baseline_seeds, "mean": mean,
+                       "baseline_mean": baseline_mean, "paper": paper, "paper_baseline": paper_baseline,
+                       "change_pct": percent_change(mean, baseline_mean),
+                       "paper_change_pct": percent_change(paper, paper_baseline),
+                       "probability": pick.probability, "probability_low": pick.low, "probability_high": pick.high}
+                row["verdict"] = (ONE_SEED_VERDICT if min(seeds, baseline_seeds) < 2 else
+                                  _verdict(row["paper_change_pct"], pick.low, pick.high, row["change_pct"]))
+                rows.append(row)
+    columns = ["study", "environment", "measure", "method", "baseline", "seeds", "baseline_seeds", "mean",
+               "baseline_mean", "paper", "paper_baseline", "change_pct", "paper_change_pct", "probability",
+               "probability_low", "probability_high", "verdict"]
+    return pd.DataFrame(rows, columns=columns)
 
 
 def m2td3_table(study_dirs: list[Path]) -> pd.DataFrame:
@@ -189,6 +233,18 @@ def _table1_lines(table: pd.DataFrame) -> list[str]:
                       "vs PPO: ours / paper", "P(above PPO) [95% CI]", "verdict"], rows)
 
 
+def _against_adversary_lines(table: pd.DataFrame) -> list[str]:
+    rows = [[r.environment, r.measure, f"{r.method} over {r.baseline}", f"{r.seeds} / {r.baseline_seeds}",
+             f"{r.mean:.0f} / {r.baseline_mean:.0f}",
+             ("not published" if not math.isfinite(r.paper) or not math.isfinite(r.paper_baseline) else
+              f"{r.paper:.0f} / {r.paper_baseline:.0f}"),
+             " / ".join(filter(None, (_pct(r.change_pct), _pct(r.paper_change_pct)))),
+             f"{r.probability:.2f} [{r.probability_low:.2f}, {r.probability_high:.2f}]", r.verdict]
+            for r in table.itertuples(index=False)]
+    return _markdown(["robot", "measure", "comparison", "seeds", "ours: means", "paper: means",
+                      "change: ours / paper", "P(above) [95% CI]", "verdict"], rows)
+
+
 def _names(methods: list[str]) -> str:
     """`a's`, `a's and b's`, `a's, b's and c's`."""
     owned = [f"{m}'s" for m in methods]
@@ -246,13 +302,16 @@ def _posture_lines(table: pd.DataFrame) -> list[str]:
 
 
 def write_summary(study_dirs, out_dir) -> Path:
-    """Write OUT/summary.md, OUT/table1.csv, OUT/m2td3.csv and, where a report counted postures,
-    OUT/posture.csv from the studies' report tables; returns the summary's path. Every file is made before any is written; UserError for a study without drawn tables."""
+    """Write OUT/summary.md, OUT/table1.csv, OUT/m2td3.csv, where a study has a population and its one
+    adversary OUT/against_adversary.csv, and where a report counted postures OUT/posture.csv, from the
+    studies' report tables; returns the summary's path. Every file is made before any is written; UserError for
+    a study without drawn tables."""
     study_dirs = [Path(d) for d in study_dirs]
     for study_dir in study_dirs:
         if not study_dir.is_dir():
             raise UserError(f"no study directory at {study_dir}; give the --out of a `rap experiment`")
     first = table1(study_dirs)
+    populations = against_adversary(study_dirs)
     benchmark = m2td3_table(study_dirs)
     out_dir = Path(out_dir)
     names = ", ".join(f"[{d.name}]({Path(os.path.relpath(d, out_dir)).as_posix()}/report.md)" for d in study_dirs)
@@ -263,6 +322,13 @@ def write_summary(study_dirs, out_dir) -> Path:
              "it: supported where the interval lies on the paper's side of 1/2, not supported where on the "
              "other, else within the interval (docs/STATISTICS.md).", "",
              "## Table 1", "", *_table1_lines(first), "", "Table: [table1.csv](table1.csv)", ""]
+    if len(populations):
+        lines += ["## Populations against one adversary (the paper's H2)", "",
+                  "Each population against the one adversary of its kind with the same share of episodes without "
+                  "one, so that only the population differs; the paper's numbers are those of the methods they "
+                  "vary. P(above) is the probability of improvement over the one adversary, read as above.", "",
+                  *_against_adversary_lines(populations), "", f"Table: [{AGAINST_ADVERSARY_FILE}]"
+                  f"({AGAINST_ADVERSARY_FILE})", ""]
     if len(benchmark):
         lines += ["## The M2TD3 benchmark: the worst point and the mean over the set", "",
                   "Ours: the mean over seeds of each seed's worst point (and its mean over the set), with 95% "
@@ -279,6 +345,7 @@ def write_summary(study_dirs, out_dir) -> Path:
                   "report's posture table.", "", *_posture_lines(postures), "", "Table: [posture.csv](posture.csv)",
                   ""]
     files = {"table1.csv": first.to_csv(index=False), "m2td3.csv": benchmark.to_csv(index=False),
+             **({AGAINST_ADVERSARY_FILE: populations.to_csv(index=False)} if len(populations) else {}),
              **({"posture.csv": postures.to_csv(index=False)} if len(postures) else {}),
              SUMMARY_FILE: "\n".join(lines).rstrip() + "\n"}
     for name, text in files.items():

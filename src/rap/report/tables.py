@@ -19,7 +19,7 @@ import pandas as pd
 from rap.report.statistics import (bootstrap_interval, fisher_exact, improvement_interval, interquartile_mean,
                                    mean_score, seeded_generator, wilson_interval)
 from rap.util.names import (ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP, RARL, UPRIGHT_MAJORITY,
-                            UPRIGHT_SHARE, split_nominal)
+                            UPRIGHT_SHARE, split_adversary_kind, split_nominal, split_schedule)
 
 __all__ = [
     "across_seeds",
@@ -34,6 +34,8 @@ __all__ = [
     "main_table",
     "noise_table",
     "percent_change",
+    "population_improvements",
+    "ONE_SEED_VERDICT",
     "POOLED_PREFIX",
     "posture_baselines",
     "posture_seeds",
@@ -41,6 +43,7 @@ __all__ = [
     "score_matrix",
     "seed_values",
     "setting_matrix",
+    "single_adversary_of",
     "statistics_table",
     "swap_summary",
     "sweep_table",
@@ -383,6 +386,7 @@ def noise_table(environment: str, methods: list[str], episodes: pd.DataFrame) ->
 # ------------------------------------------------------------------------------- the field's statistics
 WORST_POINT = "worst point"  # a measure's task: each seed's lowest point mean of an uncertainty set
 IMPROVEMENT_VERDICTS = ("{x} better", "{y} better", "within the interval")
+ONE_SEED_VERDICT = "one seed: no interval, no verdict"  # one seed resamples to itself (a study in flight)
 
 
 def score_matrix(episodes: pd.DataFrame, method: str, worst_point: bool = False) -> np.ndarray:
@@ -433,7 +437,8 @@ def improvement_table(environment: str, methods: list[str], measures: dict[str, 
                       baseline: str = PPO) -> pd.DataFrame:
     """The probability of improvement of every other method over `baseline` per measure, with its 95% interval
     and a verdict: "X better" where the interval lies above 1/2, "PPO better" where below, else "within the
-    interval". Columns: environment, measure, method, baseline, probability, low, high, verdict."""
+    interval"; none where either side has one seed (ONE_SEED_VERDICT). Columns: environment, measure, method,
+    baseline, probability, low, high, verdict."""
     rows = []
     for measure, (episodes, worst_point) in measures.items():
         reference = score_matrix(episodes, baseline, worst_point)
@@ -447,10 +452,37 @@ def improvement_table(environment: str, methods: list[str], measures: dict[str, 
                 scores, reference, seeded_generator(environment, measure, method, baseline, "improvement"))
             better, worse, neither = IMPROVEMENT_VERDICTS
             verdict = (better if low > 0.5 else worse if high < 0.5 else neither).format(x=method, y=baseline)
+            if min(len(scores), len(reference)) < 2:  # one seed resamples to itself: its interval is a point
+                verdict = ONE_SEED_VERDICT
             rows.append({"environment": environment, "measure": measure, "method": method, "baseline": baseline,
                          "probability": probability, "low": low, "high": high, "verdict": verdict})
     columns = ["environment", "measure", "method", "baseline", "probability", "low", "high", "verdict"]
     return pd.DataFrame(rows, columns=columns)
+
+
+def single_adversary_of(method: str, methods: list[str]) -> str | None:
+    """The one-adversary method among `methods` that a population `method` is set against (the paper's H2:
+    does a population beat one adversary?): of the same kind and the same share of episodes without an
+    adversary, so that only the population differs (`rap-3-nominal-20` -> `adversary-nominal-20`,
+    `rap-force-3` -> `rarl`, `rap-5-worst-2` -> `adversary`); None for a method without a population or
+    where that method is not in the study."""
+    plain, nominal_percent = split_nominal(method)
+    base, kind = split_adversary_kind(split_schedule(plain)[0])
+    if not base.startswith(f"{RAP}-"):
+        return None
+    single = RARL if kind == "force" else ADVERSARY
+    single = single if nominal_percent is None else f"{single}-nominal-{nominal_percent}"
+    return single if single in methods else None
+
+
+def population_improvements(environment: str, methods: list[str],
+                            measures: dict[str, tuple[pd.DataFrame, bool]]) -> pd.DataFrame:
+    """`improvement_table` of every population method over its one adversary (`single_adversary_of`), in
+    `methods`' order; the same columns, empty where no population has its one adversary in the study."""
+    tables = [improvement_table(environment, [method], measures, baseline=single)
+              for method in methods if (single := single_adversary_of(method, methods)) is not None]
+    tables = [table for table in tables if len(table)]
+    return pd.concat(tables, ignore_index=True) if tables else improvement_table(environment, [], {})
 
 
 # ------------------------------------------------------------------------------------------------ posture
