@@ -1,7 +1,9 @@
 """The evaluation layer (issue 4): suite settings, adversaries applied for real, result schemas, ONNX policies,
 seeding, the swap matrix, and agreement with Gymnasium's own Hopper-v5."""
 
+import dataclasses
 import json
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -20,6 +22,7 @@ from rap.eval import (
     SuiteOptions,
     load_run,
     plan_suite,
+    run_plan,
     run_suite,
     suites_for,
     swap_matrix,
@@ -136,6 +139,7 @@ def test_adversaries_suite_needs_adversaries(tmp_path):
 
 # ---------------------------------------------------------------------------------------- tables and files
 def test_grid_results_csv_json_and_heatmap(tmp_path):
+    started = time.perf_counter()
     # an agent at full torque falls within tens of steps: the whole grid runs in a second
     run = make_run_dir(tmp_path, agent_constant=1.0)
     result = run_suite(load_run(run), "grid", SuiteOptions(episodes=2, seed=3, stochastic=False), progress=False)
@@ -167,6 +171,20 @@ def test_grid_results_csv_json_and_heatmap(tmp_path):
     means = [s["mean"] for s in summary["settings"]]
     assert overall["worst_setting_mean"] == pytest.approx(min(means))
     assert (tmp_path / "out" / "grid.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # what the suite cost: its episodes' env steps and its wall time, at most this test's time so far
+    assert summary["timing"]["episode_env_steps"] == table["length"].sum()
+    assert 0 < summary["timing"]["wall_seconds"] <= time.perf_counter() - started
+
+
+def test_a_suites_time_counts_its_planning_and_a_result_made_by_hand_records_none(tmp_path, monkeypatch):
+    target = lone_target(tmp_path, constant=1.0)
+    plan = plan_suite(target, "nominal", SuiteOptions(episodes=1, stochastic=False))
+    assert plan.planning_seconds > 0
+    slow = dataclasses.replace(plan, planning_seconds=1000.0)  # the attack suite's attackers train while planning
+    assert run_plan(slow, progress=False).wall_seconds > 1000.0
+    by_hand = dataclasses.replace(run_plan(plan, progress=False), wall_seconds=None)
+    write_suite_result(by_hand, tmp_path / "out")
+    assert "timing" not in json.loads((tmp_path / "out" / "nominal.json").read_text())
 
 
 def test_holdout_rows_have_no_single_friction_scale(tmp_path):

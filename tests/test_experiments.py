@@ -22,7 +22,7 @@ from click.testing import CliRunner
 from rap.cli.main import cli
 from rap.experiments import (STUDIES, load_study, parse_environment, parse_method, parse_seeds, plan_hparam_trials,
                              plan_runs, select_hparams)
-from rap.experiments.runs import _check_config
+from rap.experiments.runs import SwapSpec, _check_config, swap_is_current
 from rap.experiments.spec import RunSpec
 from rap.train.config import make_config
 from rap.train.run import read_metrics, start_run
@@ -172,6 +172,22 @@ def test_tiny_study_end_to_end_on_the_local_backend(local_study):
     report = (study_dir / "report.md").read_text()
     assert "## hopper" in report and "| rap-2 | 2 |" in report
     assert (study_dir / "figures" / "hopper_swap_rap2.png").read_bytes()[:4] == b"\x89PNG"
+    # what each part cost (benchmarks/study_cost.py): the suites' JSON and the swap matrix's runs.json
+    assert summary["timing"]["wall_seconds"] > 0 and summary["timing"]["episode_env_steps"] > 0
+    assert json.loads((study_dir / "swap/hopper/rap2/runs.json").read_text())["timing"]["wall_seconds"] > 0
+
+
+def test_a_swap_matrix_is_current_whatever_it_cost_and_not_once_what_it_covers_changed(tmp_path):
+    spec = SwapSpec("hopper", "rap-2", "swap/hopper/rap2", ("runs/hopper/rap2/seed0", "runs/hopper/rap2/seed1"),
+                    episodes=2, stochastic=True, seed=0, num_threads=1)
+    (tmp_path / "swap.csv").write_text("agent_run,seed0\nseed0,1.0\n")
+    (tmp_path / "runs.json").write_text(json.dumps({**spec.record(), "timing": {"wall_seconds": 12.5}}))
+    assert swap_is_current(spec, tmp_path)
+    (tmp_path / "runs.json").write_text(json.dumps(spec.record()))  # written before matrices recorded their cost
+    assert swap_is_current(spec, tmp_path)
+    assert not swap_is_current(dataclasses.replace(spec, episodes=3), tmp_path)
+    (tmp_path / "runs.json").write_text("[1, 2]")  # not an object: not current, and no crash
+    assert not swap_is_current(spec, tmp_path)
 
 
 @pytest.mark.slow

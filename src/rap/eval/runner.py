@@ -14,6 +14,7 @@ batch it runs in: the attack suite's case without an adversary repeats the nomin
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -173,10 +174,13 @@ class SuitePlan:
     target: EvalTarget
     options: SuiteOptions
     cases: list[SuiteCase]
+    # how long building the cases took: the attack suite trains its attackers here (a study's cost, not a result)
+    planning_seconds: float = 0.0
 
 
 def plan_suite(target: EvalTarget, suite: str | Suite, options: SuiteOptions = SuiteOptions()) -> SuitePlan:
     """Build and check a suite's cases without running anything (bad input fails here, before any file)."""
+    started = time.perf_counter()
     suite = get_suite(suite) if isinstance(suite, str) else suite
     episodes = suite.default_episodes if options.episodes is None else check_episodes(options.episodes)
     options = replace(options, episodes=episodes)
@@ -186,7 +190,7 @@ def plan_suite(target: EvalTarget, suite: str | Suite, options: SuiteOptions = S
     cases = suite.build_cases(target, options)
     if options.stochastic:
         check_sampling(target, cases)
-    return SuitePlan(suite, target, options, cases)
+    return SuitePlan(suite, target, options, cases, planning_seconds=time.perf_counter() - started)
 
 
 @dataclass(frozen=True)
@@ -196,6 +200,9 @@ class SuiteResult:
 
     plan: SuitePlan
     episodes: pd.DataFrame
+    # the suite's cost on this machine: planning (the attack's training) and its episodes, in seconds of wall
+    # time; None for a result not made by run_plan. Recorded in `<suite>.json` (`timing`), never compared.
+    wall_seconds: float | None = None
 
     @property
     def name(self) -> str:
@@ -222,6 +229,7 @@ class SuiteResult:
 
 def run_plan(plan: SuitePlan, *, num_threads: int | None = None, progress: bool = True) -> SuiteResult:
     """Run a planned suite in one batch; returns its tidy per-episode table."""
+    started = time.perf_counter()
     runs = evaluate_cases(plan.target, plan.cases, plan.options.episodes, stochastic=plan.options.stochastic,
                           seed=plan.options.seed, num_threads=num_threads, progress=progress,
                           desc=f"{plan.target.label} {plan.suite.name}", record_upright=plan.suite.records_upright)
@@ -239,7 +247,8 @@ def run_plan(plan: SuitePlan, *, num_threads: int | None = None, progress: bool 
     measured = episode_columns(plan.suite)
     table = pd.concat([table, runs[measured[RESULT_COLUMNS.index("episode"):]]], axis=1)
     table["case"] = runs["case"]
-    return SuiteResult(plan, table[[*measured, "case"]])
+    return SuiteResult(plan, table[[*measured, "case"]],
+                       wall_seconds=plan.planning_seconds + time.perf_counter() - started)
 
 
 def run_suite(target: EvalTarget, suite: str | Suite = "nominal", options: SuiteOptions = SuiteOptions(), *,

@@ -108,6 +108,11 @@ def suite_summary(result: SuiteResult) -> dict:
             "worst_setting_mean": float(worst["mean"]),
         },
         **extra,
+        # what the suite cost (rap.eval.runner.SuiteResult.wall_seconds): a study's measured price against its
+        # plan (benchmarks/study_cost.py); files from before 25 Dec 2026 lack it
+        **({"timing": {"wall_seconds": round(result.wall_seconds, 3),
+                       "episode_env_steps": int(result.episodes["length"].sum())}}
+           if result.wall_seconds is not None else {}),
     }
 
 

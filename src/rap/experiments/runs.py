@@ -21,6 +21,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -280,7 +281,10 @@ class SwapSpec:
 
 
 def swap_is_current(spec: SwapSpec, out_dir: Path) -> bool:
-    return read_json_object(out_dir / SWAP_RUNS_FILE) == spec.record() and (out_dir / "swap.csv").is_file()
+    record = read_json_object(out_dir / SWAP_RUNS_FILE)
+    if isinstance(record, dict):
+        record = {key: value for key, value in record.items() if key != "timing"}  # a cost, not what it covers
+    return record == spec.record() and (out_dir / "swap.csv").is_file()
 
 
 def run_swap(spec: SwapSpec, study_dir: str | os.PathLike) -> dict:
@@ -289,8 +293,11 @@ def run_swap(spec: SwapSpec, study_dir: str | os.PathLike) -> dict:
     out_dir = study_dir / spec.relative_dir
     if swap_is_current(spec, out_dir):
         return {"swap": spec.label, "computed": False}
+    started = time.perf_counter()
     result = swap_matrix([str(study_dir / d) for d in spec.run_dirs], episodes=spec.episodes,
                          stochastic=spec.stochastic, seed=spec.seed, num_threads=spec.num_threads, progress=False)
     write_swap_result(result, str(out_dir))
-    atomic_write_text(out_dir / SWAP_RUNS_FILE, json.dumps(spec.record(), indent=2))
+    # what the matrix cost, as a suite's JSON records it (benchmarks/study_cost.py)
+    timing = {"timing": {"wall_seconds": round(time.perf_counter() - started, 3)}}
+    atomic_write_text(out_dir / SWAP_RUNS_FILE, json.dumps({**spec.record(), **timing}, indent=2))
     return {"swap": spec.label, "computed": True}
