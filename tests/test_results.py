@@ -73,3 +73,20 @@ def test_the_committed_summary_is_what_rap_summary_draws_from_the_committed_repo
 def test_the_finished_studies_are_found():
     """The list above is not empty by accident: hopper-small is a finished study."""
     assert "hopper-small" in finished_studies()
+
+
+def test_results_readme_carries_every_claim_row_of_the_committed_summary():
+    """results/README.md's Table 1 at 5M is the summary's claims, row for row (issue 38, item 6): a redrawn
+    summary whose rows the README does not carry fails here until the README is updated."""
+    import pandas as pd
+
+    from rap.report.summary import claim_lines
+
+    claims_file = RESULTS / "summary" / "claims.csv"
+    if not claims_file.is_file():
+        pytest.skip("results/summary is drawn once a study of issue 38 has finished")
+    readme = (RESULTS / "README.md").read_text().splitlines()
+    rows = claim_lines(pd.read_csv(claims_file, keep_default_na=False))[2:]  # past the header and its rule
+    assert rows, "results/summary/claims.csv has no rows"
+    missing = [row for row in rows if row not in readme]
+    assert not missing, f"results/README.md lacks {len(missing)} of the summary's claim rows, e.g. {missing[0]}"

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from rap.cli.main import cli
 from rap.report import build_report
-from rap.report.summary import _verdict, against_adversary, write_summary
+from rap.report.summary import _verdict, against_adversary, claim_lines, claims, table1, write_summary
 from rap.util.errors import UserError
 from test_report import make_study
 
@@ -272,3 +272,42 @@ def test_a_population_against_its_one_adversary_reads_the_papers_numbers_for_bot
 def test_a_study_without_a_population_and_its_one_adversary_writes_no_such_table(tmp_path):
     summary = write_summary([make_tables(tmp_path / "hopper-5m")], tmp_path / "out").read_text()
     assert "H2" not in summary and not (tmp_path / "out" / "against_adversary.csv").exists()
+
+
+def test_the_papers_claims_are_read_in_the_direction_of_its_numbers_one_row_each(tmp_path):
+    root = _with_adversary(make_tables(tmp_path / "hopper-5m"))
+    stated = claims(table1([root]), against_adversary([root]))
+    # against PPO in the paper's method order (dr, the one adversary, rap-3), then rap-3 against the one
+    # adversary; each in Table 1's measure order
+    assert stated["claim"].tolist()[:3] == ["dr above ppo on the nominal robot", "dr above ppo on the validation grid",
+                                            "dr above ppo on the holdouts"]
+    # Hopper's published nominal: RAP-3 2674 below PPO's 2777, so the claim reads "below"
+    assert "rap-3-nominal-20 below ppo on the nominal robot" in stated["claim"].tolist()
+    assert stated["claim"].tolist()[-3:] == [f"rap-3-nominal-20 above adversary-nominal-20 on {m}" for m in
+                                             ("the nominal robot", "the validation grid", "the holdouts")]
+    grid = stated.set_index("claim").loc["rap-3-nominal-20 above ppo on the validation grid"]
+    assert grid["paper"] == "2039 vs 1182 (+72.5%)"
+    assert grid["ours"] == "1900 [1700, 2100] vs 1500 [1300, 1700] (+26.7%)"
+    assert grid["probability"] == "0.80 [0.55, 1.00]" and grid["verdict"] == "supported"
+    lines = claim_lines(stated)
+    assert ("| rap-3-nominal-20 above ppo on the validation grid | hopper | 2039 vs 1182 (+72.5%) | 1900 [1700, 2100] "
+            "vs 1500 [1300, 1700] (+26.7%) | 0.80 [0.55, 1.00] | **supported** | [hopper-5m](hopper-5m/README.md) |"
+            ) in lines
+    summary = write_summary([root], tmp_path / "out").read_text()
+    assert "[hopper-5m](../hopper-5m/README.md) |" in summary  # linked from the summary's own folder
+    # the CSV holds the same rows, and reads back into the same table (results/README.md is checked with it)
+    again = pd.read_csv(tmp_path / "out" / "claims.csv", keep_default_na=False)
+    assert claim_lines(again) == lines
+
+
+def test_a_method_the_paper_did_not_run_makes_no_claim(tmp_path):
+    root = make_tables(tmp_path / "hopper-5m")
+    main = pd.read_csv(root / "tables" / "hopper_main.csv")
+    main.loc[main["method"] == "dr", "method"] = "rap-4"  # no published Hopper RAP-4
+    main.to_csv(root / "tables" / "hopper_main.csv", index=False)
+    for name in ("hopper_statistics.csv", "hopper_improvement.csv"):
+        table = pd.read_csv(root / "tables" / name)
+        table.loc[table["method"] == "dr", "method"] = "rap-4"
+        table.to_csv(root / "tables" / name, index=False)
+    stated = claims(table1([root]), against_adversary([root]))
+    assert len(stated) == 3 and not stated["claim"].str.startswith("rap-4").any()

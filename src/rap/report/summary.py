@@ -30,10 +30,10 @@ from rap.report.data import (discover_runs, load_published, load_published_m2td3
 from rap.report.tables import ONE_SEED_VERDICT, WORST_POINT, paper_counterpart, percent_change
 from rap.util.errors import UserError
 from rap.util.files import atomic_write
-from rap.util.names import PPO
+from rap.util.names import PPO, method_sort_key
 
-__all__ = ["SUMMARY_FILE", "TABLE1_MEASURES", "against_adversary", "m2td3_table", "posture_counts", "table1",
-           "write_summary"]
+__all__ = ["SUMMARY_FILE", "TABLE1_MEASURES", "against_adversary", "claim_lines", "claims", "m2td3_table",
+           "posture_counts", "table1", "write_summary"]
 
 SUMMARY_FILE = "summary.md"
 AGAINST_ADVERSARY_FILE = "against_adversary.csv"  # the populations against one adversary (the paper's H2)
@@ -134,7 +134,8 @@ def table1(study_dirs: list[Path]) -> pd.DataFrame:
 def against_adversary(study_dirs: list[Path]) -> pd.DataFrame:
     """Each population against its one adversary on TABLE1_MEASURES (the paper's H2), from the improvement
     tables' rows whose baseline is not PPO: study, environment, measure, method, baseline, seeds,
-    baseline_seeds, mean, baseline_mean, paper, paper_baseline (the published numbers of the methods they vary,
+    baseline_seeds, mean, mean_low, mean_high, baseline_mean, baseline_low, baseline_high (the means' 95%
+    bootstrap intervals), paper, paper_baseline (the published numbers of the methods they vary,
     rap.report.tables.paper_counterpart), change_pct, paper_change_pct (from the one adversary), probability,
     probability_low, probability_high (of improvement over it), verdict."""
     rows = []
@@ -154,10 +155,14 @@ def against_adversary(study_dirs: list[Path]) -> pd.DataFrame:
                 paper = _published(paper_entry, paper_counterpart(paper_entry, method), measure)
                 paper_baseline = _published(paper_entry, paper_counterpart(paper_entry, baseline), measure)
                 mean, baseline_mean = (stats.at[(measure, m), "mean"] for m in (method, baseline))
+                baseline_low, baseline_high = (stats.at[(measure, baseline), key] for key in ("mean_low", "mean_high"))
+                low, high = (stats.at[(measure, method), key] for key in ("mean_low", "mean_high"))
                 seeds, baseline_seeds = (int(stats.at[(measure, m), "seeds"]) for m in (method, baseline))
                 row = {"study": study_dir.name, "environment": environment, "measure": measure, "method": method,
                        "baseline": baseline, "seeds": seeds, "baseline_seeds": baseline_seeds, "mean": mean,
-                       "baseline_mean": baseline_mean, "paper": paper, "paper_baseline": paper_baseline,
+                       "mean_low": low, "mean_high": high, "baseline_mean": baseline_mean,
+                       "baseline_low": baseline_low, "baseline_high": baseline_high, "paper": paper,
+                       "paper_baseline": paper_baseline,
                        "change_pct": percent_change(mean, baseline_mean),
                        "paper_change_pct": percent_change(paper, paper_baseline),
                        "probability": pick.probability, "probability_low": pick.low, "probability_high": pick.high}
@@ -165,9 +170,63 @@ def against_adversary(study_dirs: list[Path]) -> pd.DataFrame:
                                   _verdict(row["paper_change_pct"], pick.low, pick.high, row["change_pct"]))
                 rows.append(row)
     columns = ["study", "environment", "measure", "method", "baseline", "seeds", "baseline_seeds", "mean",
-               "baseline_mean", "paper", "paper_baseline", "change_pct", "paper_change_pct", "probability",
-               "probability_low", "probability_high", "verdict"]
+               "mean_low", "mean_high", "baseline_mean", "baseline_low", "baseline_high", "paper", "paper_baseline",
+               "change_pct", "paper_change_pct", "probability", "probability_low", "probability_high", "verdict"]
     return pd.DataFrame(rows, columns=columns)
+
+
+CLAIM_MEASURES = {"nominal": "the nominal robot", "grid": "the validation grid", "holdout": "the holdouts"}
+
+
+def claims(first: pd.DataFrame, populations: pd.DataFrame) -> pd.DataFrame:
+    """The paper's Table 1 read as claims, one row each: every method against PPO (`first`, `table1`) and every
+    population against its one adversary (`populations`, `against_adversary`) on each measure where the paper
+    publishes both numbers, in the direction the paper's numbers give ("above" or "below"). Columns: study,
+    environment, measure, claim, paper (text: the two published numbers and the change), ours (text: the two
+    means with their 95% intervals and the change), probability (text: P(above) with its interval), verdict."""
+    ppo = first[first["method"] == PPO].set_index(["study", "environment", "measure"])
+    rows = []
+    against_ppo = first[first["method"] != PPO].assign(baseline=PPO)
+    both = pd.concat([against_ppo, populations], ignore_index=True)
+    # each robot's rows together, in the paper's method order, against PPO first, then Table 1's measure order
+    studies = {name: i for i, name in enumerate(dict.fromkeys(both["study"]))}
+    both = both.assign(_order=[(studies[r.study], r.environment, r.baseline != PPO, method_sort_key(r.method),
+                                TABLE1_MEASURES.index(r.measure)) for r in both.itertuples(index=False)])
+    for r in both.sort_values("_order", kind="stable").itertuples(index=False):
+        if r.baseline == PPO:
+            if (r.study, r.environment, r.measure) not in ppo.index:
+                continue  # no PPO seeds on that robot to set it against
+            reference = ppo.loc[(r.study, r.environment, r.measure)]
+            base, base_low, base_high, paper_baseline = (reference["mean"], reference["mean_low"],
+                                                         reference["mean_high"], reference["paper"])
+        else:
+            base, base_low, base_high, paper_baseline = (r.baseline_mean, r.baseline_low, r.baseline_high,
+                                                         r.paper_baseline)
+        if not (math.isfinite(r.paper) and math.isfinite(paper_baseline) and math.isfinite(r.paper_change_pct)):
+            continue  # the paper publishes no number to read a claim from
+        direction = "above" if r.paper_change_pct > 0 else "below"
+        rows.append({
+            "study": r.study, "environment": r.environment, "measure": r.measure,
+            "claim": f"{r.method} {direction} {r.baseline} on {CLAIM_MEASURES[r.measure]}",
+            "paper": f"{r.paper:.0f} vs {paper_baseline:.0f} ({_pct(r.paper_change_pct)})",
+            "ours": f"{_interval(r.mean, r.mean_low, r.mean_high)} vs {_interval(base, base_low, base_high)} "
+                    f"({_pct(r.change_pct)})",
+            "probability": "" if not math.isfinite(r.probability) else
+                           f"{r.probability:.2f} [{r.probability_low:.2f}, {r.probability_high:.2f}]",
+            "verdict": r.verdict})
+    columns = ["study", "environment", "measure", "claim", "paper", "ours", "probability", "verdict"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def claim_lines(table: pd.DataFrame, links: dict[str, str] | None = None) -> list[str]:
+    """The claims as a markdown table, each study linked to `links[study]` (default `<study>/README.md`, as from
+    results/: results/README.md carries these rows verbatim, tests/test_results.py)."""
+    links = links or {}
+    rows = [[r.claim, r.environment, r.paper, r.ours, r.probability, f"**{r.verdict}**" if r.verdict ==
+             "supported" else r.verdict, f"[{r.study}]({links.get(r.study, f'{r.study}/README.md')})"]
+            for r in table.itertuples(index=False)]
+    return _markdown(["claim (paper, Table 1)", "robot", "paper (70M steps)", "ours (5M steps, mean [95% CI])",
+                      "P(above) [95% CI]", "verdict", "study"], rows)
 
 
 def m2td3_table(study_dirs: list[Path]) -> pd.DataFrame:
@@ -302,8 +361,8 @@ def _posture_lines(table: pd.DataFrame) -> list[str]:
 
 
 def write_summary(study_dirs, out_dir) -> Path:
-    """Write OUT/summary.md, OUT/table1.csv, OUT/m2td3.csv, where a study has a population and its one
-    adversary OUT/against_adversary.csv, and where a report counted postures OUT/posture.csv, from the
+    """Write OUT/summary.md, OUT/table1.csv, OUT/m2td3.csv, OUT/claims.csv (where the paper publishes a number
+    to read a claim from), where a study has a population and its one adversary OUT/against_adversary.csv, and where a report counted postures OUT/posture.csv, from the
     studies' report tables; returns the summary's path. Every file is made before any is written; UserError for
     a study without drawn tables."""
     study_dirs = [Path(d) for d in study_dirs]
@@ -322,6 +381,15 @@ def write_summary(study_dirs, out_dir) -> Path:
              "it: supported where the interval lies on the paper's side of 1/2, not supported where on the "
              "other, else within the interval (docs/STATISTICS.md).", "",
              "## Table 1", "", *_table1_lines(first), "", "Table: [table1.csv](table1.csv)", ""]
+    stated = claims(first, populations)
+    if len(stated):
+        lines += ["## The paper's claims, one row each", "",
+                  "Table 1 read as claims: each method against PPO, and each population against its one adversary, "
+                  "in the direction of the paper's numbers, where the paper publishes both. P(above) is the "
+                  "probability that a seed of the first method scores above a seed of the second; the verdict "
+                  "reads its interval against the paper's direction. results/README.md carries these rows.", "",
+                  *claim_lines(stated, {d.name: f"{Path(os.path.relpath(d, out_dir)).as_posix()}/README.md"
+                                        for d in study_dirs}), "", "Table: [claims.csv](claims.csv)", ""]
     if len(populations):
         lines += ["## Populations against one adversary (the paper's H2)", "",
                   "Each population against the one adversary of its kind with the same share of episodes without "
@@ -346,6 +414,7 @@ def write_summary(study_dirs, out_dir) -> Path:
                   ""]
     files = {"table1.csv": first.to_csv(index=False), "m2td3.csv": benchmark.to_csv(index=False),
              **({AGAINST_ADVERSARY_FILE: populations.to_csv(index=False)} if len(populations) else {}),
+             **({"claims.csv": stated.to_csv(index=False)} if len(stated) else {}),
              **({"posture.csv": postures.to_csv(index=False)} if len(postures) else {}),
              SUMMARY_FILE: "\n".join(lines).rstrip() + "\n"}
     for name, text in files.items():
