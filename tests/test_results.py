@@ -75,18 +75,22 @@ def test_the_finished_studies_are_found():
     assert "hopper-small" in finished_studies()
 
 
-def test_results_readme_carries_every_claim_row_of_the_committed_summary():
-    """results/README.md's Table 1 at 5M is the summary's claims, row for row (issue 38, item 6): a redrawn
-    summary whose rows the README does not carry fails here until the README is updated."""
-    import pandas as pd
-
-    from rap.report.summary import claim_lines
-
-    claims_file = RESULTS / "summary" / "claims.csv"
-    if not claims_file.is_file():
+def test_results_readme_carries_the_committed_summarys_claims_and_m2td3_tables():
+    """results/README.md's Table 1 at 5M and its M2TD3 table are the summary's, row for row (issue 38, items 5
+    and 6): a redrawn summary whose rows the README does not carry fails here until the README is updated. The
+    summary links each study from results/summary/, the README from results/."""
+    summary_file = RESULTS / "summary" / "summary.md"
+    if not summary_file.is_file():
         pytest.skip("results/summary is drawn once a study of issue 38 has finished")
-    readme = (RESULTS / "README.md").read_text().splitlines()
-    rows = claim_lines(pd.read_csv(claims_file, keep_default_na=False))[2:]  # past the header and its rule
-    assert rows, "results/summary/claims.csv has no rows"
-    missing = [row for row in rows if row not in readme]
-    assert not missing, f"results/README.md lacks {len(missing)} of the summary's claim rows, e.g. {missing[0]}"
+    readme = set((RESULTS / "README.md").read_text().splitlines())
+    carried, section = [], None
+    for line in summary_file.read_text().splitlines():
+        if line.startswith("## "):
+            section = line
+        elif section in ("## The paper's claims, one row each",
+                         "## The M2TD3 benchmark: the worst point and the mean over the set") and (
+                line.startswith("| ") or line.startswith("### ") or line.startswith("Most robust")):
+            carried.append(line.replace("](../", "]("))
+    assert len(carried) > 10, "the summary has no claims or M2TD3 rows to carry"
+    missing = [line for line in carried if line not in readme]
+    assert not missing, f"results/README.md lacks {len(missing)} of the summary's lines, e.g. {missing[0]!r}"
