@@ -10,6 +10,7 @@ from click.testing import CliRunner
 
 from rap.cli.main import cli
 from rap.report import build_report
+import rap.report.summary as summary_module
 from rap.report.summary import _verdict, against_adversary, claim_lines, claims, table1, write_summary
 from rap.util.errors import UserError
 from test_report import make_study
@@ -297,7 +298,7 @@ def test_the_papers_claims_are_read_in_the_direction_of_its_numbers_one_row_each
     assert "[hopper-5m](../hopper-5m/README.md) |" in summary  # linked from the summary's own folder
     # the CSV holds the same rows, and reads back into the same table (results/README.md is checked with it)
     again = pd.read_csv(tmp_path / "out" / "claims.csv", keep_default_na=False)
-    assert claim_lines(again) == lines
+    assert claim_lines(again) == lines and again.columns.tolist() == stated.columns.tolist()  # no index column
 
 
 def test_a_method_the_paper_did_not_run_makes_no_claim(tmp_path):
@@ -311,3 +312,78 @@ def test_a_method_the_paper_did_not_run_makes_no_claim(tmp_path):
         table.to_csv(root / "tables" / name, index=False)
     stated = claims(table1([root]), against_adversary([root]))
     assert len(stated) == 3 and not stated["claim"].str.startswith("rap-4").any()
+
+
+def _first_row(study, environment, measure, method, mean, paper, paper_change_pct, probability=0.7, seeds=10):
+    """A `table1` row written by hand (rap.report.summary.table1's columns)."""
+    return {"study": study, "environment": environment, "measure": measure, "method": method, "seeds": seeds,
+            "mean": mean, "mean_low": mean - 100, "mean_high": mean + 100, "iqm": mean, "iqm_low": mean - 100,
+            "iqm_high": mean + 100, "paper": paper, "paper_method": method, "change_pct": 10.0,
+            "paper_change_pct": paper_change_pct, "probability": probability, "probability_low": probability - 0.2,
+            "probability_high": probability + 0.2, "verdict": "v"}
+
+
+def test_a_claim_needs_two_published_numbers_that_differ_and_ppo_on_its_robot():
+    nan = float("nan")
+    rows = [  # "ant" sorts first and has no PPO row; in "hopper" the first method's rows make no claim
+        _first_row("s", "ant", "grid", "dr", 900.0, 2000.0, 5.0),
+        _first_row("s", "hopper", "grid", "ppo", 1000.0, 1000.0, nan, probability=nan),
+        _first_row("s", "hopper", "grid", "dr", 1100.0, nan, nan),  # the paper did not run it
+        _first_row("s", "hopper", "grid", "adversary", 1100.0, 1000.0, 0.0),  # the paper's two numbers are equal
+        _first_row("s", "hopper", "grid", "rap-3", 1100.0, 1005.0, 0.5),  # half a percent above: a claim
+        _first_row("s", "hopper", "grid", "rap-5", 900.0, 990.0, -1.0)]
+    stated = claims(pd.DataFrame(rows), pd.DataFrame(columns=["study", "environment", "measure", "method",
+                                                               "baseline"]))
+    assert stated["claim"].tolist() == ["rap-3 above ppo on the validation grid",
+                                        "rap-5 below ppo on the validation grid"]
+    assert stated.columns.tolist() == ["study", "environment", "measure", "claim", "paper", "ours", "probability",
+                                       "verdict"]
+
+
+def test_the_published_pair_of_a_population_and_its_adversary_prints_only_when_both_exist():
+    nan = float("nan")
+    row = {"environment": "hopper", "measure": "grid", "method": "rap-3", "baseline": "adversary", "seeds": 10,
+           "baseline_seeds": 5, "mean": 1900.0, "baseline_mean": 1500.0, "paper": 2039.0, "paper_baseline": nan,
+           "change_pct": 26.7, "paper_change_pct": nan, "probability": 0.8, "probability_low": 0.6,
+           "probability_high": 1.0, "verdict": "v"}
+    lines = summary_module._against_adversary_lines(pd.DataFrame([row]))
+    assert "| not published |" in lines[2]
+    lines = summary_module._against_adversary_lines(pd.DataFrame([{**row, "paper_baseline": 1094.0}]))
+    assert "| 2039 / 1094 |" in lines[2]
+
+
+def test_two_seeds_get_a_verdict_against_ppo_and_against_the_one_adversary(tmp_path):
+    root = _with_adversary(make_tables(tmp_path / "hopper-5m"))
+    stats = pd.read_csv(root / "tables" / "hopper_statistics.csv")
+    stats.loc[stats["method"].isin(["rap-3-nominal-20", "adversary-nominal-20"]), "seeds"] = 2
+    stats.to_csv(root / "tables" / "hopper_statistics.csv", index=False)
+    first = table1([root])
+    assert first.loc[first["method"] == "rap-3-nominal-20", "verdict"].ne("one seed: no interval, no verdict").all()
+    against = against_adversary([root])
+    assert against["verdict"].ne("one seed: no interval, no verdict").all()
+    stats.loc[stats["method"] == "adversary-nominal-20", "seeds"] = 1  # the baseline's one seed counts too
+    stats.to_csv(root / "tables" / "hopper_statistics.csv", index=False)
+    assert against_adversary([root])["verdict"].eq("one seed: no interval, no verdict").all()
+
+
+def test_each_robot_of_a_study_has_its_populations_compared_even_after_one_without(tmp_path):
+    root = _with_adversary(make_tables(tmp_path / "study"))
+    # a second robot, sorting first ("ant" < "hopper"), with PPO and DR only: no population rows of its own
+    run = root / "runs" / "ant" / "ppo" / "seed0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"robot": "ant", "num_adversaries": 0,
+                                                 "domain_randomization": False, "friction_range": None, "seed": 0}))
+    tables = root / "tables"
+    pd.read_csv(tables / "hopper_main.csv").query("method != 'adversary-nominal-20'").to_csv(
+        tables / "ant_main.csv", index=False)
+    stats = pd.read_csv(tables / "hopper_statistics.csv")
+    stats[stats["method"] != "adversary-nominal-20"].assign(environment="ant").to_csv(
+        tables / "ant_statistics.csv", index=False)
+    improvement = pd.read_csv(tables / "hopper_improvement.csv")
+    improvement[improvement["baseline"] == "ppo"].assign(environment="ant").to_csv(
+        tables / "ant_improvement.csv", index=False)
+    against = against_adversary([root])
+    assert set(against["environment"]) == {"hopper"} and len(against) == 3
+    stated = claims(table1([root]), against)
+    assert {"ant", "hopper"} <= set(stated["environment"])
+    assert stated["claim"].str.contains("over|adversary-nominal-20 on").any()

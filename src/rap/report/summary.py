@@ -181,7 +181,7 @@ CLAIM_MEASURES = {"nominal": "the nominal robot", "grid": "the validation grid",
 def claims(first: pd.DataFrame, populations: pd.DataFrame) -> pd.DataFrame:
     """The paper's Table 1 read as claims, one row each: every method against PPO (`first`, `table1`) and every
     population against its one adversary (`populations`, `against_adversary`) on each measure where the paper
-    publishes both numbers, in the direction the paper's numbers give ("above" or "below"). Columns: study,
+    publishes both numbers and they differ, in the direction they give ("above" or "below"). Columns: study,
     environment, measure, claim, paper (text: the two published numbers and the change), ours (text: the two
     means with their 95% intervals and the change), probability (text: P(above) with its interval), verdict."""
     ppo = first[first["method"] == PPO].set_index(["study", "environment", "measure"])
@@ -204,6 +204,8 @@ def claims(first: pd.DataFrame, populations: pd.DataFrame) -> pd.DataFrame:
                                                          r.paper_baseline)
         if not (math.isfinite(r.paper) and math.isfinite(paper_baseline) and math.isfinite(r.paper_change_pct)):
             continue  # the paper publishes no number to read a claim from
+        if r.paper_change_pct == 0:
+            continue  # the paper's two numbers are equal: no direction to claim
         direction = "above" if r.paper_change_pct > 0 else "below"
         rows.append({
             "study": r.study, "environment": r.environment, "measure": r.measure,
