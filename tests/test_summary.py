@@ -332,8 +332,15 @@ def test_a_claim_needs_two_published_numbers_that_differ_and_ppo_on_its_robot():
         _first_row("s", "hopper", "grid", "adversary", 1100.0, 1000.0, 0.0),  # the paper's two numbers are equal
         _first_row("s", "hopper", "grid", "rap-3", 1100.0, 1005.0, 0.5),  # half a percent above: a claim
         _first_row("s", "hopper", "grid", "rap-5", 900.0, 990.0, -1.0)]
-    stated = claims(pd.DataFrame(rows), pd.DataFrame(columns=["study", "environment", "measure", "method",
-                                                               "baseline"]))
+    # a population against an adversary the paper did not publish: its own number alone makes no claim
+    populations = pd.DataFrame([{"study": "s", "environment": "hopper", "measure": "grid", "method": "rap-3",
+                                 "baseline": "adversary", "seeds": 10, "baseline_seeds": 5, "mean": 1100.0,
+                                 "mean_low": 1000.0, "mean_high": 1200.0, "baseline_mean": 1000.0,
+                                 "baseline_low": 900.0, "baseline_high": 1100.0, "paper": 2039.0,
+                                 "paper_baseline": nan, "change_pct": 10.0, "paper_change_pct": nan,
+                                 "probability": 0.7, "probability_low": 0.5, "probability_high": 0.9,
+                                 "verdict": "v"}])
+    stated = claims(pd.DataFrame(rows), populations)
     assert stated["claim"].tolist() == ["rap-3 above ppo on the validation grid",
                                         "rap-5 below ppo on the validation grid"]
     assert stated.columns.tolist() == ["study", "environment", "measure", "claim", "paper", "ours", "probability",
