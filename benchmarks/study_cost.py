@@ -58,7 +58,7 @@ def run_cost(run_dir: Path, gap: float) -> dict:
         else:
             left_out.append(path.stem)
     return {"finished": True, "training": training, "evaluation": evaluation, "left_out": left_out,
-            "timed": timed, "from_files": from_files, "last_write": before}
+            "timed": timed, "from_files": from_files}
 
 
 def swap_costs(study_dir: Path, gap: float) -> dict[str, float | None]:

@@ -364,9 +364,9 @@ def _posture_lines(table: pd.DataFrame) -> list[str]:
 
 def write_summary(study_dirs, out_dir) -> Path:
     """Write OUT/summary.md, OUT/table1.csv, OUT/m2td3.csv, OUT/claims.csv (where the paper publishes a number
-    to read a claim from), where a study has a population and its one adversary OUT/against_adversary.csv, and where a report counted postures OUT/posture.csv, from the
-    studies' report tables; returns the summary's path. Every file is made before any is written; UserError for
-    a study without drawn tables."""
+    to read a claim from), OUT/against_adversary.csv (where a study has a population and its one adversary) and
+    OUT/posture.csv (where a report counted postures), from the studies' report tables; returns the summary's
+    path. Every file is made before any is written; UserError for a study without drawn tables."""
     study_dirs = [Path(d) for d in study_dirs]
     for study_dir in study_dirs:
         if not study_dir.is_dir():
@@ -375,7 +375,11 @@ def write_summary(study_dirs, out_dir) -> Path:
     populations = against_adversary(study_dirs)
     benchmark = m2td3_table(study_dirs)
     out_dir = Path(out_dir)
-    names = ", ".join(f"[{d.name}]({Path(os.path.relpath(d, out_dir)).as_posix()}/report.md)" for d in study_dirs)
+
+    def page(study_dir: Path, name: str) -> str:  # a study's page, linked from the summary's own folder
+        return f"{Path(os.path.relpath(study_dir, out_dir)).as_posix()}/{name}"
+
+    names = ", ".join(f"[{d.name}]({page(d, 'report.md')})" for d in study_dirs)
     lines = ["# Table 1 and the M2TD3 benchmark across studies", "",
              f"Drawn by `rap summary` from the report tables of {names} (rap.report.summary): every number is its "
              "study report's. Means and interquartile means over seeds with 95% stratified-bootstrap intervals; "
@@ -390,8 +394,8 @@ def write_summary(study_dirs, out_dir) -> Path:
                   "in the direction of the paper's numbers, where the paper publishes both. P(above) is the "
                   "probability that a seed of the first method scores above a seed of the second; the verdict "
                   "reads its interval against the paper's direction. results/README.md carries these rows.", "",
-                  *claim_lines(stated, {d.name: f"{Path(os.path.relpath(d, out_dir)).as_posix()}/README.md"
-                                        for d in study_dirs}), "", "Table: [claims.csv](claims.csv)", ""]
+                  *claim_lines(stated, {d.name: page(d, "README.md") for d in study_dirs}), "",
+                  "Table: [claims.csv](claims.csv)", ""]
     if len(populations):
         lines += ["## Populations against one adversary (the paper's H2)", "",
                   "Each population against the one adversary of its kind with the same share of episodes without "

@@ -19,7 +19,7 @@ import pandas as pd
 from rap.report.statistics import (bootstrap_interval, fisher_exact, improvement_interval, interquartile_mean,
                                    mean_score, seeded_generator, wilson_interval)
 from rap.util.names import (ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP, RARL, UPRIGHT_MAJORITY,
-                            UPRIGHT_SHARE, split_adversary_kind, split_nominal, split_schedule)
+                            UPRIGHT_SHARE, method_name, split_adversary_kind, split_nominal, split_schedule)
 
 __all__ = [
     "across_seeds",
@@ -470,8 +470,7 @@ def single_adversary_of(method: str, methods: list[str]) -> str | None:
     base, kind = split_adversary_kind(split_schedule(plain)[0])
     if not base.startswith(f"{RAP}-"):
         return None
-    single = RARL if kind == "force" else ADVERSARY
-    single = single if nominal_percent is None else f"{single}-nominal-{nominal_percent}"
+    single = method_name(1, adversary_kind=kind, nominal_percent=nominal_percent)
     return single if single in methods else None
 
 
