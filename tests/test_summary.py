@@ -228,6 +228,17 @@ def test_one_seed_gets_no_verdict(tmp_path):
     assert table.loc[table["method"] == "rap-3-nominal-20", "verdict"].ne("one seed: no interval, no verdict").all()
 
 
+def test_ppo_with_one_seed_leaves_every_row_against_it_without_a_verdict(tmp_path):
+    root = make_tables(tmp_path / "hopper-5m")
+    stats = pd.read_csv(root / "tables" / "hopper_statistics.csv")
+    stats.loc[(stats["method"] == "ppo") & (stats["measure"] == "grid"), "seeds"] = 1  # PPO's one seed on the grid
+    stats.to_csv(root / "tables" / "hopper_statistics.csv", index=False)
+    table = table1([root]).set_index(["measure", "method"])
+    assert table.at[("grid", "rap-3-nominal-20"), "verdict"] == "one seed: no interval, no verdict"
+    assert table.at[("grid", "dr"), "verdict"] == "one seed: no interval, no verdict"
+    assert table.at[("holdout", "rap-3-nominal-20"), "verdict"] != "one seed: no interval, no verdict"
+
+
 def _with_adversary(root: Path) -> Path:
     """make_tables' study with a one adversary beside its RAP-3, and RAP-3's improvement over it."""
     tables = root / "tables"

@@ -27,7 +27,8 @@ import pandas as pd
 
 from rap.report.data import (discover_runs, load_published, load_published_m2td3, published_for,
                              published_for_methods)
-from rap.report.tables import ONE_SEED_VERDICT, WORST_POINT, paper_counterpart, percent_change
+from rap.report.tables import (ONE_SEED_VERDICT, WORST_POINT, paper_counterpart, percent_change,
+                              too_few_seeds_for_a_verdict)
 from rap.util.errors import UserError
 from rap.util.files import atomic_write
 from rap.util.names import PPO, method_sort_key
@@ -114,7 +115,8 @@ def table1(study_dirs: list[Path]) -> pd.DataFrame:
                        "change_pct": math.nan if method == PPO else percent_change(stat.mean, ours_ppo),
                        "paper_change_pct": math.nan if method == PPO else percent_change(paper, paper_ppo)}
                 chosen = improvement[(improvement["measure"] == measure) & (improvement["method"] == method)]
-                if len(chosen) and stat.seeds < 2:  # one seed resamples to itself: its interval is a point
+                ppo_seeds = stats.loc[(stats["measure"] == measure) & (stats["method"] == PPO), "seeds"]
+                if len(chosen) and too_few_seeds_for_a_verdict(stat.seeds, *ppo_seeds):
                     pick = chosen.iloc[0]
                     row.update(probability=pick["probability"], probability_low=pick["low"],
                                probability_high=pick["high"], verdict=ONE_SEED_VERDICT)
@@ -166,7 +168,7 @@ def against_adversary(study_dirs: list[Path]) -> pd.DataFrame:
                        "change_pct": percent_change(mean, baseline_mean),
                        "paper_change_pct": percent_change(paper, paper_baseline),
                        "probability": pick.probability, "probability_low": pick.low, "probability_high": pick.high}
-                row["verdict"] = (ONE_SEED_VERDICT if min(seeds, baseline_seeds) < 2 else
+                row["verdict"] = (ONE_SEED_VERDICT if too_few_seeds_for_a_verdict(seeds, baseline_seeds) else
                                   _verdict(row["paper_change_pct"], pick.low, pick.high, row["change_pct"]))
                 rows.append(row)
     columns = ["study", "environment", "measure", "method", "baseline", "seeds", "baseline_seeds", "mean",

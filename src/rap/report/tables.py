@@ -47,6 +47,7 @@ __all__ = [
     "statistics_table",
     "swap_summary",
     "sweep_table",
+    "too_few_seeds_for_a_verdict",
     "uncertainty_table",
 ]
 
@@ -389,6 +390,13 @@ IMPROVEMENT_VERDICTS = ("{x} better", "{y} better", "within the interval")
 ONE_SEED_VERDICT = "one seed: no interval, no verdict"  # one seed resamples to itself (a study in flight)
 
 
+def too_few_seeds_for_a_verdict(*seed_counts: int) -> bool:
+    """Whether a comparison of methods with these numbers of seeds gets ONE_SEED_VERDICT rather than a verdict:
+    where either side has one seed, its bootstrap resamples that seed alone, so its interval is a point and says
+    nothing of the spread (a study in flight). The one rule of the report's improvement table and the summary."""
+    return min(seed_counts) < 2
+
+
 def score_matrix(episodes: pd.DataFrame, method: str, worst_point: bool = False) -> np.ndarray:
     """One method's [seeds, 1] scores on a measure (rap.report.statistics): each seed's mean return over the
     measure's settings, each setting weighted alike (the main table's per-seed value); seeds that lack a setting
@@ -452,7 +460,7 @@ def improvement_table(environment: str, methods: list[str], measures: dict[str, 
                 scores, reference, seeded_generator(environment, measure, method, baseline, "improvement"))
             better, worse, neither = IMPROVEMENT_VERDICTS
             verdict = (better if low > 0.5 else worse if high < 0.5 else neither).format(x=method, y=baseline)
-            if min(len(scores), len(reference)) < 2:  # one seed resamples to itself: its interval is a point
+            if too_few_seeds_for_a_verdict(len(scores), len(reference)):
                 verdict = ONE_SEED_VERDICT
             rows.append({"environment": environment, "measure": measure, "method": method, "baseline": baseline,
                          "probability": probability, "low": low, "high": high, "verdict": verdict})
