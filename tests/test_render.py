@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from PIL import Image
@@ -99,6 +100,60 @@ def test_compare_run_puts_two_agents_side_by_side(tmp_path):
     assert gif_facts(out)[:2] == (expected_frames([20]), (80, 30))
 
 
+def png_rows(path, height):
+    """A .png still's rows, each an [height, width, 3] array."""
+    with Image.open(path) as image:
+        pixels = np.asarray(image.convert("RGB"))
+    assert pixels.shape[0] % height == 0
+    return [pixels[top:top + height] for top in range(0, pixels.shape[0], height)]
+
+
+@needs_gl
+def test_a_png_still_holds_the_videos_frames_at_evenly_spaced_steps(tmp_path):
+    still, video = tmp_path / "hopper.png", tmp_path / "hopper.gif"
+    common = [RAP3, "--steps", 40, "--width", 48, "--height", 32, "--seed", 1]
+    result = invoke(*common, "--stills", 5, "--out", still)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith("render (sampled actions): a still of 5 rows of 48x32, at agent steps "
+                                    "0, 10, 20, 30, 40 -> ")
+    assert invoke(*common, "--out", video).exit_code == 0
+    rows = png_rows(still, 32)
+    with Image.open(video) as gif:
+        frames = []
+        for index in range(gif.n_frames):
+            gif.seek(index)
+            frames.append(np.asarray(gif.convert("RGB"), dtype=float))
+    # each row is the video's frame of its step (every 5th step is drawn), up to the GIF's 256-colour palette,
+    # and nearer it than to any other frame
+    for row, step in zip(rows, (0, 10, 20, 30, 40)):
+        distances = [np.abs(row - frame).mean() for frame in frames]
+        assert int(np.argmin(distances)) == step // EVERY and distances[step // EVERY] < 3.0
+
+
+@needs_gl
+def test_a_still_ends_where_the_episode_ends_and_draws_no_step_twice(tmp_path):
+    run = make_run_dir(tmp_path, agent_constant=1.0)  # falls within 30 steps
+    result = invoke(run, "--stills", 4, "--width", 32, "--height", 24, "--out", tmp_path / "fall.png")
+    assert result.exit_code == 0, result.output
+    fell_at = panel_lines(result.stdout.replace("a still of", ""))
+    (steps, _), = fell_at.values()
+    assert "(fell)" in result.stdout and f"at agent steps 0, {steps} -> " in result.stdout
+    assert len(png_rows(tmp_path / "fall.png", 24)) == 2
+    # Hopper draws every 5th step: moments 0, 4, 8, 12 are drawn at 0, 5, 10 and the last step, 12; ten
+    # moments over 3 steps (0, 0, 1, 1, 1, 2, 2, 2, 3, 3) are drawn once each at 0 and 3
+    result = invoke(RAP3, "--steps", 12, "--stills", 4, "--width", 32, "--height", 24, "--out", tmp_path / "a.png")
+    assert "at agent steps 0, 5, 10, 12 -> " in result.stdout and len(png_rows(tmp_path / "a.png", 24)) == 4
+    result = invoke(RAP3, "--steps", 3, "--stills", 10, "--width", 32, "--height", 24, "--out", tmp_path / "b.png")
+    assert "at agent steps 0, 3 -> " in result.stdout and len(png_rows(tmp_path / "b.png", 24)) == 2
+
+
+@pytest.mark.parametrize("stills,message", [(1, "--stills must be a number of rows from 2 to 100"),
+                                            (101, "--stills must be a number of rows from 2 to 100")])
+def test_a_still_of_too_few_or_too_many_rows_is_refused(tmp_path, stills, message):
+    result = invoke(RAP3, "--stills", stills, "--out", tmp_path / "still.png")
+    assert result.exit_code == 2 and message in result.stderr and os.listdir(tmp_path) == []
+
+
 @needs_gl
 def test_mp4_when_its_writer_is_installed(tmp_path):
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
@@ -123,6 +178,7 @@ def test_mp4_when_its_writer_is_installed(tmp_path):
     ([RAP3, "--steps", 0], "--steps must be a positive number"),
     ([RAP3, "--width", 8], "the width must be"),
     ([RAP3, "--policy", RAP3 / "agent.onnx"], "not both and not neither"),
+    ([RAP3, "--stills", 3], "--stills is the number of rows of a .png still"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, message):
     result = invoke(*args, "--out", tmp_path / "video.gif")

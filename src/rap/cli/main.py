@@ -367,7 +367,9 @@ def swap(run_dirs: tuple[str, ...], out: str, episodes: int | None, stochastic: 
 
 @cli.command()
 @click.argument("run_dir", required=False)
-@click.option("--out", required=True, help="the video: FILE.gif (always works) or FILE.mp4 (needs rap-rl[video])")
+@click.option("--out", required=True,
+              help="the video: FILE.gif (always works) or FILE.mp4 (needs rap-rl[video]); or FILE.png, a still of "
+                   "--stills moments, one row each")
 @click.option("--policy", default=None, help="show this ONNX policy (agent.onnx contract) instead of a run's agent")
 @env_option("the robot a --policy acts on")
 @click.option("--setting", default=None,
@@ -386,11 +388,14 @@ def swap(run_dirs: tuple[str, ...], out: str, episodes: int | None, stochastic: 
 @click.option("--height", type=int, default=360, show_default=True, help="pixels per panel")
 @stochastic_option()
 @click.option("--no-caption", is_flag=True, help="no label, time and return drawn on the frames")
+@click.option("--stills", type=int, default=None, metavar="N",
+              help="a .png's rows: N moments evenly spaced over --steps, top to bottom, the last state last "
+                   "[default: 6]")
 @quiet_option()
 def render(run_dir, out, policy, robot, setting, adversary, compare_setting, compare_run, seed, steps,
-           friction_range, width, height, stochastic, no_caption, quiet) -> None:
-    """Record one episode of an agent as a video, headless: optionally under a dynamics setting, with one of the
-    run's adversaries, or side by side with another setting or run."""
+           friction_range, width, height, stochastic, no_caption, stills, quiet) -> None:
+    """Record one episode of an agent as a video (or a .png still of a few moments), headless: optionally under a
+    dynamics setting, with one of the run's adversaries, or side by side with another setting or run."""
     from rap.util.gl import choose_gl_backend
 
     choose_gl_backend()  # before MuJoCo loads: EGL or OSMesa where there is no display
@@ -399,7 +404,7 @@ def render(run_dir, out, policy, robot, setting, adversary, compare_setting, com
     lines = render_command(run_dir, out=out, policy=policy, robot=robot, setting=setting, adversary=adversary,
                            seed=seed, steps=steps, compare_setting=compare_setting, compare_run=compare_run,
                            friction_range=friction_range, width=width, height=height, stochastic=stochastic,
-                           caption=not no_caption, warn=lambda line: click.echo(f"rap: warning: {line}", err=True))
+                           caption=not no_caption, stills=stills, warn=lambda line: click.echo(f"rap: warning: {line}", err=True))
     for line in [] if quiet else lines:
         click.echo(line)
 

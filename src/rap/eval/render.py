@@ -13,6 +13,10 @@ Every k-th step is drawn, k chosen so that the video plays in real time at no mo
 second (Hopper: every 5th step, 25 fps; HalfCheetah and Ant: every step, 20 fps); the last state is always
 drawn. GIF needs only Pillow; MP4 needs imageio-ffmpeg (`pip install 'rap-rl[video]'`).
 
+A `.png` is a still for a page or a paper rather than a video: `stills` moments of the episode, one row each,
+top to bottom, at the drawn steps nearest `stills` evenly spaced steps of `steps` (step 0 first), and the last
+state drawn as the last row, so an episode that ends early ends its still there.
+
 OpenGL: without a display `rap render` selects EGL or OSMesa before MuJoCo loads (`rap.util.gl`). From
 Python, call `rap.util.gl.choose_gl_backend()` (or set `MUJOCO_GL=egl`) before anything imports mujoco:
 
@@ -52,10 +56,13 @@ from rap.util.files import atomic_write
 from rap.util.gl import GL_INSTALL_HINT
 from rap.util.text import action_mode, counted
 
-__all__ = ["MAX_FPS", "VIDEO_FORMATS", "PanelResult", "RenderPanel", "RenderResult", "frame_every",
+__all__ = ["DEFAULT_STILLS", "MAX_FPS", "OUTPUT_FORMATS", "VIDEO_FORMATS", "PanelResult", "RenderPanel", "RenderResult", "frame_every",
            "outside_the_suites", "render_command", "render_video"]
 
 VIDEO_FORMATS = (".gif", ".mp4")
+STILL_FORMAT = ".png"
+OUTPUT_FORMATS = (*VIDEO_FORMATS, STILL_FORMAT)
+DEFAULT_STILLS = 6  # a .png's rows: enough to show a gait's course over an episode, few enough for a page
 MAX_FPS = 50.0
 MP4_INSTALL = "pip install 'rap-rl[video]'"
 MAX_SIZE = 4096
@@ -85,7 +92,8 @@ class PanelResult:
 
 @dataclass(frozen=True)
 class RenderResult:
-    """The video written: its path, frame count, frame size (the panels side by side), rate and steps per frame."""
+    """The video written: its path, frame count, frame size (the panels side by side), rate and steps per frame.
+    For a .png still, `frames` counts its rows and `moments` names each row's agent step (empty for a video)."""
 
     path: str
     frames: int
@@ -94,6 +102,7 @@ class RenderResult:
     fps: float
     steps_per_frame: int
     panels: tuple[PanelResult, ...]
+    moments: tuple[int, ...] = ()
 
 
 def frame_every(dt: float) -> int:
@@ -113,15 +122,15 @@ def frame_every(dt: float) -> int:
 
 # ------------------------------------------------------------------------------------------------ output
 def check_video_path(path: str | os.PathLike) -> str:
-    """The format (`.gif`/`.mp4`) of an output path; UserError for another extension, a folder, or an .mp4
+    """The format (`.gif`/`.mp4`/`.png`) of an output path; UserError for another extension, a folder, or an .mp4
     without its writer installed."""
     path = os.fspath(path)
     extension = os.path.splitext(path)[1].lower()
-    if extension not in VIDEO_FORMATS:
-        raise UserError(f"--out {path}: the video must be a .gif or an .mp4 file (got "
+    if extension not in OUTPUT_FORMATS:
+        raise UserError(f"--out {path}: the video must be a .gif or an .mp4 file, or a .png still (got "
                         f"{extension or 'no extension'})")
     if os.path.isdir(path):
-        raise UserError(f"--out {path} is a folder; give a file name ending in .gif or .mp4")
+        raise UserError(f"--out {path} is a folder; give a file name ending in .gif, .mp4 or .png")
     if extension == ".mp4":
         _mp4_library()
     return extension
@@ -136,13 +145,50 @@ def _mp4_library():
     return imageio_ffmpeg
 
 
+def still_moments(stills: int, steps: int) -> list[int]:
+    """The agent steps a .png's `stills` rows aim at: evenly spaced from 0 to `steps`, each a whole step.
+
+    >>> still_moments(5, 1000), still_moments(3, 10)
+    ([0, 250, 500, 750, 1000], [0, 5, 10])
+    """
+    return [round(row * steps / (stills - 1)) for row in range(stills)]
+
+
+class _StillWriter:
+    """A .png of the first drawn frame at or after each moment, one row each, and the last frame drawn as the
+    last row (where the episode ended before the last moment). Holds only the rows, not the episode."""
+
+    def __init__(self, path: str, moments: Sequence[int]):
+        self.path, self.moments = path, list(moments)
+        self.rows: list[tuple[int, np.ndarray]] = []
+        self.last: tuple[int, np.ndarray] | None = None
+        self._next = 0  # index of the first moment not yet drawn
+
+    def add(self, frame: np.ndarray, step: int) -> None:
+        self.last = (step, frame)
+        if self._next < len(self.moments) and step >= self.moments[self._next]:
+            self.rows.append((step, frame))
+            while self._next < len(self.moments) and self.moments[self._next] <= step:
+                self._next += 1  # a frame drawn after two moments stands for both: no row twice
+
+    def close(self) -> None:
+        if self.last is not None and (not self.rows or self.rows[-1][0] != self.last[0]):
+            self.rows.append(self.last)
+        Image.fromarray(np.concatenate([frame for _, frame in self.rows], axis=0)).save(self.path, format="PNG",
+                                                                                       optimize=True)
+
+    @property
+    def steps(self) -> tuple[int, ...]:
+        return tuple(step for step, _ in self.rows)
+
+
 class _GifWriter:
     def __init__(self, path: str, fps: float):
         self.path = path
         self.duration_ms = round(1000.0 / fps)
         self.frames: list[Image.Image] = []
 
-    def add(self, frame: np.ndarray) -> None:
+    def add(self, frame: np.ndarray, step: int) -> None:
         # kept as 256-colour images (a third of RGB's memory); Pillow writes each with its own palette
         self.frames.append(Image.fromarray(frame).quantize(256, method=Image.Quantize.FASTOCTREE))
 
@@ -156,7 +202,7 @@ class _Mp4Writer:
         self._path, self._fps = path, fps
         self._writer = None
 
-    def add(self, frame: np.ndarray) -> None:
+    def add(self, frame: np.ndarray, step: int) -> None:
         if self._writer is None:
             # the temporary file's name does not end in .mp4, so the container is named; H.264 in yuv420p plays
             # everywhere and needs even sizes, which render_video checks (macro_block_size=1: never resize)
@@ -283,9 +329,10 @@ def _check_size(what: str, value: int) -> int:
 
 def render_video(panels: Sequence[RenderPanel], out: str | os.PathLike, *, seed: int = 0, steps: int | None = None,
                  width: int = 480, height: int = 360, stochastic: bool = True,
-                 caption: bool = True) -> RenderResult:
+                 caption: bool = True, stills: int | None = None) -> RenderResult:
     """Record one episode per panel (at most `steps` agent steps; default the time limit) and write them side by
-    side, `width` x `height` pixels each, to `out` (.gif or .mp4), atomically: nothing is written on failure.
+    side, `width` x `height` pixels each, to `out` (.gif or .mp4; a .png still of `stills` moments, default
+    DEFAULT_STILLS, stacked top to bottom), atomically: nothing is written on failure.
 
     Everything is checked before the first step: the format, sizes, one robot for all panels, sampling outputs
     with `stochastic`, and that MuJoCo can render here.
@@ -297,6 +344,13 @@ def render_video(panels: Sequence[RenderPanel], out: str | os.PathLike, *, seed:
     width, height = _check_size("the width", width), _check_size("the height", height)
     if extension == ".mp4" and (width % 2 or height % 2):
         raise UserError(f"an .mp4 (H.264) needs an even width and height, got {width}x{height}")
+    if stills is not None and extension != STILL_FORMAT:
+        raise UserError(f"--stills is the number of rows of a .png still; --out {out} is a video (give --out "
+                        "FILE.png, or leave --stills out)")
+    stills = DEFAULT_STILLS if stills is None else stills
+    if isinstance(stills, bool) or not isinstance(stills, (int, np.integer)) or not 2 <= stills <= 100:
+        raise UserError(f"--stills must be a number of rows from 2 to 100 (the first state and the last at "
+                        f"least), got {stills!r}")
     robot = panels[0].target.robot
     if robot.generic:
         raise UserError(f"rap render draws the described robots; {robot.name} comes from a robot file (render it "
@@ -323,17 +377,19 @@ def render_video(panels: Sequence[RenderPanel], out: str | os.PathLike, *, seed:
     try:
         episodes = [_Episode(panel, seed, stochastic) for panel in panels]
 
-        def emit(writer) -> None:
+        def emit(writer, step: int) -> None:
             nonlocal frames
             images = [episode.frame(renderer) for episode in episodes]
             if caption:
                 images = [_caption(image, episode.caption(), font) for image, episode in zip(images, episodes)]
-            writer.add(np.concatenate(images, axis=1) if len(images) > 1 else images[0])
+            writer.add(np.concatenate(images, axis=1) if len(images) > 1 else images[0], step)
             frames += 1
 
         def write(tmp: str) -> None:
-            writer = (_GifWriter if extension == ".gif" else _Mp4Writer)(tmp, fps)
-            emit(writer)
+            nonlocal writer
+            writer = (_StillWriter(tmp, still_moments(stills, max_steps)) if extension == STILL_FORMAT else
+                      (_GifWriter if extension == ".gif" else _Mp4Writer)(tmp, fps))
+            emit(writer, 0)
             t = 0
             while t < max_steps and not all(episode.done for episode in episodes):
                 t += 1
@@ -343,16 +399,18 @@ def render_video(panels: Sequence[RenderPanel], out: str | os.PathLike, *, seed:
                         episode.step()
                         ended |= episode.done
                 if t % every == 0 or ended or t == max_steps:
-                    emit(writer)
+                    emit(writer, t)
             writer.close()
 
+        writer = None
         atomic_write(out, write)
     finally:
         for episode in episodes:
             episode.close()
         renderer.close()
-    return RenderResult(out, frames, width * len(panels), height, fps, every,
-                        tuple(episode.result() for episode in episodes))
+    moments = writer.steps if isinstance(writer, _StillWriter) else ()
+    return RenderResult(out, len(moments) if moments else frames, width * len(panels), height, fps, every,
+                        tuple(episode.result() for episode in episodes), moments)
 
 
 # ---------------------------------------------------------------------------------------------- command
@@ -401,7 +459,7 @@ def render_command(run_dir: str | None, *, out: str, policy: str | None = None, 
                    setting: str | None = None, adversary: int | None = None, seed: int = 0,
                    steps: int | None = None, compare_setting: str | None = None, compare_run: str | None = None,
                    friction_range: str | None = None, width: int = 480, height: int = 360,
-                   stochastic: bool = True, caption: bool = True,
+                   stochastic: bool = True, caption: bool = True, stills: int | None = None,
                    warn: Callable[[str], None] | None = None) -> list[str]:
     """`rap render`: check everything, record, write `out`; returns the lines to print. A setting outside the
     suites' dynamics (`outside_the_suites`) is said once through `warn` (default: a Python UserWarning) before
@@ -447,10 +505,15 @@ def render_command(run_dir: str | None, *, out: str, policy: str | None = None, 
         else:
             warnings.warn(note, UserWarning, stacklevel=2)
     result = render_video(panels, out, seed=seed, steps=steps, width=width, height=height, stochastic=stochastic,
-                          caption=caption)
+                          caption=caption, stills=stills)
     every = "every agent step" if result.steps_per_frame == 1 else f"every {result.steps_per_frame} agent steps"
-    lines = [f"render ({action_mode(stochastic)}): {counted(result.frames, 'frame')} of "
-             f"{result.width}x{result.height} at {result.fps:g} fps ({every}) -> {result.path}"]
+    if result.moments:
+        lines = [f"render ({action_mode(stochastic)}): a still of {counted(result.frames, 'row')} of "
+                 f"{result.width}x{result.height}, at agent steps {', '.join(map(str, result.moments))} "
+                 f"-> {result.path}"]
+    else:
+        lines = [f"render ({action_mode(stochastic)}): {counted(result.frames, 'frame')} of "
+                 f"{result.width}x{result.height} at {result.fps:g} fps ({every}) -> {result.path}"]
     for panel in result.panels:
         how = "fell" if panel.terminated else "time limit" if panel.truncated else "stopped by --steps"
         lines.append(f"  {panel.label}: {counted(panel.steps, 'step')}, return {panel.episode_return:.1f} ({how})")
