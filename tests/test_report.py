@@ -497,3 +497,63 @@ def test_a_population_is_also_set_against_its_one_adversary_in_the_report(tmp_pa
     assert set(improvement.loc[improvement["baseline"] == "ppo", "method"]) == {"adversary", "rap-3"}
     assert "| grid | rap-3 over adversary | 1.00 [1.00, 1.00] | rap-3 better |" in report
     assert "for each population its one adversary" in report
+
+
+# ------------------------------------------------------------------------- the adversaries at the end of training
+def _with_adversary_metrics(root: Path, nominal=(900.0, 1100.0), member_std: bool = True) -> Path:
+    """make_study's rap-3 runs with the columns a run with adversaries logs: the last iteration's returns alone
+    and against each member (seed s: nominal[s], and 500, 600, 700 plus 200 s), and earlier iterations far off,
+    which the last tenth of training leaves out."""
+    for seed in (0, 1):
+        path = root / f"runs/hopper/rap3/seed{seed}/metrics.csv"
+        metrics = pd.read_csv(path)
+        metrics["nominal_return"] = [0.0, 0.0, nominal[seed]]
+        for member, last in enumerate((500.0, 600.0, 700.0)):
+            metrics[f"adversary_{member}_return"] = [5000.0, 5000.0, last + 200 * seed]
+            if member_std:
+                metrics[f"adversary_{member}_std"] = [1.0, 1.0, 0.1 * (member + 1)]
+        metrics["adversary_std"] = [1.0, 1.0, 0.5]
+        metrics.to_csv(path, index=False)
+    return root
+
+
+def test_the_adversaries_table_reads_the_last_tenth_of_training_by_hand():
+    from rap.report.tables import adversaries_in_training
+
+    steps = np.arange(100, 1001, 100)  # tail 0.25: the iterations at 800, 900 and 1000 env steps
+    far = np.full(7, -1e6)  # the first seven iterations, left out
+    rows = []
+    for member, (returns, std) in enumerate((([600.0, 700.0, 800.0], 0.2), ([900.0, np.nan, 1000.0], 0.4))):
+        rows.append(pd.DataFrame({"environment": "hopper", "method": "rap-2", "seed": 0, "env_steps": steps,
+                                  "member": member, "return": np.r_[far, returns], "std": np.r_[far, [std] * 3],
+                                  "nominal_return": np.r_[far, [1000.0, np.nan, 1200.0]]}))
+    alone = rows[0].assign(method="rap-2-alone-never", nominal_return=np.nan)
+    table = adversaries_in_training(pd.concat([*rows, alone]), tail=0.25).set_index("method")
+    # alone 1100 (the iteration where none ended is skipped); members 700 and 950 (the same for member 1)
+    assert table.loc["rap-2"].to_dict() == pytest.approx(
+        {"environment": "hopper", "seed": 0, "members": 2, "nominal_return": 1100.0, "under_adversary": 825.0,
+         "gap": 275.0, "weakest_gap": 150.0, "strongest_gap": 400.0, "adversary_std": 0.3})
+    never = table.loc["rap-2-alone-never"]
+    assert never["members"] == 1 and never["under_adversary"] == 700.0 and np.isnan(never["gap"])
+
+
+@pytest.mark.parametrize("member_std,std_text", [(True, "0.200"), (False, "0.500")])
+def test_the_report_sets_each_populations_adversaries_at_the_end_of_training(tmp_path, member_std, std_text):
+    root = _with_adversary_metrics(make_study(tmp_path / "study"), member_std=member_std)
+    report = build_report(root).read_text()
+    rows = table_rows(report, "hopper", "The adversaries at the end of training")
+    # seeds' last iterations: alone 900 and 1100, against the members 600 and 800 on average, gaps 300 each;
+    # the member the agent did best against (700 + 200 s) leaves 200, the one it did worst against 400
+    assert rows == {"rap-3": ["2", "3", "1000 ± 141", "700 ± 141", "300 ± 0", "200 ± 0", "400 ± 0", std_text]}
+    table = pd.read_csv(root / "tables" / "hopper_adversaries_in_training.csv")
+    assert table["seed"].tolist() == [0, 1] and table["gap"].tolist() == [300.0, 300.0]
+    # runs without adversaries, and the runs of a report whose metrics do not log them, draw no such section
+    assert "adversaries at the end of training" not in report.split("## halfcheetah-good\n", 1)[1].split("\n## ")[0]
+    assert "adversaries at the end of training" not in build_report(make_study(tmp_path / "plain")).read_text()
+
+
+def test_a_run_in_flight_is_left_out_of_the_end_of_training(tmp_path):
+    root = _with_adversary_metrics(make_study(tmp_path / "study"))
+    (root / "runs/hopper/rap3/seed1/done.json").unlink()
+    rows = table_rows(build_report(root).read_text(), "hopper", "The adversaries at the end of training")
+    assert rows["rap-3"][:3] == ["1", "3", "900"]

@@ -16,17 +16,18 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rap.report.data import (discover_runs, load_hparam_selection, load_metrics, load_published,
-                             load_published_m2td3, load_suite, load_suite_records, load_swaps, method_sort_key,
-                             published_for, published_for_methods, published_m2td3_for, read_study)
+from rap.report.data import (discover_runs, load_adversary_metrics, load_hparam_selection, load_metrics,
+                             load_published, load_published_m2td3, load_suite, load_suite_records, load_swaps,
+                             method_sort_key, published_for, published_for_methods, published_m2td3_for, read_study)
 from rap.report.figures import (attack_figure, friction_profile_figure, learning_curve_figure, noise_figure,
                                 performance_profile_figure, posture_figure, sweep_figure)
 from rap.report.statistics import BOOTSTRAP_REPS, BOOTSTRAP_SEED, performance_profile, seeded_generator
 from rap.report.tables import (ATTACK_NOMINAL_LABEL, FINDING_CLEAR_SE, FINDING_MIN_RELATIVE_GAP, GRID_QUANTILE,
-                               POOLED_PREFIX, WORST_POINT, attack_findings, attack_table, cell_means, findings_table,
-                               friction_profile, holdout_tests_table, improvement_table, learning_curves, main_table,
-                               noise_table, population_improvements, posture_seeds, posture_table, setting_matrix,
-                               statistics_table, swap_summary, sweep_table, uncertainty_table)
+                               POOLED_PREFIX, TRAINING_TAIL, WORST_POINT, adversaries_in_training, attack_findings,
+                               attack_table, cell_means, findings_table, friction_profile, holdout_tests_table,
+                               improvement_table, learning_curves, main_table, noise_table, population_improvements,
+                               posture_seeds, posture_table, setting_matrix, statistics_table, swap_summary,
+                               sweep_table, uncertainty_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
 from rap.util.names import AGENT_STD, DR, PPO, VALIDATION_RETURN, split_dr_range
@@ -720,6 +721,37 @@ def _curves_section(metrics: pd.DataFrame, methods: list[str], writer: _Writer, 
     return lines + ["", f"![{environment} learning curves]({path})", "", f"Table: [{csv}]({csv})", ""]
 
 
+def _adversaries_section(per_run: pd.DataFrame, methods: list[str], writer: _Writer,
+                         environment: str) -> list[str]:
+    if not len(per_run):
+        return []
+    measures = ("nominal_return", "under_adversary", "gap", "weakest_gap", "strongest_gap")
+    rows = []
+    for method in [m for m in methods if m in set(per_run["method"])]:
+        runs = per_run[per_run["method"] == method]
+        std = runs["adversary_std"]
+        rows.append([method, len(runs), int(runs["members"].max())]
+                    + [_ours(runs[column].mean(), runs[column].std(ddof=1)) for column in measures]
+                    + [f"{std.mean():.3f}" if std.notna().any() else NOT_RUN])
+    headers = ["method", "seeds", "adversaries", "return alone", "against an adversary", "gap",
+               "gap of the weakest", "gap of the strongest", "adversary std"]
+    csv = writer.table(per_run, f"{environment}_adversaries_in_training.csv")
+    tail = f"{TRAINING_TAIL:.0%}"
+    return ["### The adversaries at the end of training", "",
+            f"From metrics.csv, over the iterations of the last {tail} of each run's env steps, with training's "
+            "sampled actions: the agent's mean return in the episodes without an adversary (`nominal_return`; "
+            f"\"{NOT_RUN}\" for a method without them) and against each adversary (`adversary_<k>_return`, averaged over "
+            "the adversaries), the gap between the two (how far the adversaries still held their agent down), "
+            "the gaps of the adversary the agent did best and worst against, and the adversaries' action std "
+            "(`adversary_<k>_std`, in the action's units, before the push is clipped to the adversary's bound: "
+            "it starts at 1, far above the bound; the lower it is, the more an adversary commits to one push "
+            "rather than to noise saturating at the bound; each of N adversaries trains on 1/N of the "
+            "adversarial episodes). "
+            f"Each cell: {_spread(per_run.groupby('method').size())}. A training measure: the evaluation suites above "
+            f"judge the agents ({NOT_PUBLISHED} in the paper).", "",
+            _markdown_table(headers, rows), "", f"Table (one row per run): [{csv}]({csv})", ""]
+
+
 def _hparams_section(selection: pd.DataFrame | None, runs: pd.DataFrame, published: dict,
                      writer: _Writer) -> list[str]:
     if selection is None or not len(selection):
@@ -810,6 +842,9 @@ def build_report(study_dir: str | os.PathLike) -> Path:
                                      attack_findings(environment, attacks) if len(attacks) else pd.DataFrame(),
                                      records[stem], note, writer, environment, kind)
         lines += _sweep_section(main, writer, environment, main_records)
+        finished = env_runs[env_runs["finished"]]  # the end of training: of runs that have ended
+        lines += _adversaries_section(adversaries_in_training(load_adversary_metrics(study_dir, finished)), methods,
+                                      writer, environment)
         env_metrics = metrics[metrics["environment"] == environment]
         lines += _curves_section(env_metrics, methods,
                                  writer, environment)

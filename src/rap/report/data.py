@@ -7,7 +7,8 @@ The report reads only files (docs/DESIGN.md, layers: "report: tables and figures
   not from the directory names;
 - `<run>/eval/<suite>.csv`: one row per episode (rap eval), and `<run>/eval/<suite>.json`: how it was measured
   (sampled or deterministic actions, episodes per setting, the attack's budget);
-- `<run>/metrics.csv`: one row per training iteration;
+- `<run>/metrics.csv`: one row per training iteration (and, in a run with adversaries, the agent's return against
+  each of them);
 - `swap/<environment>/<method>/swap.csv` with its `runs.json` (which environment and method it covers);
 - `hparams/selection.csv` (optional): the hyper-parameter trials and the selected one.
 """
@@ -22,10 +23,12 @@ import pandas as pd
 
 from rap.util import names
 from rap.util.errors import UserError
-from rap.util.names import AGENT_STD, ENV_STEPS, EPISODE_RETURN_MEAN, RESULT_COLUMNS, VALIDATION_RETURN, method_name
+from rap.util.names import (ADVERSARY_STD, AGENT_STD, ENV_STEPS, EPISODE_RETURN_MEAN, MEMBER_RETURN, MEMBER_STD,
+                            NOMINAL_RETURN, RESULT_COLUMNS, VALIDATION_RETURN, method_name)
 
 __all__ = [
     "discover_runs",
+    "load_adversary_metrics",
     "environment_label",
     "load_hparam_selection",
     "load_metrics",
@@ -193,6 +196,34 @@ def load_metrics(study_dir: Path, runs: pd.DataFrame) -> pd.DataFrame:
     if not tables:
         return pd.DataFrame(columns=["environment", "method", "seed", *columns])
     return pd.concat(tables, ignore_index=True)
+
+
+def load_adversary_metrics(study_dir: Path, runs: pd.DataFrame) -> pd.DataFrame:
+    """The agent's training returns against each adversary of every run that has adversaries, one row per
+    (run, iteration, member): environment, method, seed, env_steps, member (0 to N-1), return (its
+    `adversary_<k>_return`), std (its `adversary_<k>_std`, else the iteration's `adversary_std`), and
+    nominal_return (the iteration's episodes without an adversary; NaN in a run without them, and where none
+    ended). NaN returns are kept: an iteration in which none of a member's episodes ended."""
+    columns = ["environment", "method", "seed", ENV_STEPS, "member", "return", "std", NOMINAL_RETURN]
+    tables = []
+    for run in runs[runs["num_adversaries"] > 0].itertuples(index=False):
+        path = study_dir / run.run_dir / "metrics.csv"
+        if not (path.is_file() and path.stat().st_size):
+            continue
+        metrics = pd.read_csv(path)
+        nominal = metrics[NOMINAL_RETURN] if NOMINAL_RETURN in metrics else float("nan")
+        for member in range(run.num_adversaries):
+            returns, std = MEMBER_RETURN.format(member=member), MEMBER_STD.format(member=member)
+            if returns not in metrics:
+                continue
+            std = metrics[std] if std in metrics else metrics[ADVERSARY_STD] if ADVERSARY_STD in metrics else \
+                float("nan")
+            tables.append(pd.DataFrame({"environment": run.environment, "method": run.method, "seed": run.seed,
+                                        ENV_STEPS: metrics[ENV_STEPS], "member": member,
+                                        "return": metrics[returns], "std": std, NOMINAL_RETURN: nominal}))
+    if not tables:
+        return pd.DataFrame(columns=columns)
+    return pd.concat(tables, ignore_index=True)[columns]
 
 
 def load_swaps(study_dir: Path) -> list[dict]:

@@ -18,11 +18,13 @@ import pandas as pd
 
 from rap.report.statistics import (bootstrap_interval, fisher_exact, improvement_interval, interquartile_mean,
                                    mean_score, seeded_generator, wilson_interval)
-from rap.util.names import (ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, PPO, RAP, RARL, UPRIGHT_MAJORITY,
-                            UPRIGHT_SHARE, method_name, split_adversary_kind, split_nominal, split_schedule)
+from rap.util.names import (ADVERSARY, ENV_STEPS, EPISODE_RETURN_MEAN, NOMINAL_RETURN, PPO, RAP, RARL,
+                            UPRIGHT_MAJORITY, UPRIGHT_SHARE, method_name, split_adversary_kind, split_nominal,
+                            split_schedule)
 
 __all__ = [
     "across_seeds",
+    "adversaries_in_training",
     "attack_findings",
     "attack_table",
     "cell_means",
@@ -88,6 +90,31 @@ def friction_profile(episodes: pd.DataFrame) -> pd.DataFrame:
     README); here it is a line that falls at the low end."""
     keys = ["environment", "method", "seed", "friction_scale"]
     return episodes.groupby(keys, sort=True)[["return", "length"]].mean().reset_index()
+
+
+TRAINING_TAIL = 0.1  # the adversaries at the end of training: the iterations of the last tenth of a run's env steps
+
+
+def adversaries_in_training(metrics: pd.DataFrame, tail: float = TRAINING_TAIL) -> pd.DataFrame:
+    """How hard each run's adversaries held its agent down at the end of training (rap.report.data's
+    load_adversary_metrics), over the iterations in the last `tail` of the run's env steps, each iteration
+    weighted alike: the agent's mean return without an adversary (nominal_return) and against each member,
+    with training's sampled actions. One row per run: environment, method, seed, members, nominal_return,
+    under_adversary (the members' returns, averaged over members), gap (nominal_return - under_adversary),
+    weakest_gap and strongest_gap (the gap of the member the agent did best and worst against), adversary_std
+    (the members' action std, averaged). The gaps are NaN in a run without episodes alone (nominal_share 0)."""
+    columns = ["environment", "method", "seed", "members", "nominal_return", "under_adversary", "gap",
+               "weakest_gap", "strongest_gap", "adversary_std"]
+    rows = []
+    for (environment, method, seed), run in metrics.groupby(["environment", "method", "seed"], sort=False):
+        last = run[run[ENV_STEPS] >= (1.0 - tail) * run[ENV_STEPS].max()]
+        nominal = last.drop_duplicates(ENV_STEPS)[NOMINAL_RETURN].astype(float).mean()  # NaN-skipping
+        members = last.groupby("member", sort=True)[["return", "std"]].mean()
+        rows.append({"environment": environment, "method": method, "seed": seed, "members": len(members),
+                     "nominal_return": nominal, "under_adversary": members["return"].mean(),
+                     "gap": nominal - members["return"].mean(), "weakest_gap": nominal - members["return"].max(),
+                     "strongest_gap": nominal - members["return"].min(), "adversary_std": members["std"].mean()})
+    return pd.DataFrame(rows, columns=columns)
 
 
 def percent_change(value: float, baseline: float) -> float:

@@ -223,6 +223,12 @@ EPISODE_RETURN_MEAN = "episode_return_mean"
 AGENT_STD = "agent_std"  # metrics.csv: the agent policy's std, mean over action dimensions (rap.train.loop)
 # metrics.csv, at each validation: the agent's mean return on the validation sub-grid (rap.train.validation)
 VALIDATION_RETURN = "validation_return"
+# metrics.csv of a run with adversaries (rap.train.loop): the agent's mean return over the iteration's ended
+# episodes without an adversary (runs with nominal_share > 0), and against member k, with member k's action std
+NOMINAL_RETURN = "nominal_return"
+MEMBER_RETURN = "adversary_{member}_return"
+MEMBER_STD = "adversary_{member}_std"
+ADVERSARY_STD = "adversary_std"  # the adversaries' action std over the iteration, where no member's is logged
 # metrics.csv's columns that measure time: the only ones in which two runs of one seed on one machine differ
 TIMING_COLUMNS = frozenset({"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds",
                             "validation_seconds"})
