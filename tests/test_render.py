@@ -147,6 +147,26 @@ def test_a_still_ends_where_the_episode_ends_and_draws_no_step_twice(tmp_path):
     assert "at agent steps 0, 3 -> " in result.stdout and len(png_rows(tmp_path / "b.png", 24)) == 2
 
 
+@needs_gl
+def test_the_floor_is_drawn_under_a_robot_that_has_run_past_its_edge():
+    from rap.envs.robots import get_robot
+    from rap.eval.render import _FrameRenderer
+
+    renderer = _FrameRenderer(get_robot("hopper"), 64, 48)  # Hopper's floor is drawn 40 m across
+    try:
+        def at(x):
+            qpos = renderer.model.qpos0.copy()
+            qpos[0] = x
+            return renderer.draw(qpos, np.zeros(renderer.model.nv)).astype(float)
+
+        home, far, moved = at(0.0), at(300.0), at(0.3)  # 300 m: 450 whole tiles of the checker (40 m / 60)
+    finally:
+        renderer.close()
+    ground = slice(32, None)  # the frame's lower third: the floor in front of the camera
+    assert np.abs(far[ground] - home[ground]).mean() < 3.0  # the same checker under it, not the void
+    assert np.abs(moved[ground] - home[ground]).mean() > 10.0  # and the checker stays on the ground as it runs
+
+
 @pytest.mark.parametrize("stills,message", [(1, "--stills must be a number of rows from 2 to 100"),
                                             (101, "--stills must be a number of rows from 2 to 100")])
 def test_a_still_of_too_few_or_too_many_rows_is_refused(tmp_path, stills, message):

@@ -233,6 +233,7 @@ class _FrameRenderer:
             shadow *= 2
         model.vis.quality.shadowsize = min(model.vis.quality.shadowsize, shadow)
         self.model, self.data = model, mujoco.MjData(model)
+        self.floors = _floor_tiles(model)
         try:
             self.renderer = mujoco.Renderer(model, height, width)
         except Exception as error:  # each GL backend fails in its own way (ImportError, FatalError, GLError, ...)
@@ -247,11 +248,39 @@ class _FrameRenderer:
         self.data.qpos[:] = qpos
         self.data.qvel[:] = qvel
         mujoco.mj_forward(self.model, self.data)
+        root = self.data.xpos[1, :2]
+        for geom, origin, tile in self.floors:  # the drawn floors under the robot (mj_forward leaves the world's)
+            self.data.geom_xpos[geom, :2] = origin + np.round((root - origin) / tile) * tile
         self.renderer.update_scene(self.data, camera=self.camera)
         return self.renderer.render()
 
     def close(self) -> None:
         self.renderer.close()
+
+
+def _floor_tiles(model: mujoco.MjModel) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(geom, its x-y position, its texture's tile in metres `[2]`) for each textured plane of the world body.
+
+    A plane collides everywhere but is drawn only over its size (40 m across for Hopper, 80 m for HalfCheetah
+    and Ant), and a fast agent leaves that behind within seconds (HalfCheetah at 5,000 runs 5 m a second), after
+    which it runs in the void and its motion cannot be seen. The rendering data (never the simulated robot's)
+    moves each such plane under the robot by whole tiles of its texture, so the pattern stays where it is on
+    the ground (an untextured plane, by whole widths). The tile is the plane's width over its material's
+    texrepeat, or 1 / texrepeat with texuniform (MuJoCo's XML reference, `material/texrepeat`). A plane of size
+    0 is drawn without end already and is left alone."""
+    floors = []
+    for geom in np.flatnonzero((model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE) & (model.geom_bodyid == 0)):
+        material, width = model.geom_matid[geom], 2.0 * model.geom_size[geom, :2].astype(np.float64)
+        if not (width > 0).all():
+            continue
+        repeat = model.mat_texrepeat[material].astype(np.float64) if material >= 0 else np.zeros(2)
+        textured = material >= 0 and (np.asarray(model.mat_texid[material]) >= 0).any() and (repeat > 0).all()
+        if not textured:
+            tile = width
+        else:
+            tile = 1.0 / repeat if model.mat_texuniform[material] else width / repeat
+        floors.append((int(geom), model.geom_pos[geom, :2].copy(), tile))
+    return floors
 
 
 def _caption(image: np.ndarray, text: str, font) -> np.ndarray:
