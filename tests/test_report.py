@@ -150,6 +150,9 @@ def test_holdout_tests_swap_and_sweep_tables(study):
                 .mean() for s in (0, 1)]
     assert tests["A"][:2] == [f"{np.mean(per_seed):.0f} ± {np.std(per_seed, ddof=1):.0f}", "410 ± 140"]
     assert tests["H"][3] == "600 ± 230"  # rap-3's paper column
+    holdout = pd.read_csv(root / "tables" / "hopper_holdout_tests.csv")
+    assert holdout["seeds"].eq(2).all() and len(holdout) == 16  # 8 tests x 2 methods, each over both seeds
+    assert "Each seed's mean on the test, mean ± std over 2 seeds" in report
     swap = table_rows(report, "hopper", "Swap matrices")
     assert swap["rap-3"] == ["2", "950", "2831", "450", "2659"]
     sweep = table_rows(report, "hopper", "Number of adversaries")
@@ -520,21 +523,50 @@ def _with_adversary_metrics(root: Path, nominal=(900.0, 1100.0), member_std: boo
 def test_the_adversaries_table_reads_the_last_tenth_of_training_by_hand():
     from rap.report.tables import adversaries_in_training
 
-    steps = np.arange(100, 1001, 100)  # tail 0.25: the iterations at 800, 900 and 1000 env steps
-    far = np.full(7, -1e6)  # the first seven iterations, left out
+    steps = np.arange(100, 1201, 100)  # tail 0.25: from 900 env steps on, 900 itself included
+    far = np.full(8, -1e6)  # the first eight iterations, left out
     rows = []
-    for member, (returns, std) in enumerate((([600.0, 700.0, 800.0], 0.2), ([900.0, np.nan, 1000.0], 0.4))):
+    for member, (returns, std) in enumerate((([650.0, 650.0, 700.0, 800.0], 0.2),
+                                             ([950.0, 900.0, np.nan, 1000.0], 0.4))):
         rows.append(pd.DataFrame({"environment": "hopper", "method": "rap-2", "seed": 0, "env_steps": steps,
-                                  "member": member, "return": np.r_[far, returns], "std": np.r_[far, [std] * 3],
-                                  "nominal_return": np.r_[far, [1000.0, np.nan, 1200.0]]}))
+                                  "member": member, "return": np.r_[far, returns], "std": np.r_[far, [std] * 4],
+                                  "nominal_return": np.r_[far, [1100.0, 1000.0, np.nan, 1200.0]]}))
     alone = rows[0].assign(method="rap-2-alone-never", nominal_return=np.nan)
     table = adversaries_in_training(pd.concat([*rows, alone]), tail=0.25).set_index("method")
-    # alone 1100 (the iteration where none ended is skipped); members 700 and 950 (the same for member 1)
+    # alone 1100 (the iteration where none ended is skipped); members 700 and 950 (the same for member 1);
+    # without the iteration at 900 they would be 1100, 750 and 950
     assert table.loc["rap-2"].to_dict() == pytest.approx(
         {"environment": "hopper", "seed": 0, "members": 2, "nominal_return": 1100.0, "under_adversary": 825.0,
          "gap": 275.0, "weakest_gap": 150.0, "strongest_gap": 400.0, "adversary_std": 0.3})
     never = table.loc["rap-2-alone-never"]
     assert never["members"] == 1 and never["under_adversary"] == 700.0 and np.isnan(never["gap"])
+
+
+def test_the_attack_findings_set_each_population_against_one_adversary_and_ppo_under_attack():
+    from rap.report.tables import attack_findings
+
+    attacks = pd.DataFrame({"method": ["ppo", "adversary", "rap-3", "dr"], "seeds": [4, 4, 4, 4],
+                            "attacked_mean": [300.0, 500.0, 900.0, 2000.0],
+                            "attacked_std": [100.0, 200.0, 200.0, 10.0]})
+    findings = attack_findings("hopper", attacks)
+    assert findings[["a", "b"]].values.tolist() == [["rap-3", "adversary"], ["rap-3", "ppo"]]  # DR is no population
+    assert findings["ours_a"].tolist() == [900.0, 900.0] and findings["ours_b"].tolist() == [500.0, 300.0]
+    assert findings["ours_gap_se"].tolist() == pytest.approx([np.sqrt(2 * 200.0 ** 2 / 4),
+                                                              np.sqrt((200.0 ** 2 + 100.0 ** 2) / 4)])
+    # the paper gives the direction only: +1 marks it, and its numbers are NaN
+    assert findings["paper_gap"].tolist() == [1.0, 1.0] and findings["paper_a"].isna().all()
+    assert findings["verdict"].tolist() == ["supported", "supported"]  # 400 > 2 x 141 and 600 > 2 x 112
+    assert attack_findings("hopper", attacks.iloc[[0, 3]]).empty  # without a population nothing is claimed
+
+
+def test_cell_means_keep_the_methods_in_the_order_the_study_gave_them():
+    from rap.report.tables import cell_means
+
+    episodes = pd.DataFrame({"environment": "hopper", "method": ["ppo", "ppo", "dr", "dr"], "seed": [0, 1, 0, 1],
+                             "setting": "m1.00_f1.00", "mass_scale": 1.0, "friction_scale": 1.0,
+                             "return": [100.0, 300.0, 500.0, 700.0]})
+    cells = cell_means(episodes)
+    assert cells["method"].tolist() == ["ppo", "dr"] and cells["mean"].tolist() == [200.0, 600.0]
 
 
 @pytest.mark.parametrize("member_std,std_text", [(True, "0.200"), (False, "0.500")])
