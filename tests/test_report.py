@@ -281,10 +281,42 @@ def test_findings_are_read_off_the_paper_and_judged_by_the_seeds_spread():
     assert verdicts[("adversary", "ppo", "holdout")] == "same direction, within noise"  # +20 within 71
     swap = findings[findings["metric"] == "swap_ratio"].iloc[0]
     assert (swap.a, swap.b, swap.paper_a, swap.paper_b) == ("rap-3", "adversary", 0.95, 0.5)
+    assert (swap.ours_a, swap.ours_b) == pytest.approx((0.9, 0.5))  # off-diagonal / diagonal, ours
     assert swap.verdict == "same direction (no noise estimate)"
     row = findings.set_index(["a", "b", "metric"]).loc[("rap-3", "ppo", "grid")]
     assert row.claim == "rap-3 has a higher validation-grid mean than ppo"
     assert row.paper_gap == 1000 and row.ours_gap == -200
+
+
+def test_a_pair_too_close_in_the_paper_is_skipped_and_the_next_pair_still_checked():
+    from rap.report.tables import findings_table
+
+    # adversary and rap-3 swap alike in the paper (0.50 and 0.52): no finding; rap-5 (0.95) is one against each.
+    # Nominal: two published zeros have no direction, and are no finding either
+    published = {"methods": {"ppo": {"nominal": 0}, "adversary": {"nominal": 0}},
+                 "swap": {"adversary": {"diagonal": 1000, "off_diagonal": 500},
+                          "rap-3": {"diagonal": 1000, "off_diagonal": 520},
+                          "rap-5": {"diagonal": 1000, "off_diagonal": 950}}}
+    main = _main_rows([(m, {"nominal": (10.0, 1.0, 4)}, 0.0) for m in ("ppo", "adversary", "rap-3", "rap-5")])
+    swaps = {m: pd.DataFrame([[1000.0, 800.0], [800.0, 1000.0]]) for m in ("adversary", "rap-3", "rap-5")}
+    findings = findings_table("hopper", main, swaps, published)
+    assert findings[["a", "b", "metric"]].values.tolist() == [["rap-5", "adversary", "swap_ratio"],
+                                                               ["rap-5", "rap-3", "swap_ratio"]]
+
+
+def test_the_uncertainty_table_gives_each_seeds_mean_and_worst_point_and_their_spread():
+    from rap.report.tables import uncertainty_table
+
+    # seed 0: points p1, p2 at 100 and 300 (mean 200, worst 100); seed 1: 300 and 700 (500, 300)
+    episodes = pd.DataFrame({"method": "ppo", "seed": [0, 0, 0, 1, 1], "setting": ["p1", "p2", "p2", "p1", "p2"],
+                             "return": [100.0, 200.0, 400.0, 300.0, 700.0]})
+    row = uncertainty_table("hopper", ["ppo", "dr"], episodes).iloc[0]
+    assert (row.seeds, row.points, row.mean_over_points, row.worst_point_mean) == (2, 2, 350.0, 200.0)
+    assert row.mean_over_points_std == pytest.approx(np.std([200.0, 500.0], ddof=1))
+    assert row.worst_point_std == pytest.approx(np.std([100.0, 300.0], ddof=1))
+    assert (row.worst_of_averaged, row.worst_of_averaged_point) == (200.0, "p1")  # p1: 200, p2: 400
+    one = uncertainty_table("hopper", ["ppo"], episodes[episodes["seed"] == 0]).iloc[0]
+    assert np.isnan(one.mean_over_points_std) and np.isnan(one.worst_point_std)  # one seed: no spread
 
 
 def test_report_has_the_findings_section(study):

@@ -172,6 +172,13 @@ def test_each_population_is_compared_with_its_own_one_adversary_and_nothing_else
     assert not len(population_improvements("hopper", ["ppo", "rap-3"], {"grid": (episodes, False)}))
 
 
+def test_an_interval_that_reaches_one_half_gives_no_verdict():
+    # every seed of both scores 100: every pair ties, so every resample's probability is 1/2 exactly
+    episodes = pd.concat([_episodes(m, {s: {"A": [100]} for s in range(3)}) for m in ("ppo", "dr")])
+    row = improvement_table("hopper", ["ppo", "dr"], {"grid": (episodes, False)}).iloc[0]
+    assert row["low"] == row["high"] == 0.5 and row["verdict"] == "within the interval"
+
+
 def test_a_method_with_one_seed_gets_an_improvement_but_no_verdict():
     episodes = pd.concat([_episodes("rap-3", {0: {"A": [100]}}), _episodes("ppo", {s: {"A": [s]} for s in range(4)})])
     row = improvement_table("hopper", ["ppo", "rap-3"], {"grid": (episodes, False)}).iloc[0]

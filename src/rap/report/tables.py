@@ -279,9 +279,9 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
                      if ours != theirs]
         for metric, label in FINDING_METRICS.items():
             paper_a, paper_b = _published(published, paper_name_a, metric), _published(published, paper_name_b, metric)
-            if not (np.isfinite(paper_a) and np.isfinite(paper_b)) or \
+            if not (np.isfinite(paper_a) and np.isfinite(paper_b)) or paper_a == paper_b or \
                     abs(paper_a - paper_b) < FINDING_MIN_RELATIVE_GAP * abs(paper_b):
-                continue
+                continue  # no direction to check (two published zeros pass the relative test)
             column = "worst_cell_mean" if metric == "worst_cell" else f"{metric}_mean"
             ours_a, ours_b = _lookup(main, a, column), _lookup(main, b, column)
             standard_error = float("nan")
