@@ -77,6 +77,22 @@ def default_num_threads() -> int:
     return max(1, min(os.cpu_count() or 1, 8))
 
 
+def checked_batch_sizes(robot: RobotSpec, num_envs, adversary_strength: float | None,
+                        max_episode_steps: int | None) -> tuple[int, float, int]:
+    """(num_envs, adversary strength, max episode steps) of a batch of `robot`, the last two defaulting to the
+    robot's; UserError for a count below 1, or a strength that is negative or not finite. Both batch classes
+    (`RobotBatch`, `rap.sim.generic.GenericBatch`) take their sizes through it."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        raise UserError(f"num_envs must be a positive integer, got {num_envs!r}")
+    strength = robot.adversary_strength if adversary_strength is None else float(adversary_strength)
+    if not np.isfinite(strength) or strength < 0:
+        raise UserError(f"adversary_strength must be >= 0, got {adversary_strength!r}")
+    steps = robot.max_episode_steps if max_episode_steps is None else max_episode_steps
+    if steps < 1:
+        raise UserError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
+    return int(num_envs), strength, steps
+
+
 def widen_ctrlrange(model: mujoco.MjModel, eps: float) -> None:
     """Widen each limited actuator's ctrlrange `[nu, 2]` of `model` by `eps` on both sides, in place.
 
@@ -122,16 +138,8 @@ class RobotBatch:
                  autoreset: bool = True, backend: str = "auto", force_bodies: Sequence[str] = (),
                  force_adversary: ForceAdversary | None = None, clamp_perturbed_action: bool = True):
         self.robot = get_robot(robot)
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise UserError(f"num_envs must be a positive integer, got {num_envs!r}")
-        self.num_envs = int(num_envs)
-        strength = self.robot.adversary_strength if adversary_strength is None else float(adversary_strength)
-        if not np.isfinite(strength) or strength < 0:
-            raise UserError(f"adversary_strength must be >= 0, got {adversary_strength!r}")
-        self.adversary_strength = strength
-        self.max_episode_steps = self.robot.max_episode_steps if max_episode_steps is None else max_episode_steps
-        if self.max_episode_steps < 1:
-            raise UserError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
+        self.num_envs, self.adversary_strength, self.max_episode_steps = checked_batch_sizes(
+            self.robot, num_envs, adversary_strength, max_episode_steps)
         self.observe_previous_action = bool(observe_previous_action)
         self.autoreset = autoreset
 

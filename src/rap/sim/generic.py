@@ -32,7 +32,8 @@ from rap.envs.adversaries import ForceAdversary
 from rap.envs.dynamics import (DynamicsSampler, DynamicsSetting, FixedDynamics, apply_setting, per_env_samplers)
 from rap.envs.robot_file import make_user_env
 from rap.envs.robots import RobotSpec, get_robot
-from rap.sim.batched import ROOT_BODY, BatchStep, RobotBatch, finish_step, widen_ctrlrange
+from rap.sim.batched import (ROOT_BODY, BatchStep, RobotBatch, checked_batch_sizes, finish_step,
+                             widen_ctrlrange)
 from rap.util.errors import UserError
 
 __all__ = ["GenericBatch", "make_batch"]
@@ -66,18 +67,10 @@ class GenericBatch:
         self.robot = get_robot(robot)
         if not self.robot.generic:
             raise ValueError(f"{self.robot.name} is a described robot; use RobotBatch")
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise UserError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.num_envs, self.adversary_strength, self.max_episode_steps = checked_batch_sizes(
+            self.robot, num_envs, adversary_strength, max_episode_steps)
         if len(force_bodies):
             raise UserError("a robot file's batch takes a force_adversary, not force_bodies")
-        self.num_envs = int(num_envs)
-        strength = self.robot.adversary_strength if adversary_strength is None else float(adversary_strength)
-        if not np.isfinite(strength) or strength < 0:
-            raise UserError(f"adversary_strength must be >= 0, got {adversary_strength!r}")
-        self.adversary_strength = strength
-        self.max_episode_steps = self.robot.max_episode_steps if max_episode_steps is None else max_episode_steps
-        if self.max_episode_steps < 1:
-            raise UserError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
         self.observe_previous_action = bool(observe_previous_action)
         self.autoreset = autoreset
         folder = Path(self.robot.robot_file).parent
