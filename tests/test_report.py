@@ -190,6 +190,20 @@ def test_learning_curves_draw_the_validation_return_where_runs_validated(study):
 
 
 
+def test_a_method_keeps_its_colour_in_a_panel_that_shows_only_some_methods():
+    from rap.report.figures import learning_curve_figure
+
+    def curves(methods):
+        return pd.DataFrame([{"method": m, "env_steps": step, "mean": 1.0, "std": 0.1, "seeds": 2}
+                             for m in methods for step in (1, 2)])
+
+    fig = learning_curve_figure(curves(["ppo", "rap-3"]), ["ppo", "rap-3"], "t", curves(["ppo", "rap-3"]),
+                                adversary_std_curves=curves(["rap-3"]))
+    colours = [{line.get_label(): line.get_color() for line in ax.get_lines()} for ax in fig.axes]
+    assert list(colours[2]) == ["rap-3"] and colours[2]["rap-3"] == colours[0]["rap-3"] == colours[1]["rap-3"]
+    assert colours[0]["ppo"] != colours[0]["rap-3"]
+
+
 def test_the_friction_profile_keeps_each_seed_apart(study):
     # each seed's grid return at each friction scale, averaged over the masses: computed here from the episodes
     root, report = study
@@ -611,9 +625,15 @@ def test_the_report_sets_each_populations_adversaries_at_the_end_of_training(tmp
     assert rows == {"rap-3": ["2", "3", "1000 ± 141", "700 ± 141", "300 ± 0", "200 ± 0", "400 ± 0", std_text]}
     table = pd.read_csv(root / "tables" / "hopper_adversaries_in_training.csv")
     assert table["seed"].tolist() == [0, 1] and table["gap"].tolist() == [300.0, 300.0]
+    # and the adversaries' std over training, a panel of the learning curves
+    curve = pd.read_csv(root / "tables" / "hopper_adversary_std.csv").set_index("env_steps")
+    assert curve["method"].eq("rap-3").all() and curve["mean"].tolist() == [1.0, 1.0, 0.5]
+    assert curve.loc[192, "seeds"] == 2 and "hopper_adversary_std.csv" in report
     # runs without adversaries, and the runs of a report whose metrics do not log them, draw no such section
     assert "adversaries at the end of training" not in report.split("## halfcheetah-good\n", 1)[1].split("\n## ")[0]
-    assert "adversaries at the end of training" not in build_report(make_study(tmp_path / "plain")).read_text()
+    plain = make_study(tmp_path / "plain")
+    assert "adversaries at the end of training" not in build_report(plain).read_text()
+    assert not (plain / "tables" / "hopper_adversary_std.csv").exists()
 
 
 def test_a_run_in_flight_is_left_out_of_the_end_of_training(tmp_path):

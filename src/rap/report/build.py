@@ -30,7 +30,7 @@ from rap.report.tables import (ATTACK_NOMINAL_LABEL, FINDING_CLEAR_SE, FINDING_M
                                sweep_table, uncertainty_table)
 from rap.util.files import atomic_write
 from rap.util.heatmap import annotated_heatmap, grid_cells_heatmap, swap_matrix_heatmap
-from rap.util.names import AGENT_STD, DR, PPO, VALIDATION_RETURN, split_dr_range
+from rap.util.names import ADVERSARY_STD, AGENT_STD, DR, PPO, VALIDATION_RETURN, split_dr_range
 from rap.util.text import action_mode, counted
 
 __all__ = ["REPORT_FILE", "build_report"]
@@ -696,11 +696,12 @@ def _curves_section(metrics: pd.DataFrame, methods: list[str], writer: _Writer, 
     if not len(curves):
         return []
     std_curves = learning_curves(metrics, AGENT_STD)
+    adversary_std_curves = learning_curves(metrics, ADVERSARY_STD)
     validation_curves = learning_curves(metrics, VALIDATION_RETURN)
     spread = _spread(curves["seeds"])
     path = writer.figure(learning_curve_figure(curves, methods, f"{environment}: training episode return and "
                                                                 f"agent std ({spread})", std_curves,
-                                               validation_curves),
+                                               validation_curves, adversary_std_curves),
                          f"{environment}_learning_curves.png")
     csv = writer.table(curves, f"{environment}_learning_curves.csv")
     lines = ["### Learning curves", "", "episode_return_mean of metrics.csv against env steps: the return during "
@@ -712,6 +713,11 @@ def _curves_section(metrics: pd.DataFrame, methods: list[str], writer: _Writer, 
         lines += ["", "Below it, agent_std: the agent policy's standard deviation, mean over action dimensions "
                   "(log scale), the training-health measure of docs/REFERENCE.md section 11: a std that "
                   f"collapses stops exploration. Table: [{std_csv}]({std_csv})."]
+    if len(adversary_std_curves):
+        adversary_csv = writer.table(adversary_std_curves, f"{environment}_adversary_std.csv")
+        lines += ["", "Below that, adversary_std: the adversaries' action std, mean over the samples they acted on "
+                  "(log scale; \"The adversaries at the end of training\" above gives each one's at the end). "
+                  f"Table: [{adversary_csv}]({adversary_csv})."]
     if len(validation_curves):
         validation_csv = writer.table(validation_curves, f"{environment}_validation_curves.csv")
         lines += ["", "At the bottom, validation_return: each validated agent's mean return on the run's validation "

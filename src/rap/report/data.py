@@ -180,16 +180,17 @@ def load_suite_records(study_dir: Path, runs: pd.DataFrame, stem: str) -> pd.Dat
 
 
 def load_metrics(study_dir: Path, runs: pd.DataFrame) -> pd.DataFrame:
-    """env_steps, episode_return_mean, agent_std and validation_return of every iteration of every run, with
-    environment, method, seed (NaN where a run did not log the column: agent_std before it was logged,
-    validation_return between validations and in runs without them)."""
-    columns = (ENV_STEPS, EPISODE_RETURN_MEAN, AGENT_STD, VALIDATION_RETURN)
+    """env_steps, episode_return_mean, agent_std, adversary_std and validation_return of every iteration of every
+    run, with environment, method, seed (NaN where a run did not log the column: agent_std before it was logged,
+    adversary_std in runs without adversaries, validation_return between validations and in runs without
+    them)."""
+    columns = (ENV_STEPS, EPISODE_RETURN_MEAN, AGENT_STD, ADVERSARY_STD, VALIDATION_RETURN)
     tables = []
     for run in runs.itertuples(index=False):
         path = study_dir / run.run_dir / "metrics.csv"
         if path.is_file() and path.stat().st_size:
             table = pd.read_csv(path, usecols=lambda column: column in columns)
-            for column in (AGENT_STD, VALIDATION_RETURN):
+            for column in (AGENT_STD, ADVERSARY_STD, VALIDATION_RETURN):
                 if column not in table:
                     table[column] = float("nan")
             tables.append(table.assign(environment=run.environment, method=run.method, seed=run.seed))

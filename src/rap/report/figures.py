@@ -43,14 +43,18 @@ def sweep_figure(sweep: pd.DataFrame, title: str) -> Figure:
 
 def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str,
                           std_curves: pd.DataFrame | None = None,
-                          validation_curves: pd.DataFrame | None = None) -> Figure:
+                          validation_curves: pd.DataFrame | None = None,
+                          adversary_std_curves: pd.DataFrame | None = None) -> Figure:
     """Training episode return against env steps, one line per method (mean over seeds, with a band of +- their
     std where there are two or more); with `std_curves`, a panel of the agent policy's std (training health: a
-    std that collapses towards 0 stops exploring, REFERENCE 11); with `validation_curves`, one of the agents' mean
-    validation return (the run's choice of its delivered agent, docs/DESIGN.md decision 12)."""
+    std that collapses towards 0 stops exploring, REFERENCE 11); with `adversary_std_curves`, one of the
+    adversaries' action std (how far they have settled on a push); with `validation_curves`, one of the agents'
+    mean validation return (the run's choice of its delivered agent, docs/DESIGN.md decision 12)."""
     panels = [(curves, "training episode return", False)]
     if std_curves is not None and len(std_curves):
         panels.append((std_curves, "agent policy std (mean over action dims)", True))
+    if adversary_std_curves is not None and len(adversary_std_curves):
+        panels.append((adversary_std_curves, "adversaries' action std (mean over them)", True))
     if validation_curves is not None and len(validation_curves):
         panels.append((validation_curves, "validation return (sub-grid, sampled)", False))
     # a curve of few points gets a marker on each: validation comes every 100 iterations, or once in a short run,
@@ -59,13 +63,14 @@ def learning_curve_figure(curves: pd.DataFrame, methods: list[str], title: str,
     fig = Figure(figsize=(6.4, 4.0 * len(panels)), layout="constrained")
     axes = fig.subplots(len(panels), 1, squeeze=False)[:, 0]
     for ax, (table, label, log_scale) in zip(axes, panels):
-        for method in methods:
+        for index, method in enumerate(methods):
             curve = table[table["method"] == method]
             if not len(curve):
                 continue
             steps, mean, std = curve[ENV_STEPS], curve["mean"], curve["std"].fillna(0.0)
+            # a method keeps its colour in every panel, also in one that shows only some of the methods
             (line,) = ax.plot(steps, mean, marker="o" if len(curve) <= few_points else None, markersize=4,
-                              label=method)
+                              label=method, color=f"C{index % 10}")
             if curve["seeds"].max() > 1 and len(curve) == 1:  # a band over one x has no width: an error bar
                 ax.errorbar(steps, mean, yerr=std, color=line.get_color(), capsize=3, linestyle="none")
             elif curve["seeds"].max() > 1:  # one seed has no spread to draw
