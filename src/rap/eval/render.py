@@ -50,14 +50,14 @@ from rap.eval.policy import ActionSource, require_sampling
 from rap.eval.suites import friction_range_of
 from rap.sim.episodes import action_noise_streams, episode_seeds, initial_states
 from rap.eval.targets import EvalTarget, load_run, target_from_onnx
-from rap.sim.batched import RobotBatch
+from rap.sim.batched import ROOT_BODY, RobotBatch
 from rap.util.errors import UserError
 from rap.util.files import atomic_write
 from rap.util.gl import GL_INSTALL_HINT
 from rap.util.text import action_mode, counted
 
-__all__ = ["DEFAULT_STILLS", "MAX_FPS", "OUTPUT_FORMATS", "VIDEO_FORMATS", "PanelResult", "RenderPanel", "RenderResult", "frame_every",
-           "outside_the_suites", "render_command", "render_video"]
+__all__ = ["DEFAULT_STILLS", "MAX_FPS", "OUTPUT_FORMATS", "VIDEO_FORMATS", "PanelResult", "RenderPanel",
+           "RenderResult", "frame_every", "outside_the_suites", "render_command", "render_video", "still_moments"]
 
 VIDEO_FORMATS = (".gif", ".mp4")
 STILL_FORMAT = ".png"
@@ -248,7 +248,7 @@ class _FrameRenderer:
         self.data.qpos[:] = qpos
         self.data.qvel[:] = qvel
         mujoco.mj_forward(self.model, self.data)
-        root = self.data.xpos[1, :2]
+        root = self.data.xpos[ROOT_BODY, :2]
         for geom, origin, tile in self.floors:  # the drawn floors under the robot (mj_forward leaves the world's)
             self.data.geom_xpos[geom, :2] = origin + np.round((root - origin) / tile) * tile
         self.renderer.update_scene(self.data, camera=self.camera)

@@ -746,8 +746,8 @@ def _adversaries_section(per_run: pd.DataFrame, methods: list[str], writer: _Wri
     return ["### The adversaries at the end of training", "",
             f"From metrics.csv, over the iterations of the last {tail} of each run's env steps, with training's "
             "sampled actions: the agent's mean return in the episodes without an adversary (`nominal_return`; "
-            f"\"{NOT_RUN}\" for a method without them) and against each adversary (`adversary_<k>_return`, averaged over "
-            "the adversaries), the gap between the two (how far the adversaries still held their agent down), "
+            f"\"{NOT_RUN}\" for a method without them) and against each adversary (`adversary_<k>_return`, "
+            "averaged over the adversaries), the gap between the two (how far the adversaries still held their agent down), "
             "the gaps of the adversary the agent did best and worst against, and the adversaries' action std "
             "(`adversary_<k>_std`, in the action's units, before the push is clipped to the adversary's bound: "
             "it starts at 1, far above the bound; the lower it is, the more an adversary commits to one push "
