@@ -404,7 +404,8 @@ def render(run_dir, out, policy, robot, setting, adversary, compare_setting, com
     lines = render_command(run_dir, out=out, policy=policy, robot=robot, setting=setting, adversary=adversary,
                            seed=seed, steps=steps, compare_setting=compare_setting, compare_run=compare_run,
                            friction_range=friction_range, width=width, height=height, stochastic=stochastic,
-                           caption=not no_caption, stills=stills, warn=lambda line: click.echo(f"rap: warning: {line}", err=True))
+                           caption=not no_caption, stills=stills,
+                           warn=lambda line: click.echo(f"rap: warning: {line}", err=True))
     for line in [] if quiet else lines:
         click.echo(line)
 

@@ -34,8 +34,8 @@ from rap.experiments.study import plan_swaps, run_job
 from rap.train.config import make_config
 from rap.util.errors import UserError
 
-__all__ = ["EVAL_RATE_HOPPER", "FAST_RUN_RATES", "PHASES", "TRAIN_RATES_HOPPER", "PlannedJob", "StudyPlan", "check_cluster", "eval_rate",
-           "plan_command", "plan_lines", "plan_study", "schedule_seconds", "train_rate"]
+__all__ = ["EVAL_RATE_HOPPER", "FAST_RUN_RATES", "PHASES", "TRAIN_RATES_HOPPER", "PlannedJob", "StudyPlan",
+           "check_cluster", "eval_rate", "plan_command", "plan_lines", "plan_study", "schedule_seconds", "train_rate"]
 
 # Measured rates (the project's 2-core AMD EPYC), in env steps per CPU-second of a job.
 # - paper preset, Hopper RAP-3: 7,695 env steps/s of training on both cores with 2 physics threads

@@ -49,8 +49,9 @@ from statistics import NormalDist
 import numpy as np
 
 __all__ = ["BOOTSTRAP_REPS", "BOOTSTRAP_SEED", "CONFIDENCE", "bootstrap_interval", "fisher_exact",
-           "improvement_interval", "interquartile_mean", "mean_score", "performance_profile", "probability_of_improvement", "run_resamples",
-           "seeded_generator", "stratified_resamples", "wilson_interval"]
+           "improvement_interval", "interquartile_mean", "mean_score", "performance_profile",
+           "probability_of_improvement", "run_resamples", "seeded_generator", "stratified_resamples",
+           "wilson_interval"]
 
 BOOTSTRAP_SEED = 0
 # rliable's examples use 2,000-50,000. At 10,000, PPO's Hopper grid mean over 5 seeds (hopper-5m) drawn with 20
