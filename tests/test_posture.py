@@ -210,3 +210,16 @@ def test_the_report_says_when_no_return_threshold_sorts_the_postures(tmp_path):
     overlapping = {"ppo": [(0.9, 2000.0), (0.1, 2500.0)], "adversary": [(0.9, 4000.0), (0.1, 1500.0)]}
     section = _section(build_report(make_posture_study(tmp_path, overlapping)).read_text())
     assert "overlap" in section and "scores up to 2500" in section and "as little as 2000" in section
+
+
+def test_each_seeds_posture_keeps_the_studys_order_and_reads_the_majority():
+    from rap.report.tables import posture_seeds
+
+    # ppo before dr, seed 1 before seed 0, as the study's files list them: the table keeps that order
+    episodes = pd.DataFrame({"environment": "halfcheetah", "method": ["ppo", "ppo", "ppo", "dr"],
+                             "seed": [1, 1, 0, 0], "upright_share": [0.9, 0.3, 0.2, 0.51],
+                             "return": [4000.0, 2000.0, 1000.0, 1500.0]})
+    seeds = posture_seeds(episodes)
+    assert seeds[["method", "seed"]].values.tolist() == [["ppo", 1], ["ppo", 0], ["dr", 0]]
+    assert seeds["upright_share"].tolist() == pytest.approx([0.6, 0.2, 0.51])
+    assert seeds["return"].tolist() == [3000.0, 1000.0, 1500.0] and seeds["upright"].tolist() == [True, False, True]

@@ -605,6 +605,39 @@ def test_the_attack_findings_set_each_population_against_one_adversary_and_ppo_u
     assert attack_findings("hopper", attacks.iloc[[0, 3]]).empty  # without a population nothing is claimed
 
 
+def test_the_attack_table_gives_each_measure_its_spread_over_seeds():
+    from rap.report.tables import attack_table
+
+    # two seeds: alone 1000 and 1200; attackers a and b at 400 and 600, then 200 and 800
+    rows = [("", 0, 1000.0), ("a", 0, 400.0), ("b", 0, 600.0), ("", 1, 1200.0), ("a", 1, 200.0), ("b", 1, 800.0)]
+    attack = pd.DataFrame([{"method": "ppo", "adversary": adversary, "seed": seed, "return": value}
+                           for adversary, seed, value in rows])
+    row = attack_table("hopper", ["ppo"], attack).iloc[0]
+    assert (row.seeds, row.attackers, row.nominal_mean, row.attacked_mean, row.worst_mean) == (2, 2, 1100.0, 500.0,
+                                                                                                300.0)
+    assert row.nominal_std == pytest.approx(np.std([1000, 1200], ddof=1))
+    assert row.attacked_std == 0.0 and row.worst_std == pytest.approx(np.std([400, 200], ddof=1))
+    assert row.drop_pct == pytest.approx(100 * (500 - 1100) / 1100)
+    one = attack_table("hopper", ["ppo"], attack[attack["seed"] == 0]).iloc[0]
+    assert np.isnan(one.nominal_std) and np.isnan(one.attacked_std)  # one seed: no spread
+
+
+def test_a_percent_change_needs_a_baseline_other_than_zero():
+    from rap.report.tables import percent_change
+
+    assert percent_change(3.0, 1.0) == 200.0 and percent_change(-1.0, -2.0) == 50.0  # against |baseline|
+    assert np.isnan(percent_change(5.0, 0.0)) and np.isnan(percent_change(5.0, float("nan")))
+    assert np.isnan(percent_change(float("nan"), 1.0)) and np.isnan(percent_change(None, 1.0))
+
+
+def test_the_worst_point_of_the_averaged_set_names_the_first_of_a_tie_in_the_sets_order():
+    from rap.report.tables import uncertainty_table
+
+    episodes = pd.DataFrame({"method": "ppo", "seed": 0, "setting": ["p9", "p1", "p5"],
+                             "return": [100.0, 100.0, 300.0]})
+    assert uncertainty_table("hopper", ["ppo"], episodes).iloc[0].worst_of_averaged_point == "p9"
+
+
 def test_cell_means_keep_the_methods_in_the_order_the_study_gave_them():
     from rap.report.tables import cell_means
 
