@@ -223,3 +223,11 @@ def test_each_seeds_posture_keeps_the_studys_order_and_reads_the_majority():
     assert seeds[["method", "seed"]].values.tolist() == [["ppo", 1], ["ppo", 0], ["dr", 0]]
     assert seeds["upright_share"].tolist() == pytest.approx([0.6, 0.2, 0.51])
     assert seeds["return"].tolist() == [3000.0, 1000.0, 1500.0] and seeds["upright"].tolist() == [True, False, True]
+
+
+def test_the_upright_counts_are_set_against_ppo_and_the_first_one_adversary_only():
+    from rap.report.tables import posture_baselines
+
+    methods = ["ppo", "adversary-nominal-20", "adversary", "rap-3-nominal-20", "dr"]
+    assert posture_baselines(methods) == ["ppo", "adversary-nominal-20"]
+    assert posture_baselines(["rap-3", "adversary"]) == ["adversary"] and posture_baselines(["dr"]) == []

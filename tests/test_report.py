@@ -152,6 +152,9 @@ def test_holdout_tests_swap_and_sweep_tables(study):
     assert tests["H"][3] == "600 ± 230"  # rap-3's paper column
     holdout = pd.read_csv(root / "tables" / "hopper_holdout_tests.csv")
     assert holdout["seeds"].eq(2).all() and len(holdout) == 16  # 8 tests x 2 methods, each over both seeds
+    rap_h = [pd.read_csv(root / f"runs/hopper/rap3/seed{s}/eval/holdout.csv").query("setting == 'H'")["return"]
+             .mean() for s in (0, 1)]
+    assert tests["H"][2] == f"{np.mean(rap_h):.0f} ± {np.std(rap_h, ddof=1):.0f}"  # rap-3 on H: its own row
     assert "Each seed's mean on the test, mean ± std over 2 seeds" in report
     swap = table_rows(report, "hopper", "Swap matrices")
     assert swap["rap-3"] == ["2", "950", "2831", "450", "2659"]
@@ -636,6 +639,20 @@ def test_the_worst_point_of_the_averaged_set_names_the_first_of_a_tie_in_the_set
     episodes = pd.DataFrame({"method": "ppo", "seed": 0, "setting": ["p9", "p1", "p5"],
                              "return": [100.0, 100.0, 300.0]})
     assert uncertainty_table("hopper", ["ppo"], episodes).iloc[0].worst_of_averaged_point == "p9"
+
+
+def test_the_noise_table_is_each_case_over_seeds_in_the_suites_order():
+    from rap.report.tables import noise_table
+
+    cases = ["nominal", "observation gaussian 0.1", "action gaussian 0.1"]
+    episodes = pd.DataFrame([{"environment": "hopper", "method": m, "seed": seed, "setting": case,
+                              "return": 100.0 * (i + 1) + 10 * seed + (1000 if m == "dr" else 0)}
+                             for m in ("dr", "ppo") for seed in (0, 1) for i, case in enumerate(cases)])
+    table = noise_table("hopper", ["ppo", "dr"], episodes)
+    assert list(table.columns) == ["environment", "method", "setting", "mean", "std", "seeds"]
+    assert table[["method", "setting"]].values.tolist() == [[m, c] for m in ("ppo", "dr") for c in cases]
+    assert table["mean"].tolist() == [105.0, 205.0, 305.0, 1105.0, 1205.0, 1305.0]
+    assert table.index.tolist() == list(range(6))
 
 
 def test_cell_means_keep_the_methods_in_the_order_the_study_gave_them():
