@@ -655,6 +655,16 @@ def test_the_noise_table_is_each_case_over_seeds_in_the_suites_order():
     assert table.index.tolist() == list(range(6))
 
 
+def test_a_method_without_holdout_episodes_has_no_seeds_on_any_test():
+    from rap.report.tables import holdout_tests_table
+
+    holdout = pd.DataFrame({"environment": "hopper", "method": "ppo", "seed": [0, 1], "setting": "A",
+                            "return": [100.0, 300.0]})
+    table = holdout_tests_table("hopper", ["ppo", "dr"], holdout, {}).set_index("method")
+    assert table.loc["ppo", "seeds"] == 2 and table.loc["ppo", "mean"] == 200.0
+    assert table.loc["dr", "seeds"] == 0 and np.isnan(table.loc["dr", "mean"]) and np.isnan(table.loc["dr", "std"])
+
+
 def test_cell_means_keep_the_methods_in_the_order_the_study_gave_them():
     from rap.report.tables import cell_means
 
