@@ -166,10 +166,19 @@ def test_each_population_is_compared_with_its_own_one_adversary_and_nothing_else
     table = population_improvements("hopper", methods, {"grid": (episodes, False)})
     assert table[["method", "baseline"]].values.tolist() == [["rap-3", "adversary"],
                                                               ["rap-3-nominal-20", "adversary-nominal-20"]]
+    assert table.index.tolist() == [0, 1]  # one table, indexed afresh (the report writes it as one CSV)
     rows = table.set_index("method")
     assert rows.at["rap-3-nominal-20", "probability"] == pytest.approx(0.5)
     assert rows.at["rap-3", "probability"] == 1.0 and rows.at["rap-3", "verdict"] == "rap-3 better"
     assert not len(population_improvements("hopper", ["ppo", "rap-3"], {"grid": (episodes, False)}))
+
+
+def test_a_measure_without_the_baseline_is_skipped_and_the_next_still_compared():
+    with_ppo = pd.concat([_episodes("ppo", {s: {"A": [s]} for s in range(3)}),
+                          _episodes("dr", {s: {"A": [10 + s]} for s in range(3)})])
+    without = with_ppo[with_ppo["method"] == "dr"]
+    table = improvement_table("hopper", ["ppo", "dr"], {"grid": (without, False), "holdout": (with_ppo, False)})
+    assert table[["measure", "method", "probability"]].values.tolist() == [["holdout", "dr", 1.0]]
 
 
 def test_an_interval_that_reaches_one_half_gives_no_verdict():
