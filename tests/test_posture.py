@@ -216,13 +216,15 @@ def test_each_seeds_posture_keeps_the_studys_order_and_reads_the_majority():
     from rap.report.tables import posture_seeds
 
     # ppo before dr, seed 1 before seed 0, as the study's files list them: the table keeps that order
-    episodes = pd.DataFrame({"environment": "halfcheetah", "method": ["ppo", "ppo", "ppo", "dr"],
-                             "seed": [1, 1, 0, 0], "upright_share": [0.9, 0.3, 0.2, 0.51],
-                             "return": [4000.0, 2000.0, 1000.0, 1500.0]})
+    episodes = pd.DataFrame({"environment": "halfcheetah", "method": ["ppo", "ppo", "ppo", "dr", "dr"],
+                             "seed": [1, 1, 0, 0, 1], "upright_share": [0.9, 0.3, 0.2, 0.51, 0.5],
+                             "return": [4000.0, 2000.0, 1000.0, 1500.0, 1400.0]})
     seeds = posture_seeds(episodes)
-    assert seeds[["method", "seed"]].values.tolist() == [["ppo", 1], ["ppo", 0], ["dr", 0]]
-    assert seeds["upright_share"].tolist() == pytest.approx([0.6, 0.2, 0.51])
-    assert seeds["return"].tolist() == [3000.0, 1000.0, 1500.0] and seeds["upright"].tolist() == [True, False, True]
+    assert seeds[["method", "seed"]].values.tolist() == [["ppo", 1], ["ppo", 0], ["dr", 0], ["dr", 1]]
+    assert seeds["upright_share"].tolist() == pytest.approx([0.6, 0.2, 0.51, 0.5])
+    assert seeds["return"].tolist() == [3000.0, 1000.0, 1500.0, 1400.0]
+    # upright is above one half: a seed up for exactly half of its steps is not
+    assert seeds["upright"].tolist() == [True, False, True, False]
 
 
 def test_the_upright_counts_are_set_against_ppo_and_the_first_one_adversary_only():

@@ -321,6 +321,18 @@ def test_a_pair_too_close_in_the_paper_is_skipped_and_the_next_pair_still_checke
                                                                ["rap-5", "rap-3", "swap_ratio"]]
 
 
+def test_swap_ratios_a_tenth_apart_are_a_finding():
+    from rap.report.tables import findings_table
+
+    # 0.50 against 0.62: 0.12 apart, above a tenth of 0.62 (0.062), so the paper's difference is a finding
+    published = {"methods": {}, "swap": {"adversary": {"diagonal": 1000, "off_diagonal": 500},
+                                         "rap-3": {"diagonal": 1000, "off_diagonal": 620}}}
+    main = _main_rows([(m, {}, 0.0) for m in ("adversary", "rap-3")])
+    swaps = {m: pd.DataFrame([[1000.0, 800.0], [800.0, 1000.0]]) for m in ("adversary", "rap-3")}
+    findings = findings_table("hopper", main, swaps, published)
+    assert findings[["a", "b", "paper_a", "paper_b"]].values.tolist() == [["rap-3", "adversary", 0.62, 0.5]]
+
+
 def test_the_uncertainty_table_gives_each_seeds_mean_and_worst_point_and_their_spread():
     from rap.report.tables import uncertainty_table
 

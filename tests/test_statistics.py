@@ -181,6 +181,13 @@ def test_a_measure_without_the_baseline_is_skipped_and_the_next_still_compared()
     assert table[["measure", "method", "probability"]].values.tolist() == [["holdout", "dr", 1.0]]
 
 
+def test_a_method_without_episodes_on_a_measure_gets_no_row():
+    episodes = pd.concat([_episodes("ppo", {s: {"A": [s]} for s in range(3)}),
+                          _episodes("dr", {s: {"A": [10 + s]} for s in range(3)})])
+    table = improvement_table("hopper", ["ppo", "rap-3", "dr"], {"grid": (episodes, False)})
+    assert table["method"].tolist() == ["dr"]
+
+
 def test_an_interval_that_reaches_one_half_gives_no_verdict():
     # every seed of both scores 100: every pair ties, so every resample's probability is 1/2 exactly
     episodes = pd.concat([_episodes(m, {s: {"A": [100]} for s in range(3)}) for m in ("ppo", "dr")])
