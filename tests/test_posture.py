@@ -233,3 +233,16 @@ def test_the_upright_counts_are_set_against_ppo_and_the_first_one_adversary_only
     methods = ["ppo", "adversary-nominal-20", "adversary", "rap-3-nominal-20", "dr"]
     assert posture_baselines(methods) == ["ppo", "adversary-nominal-20"]
     assert posture_baselines(["rap-3", "adversary"]) == ["adversary"] and posture_baselines(["dr"]) == []
+
+
+def test_the_posture_table_counts_and_shares_the_upright_seeds():
+    from rap.report.tables import posture_table
+
+    seeds = pd.DataFrame({"method": ["ppo"] * 3 + ["dr"] * 2, "seed": [0, 1, 2, 0, 1],
+                          "upright": [True, False, False, True, True],
+                          "return": [4000.0, 1000.0, 2000.0, 3000.0, 3500.0]})
+    table = posture_table("halfcheetah", ["ppo", "dr"], seeds).set_index("method")
+    assert table.loc["ppo", ["seeds", "upright"]].tolist() == [3, 1] and table.loc["ppo", "share"] == 1 / 3
+    assert table.loc["ppo", "upright_return"] == 4000.0 and table.loc["ppo", "other_return"] == 1500.0
+    assert table.loc["dr", "share"] == 1.0 and np.isnan(table.loc["dr", "other_return"])
+    assert (table.loc["ppo", "share_low"], table.loc["ppo", "share_high"]) == pytest.approx(wilson_interval(1, 3))

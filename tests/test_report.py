@@ -333,6 +333,37 @@ def test_swap_ratios_a_tenth_apart_are_a_finding():
     assert findings[["a", "b", "paper_a", "paper_b"]].values.tolist() == [["rap-3", "adversary", 0.62, 0.5]]
 
 
+def test_swap_ratios_exactly_a_tenth_apart_are_a_finding():
+    from rap.report.tables import findings_table
+
+    # 0.6875 against 0.625: 0.0625 apart, exactly a tenth of 0.625 (both exact in binary): "at least" a tenth
+    published = {"methods": {}, "swap": {"adversary": {"diagonal": 1000, "off_diagonal": 687.5},
+                                         "rap-3": {"diagonal": 1000, "off_diagonal": 625}}}
+    main = _main_rows([(m, {}, 0.0) for m in ("adversary", "rap-3")])
+    swaps = {m: pd.DataFrame([[1000.0, 800.0], [800.0, 1000.0]]) for m in ("adversary", "rap-3")}
+    findings = findings_table("hopper", main, swaps, published)
+    assert findings[["a", "b"]].values.tolist() == [["adversary", "rap-3"]]
+
+
+def test_a_study_without_ppo_sets_nothing_against_ppo():
+    from rap.report.tables import findings_table
+
+    published = {"methods": {"ppo": {"grid": 1000}, "rap-3": {"grid": 2000}, "adversary": {"grid": 1100}}}
+    main = _main_rows([(m, {"grid": (1500.0, 100.0, 4)}, 0.0) for m in ("adversary", "rap-3")])
+    findings = findings_table("hopper", main, {}, published)
+    assert findings[["a", "b", "metric"]].values.tolist() == [["rap-3", "adversary", "grid"]]
+
+
+def test_learning_curves_are_sorted_by_method_and_env_steps():
+    from rap.report.tables import learning_curves
+
+    metrics = pd.DataFrame({"environment": "hopper", "method": ["ppo", "ppo", "dr", "dr"], "seed": 0,
+                            "env_steps": [200, 100, 100, 200], "episode_return_mean": [2.0, 1.0, 3.0, 4.0]})
+    curves = learning_curves(metrics)
+    assert curves[["method", "env_steps", "mean"]].values.tolist() == [["dr", 100, 3.0], ["dr", 200, 4.0],
+                                                                       ["ppo", 100, 1.0], ["ppo", 200, 2.0]]
+
+
 def test_the_uncertainty_table_gives_each_seeds_mean_and_worst_point_and_their_spread():
     from rap.report.tables import uncertainty_table
 
