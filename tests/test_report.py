@@ -674,6 +674,7 @@ def test_a_percent_change_needs_a_baseline_other_than_zero():
     assert percent_change(3.0, 1.0) == 200.0 and percent_change(-1.0, -2.0) == 50.0  # against |baseline|
     assert np.isnan(percent_change(5.0, 0.0)) and np.isnan(percent_change(5.0, float("nan")))
     assert np.isnan(percent_change(float("nan"), 1.0)) and np.isnan(percent_change(None, 1.0))
+    assert np.isnan(percent_change(5.0, None)) and np.isnan(percent_change(5.0, float("inf")))
 
 
 def test_the_worst_point_of_the_averaged_set_names_the_first_of_a_tie_in_the_sets_order():
@@ -706,6 +707,33 @@ def test_a_method_without_holdout_episodes_has_no_seeds_on_any_test():
     table = holdout_tests_table("hopper", ["ppo", "dr"], holdout, {}).set_index("method")
     assert table.loc["ppo", "seeds"] == 2 and table.loc["ppo", "mean"] == 200.0
     assert table.loc["dr", "seeds"] == 0 and np.isnan(table.loc["dr", "mean"]) and np.isnan(table.loc["dr", "std"])
+
+
+def test_a_swap_matrix_of_one_run_has_a_diagonal_and_no_off_diagonal_without_a_warning():
+    import warnings
+
+    from rap.report.tables import swap_summary
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no 0 / 0 behind the NaN
+        diagonal, off_diagonal = swap_summary(pd.DataFrame([[700.0]]))
+    assert diagonal == 700.0 and np.isnan(off_diagonal)
+    assert swap_summary(pd.DataFrame([[900.0, 400.0], [500.0, 1000.0]])) == (950.0, 450.0)
+
+
+def test_the_sweep_table_orders_by_the_number_of_adversaries():
+    from rap.report.tables import sweep_table
+
+    main = _main_rows([(m, {"grid": (g, 10.0, 2), "holdout": (h, 5.0, 2)}, 0.0)
+                       for m, g, h in (("rap-3", 300.0, 30.0), ("ppo", 100.0, 10.0), ("adversary", 200.0, 20.0))])
+    main["grid_published"], main["holdout_published"] = float("nan"), float("nan")
+    table = sweep_table(main, {"ppo": 0, "adversary": 1, "rap-3": 3})
+    assert list(table.columns) == ["environment", "num_adversaries", "method", "grid_mean", "grid_std",
+                                   "grid_seeds", "grid_published", "holdout_mean", "holdout_std", "holdout_seeds",
+                                   "holdout_published"]
+    assert table[["num_adversaries", "method", "grid_mean"]].values.tolist() == [[0, "ppo", 100.0],
+                                                                                [1, "adversary", 200.0],
+                                                                                [3, "rap-3", 300.0]]
 
 
 def test_cell_means_keep_the_methods_in_the_order_the_study_gave_them():
