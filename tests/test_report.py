@@ -345,6 +345,18 @@ def test_swap_ratios_exactly_a_tenth_apart_are_a_finding():
     assert findings[["a", "b"]].values.tolist() == [["adversary", "rap-3"]]
 
 
+def test_a_difference_of_exactly_two_standard_errors_is_within_noise():
+    from rap.report.tables import findings_table
+
+    # std 100 over 2 seeds on each side: SE sqrt(100^2 / 2 + 100^2 / 2) = 100; ours +200 = 2 SE exactly
+    published = {"methods": {"ppo": {"grid": 1000}, "rap-3": {"grid": 2000}}}
+    main = _main_rows([("ppo", {"grid": (1000.0, 100.0, 2)}, 0.0), ("rap-3", {"grid": (1200.0, 100.0, 2)}, 0.0)])
+    finding = findings_table("hopper", main, {}, published).iloc[0]
+    assert finding.ours_gap_se == 100.0 and finding.verdict == "same direction, within noise"
+    main.loc[main["method"] == "rap-3", "grid_mean"] = 1201.0
+    assert findings_table("hopper", main, {}, published).iloc[0].verdict == "supported"
+
+
 def test_a_study_without_ppo_sets_nothing_against_ppo():
     from rap.report.tables import findings_table
 

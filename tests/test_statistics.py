@@ -125,6 +125,11 @@ def test_scores_are_each_seeds_mean_over_its_settings_or_its_worst_setting():
     assert score_matrix(episodes, "dr").shape == (0, 1)
 
 
+def test_the_setting_matrix_keeps_seeds_and_settings_in_their_first_order():
+    episodes = _episodes("ppo", {1: {"B": [10], "A": [1]}, 0: {"B": [20], "A": [2]}})
+    np.testing.assert_allclose(setting_matrix(episodes, "ppo"), [[10, 1], [20, 2]])  # seed 1 first, B first
+
+
 def test_the_tables_give_every_method_its_intervals_and_a_verdict_only_beyond_one_half():
     better = _episodes("rap-3", {s: {"A": [100 + s]} for s in range(5)})
     baseline = _episodes("ppo", {s: {"A": [s]} for s in range(5)})
