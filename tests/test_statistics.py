@@ -178,6 +178,13 @@ def test_each_population_is_compared_with_its_own_one_adversary_and_nothing_else
     assert not len(population_improvements("hopper", ["ppo", "rap-3"], {"grid": (episodes, False)}))
 
 
+def test_a_method_without_scores_leaves_the_methods_after_it_in_the_statistics():
+    episodes = pd.concat([_episodes("ppo", {s: {"A": [s]} for s in range(3)}),
+                          _episodes("dr", {s: {"A": [10 + s]} for s in range(3)})])
+    stats = statistics_table("hopper", ["ppo", "rap-3", "dr"], {"grid": (episodes, False)})
+    assert stats["method"].tolist() == ["ppo", "dr"] and stats["mean"].tolist() == pytest.approx([1.0, 11.0])
+
+
 def test_a_measure_without_the_baseline_is_skipped_and_the_next_still_compared():
     with_ppo = pd.concat([_episodes("ppo", {s: {"A": [s]} for s in range(3)}),
                           _episodes("dr", {s: {"A": [10 + s]} for s in range(3)})])
