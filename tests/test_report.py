@@ -321,27 +321,27 @@ def test_a_pair_too_close_in_the_paper_is_skipped_and_the_next_pair_still_checke
                                                                ["rap-5", "rap-3", "swap_ratio"]]
 
 
-def test_swap_ratios_a_tenth_apart_are_a_finding():
+def _swap_findings(paper_off_diagonals: dict[str, float]):
+    """findings_table on swap matrices alone: the paper's off-diagonal means (diagonal 1000) of each method, in
+    this order, and ours all alike."""
     from rap.report.tables import findings_table
 
+    published = {"methods": {}, "swap": {m: {"diagonal": 1000, "off_diagonal": v}
+                                         for m, v in paper_off_diagonals.items()}}
+    main = _main_rows([(m, {}, 0.0) for m in paper_off_diagonals])
+    swaps = {m: pd.DataFrame([[1000.0, 800.0], [800.0, 1000.0]]) for m in paper_off_diagonals}
+    return findings_table("hopper", main, swaps, published)
+
+
+def test_swap_ratios_a_tenth_apart_are_a_finding():
     # 0.50 against 0.62: 0.12 apart, above a tenth of 0.62 (0.062), so the paper's difference is a finding
-    published = {"methods": {}, "swap": {"adversary": {"diagonal": 1000, "off_diagonal": 500},
-                                         "rap-3": {"diagonal": 1000, "off_diagonal": 620}}}
-    main = _main_rows([(m, {}, 0.0) for m in ("adversary", "rap-3")])
-    swaps = {m: pd.DataFrame([[1000.0, 800.0], [800.0, 1000.0]]) for m in ("adversary", "rap-3")}
-    findings = findings_table("hopper", main, swaps, published)
+    findings = _swap_findings({"adversary": 500, "rap-3": 620})
     assert findings[["a", "b", "paper_a", "paper_b"]].values.tolist() == [["rap-3", "adversary", 0.62, 0.5]]
 
 
 def test_swap_ratios_exactly_a_tenth_apart_are_a_finding():
-    from rap.report.tables import findings_table
-
     # 0.6875 against 0.625: 0.0625 apart, exactly a tenth of 0.625 (both exact in binary): "at least" a tenth
-    published = {"methods": {}, "swap": {"adversary": {"diagonal": 1000, "off_diagonal": 687.5},
-                                         "rap-3": {"diagonal": 1000, "off_diagonal": 625}}}
-    main = _main_rows([(m, {}, 0.0) for m in ("adversary", "rap-3")])
-    swaps = {m: pd.DataFrame([[1000.0, 800.0], [800.0, 1000.0]]) for m in ("adversary", "rap-3")}
-    findings = findings_table("hopper", main, swaps, published)
+    findings = _swap_findings({"adversary": 687.5, "rap-3": 625})
     assert findings[["a", "b"]].values.tolist() == [["adversary", "rap-3"]]
 
 

@@ -748,13 +748,12 @@ def _adversaries_section(per_run: pd.DataFrame, methods: list[str], writer: _Wri
             "sampled actions: the agent's mean return in the episodes without an adversary (`nominal_return`; "
             f"\"{NOT_RUN}\" for a method without them) and against each adversary (`adversary_<k>_return`, "
             "averaged over the adversaries), the gap between the two (how far the adversaries still held their "
-            "agent down), the gaps of the adversary the agent did best and worst against, and the adversaries' action std "
-            "(`adversary_<k>_std`, in the action's units, before the push is clipped to the adversary's bound: "
-            "it starts at 1, far above the bound; the lower it is, the more an adversary commits to one push "
-            "rather than to noise saturating at the bound; each of N adversaries trains on 1/N of the "
-            "adversarial episodes). "
-            f"Each cell: {_spread(per_run.groupby('method').size())}. A training measure: the evaluation suites above "
-            f"judge the agents ({NOT_PUBLISHED} in the paper).", "",
+            "agent down), the gaps of the adversary the agent did best and worst against, and the adversaries' "
+            "action std (`adversary_<k>_std`, in the action's units, before the push is clipped to the "
+            "adversary's bound: it starts at 1, far above the bound; the lower it is, the more an adversary "
+            "commits to one push rather than to noise saturating at the bound; each of N adversaries trains on "
+            f"1/N of the adversarial episodes). Each cell: {_spread(per_run.groupby('method').size())}. A "
+            f"training measure: the evaluation suites above judge the agents ({NOT_PUBLISHED} in the paper).", "",
             _markdown_table(headers, rows), "", f"Table (one row per run): [{csv}]({csv})", ""]
 
 

@@ -28,8 +28,8 @@ from rap.util.names import (ADVERSARY_STD, AGENT_STD, ENV_STEPS, EPISODE_RETURN_
 
 __all__ = [
     "discover_runs",
-    "load_adversary_metrics",
     "environment_label",
+    "load_adversary_metrics",
     "load_hparam_selection",
     "load_metrics",
     "load_published",

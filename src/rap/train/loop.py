@@ -38,6 +38,7 @@ from rap.train.learner import ActStep, Learner, act_members, pack_steps, packed_
 from rap.train.sampling import AdversarySampler
 from rap.train.validation import AgentSelection
 from rap.util.errors import UserError
+from rap.util.names import MEMBER_RETURN, NOMINAL_RETURN
 
 __all__ = ["Rollout", "Trainer", "explained_variance", "member_returns", "rollout_step", "training_health"]
 
@@ -368,7 +369,7 @@ class Trainer:
             row.update(member_returns(ended_returns, ended_members, c.num_adversaries))
             if c.nominal_share > 0:  # and alone: the unperturbed robot, as nominal evaluation meets it
                 alone = ended_returns[ended_members >= c.num_adversaries]
-                row["nominal_return"] = float(alone.mean()) if len(alone) else float("nan")
+                row[NOMINAL_RETURN] = float(alone.mean()) if len(alone) else float("nan")
         if c.sampling != "uniform":  # each member's share of this iteration's episodes and its return estimate
             row.update(self.sampler.metrics())
         return row
@@ -414,7 +415,7 @@ def training_health(name: str, rollout: Rollout, batch: PPOBatch, num_members: i
 def member_returns(returns: np.ndarray, members: np.ndarray, num_members: int) -> dict[str, float]:
     """`adversary_<k>_return`: the agent's mean return over the episodes ``[n]`` that member k ran and that ended
     this iteration (NaN where none did)."""
-    return {f"adversary_{member}_return": float(returns[members == member].mean()) if (members == member).any()
+    return {MEMBER_RETURN.format(member=member): float(returns[members == member].mean()) if (members == member).any()
             else float("nan") for member in range(num_members)}
 
 

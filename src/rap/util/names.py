@@ -228,7 +228,7 @@ VALIDATION_RETURN = "validation_return"
 NOMINAL_RETURN = "nominal_return"
 MEMBER_RETURN = "adversary_{member}_return"
 MEMBER_STD = "adversary_{member}_std"
-ADVERSARY_STD = "adversary_std"  # the adversaries' action std over the iteration, where no member's is logged
+ADVERSARY_STD = "adversary_std"  # the adversaries' action std over the samples they acted on in the iteration
 # metrics.csv's columns that measure time: the only ones in which two runs of one seed on one machine differ
 TIMING_COLUMNS = frozenset({"wall_seconds", "steps_per_second", "rollout_seconds", "physics_seconds", "update_seconds",
                             "validation_seconds"})
