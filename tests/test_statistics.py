@@ -123,6 +123,7 @@ def test_scores_are_each_seeds_mean_over_its_settings_or_its_worst_setting():
     np.testing.assert_allclose(score_matrix(episodes, "ppo"), [[6], [2.5]])
     np.testing.assert_allclose(score_matrix(episodes, "ppo", worst_point=True), [[2], [1]])
     assert score_matrix(episodes, "dr").shape == (0, 1)
+    assert setting_matrix(episodes, "dr").shape == (0, 0)  # a method without episodes: no seeds, no settings
 
 
 def test_the_setting_matrix_keeps_seeds_and_settings_in_their_first_order():
