@@ -366,6 +366,19 @@ def test_a_study_without_ppo_sets_nothing_against_ppo():
     assert findings[["a", "b", "metric"]].values.tolist() == [["rap-3", "adversary", "grid"]]
 
 
+def test_only_the_populations_stand_against_the_one_adversary():
+    from rap.report.tables import findings_table
+
+    # every method published apart from every other on the grid: the pairs are each against PPO, and RAP-3
+    # against the one adversary, never PPO or DR against the adversary
+    published = {"methods": {m: {"grid": g} for m, g in (("ppo", 1000), ("adversary", 1500), ("rap-3", 2000),
+                                                         ("dr", 2500))}}
+    main = _main_rows([(m, {"grid": (1500.0, 100.0, 4)}, 0.0) for m in ("ppo", "adversary", "rap-3", "dr")])
+    findings = findings_table("hopper", main, {}, published)
+    assert findings[["a", "b"]].values.tolist() == [["adversary", "ppo"], ["rap-3", "ppo"], ["dr", "ppo"],
+                                                    ["rap-3", "adversary"]]
+
+
 def test_learning_curves_are_sorted_by_method_and_env_steps():
     from rap.report.tables import learning_curves
 
@@ -389,6 +402,14 @@ def test_the_uncertainty_table_gives_each_seeds_mean_and_worst_point_and_their_s
     assert (row.worst_of_averaged, row.worst_of_averaged_point) == (200.0, "p1")  # p1: 200, p2: 400
     one = uncertainty_table("hopper", ["ppo"], episodes[episodes["seed"] == 0]).iloc[0]
     assert np.isnan(one.mean_over_points_std) and np.isnan(one.worst_point_std)  # one seed: no spread
+
+
+def test_a_method_without_points_in_the_middle_leaves_the_uncertainty_rows_after_it():
+    from rap.report.tables import uncertainty_table
+
+    episodes = pd.DataFrame({"method": ["ppo", "rap-3"], "seed": 0, "setting": "p1", "return": [100.0, 300.0]})
+    table = uncertainty_table("hopper", ["ppo", "dr", "rap-3"], episodes)  # dr: no episodes
+    assert table[["method", "mean_over_points"]].values.tolist() == [["ppo", 100.0], ["rap-3", 300.0]]
 
 
 def test_report_has_the_findings_section(study):
