@@ -379,6 +379,41 @@ def test_only_the_populations_stand_against_the_one_adversary():
                                                     ["rap-3", "adversary"]]
 
 
+def test_nominal_variants_stand_against_their_one_adversary_and_swap_against_the_papers_counterparts():
+    from rap.report.tables import findings_table
+
+    # today's fast preset's methods, checked against the numbers of the methods they vary (paper_counterpart)
+    published = {"methods": {"ppo": {"grid": 1000}, "adversary": {"grid": 1500}, "rap-3": {"grid": 2000}},
+                 "swap": {"adversary": {"diagonal": 1000, "off_diagonal": 500},
+                          "rap-3": {"diagonal": 1000, "off_diagonal": 900}}}
+    ran = ("ppo", "adversary-nominal-20", "rap-3-nominal-20")
+    main = _main_rows([(m, {"grid": (1500.0, 100.0, 4)}, 0.0) for m in ran])
+    swaps = {"adversary-nominal-20": pd.DataFrame([[1000.0, 400.0], [400.0, 1000.0]]),
+             "rap-3-nominal-20": pd.DataFrame([[1000.0, 950.0], [950.0, 1000.0]])}
+    findings = findings_table("hopper", main, swaps, published)
+    assert findings[["a", "b", "metric"]].values.tolist() == [
+        ["adversary-nominal-20", "ppo", "grid"], ["rap-3-nominal-20", "ppo", "grid"],
+        ["rap-3-nominal-20", "adversary-nominal-20", "grid"],
+        ["rap-3-nominal-20", "adversary-nominal-20", "swap_ratio"]]
+    swap = findings.iloc[-1]
+    assert (swap.paper_a, swap.paper_b) == (0.9, 0.5) and (swap.ours_a, swap.ours_b) == pytest.approx((0.95, 0.4))
+    assert swap.claim.endswith("(rap-3-nominal-20 against the paper's rap-3; adversary-nominal-20 against the "
+                               "paper's adversary)")
+    # a method the study ran but did not swap has no swap finding, whatever the paper swapped
+    findings = findings_table("hopper", main, {"rap-3-nominal-20": swaps["rap-3-nominal-20"]}, published)
+    assert "swap_ratio" not in set(findings["metric"])
+
+
+def test_two_equal_published_swap_ratios_make_no_finding():
+    from rap.report.tables import findings_table
+
+    # both zero: no direction, though a zero difference is not below a tenth of a zero
+    published = {"methods": {}, "swap": {m: {"diagonal": 1000, "off_diagonal": 0} for m in ("adversary", "rap-3")}}
+    main = _main_rows([(m, {}, 0.0) for m in ("adversary", "rap-3")])
+    swaps = {m: pd.DataFrame([[1000.0, 800.0], [800.0, 1000.0]]) for m in ("adversary", "rap-3")}
+    assert findings_table("hopper", main, swaps, published).empty
+
+
 def test_learning_curves_are_sorted_by_method_and_env_steps():
     from rap.report.tables import learning_curves
 
@@ -682,6 +717,17 @@ def test_the_attack_findings_set_each_population_against_one_adversary_and_ppo_u
     assert findings["paper_gap"].tolist() == [1.0, 1.0] and findings["paper_a"].isna().all()
     assert findings["verdict"].tolist() == ["supported", "supported"]  # 400 > 2 x 141 and 600 > 2 x 112
     assert attack_findings("hopper", attacks.iloc[[0, 3]]).empty  # without a population nothing is claimed
+
+
+def test_a_nominal_variant_population_is_attacked_against_its_own_one_adversary():
+    from rap.report.tables import attack_findings
+
+    # today's fast preset: rap-3-nominal-20 against adversary-nominal-20 (its one adversary) and PPO
+    attacks = pd.DataFrame({"method": ["ppo", "adversary-nominal-20", "rap-3-nominal-20"], "seeds": 4,
+                            "attacked_mean": [300.0, 500.0, 900.0], "attacked_std": 100.0})
+    findings = attack_findings("hopper", attacks)
+    assert findings[["a", "b"]].values.tolist() == [["rap-3-nominal-20", "adversary-nominal-20"],
+                                                    ["rap-3-nominal-20", "ppo"]]
 
 
 def test_the_attack_table_gives_each_measure_its_spread_over_seeds():

@@ -248,6 +248,12 @@ def _finding(environment, claim, metric, a, b, paper_a, paper_b, ours_a, ours_b,
             "verdict": _verdict(paper_a - paper_b, ours_a - ours_b, standard_error)}
 
 
+def _stand_ins(a: str, b: str, paper_name_a: str, paper_name_b: str) -> list[str]:
+    """What a finding's claim says of a method checked against another's published numbers (`paper_counterpart`)."""
+    return [f"{ours} against the paper's {theirs}" for ours, theirs in ((a, paper_name_a), (b, paper_name_b))
+            if ours != theirs]
+
+
 def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.DataFrame],
                    published: dict) -> pd.DataFrame:
     """The paper's findings for one environment, each checked against ours: one row per comparison.
@@ -255,13 +261,14 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
     The findings are read off the published numbers, not written down by hand: for every pair of methods that
     both the paper and this study ran, and every metric of the main table (nominal, validation-grid mean,
     holdout mean, worst grid cell), the paper's difference `a - b` is a finding when it is at least
-    FINDING_MIN_RELATIVE_GAP of |b|; pairs are each method against PPO, and each RAP-n against the single
-    adversary. A `-nominal-P` variant of a method the paper ran is checked against that method's numbers
+    FINDING_MIN_RELATIVE_GAP of |b|; pairs are each method against PPO, and each population against its one
+    adversary (`single_adversary_of`: `rap-3-nominal-20` against `adversary-nominal-20`). A `-nominal-P` variant of a method the paper ran is checked against that method's numbers
     (`paper_counterpart`; the default `fast` preset's RAP-3 is `rap-3-nominal-20`, docs/DESIGN.md decision 11),
     and its claim says whose numbers they are: the paper's direction applied to the variant, never a published
     value of the variant's own (the main table keeps "not published" for it). `swaps` maps a method to its swap
     matrix; its off-diagonal / diagonal mean (`swap_summary`; 1 = its agents do as well against other seeds'
-    adversaries as against their own) beside the paper's gives one more finding per pair of swapped methods.
+    adversaries as against their own) beside the paper's (its counterpart's, as above) gives one more finding per
+    pair of swapped methods.
 
     Our difference's standard error comes from the seeds' spread, sqrt(std_a^2 / n_a + std_b^2 / n_b); the worst
     cell and the swap ratio have none. Verdicts: "supported" (same sign, beyond FINDING_CLEAR_SE standard
@@ -272,11 +279,10 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
     rows = []
     ran = list(main["method"])
     pairs = [(m, PPO) for m in ran if m != PPO and PPO in ran]
-    pairs += [(m, ADVERSARY) for m in ran if m.startswith(f"{RAP}-") and ADVERSARY in ran]
+    pairs += [(m, single) for m in ran if (single := single_adversary_of(m, ran)) is not None]
     for a, b in pairs:
         paper_name_a, paper_name_b = paper_counterpart(published, a), paper_counterpart(published, b)
-        stand_ins = [f"{ours} against the paper's {theirs}" for ours, theirs in ((a, paper_name_a), (b, paper_name_b))
-                     if ours != theirs]
+        stand_ins = _stand_ins(a, b, paper_name_a, paper_name_b)
         for metric, label in FINDING_METRICS.items():
             paper_a, paper_b = _published(published, paper_name_a, metric), _published(published, paper_name_b, metric)
             if not (np.isfinite(paper_a) and np.isfinite(paper_b)) or paper_a == paper_b or \
@@ -298,16 +304,22 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
         swap_ratios[method] = off_diagonal / diagonal if diagonal else float("nan")
     paper_swaps = published.get("swap", {})
     paper_ratios = {m: v["off_diagonal"] / v["diagonal"] for m, v in paper_swaps.items() if v.get("diagonal")}
-    swapped = [m for m in ran if m in paper_ratios and m in swap_ratios]
+    paper_ratio_of = {m: paper_ratios[paper_counterpart(published, m)] for m in ran
+                      if m in swap_ratios and paper_counterpart(published, m) in paper_ratios}
+    swapped = list(paper_ratio_of)
     for i, a in enumerate(swapped):
         for b in swapped[i + 1:]:
-            if abs(paper_ratios[a] - paper_ratios[b]) < FINDING_MIN_RELATIVE_GAP * abs(paper_ratios[b]):
-                continue
-            first, second = (a, b) if paper_ratios[a] > paper_ratios[b] else (b, a)
+            paper_a, paper_b = paper_ratio_of[a], paper_ratio_of[b]
+            if paper_a == paper_b or abs(paper_a - paper_b) < FINDING_MIN_RELATIVE_GAP * abs(paper_b):
+                continue  # no direction to check (two published zeros pass the relative test)
+            first, second = (a, b) if paper_a > paper_b else (b, a)
+            stand_ins = _stand_ins(first, second, paper_counterpart(published, first),
+                                   paper_counterpart(published, second))
             rows.append(_finding(environment, f"{first}'s agents hold up better than {second}'s against other "
-                                 "seeds' adversaries (swap off-diagonal / diagonal)", "swap_ratio", first, second,
-                                 paper_ratios[first], paper_ratios[second], swap_ratios.get(first, float("nan")),
-                                 swap_ratios.get(second, float("nan")), float("nan")))
+                                 "seeds' adversaries (swap off-diagonal / diagonal)"
+                                 + (f" ({'; '.join(stand_ins)})" if stand_ins else ""), "swap_ratio", first, second,
+                                 paper_ratio_of[first], paper_ratio_of[second], swap_ratios[first],
+                                 swap_ratios[second], float("nan")))
     columns = ["environment", "claim", "metric", "a", "b", "paper_a", "paper_b", "paper_gap", "ours_a", "ours_b",
                "ours_gap", "ours_gap_se", "verdict"]
     return pd.DataFrame(rows, columns=columns)
@@ -356,8 +368,10 @@ def attack_findings(environment: str, attacks: pd.DataFrame) -> pd.DataFrame:
     (paper_a / paper_b are NaN, paper_gap +1 marks the direction). Columns as `findings_table`'s."""
     rows = []
     ran = list(attacks["method"])
-    # every population (rap-N, rap-force-N, worst-k schedules) against each single-adversary baseline and PPO
-    pairs = [(m, b) for m in ran if m.startswith(f"{RAP}-") for b in (ADVERSARY, RARL, PPO) if b in ran]
+    # every population (rap-N, rap-force-N, worst-k schedules, -nominal-P variants) against each single-adversary
+    # baseline, its own one adversary among them (`single_adversary_of`), and PPO
+    pairs = [(m, b) for m in ran if m.startswith(f"{RAP}-")
+             for b in dict.fromkeys((ADVERSARY, RARL, single_adversary_of(m, ran), PPO)) if b in ran]
     for a, b in pairs:
         first, second = (attacks[attacks["method"] == m].iloc[0] for m in (a, b))
         standard_error = float(np.sqrt(sum(row["attacked_std"] ** 2 / row["seeds"] for row in (first, second))))
