@@ -699,9 +699,8 @@ def _curves_section(metrics: pd.DataFrame, methods: list[str], writer: _Writer, 
     adversary_std_curves = learning_curves(metrics, ADVERSARY_STD)
     validation_curves = learning_curves(metrics, VALIDATION_RETURN)
     spread = _spread(curves["seeds"])
-    path = writer.figure(learning_curve_figure(curves, methods, f"{environment}: training episode return and "
-                                                                f"agent std ({spread})", std_curves,
-                                               validation_curves, adversary_std_curves),
+    path = writer.figure(learning_curve_figure(curves, methods, f"{environment}: learning curves ({spread})",
+                                               std_curves, validation_curves, adversary_std_curves),
                          f"{environment}_learning_curves.png")
     csv = writer.table(curves, f"{environment}_learning_curves.csv")
     lines = ["### Learning curves", "", "episode_return_mean of metrics.csv against env steps: the return during "
