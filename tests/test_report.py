@@ -538,6 +538,18 @@ def make_one_seed_study(root: Path, *, attack_offset: float = 0.0, action_noise=
     return root
 
 
+def test_a_suite_with_its_own_episodes_is_named_in_the_main_tables_measure(tmp_path):
+    root = make_one_seed_study(tmp_path / "study")
+    main_line = next(line for line in build_report(root).read_text().splitlines() if "; ours: " in line)
+    assert main_line.endswith(f"sampled actions, {EPISODES} episodes per setting.")
+    for run in ("ppo", "rap3"):  # a study's suite_options: the grid at fewer episodes a cell, as ant-5m
+        path = root / "runs" / "hopper" / run / "seed0" / "eval" / "grid.json"
+        path.write_text(json.dumps({**json.loads(path.read_text()), "episodes_per_setting": 10}))
+    main_line = next(line for line in build_report(root).read_text().splitlines() if "; ours: " in line)
+    assert main_line.endswith(f"sampled actions, {EPISODES} episodes per setting (nominal, holdout) and 10 episodes "
+                              "per setting (grid).")
+
+
 def test_a_one_seed_study_draws_no_spread_and_counts_agree_with_their_nouns(tmp_path, monkeypatch):
     import rap.report.build as build
     from rap.report.figures import attack_figure, noise_figure, sweep_figure

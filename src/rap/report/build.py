@@ -128,6 +128,24 @@ def _measured(records: pd.DataFrame, per: str = "setting") -> str:
             + _variants(records, "episodes_per_setting", lambda n: f"{counted(n, 'episode')} per {per}"))
 
 
+def _measured_by_suite(records: dict[str, pd.DataFrame]) -> str:
+    """`_measured` of several suites' runs, their episodes suite by suite where the suites differ: `sampled
+    actions, 20 episodes per setting (nominal, holdout) and 10 episodes per setting (grid)`, as where a study's
+    `suite_options` cut one suite's episodes (docs/STUDY_DIR.md, "Choosing a suite's coverage"). Counting runs
+    there, as `_measured` of them all together would, reads as runs that differ, where each run differs from
+    itself between suites."""
+    present = {suite: table for suite, table in records.items() if len(table)}
+    if not present:
+        return _measured(pd.DataFrame())
+    said: dict[str, list[str]] = {}
+    for suite, table in present.items():
+        said.setdefault(_variants(table, "episodes_per_setting", lambda n: f"{counted(n, 'episode')} per setting"),
+                        []).append(suite)
+    episodes = next(iter(said)) if len(said) == 1 else \
+        " and ".join(f"{text} ({', '.join(suites)})" for text, suites in said.items())
+    return f"{_mode(pd.concat(present.values()))}, {episodes}"
+
+
 def _mode(records: pd.DataFrame) -> str:
     """The action mode alone, for a figure's title: `sampled actions`."""
     return _variants(records, "stochastic", lambda v: action_mode(bool(v))) if len(records) else "actions not recorded"
@@ -670,7 +688,8 @@ def _noise_section(study_dir: Path, env_runs: pd.DataFrame, methods: list[str], 
             f"![{environment} noise]({path})", "", f"Table: [{csv}]({csv})", ""]
 
 
-def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str, records: pd.DataFrame) -> list[str]:
+def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str, records: pd.DataFrame,
+                   measured: str) -> list[str]:
     counts = {}
     for method in main["method"]:
         if split_dr_range(method)[0] != DR:
@@ -687,7 +706,7 @@ def _sweep_section(main: pd.DataFrame, writer: _Writer, environment: str, record
              _ours(r.holdout_mean, r.holdout_std), _paper(r.holdout_published)] for r in sweep.itertuples()]
     headers = ["adversaries", "method", "grid mean", "paper", "holdout mean", "paper"]
     return ["### Number of adversaries", "", f"Grid and holdout means by population size: {spread}, "
-            f"{_measured(records)}.", "", _markdown_table(headers, rows), "", f"![{environment} sweep]({path})",
+            f"{measured}.", "", _markdown_table(headers, rows), "", f"![{environment} sweep]({path})",
             "", f"Table: [{csv}]({csv})", ""]
 
 
@@ -819,8 +838,9 @@ def build_report(study_dir: str | os.PathLike) -> Path:
         records = {stem: load_suite_records(study_dir, env_runs, stem)
                    for stem in (*MAIN_SUITES, "attack", "attack_force")}
         main_records = pd.concat([records[s] for s in MAIN_SUITES if len(records[s])] or [records["grid"]])
+        main_measured = _measured_by_suite({suite: records[suite] for suite in MAIN_SUITES})
         if any(len(table) for table in env_suites.values()):  # a study of other suites only has no main table
-            lines += _main_section(main, writer, environment, _measured(main_records))
+            lines += _main_section(main, writer, environment, main_measured)
             lines += _findings_section(findings_table(environment, main, env_swaps, paper), writer, environment)
         uncertainty = _uncertainty_episodes(study_dir, env_runs)
         lines += _statistics_section(_statistic_measures(env_suites, uncertainty), methods, writer, environment)
@@ -845,7 +865,7 @@ def build_report(study_dir: str | os.PathLike) -> Path:
             lines += _attack_section(attacks,
                                      attack_findings(environment, attacks) if len(attacks) else pd.DataFrame(),
                                      records[stem], note, writer, environment, kind)
-        lines += _sweep_section(main, writer, environment, main_records)
+        lines += _sweep_section(main, writer, environment, main_records, main_measured)
         finished = env_runs[env_runs["finished"]]  # the end of training: of runs that have ended
         lines += _adversaries_section(adversaries_in_training(load_adversary_metrics(study_dir, finished)), methods,
                                       writer, environment)
