@@ -226,6 +226,48 @@ def test_hopper_holdouts_are_two_grid_cells():
         np.testing.assert_array_equal(trajectory[:steps], cell[:steps], err_msg=f"holdout {setting.name}")
 
 
+ANT_FEET = {4, 7, 10, 13}  # left_ankle, right_ankle, third_ankle, fourth_ankle: the geoms that end the legs
+
+
+def _ant_trajectory(setting: DynamicsSetting, controls: np.ndarray) -> np.ndarray:
+    """qpos after each env step (5 physics steps, Ant-v5's frame skip) under `setting`, [steps, nq], until a
+    geom other than a foot touches the floor."""
+    model = nominal_model("ant").__copy__()
+    apply_dynamics(model, nominal_model("ant"), *setting.resolve("ant"))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    positions = []
+    for control in controls:
+        data.ctrl[:] = control
+        mujoco.mj_step(model, data, nstep=5)
+        if any(not {int(c.geom1), int(c.geom2)} - {0} <= ANT_FEET for c in data.contact[:data.ncon]):
+            break
+        positions.append(data.qpos.copy())
+    return np.array(positions)
+
+
+def test_ant_holdouts_are_four_settings():
+    """REFERENCE 3, "What the Ant holdouts measure": only Ant-v5's floor collides with the other geoms, and
+    while the robot is up only the four feet touch it. Tests B, D, E and H raise no foot's friction, so they
+    run the grid cell of friction 0.1 at nominal mass, step for step; C and F raise the same foot (4) and run
+    alike; A (foot 7) and G (feet 4 and 7) are settings of their own."""
+    controls = np.random.default_rng(0).uniform(-0.3, 0.3, (300, 8))
+    cell = _ant_trajectory(DynamicsSetting.scaled(friction=0.1), controls)
+    tests = {setting.name: _ant_trajectory(setting, controls) for setting in holdout_settings("ant")}
+    assert len(cell) > 100 and all(len(trajectory) > 100 for trajectory in tests.values())
+    for name in "BDEH":
+        steps = min(len(tests[name]), len(cell))
+        np.testing.assert_array_equal(tests[name][:steps], cell[:steps], err_msg=f"holdout {name}")
+    steps = min(len(tests["C"]), len(tests["F"]))
+    np.testing.assert_array_equal(tests["C"][:steps], tests["F"][:steps])
+    for name in "ACG":
+        steps = min(len(tests[name]), len(cell))
+        assert np.abs(tests[name][:steps] - cell[:steps]).max() > 0.1, f"holdout {name} runs like the cell"
+    steps = min(len(tests["A"]), len(tests["G"]), len(tests["C"]))
+    assert np.abs(tests["A"][:steps] - tests["G"][:steps]).max() > 0.1
+    assert np.abs(tests["A"][:steps] - tests["C"][:steps]).max() > 0.1
+
+
 @pytest.mark.parametrize("bad,message", [
     (dict(robot="walker"), "unknown robot"),
     (dict(num_envs=0), "num_envs must be a positive integer"),
