@@ -550,6 +550,21 @@ def test_a_suite_with_its_own_episodes_is_named_in_the_main_tables_measure(tmp_p
                               "per setting (grid).")
 
 
+@pytest.mark.parametrize("environment,noted", [("hopper", True), ("ant", True), ("halfcheetah", False)])
+def test_the_holdout_table_says_where_the_papers_rows_g_and_h_carry_each_others_labels(tmp_path, environment,
+                                                                                       noted):
+    from rap.report.build import _holdout_section, _Writer
+
+    tests = pd.DataFrame({"test": ["G", "H"], "method": "ppo", "mean": [100.0, 900.0], "std": 10.0, "seeds": 2,
+                          "published_mean": [5290.0, 130.0], "published_pm": [280.0, 290.0]})
+    text = "\n".join(_holdout_section(tests, ["ppo"], _Writer(tmp_path), environment, "sampled actions"))
+    assert ("read our G against its H and our H against its G" in text) == noted
+    # without published numbers there is nothing to read against
+    unpublished = tests.assign(published_mean=float("nan"), published_pm=float("nan"))
+    assert "carry each other's labels" not in "\n".join(_holdout_section(unpublished, ["ppo"], _Writer(tmp_path),
+                                                                          environment, "sampled actions"))
+
+
 def test_a_one_seed_study_draws_no_spread_and_counts_agree_with_their_nouns(tmp_path, monkeypatch):
     import rap.report.build as build
     from rap.report.figures import attack_figure, noise_figure, sweep_figure

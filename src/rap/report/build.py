@@ -402,10 +402,24 @@ def _posture_section(posture: pd.DataFrame, methods: list[str], populations: lis
     return lines
 
 
+# The robots whose App. C table prints rows "G" and "H" under each other's labels, by the physics of the
+# paper's own test list (docs/REFERENCE.md section 3, "What the Hopper holdouts measure" and "What the Ant
+# holdouts measure"); published.json quotes the printed labels, so the report says so beside them
+PAPER_HOLDOUT_ROWS_EXCHANGED = {"hopper": ("G", "H"), "ant": ("G", "H")}
+
+
 def _holdout_section(tests: pd.DataFrame, methods: list[str], writer: _Writer, environment: str,
                      measured: str) -> list[str]:
     if not len(tests):
         return []
+    exchanged = PAPER_HOLDOUT_ROWS_EXCHANGED.get(environment)
+    note = []
+    if exchanged and tests["published_mean"].notna().any():
+        first, second = exchanged
+        note = [f"On {environment} the paper's rows printed {first} and {second} carry each other's labels, by "
+                "the physics of its own test list (docs/REFERENCE.md section 3): its printed labels stand here "
+                f"as published, so read our {first} against its {second} and our {second} against its {first}.",
+                ""]
     headers = ["test"] + [h for m in methods for h in (m, "paper")]
     rows = []
     for test in sorted(tests["test"].unique()):
@@ -417,7 +431,7 @@ def _holdout_section(tests: pd.DataFrame, methods: list[str], writer: _Writer, e
     csv = writer.table(tests, f"{environment}_holdout_tests.csv")
     return ["### Holdout tests A-H", "", f"Each seed's mean on the test, {_spread(tests['seeds'])} ({measured}); "
             "the paper's appendix gives mean ± its own spread (not a std across seeds).", "",
-            _markdown_table(headers, rows), "", f"Table: [{csv}]({csv})", ""]
+            _markdown_table(headers, rows), "", *note, f"Table: [{csv}]({csv})", ""]
 
 
 def _grid_section(cells: pd.DataFrame, methods: list[str], writer: _Writer, environment: str,
