@@ -234,3 +234,34 @@ def test_a_ladder_stopped_between_rungs_climbs_on_in_a_fresh_clone_and_reports_t
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 2 and "no checkpoint to climb to 512" in result.stderr, result.stderr
     assert (away / run / "metrics.csv").read_bytes() == before
+
+
+def _holdout_study(root: Path, robot: str, means: dict[str, float]) -> Path:
+    """A study directory with one PPO seed of `robot` whose holdout episodes average `means` per test."""
+    run = root / "runs" / robot / "ppo" / "seed0" / "eval"
+    run.mkdir(parents=True)
+    pd.DataFrame({"setting": list(means), "return": list(means.values())}).to_csv(run / "holdout.csv", index=False)
+    return root
+
+
+@pytest.mark.parametrize("robot", ["hopper", "ant"])
+def test_the_bands_read_the_papers_g_and_h_exchanged_where_they_carry_each_others_labels(tmp_path, robot):
+    from rap.report.data import load_published, published_for
+    from rap_research.studies import holdout_bands
+
+    paper = published_for(load_published(), robot, None)["holdout_tests"]["ppo"]
+    # our G at the paper's printed H, our H at its printed G, our A at its A
+    means = {"A": paper["A"]["mean"], "G": paper["H"]["mean"], "H": paper["G"]["mean"]}
+    bands = holdout_bands(_holdout_study(tmp_path, robot, means)).set_index("test")
+    assert bands.loc["G", "exchanged_row"] == "H" and bands.loc["H", "exchanged_row"] == "G"
+    assert bands.loc["A", "exchanged_row"] == "A"
+    assert bands["inside_exchanged"].all()
+    if robot == "ant":  # Ant's printed G and H are 5,000 apart (Hopper's, 150: inside each other's bands)
+        assert not bands.loc["G", "inside"] and not bands.loc["H", "inside"]
+
+
+def test_the_bands_read_halfcheetahs_rows_as_printed(tmp_path):
+    from rap_research.studies import holdout_bands
+
+    bands = holdout_bands(_holdout_study(tmp_path, "halfcheetah", {"G": 1000.0, "H": 2000.0}))
+    assert "exchanged_row" not in bands.columns and bands["test"].tolist() == ["G", "H"]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from rap.report.data import load_published, published_for
+from rap.report.data import PAPER_HOLDOUT_ROWS_EXCHANGED, load_published, published_for
 from rap.train.run import read_metrics
 from rap.util.errors import UserError
 from rap.util.names import method_dir_name
@@ -18,7 +18,6 @@ __all__ = ["draw_curves", "holdout_bands", "study_curves", "write_holdout_bands"
 
 SMOOTHING_ITERATIONS = 20
 STYLES = ("-", "--", ":", "-.")
-EXCHANGED = {"G": "H", "H": "G"}  # Hopper: the paper's printed label of the row that holds each test (REFERENCE 3)
 
 
 # ----------------------------------------------------------------------------------------- training curves
@@ -95,9 +94,9 @@ def write_study_curves(study_dirs: list[Path], robot: str, methods: list[str], o
 def holdout_bands(study_dir: Path) -> pd.DataFrame:
     """One row per (robot, method, seed, test): the seed's mean over its episodes (eval/holdout.csv), the paper's
     mean and "+-" for that test (src/rap/report/published.json; the paper's "+-" is its own spread, not a std
-    across seeds: REFERENCE 5), and whether the seed's mean lies inside mean +- spread. On Hopper also under the
-    paper's rows G and H exchanged (REFERENCE 3, "What the Hopper holdouts measure": by the physics, the paper's
-    printed "H" row is test G)."""
+    across seeds: REFERENCE 5), and whether the seed's mean lies inside mean +- spread. On Hopper and Ant also
+    under the paper's rows G and H exchanged (REFERENCE 3, "What the Hopper holdouts measure" and "What the Ant
+    holdouts measure": by the physics, the paper's printed "H" row is test G; PAPER_HOLDOUT_ROWS_EXCHANGED)."""
     if not (study_dir / "runs").is_dir():
         raise UserError(f"{study_dir} has no runs/ folder: not a study directory (docs/STUDY_DIR.md)")
     rows, published = [], load_published()
@@ -118,8 +117,9 @@ def holdout_bands(study_dir: Path) -> pd.DataFrame:
                                test=test, ours=round(float(value), 1), paper_mean=printed["mean"],
                                paper_pm=printed["plus_minus"],
                                inside=abs(value - printed["mean"]) <= printed["plus_minus"])
-                    if robot_dir.name == "hopper":
-                        row_label = EXCHANGED.get(test, test)
+                    if robot_dir.name in PAPER_HOLDOUT_ROWS_EXCHANGED:
+                        first, second = PAPER_HOLDOUT_ROWS_EXCHANGED[robot_dir.name]
+                        row_label = {first: second, second: first}.get(test, test)
                         other = tests[row_label]
                         row.update(exchanged_row=row_label, exchanged_mean=other["mean"],
                                    exchanged_pm=other["plus_minus"],

@@ -16,9 +16,10 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from rap.report.data import (discover_runs, load_adversary_metrics, load_hparam_selection, load_metrics,
-                             load_published, load_published_m2td3, load_suite, load_suite_records, load_swaps,
-                             method_sort_key, published_for, published_for_methods, published_m2td3_for, read_study)
+from rap.report.data import (PAPER_HOLDOUT_ROWS_EXCHANGED, discover_runs, load_adversary_metrics,
+                             load_hparam_selection, load_metrics, load_published, load_published_m2td3, load_suite,
+                             load_suite_records, load_swaps, method_sort_key, published_for, published_for_methods,
+                             published_m2td3_for, read_study)
 from rap.report.figures import (attack_figure, friction_profile_figure, learning_curve_figure, noise_figure,
                                 performance_profile_figure, posture_figure, sweep_figure)
 from rap.report.statistics import BOOTSTRAP_REPS, BOOTSTRAP_SEED, performance_profile, seeded_generator
@@ -400,12 +401,6 @@ def _posture_section(posture: pd.DataFrame, methods: list[str], populations: lis
     lines += [f"![{environment} posture]({path})", "", f"Tables: [{table_csv}]({table_csv}), "
               f"[{seeds_csv}]({seeds_csv}) (each seed's upright share and return)", ""]
     return lines
-
-
-# The robots whose App. C table prints rows "G" and "H" under each other's labels, by the physics of the
-# paper's own test list (docs/REFERENCE.md section 3, "What the Hopper holdouts measure" and "What the Ant
-# holdouts measure"); published.json quotes the printed labels, so the report says so beside them
-PAPER_HOLDOUT_ROWS_EXCHANGED = {"hopper": ("G", "H"), "ant": ("G", "H")}
 
 
 def _holdout_section(tests: pd.DataFrame, methods: list[str], writer: _Writer, environment: str,

@@ -27,6 +27,7 @@ from rap.util.names import (ADVERSARY_STD, AGENT_STD, ENV_STEPS, EPISODE_RETURN_
                             NOMINAL_RETURN, RESULT_COLUMNS, VALIDATION_RETURN, method_name)
 
 __all__ = [
+    "PAPER_HOLDOUT_ROWS_EXCHANGED",
     "discover_runs",
     "environment_label",
     "load_adversary_metrics",
@@ -44,6 +45,12 @@ __all__ = [
     "published_for_methods",
     "read_study",
 ]
+
+
+# The robots whose App. C table prints the rows of tests G and H under each other's labels, by the physics of the
+# paper's own test list (docs/REFERENCE.md section 3, "What the Hopper holdouts measure" and "What the Ant
+# holdouts measure"); published.json quotes the printed labels, and what reads them says so
+PAPER_HOLDOUT_ROWS_EXCHANGED = {"hopper": ("G", "H"), "ant": ("G", "H")}
 
 
 def load_published() -> dict:
