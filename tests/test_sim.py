@@ -191,20 +191,27 @@ def test_holdout_friction_combines_by_elementwise_max():
         assert contact.friction[0] == pytest.approx(expected_sliding)
 
 
-def _hopper_trajectory(setting: DynamicsSetting, controls: np.ndarray) -> np.ndarray:
-    """qpos after each step under `setting`, [steps, nq], until a geom other than the foot touches the floor."""
-    model = nominal_model("hopper").__copy__()
-    apply_dynamics(model, nominal_model("hopper"), *setting.resolve("hopper"))
+def _trajectory_on_feet(robot: str, setting: DynamicsSetting, controls: np.ndarray, feet: set[int],
+                        physics_steps: int = 1) -> np.ndarray:
+    """qpos after each control ``[steps, nq]`` (held for `physics_steps` physics steps) under `setting`, until a
+    geom other than the floor (0) and `feet` touches."""
+    model = nominal_model(robot).__copy__()
+    apply_dynamics(model, nominal_model(robot), *setting.resolve(robot))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     positions = []
     for control in controls:
         data.ctrl[:] = control
-        mujoco.mj_step(model, data)
-        if any({int(c.geom1), int(c.geom2)} != {0, 4} for c in data.contact[:data.ncon]):
+        mujoco.mj_step(model, data, nstep=physics_steps)
+        if any(not {int(c.geom1), int(c.geom2)} - {0} <= feet for c in data.contact[:data.ncon]):
             break
         positions.append(data.qpos.copy())
     return np.array(positions)
+
+
+def _hopper_trajectory(setting: DynamicsSetting, controls: np.ndarray) -> np.ndarray:
+    """qpos after each physics step, until a geom other than the foot (4) touches the floor."""
+    return _trajectory_on_feet("hopper", setting, controls, {4})
 
 
 def test_hopper_holdouts_are_two_grid_cells():
@@ -230,20 +237,8 @@ ANT_FEET = {4, 7, 10, 13}  # left_ankle, right_ankle, third_ankle, fourth_ankle:
 
 
 def _ant_trajectory(setting: DynamicsSetting, controls: np.ndarray) -> np.ndarray:
-    """qpos after each env step (5 physics steps, Ant-v5's frame skip) under `setting`, [steps, nq], until a
-    geom other than a foot touches the floor."""
-    model = nominal_model("ant").__copy__()
-    apply_dynamics(model, nominal_model("ant"), *setting.resolve("ant"))
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    positions = []
-    for control in controls:
-        data.ctrl[:] = control
-        mujoco.mj_step(model, data, nstep=5)
-        if any(not {int(c.geom1), int(c.geom2)} - {0} <= ANT_FEET for c in data.contact[:data.ncon]):
-            break
-        positions.append(data.qpos.copy())
-    return np.array(positions)
+    """qpos after each env step (5 physics steps, Ant-v5's frame skip), until a geom other than a foot touches."""
+    return _trajectory_on_feet("ant", setting, controls, ANT_FEET, physics_steps=5)
 
 
 def test_ant_holdouts_are_four_settings():
@@ -266,6 +261,47 @@ def test_ant_holdouts_are_four_settings():
     steps = min(len(tests["A"]), len(tests["G"]), len(tests["C"]))
     assert np.abs(tests["A"][:steps] - tests["G"][:steps]).max() > 0.1
     assert np.abs(tests["A"][:steps] - tests["C"][:steps]).max() > 0.1
+
+
+def test_halfcheetah_holdouts_are_five_settings():
+    """REFERENCE 3, "What the HalfCheetah holdouts measure": B and D raise the floor, and every contact runs at
+    max(geom, floor): the grid cell of friction 0.9, step for step whatever touches. While only the feet (5
+    bfoot, 8 ffoot) touch the floor, F (both feet) runs that cell too, A and G (neither foot) the cell of 0.1,
+    E and H (the front foot) alike; C (the back foot) is a setting of its own. On its back, only B and D are
+    still the cell."""
+    controls = np.random.default_rng(0).uniform(-0.5, 0.5, (300, 6))
+    feet = {5, 8}
+    cells = {scale: _trajectory_on_feet("halfcheetah", DynamicsSetting.scaled(friction=scale), controls, feet, 5)
+             for scale in (0.1, 0.9)}
+    tests = {setting.name: _trajectory_on_feet("halfcheetah", setting, controls, feet, 5)
+             for setting in holdout_settings("halfcheetah")}
+    assert all(len(trajectory) == len(controls) for trajectory in (*cells.values(), *tests.values()))
+    for names, reference in (("BDF", cells[0.9]), ("AG", cells[0.1]), ("H", tests["E"])):
+        for name in names:
+            np.testing.assert_array_equal(tests[name], reference, err_msg=f"holdout {name}")
+    for name in "CE":
+        assert min(np.abs(tests[name] - cell).max() for cell in cells.values()) > 0.1
+    assert np.abs(tests["C"] - tests["E"]).max() > 0.1
+    # on its back (rooty = pi: torso, head and a thigh on the floor, as a flipped seed runs), B and D still are
+    # the cell of 0.9, and F no longer is
+    flipped = {}
+    for name, setting in [("cell", DynamicsSetting.scaled(friction=0.9)),
+                          *((s.name, s) for s in holdout_settings("halfcheetah") if s.name in "BDF")]:
+        model = nominal_model("halfcheetah").__copy__()
+        apply_dynamics(model, nominal_model("halfcheetah"), *setting.resolve("halfcheetah"))
+        data = mujoco.MjData(model)
+        data.qpos[2] = np.pi
+        positions, touched = [], set()
+        for control in np.random.default_rng(1).uniform(-1.0, 1.0, (300, 6)):
+            data.ctrl[:] = control
+            mujoco.mj_step(model, data, nstep=5)
+            touched |= {int(g) for c in data.contact[:data.ncon] for g in (c.geom1, c.geom2)}
+            positions.append(data.qpos.copy())
+        assert touched - {0} - feet, "the flipped cheetah touches the floor with its feet alone"
+        flipped[name] = np.array(positions)
+    np.testing.assert_array_equal(flipped["B"], flipped["cell"])
+    np.testing.assert_array_equal(flipped["D"], flipped["cell"])
+    assert np.abs(flipped["F"] - flipped["cell"]).max() > 0.01
 
 
 @pytest.mark.parametrize("bad,message", [
