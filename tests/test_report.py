@@ -207,6 +207,18 @@ def test_a_method_keeps_its_colour_in_a_panel_that_shows_only_some_methods():
     assert colours[0]["ppo"] != colours[0]["rap-3"]
 
 
+def test_the_friction_profile_runs_from_low_friction_to_high_whatever_order_the_episodes_came_in():
+    from rap.report.tables import friction_profile
+
+    # a seed's line is drawn through its rows in order: unsorted, it would zigzag across the friction axis
+    episodes = pd.DataFrame({"environment": "hopper", "method": ["rap-3", "rap-3", "ppo", "ppo"], "seed": 0,
+                             "friction_scale": [1.3, 0.7, 1.3, 0.7], "return": [4.0, 3.0, 2.0, 1.0],
+                             "length": 10.0})
+    profile = friction_profile(episodes)
+    assert profile[["method", "friction_scale", "return"]].values.tolist() == [
+        ["ppo", 0.7, 1.0], ["ppo", 1.3, 2.0], ["rap-3", 0.7, 3.0], ["rap-3", 1.3, 4.0]]
+
+
 def test_the_friction_profile_keeps_each_seed_apart(study):
     # each seed's grid return at each friction scale, averaged over the masses: computed here from the episodes
     root, report = study
