@@ -741,6 +741,17 @@ def test_the_adversaries_table_reads_the_last_tenth_of_training_by_hand():
     assert never["members"] == 1 and never["under_adversary"] == 700.0 and np.isnan(never["gap"])
 
 
+def test_the_adversaries_table_keeps_the_runs_in_the_order_they_come_in():
+    from rap.report.tables import adversaries_in_training
+
+    # the study's order, which sorting would undo: by name rap-11 comes before rap-3, and seed 10 before seed 9
+    runs = [("rap-3", 9), ("rap-3", 10), ("rap-11", 0)]
+    metrics = pd.concat([pd.DataFrame({"environment": "hopper", "method": method, "seed": seed, "env_steps": [100],
+                                       "member": 0, "return": [1.0], "std": [0.1], "nominal_return": [2.0]})
+                         for method, seed in runs])
+    assert adversaries_in_training(metrics)[["method", "seed"]].values.tolist() == [list(run) for run in runs]
+
+
 def test_the_attack_findings_set_each_population_against_one_adversary_and_ppo_under_attack():
     from rap.report.tables import attack_findings
 
