@@ -795,6 +795,8 @@ def test_the_attack_table_gives_each_measure_its_spread_over_seeds():
     assert row.drop_pct == pytest.approx(100 * (500 - 1100) / 1100)
     one = attack_table("hopper", ["ppo"], attack[attack["seed"] == 0]).iloc[0]
     assert np.isnan(one.nominal_std) and np.isnan(one.attacked_std)  # one seed: no spread
+    both = pd.concat([attack, attack.assign(method="rap-3")])
+    assert attack_table("hopper", ["ppo", "dr", "rap-3"], both)["method"].tolist() == ["ppo", "rap-3"]  # dr: none
     alone = attack_table("hopper", ["ppo"], attack[attack["adversary"] == ""]).iloc[0]  # no attacker finished yet
     assert (alone.seeds, alone.attackers, alone.nominal_mean) == (0, 0, 1100.0) and np.isnan(alone.attacked_mean)
 
