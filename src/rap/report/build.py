@@ -125,8 +125,12 @@ def _measured(records: pd.DataFrame, per: str = "setting") -> str:
     setting` (every variant with its count of runs where runs differ)."""
     if not len(records):
         return "actions and episodes not recorded (no eval/*.json)"
-    return (_variants(records, "stochastic", lambda v: action_mode(bool(v))) + ", "
-            + _variants(records, "episodes_per_setting", lambda n: f"{counted(n, 'episode')} per {per}"))
+    return _mode(records) + ", " + _episodes(records, per)
+
+
+def _episodes(records: pd.DataFrame, per: str = "setting") -> str:
+    """`20 episodes per setting`, each variant with its count of runs where runs differ (`_variants`)."""
+    return _variants(records, "episodes_per_setting", lambda n: f"{counted(n, 'episode')} per {per}")
 
 
 def _measured_by_suite(records: dict[str, pd.DataFrame]) -> str:
@@ -140,8 +144,7 @@ def _measured_by_suite(records: dict[str, pd.DataFrame]) -> str:
         return _measured(pd.DataFrame())
     said: dict[str, list[str]] = {}
     for suite, table in present.items():
-        said.setdefault(_variants(table, "episodes_per_setting", lambda n: f"{counted(n, 'episode')} per setting"),
-                        []).append(suite)
+        said.setdefault(_episodes(table), []).append(suite)
     episodes = next(iter(said)) if len(said) == 1 else \
         " and ".join(f"{text} ({', '.join(suites)})" for text, suites in said.items())
     return f"{_mode(pd.concat(present.values()))}, {episodes}"

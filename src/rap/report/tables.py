@@ -262,8 +262,9 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
     both the paper and this study ran, and every metric of the main table (nominal, validation-grid mean,
     holdout mean, worst grid cell), the paper's difference `a - b` is a finding when it is at least
     FINDING_MIN_RELATIVE_GAP of |b|; pairs are each method against PPO, and each population against its one
-    adversary (`single_adversary_of`: `rap-3-nominal-20` against `adversary-nominal-20`). A `-nominal-P` variant of a method the paper ran is checked against that method's numbers
-    (`paper_counterpart`; the default `fast` preset's RAP-3 is `rap-3-nominal-20`, docs/DESIGN.md decision 11),
+    adversary (`single_adversary_of`: `rap-3-nominal-20` against `adversary-nominal-20`). A `-nominal-P` variant
+    of a method the paper ran is checked against that method's numbers (`paper_counterpart`; the default `fast`
+    preset's RAP-3 is `rap-3-nominal-20`, docs/DESIGN.md decision 11),
     and its claim says whose numbers they are: the paper's direction applied to the variant, never a published
     value of the variant's own (the main table keeps "not published" for it). `swaps` maps a method to its swap
     matrix; its off-diagonal / diagonal mean (`swap_summary`; 1 = its agents do as well against other seeds'
@@ -280,8 +281,9 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
     ran = list(main["method"])
     pairs = [(m, PPO) for m in ran if m != PPO and PPO in ran]
     pairs += [(m, single) for m in ran if (single := single_adversary_of(m, ran)) is not None]
+    counterpart = {m: paper_counterpart(published, m) for m in ran}
     for a, b in pairs:
-        paper_name_a, paper_name_b = paper_counterpart(published, a), paper_counterpart(published, b)
+        paper_name_a, paper_name_b = counterpart[a], counterpart[b]
         stand_ins = _stand_ins(a, b, paper_name_a, paper_name_b)
         for metric, label in FINDING_METRICS.items():
             paper_a, paper_b = _published(published, paper_name_a, metric), _published(published, paper_name_b, metric)
@@ -304,8 +306,8 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
         swap_ratios[method] = off_diagonal / diagonal if diagonal else float("nan")
     paper_swaps = published.get("swap", {})
     paper_ratios = {m: v["off_diagonal"] / v["diagonal"] for m, v in paper_swaps.items() if v.get("diagonal")}
-    paper_ratio_of = {m: paper_ratios[paper_counterpart(published, m)] for m in ran
-                      if m in swap_ratios and paper_counterpart(published, m) in paper_ratios}
+    paper_ratio_of = {m: paper_ratios[counterpart[m]] for m in ran
+                      if m in swap_ratios and counterpart[m] in paper_ratios}
     swapped = list(paper_ratio_of)
     for i, a in enumerate(swapped):
         for b in swapped[i + 1:]:
@@ -313,8 +315,7 @@ def findings_table(environment: str, main: pd.DataFrame, swaps: dict[str, pd.Dat
             if paper_a == paper_b or abs(paper_a - paper_b) < FINDING_MIN_RELATIVE_GAP * abs(paper_b):
                 continue  # no direction to check (two published zeros pass the relative test)
             first, second = (a, b) if paper_a > paper_b else (b, a)
-            stand_ins = _stand_ins(first, second, paper_counterpart(published, first),
-                                   paper_counterpart(published, second))
+            stand_ins = _stand_ins(first, second, counterpart[first], counterpart[second])
             rows.append(_finding(environment, f"{first}'s agents hold up better than {second}'s against other "
                                  "seeds' adversaries (swap off-diagonal / diagonal)"
                                  + (f" ({'; '.join(stand_ins)})" if stand_ins else ""), "swap_ratio", first, second,
